@@ -97,7 +97,9 @@ def free_vibration_energy(model: AvisModel, q0: Array, v0: Array, duration: floa
     t : ndarray
         Times [s] (every 100th step).
     energy : ndarray
-        Kinetic + gravity + spring energy at those times [J].
+        Kinetic + gravity + spring energy at those times [J], gravity
+        referenced to the rest configuration q = 0 (so the fixed floor's
+        constant potential does not dilute the relative error).
     """
     p = model.params.with_values({
         "suspension.damping": [0.0] * 6, "stage.damping": 0.0, "compliant.damping": 0.0,
@@ -111,10 +113,12 @@ def free_vibration_energy(model: AvisModel, q0: Array, v0: Array, duration: floa
         q[d], v[d] = x[:8], x[8:]
         return np.concatenate([x[8:], m.forward_dynamics(q, v, tau)])
 
+    e_rest = m.potential_energy(np.zeros(14))
+
     def energy(x: Array) -> float:
         qq, vv = np.zeros(14), np.zeros(14)
         qq[d], vv[d] = x[:8], x[8:]
-        return m.kinetic_energy(qq, vv) + m.potential_energy(qq)
+        return m.kinetic_energy(qq, vv) + m.potential_energy(qq) - e_rest
 
     x = np.concatenate([q0[d], v0[d]])
     n = int(round(duration / dt))

@@ -111,17 +111,20 @@ class AvisModel:
         self.params = params
         self.urdf_source = source
         self.urdf_text = text
-        model = pin.buildModelFromXML(text)
+        self._attach(pin.buildModelFromXML(text))
+
+    def _attach(self, model: pin.Model) -> None:
+        """Use ``model`` (joints named as in ``Q_NAMES``, any order) for the dynamics."""
+        params = self.params
         model.gravity.linear = np.array([0.0, 0.0, -params.gravity])
         self.model = model
         self.data = model.createData()
         if model.nq != 14 or model.nv != 14:
-            raise UrdfError(f"{source}: Pinocchio built nq={model.nq}, nv={model.nv}; expected 14 coordinates")
+            raise UrdfError(f"{self.urdf_source}: Pinocchio built nq={model.nq}, nv={model.nv}; expected 14 coordinates")
         # Pinocchio index of each thesis coordinate, looked up by joint name.
         idx = np.array([model.joints[model.getJointId(name)].idx_q for name in Q_NAMES])
         self._to_pin = idx  # q_pin[idx] = q
         self._ordered = bool(np.all(idx == np.arange(14)))
-        self._from_pin = np.argsort(idx)  # q = q_pin[_from_pin]
         self.K, self.D = stiffness_damping_matrices(params)
         self._K_dyn = np.ascontiguousarray(self.K[DYNAMIC])
         self._D_dyn = np.ascontiguousarray(self.D[DYNAMIC])

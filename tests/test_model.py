@@ -1,0 +1,114 @@
+"""AvisModel (Pinocchio) held against the independent augmented-form derivation."""
+
+import numpy as np
+import pytest
+
+from avis_mb import augmented as aug
+from avis_mb.check import free_vibration_energy, linearize_fd, random_state, rel_err
+from avis_mb.constrained import ConstrainedAvis
+from avis_mb.coordinates import DYNAMIC, FLOOR
+
+D = DYNAMIC
+N_CONFIGS = 25
+
+
+@pytest.fixture(scope="module")
+def states(model):
+    rng = np.random.default_rng(2024)
+    out = []
+    for _ in range(N_CONFIGS):
+        q, v = random_state(model, rng, tilt=0.5)
+        out.append((q, v, rng.normal(size=8) * 10.0, rng.normal(size=6)))
+    return out
+
+
+def test_random_states_reach_large_rotations(states):
+    rot = np.abs(np.array([s[0][np.r_[3:6, 9:12]] for s in states]))
+    assert rot.max() > 0.45
+
+
+def test_mass_matrix_symmetric_positive_definite(model, states):
+    for q, *_ in states:
+        m = model.mass_matrix(q)
+        assert np.array_equal(m, m.T)
+        assert np.linalg.eigvalsh(m).min() > 0
+
+
+def test_mass_matrix_matches_augmented_reduction(model, params, states):
+    for q, *_ in states:
+        m_pin, m_aug = model.mass_matrix(q), aug.reduced_mass_matrix(params, q)
+        assert rel_err(m_pin, m_aug) < 1e-9
+        assert rel_err(m_pin[np.ix_(D, D)], m_aug[np.ix_(D, D)]) < 1e-9
+
+
+def test_forces_match_augmented_reduction(model, params, states):
+    k_hat, d_hat = aug.reduced_stiffness_damping(params)
+    for q, v, *_ in states:
+        h_pin, h_aug = model.bias_forces(q, v), -aug.reduced_forces(params, q, v)
+        assert rel_err(h_pin[D], h_aug[D]) < 1e-9
+        assert rel_err(h_pin, h_aug) < 1e-9
+        # the velocity-dependent part alone, where the Cardan terms live
+        hv_pin = h_pin - model.bias_forces(q, 0 * v)
+        hv_aug = h_aug + aug.reduced_forces(params, q, 0 * v)
+        assert rel_err(hv_pin, hv_aug) < 1e-9
+        assert rel_err(model.spring_damper_forces(q, v), k_hat @ q + d_hat @ v) < 1e-12
+
+
+def test_velocity_terms_are_not_negligible(model, states):
+    """The check above is meaningful: Cardan velocity terms are a sizeable part of h."""
+    q, v, *_ = states[0]
+    hv = model.bias_forces(q, v) - model.bias_forces(q, 0 * v)
+    assert np.max(np.abs(hv[D])) > 1e-3
+
+
+def test_forward_dynamics_three_ways_and_pinocchio_constraints(model, params, states):
+    constrained = ConstrainedAvis(params)
+    for q, v, tau, a_f in states:
+        a_tree = model.forward_dynamics(q, v, tau, a_f)
+        assert rel_err(aug.kkt_forward_dynamics(params, q, v, tau, a_f), a_tree) < 1e-9
+        assert rel_err(aug.reduced_forward_dynamics(params, q, v, tau, a_f), a_tree) < 1e-9
+        assert rel_err(constrained.forward_dynamics(q, v, tau), a_tree) < 1e-9
+        q26, _ = constrained.state(q, v)
+        assert constrained.constraint_residual(q26) < 1e-12
+
+
+def test_inverse_dynamics_inverts_forward_dynamics(model, params, states):
+    for q, v, tau, a_f in states:
+        a = np.zeros(14)
+        a[FLOOR] = a_f
+        a[D] = model.forward_dynamics(q, v, tau, a_f)
+        tau_id = model.inverse_dynamics(q, v, a)
+        assert rel_err(tau_id[D], tau) < 1e-9
+        assert rel_err(tau_id, aug.reduced_inverse_dynamics(params, q, v, a)) < 1e-9
+
+
+def test_linearize_matches_central_differences(model, states):
+    for q, v, tau, _ in states[:5]:
+        lin = model.linearize(q, v, tau)
+        fd_a, fd_b, fd_e = linearize_fd(model, q, v, tau)
+        assert rel_err(lin.A, fd_a) < 1e-6
+        assert rel_err(lin.B, fd_b) < 1e-6
+        assert rel_err(lin.E, fd_e) < 1e-6
+
+
+def test_linearize_at_rest_gives_the_natural_frequencies(model, params):
+    """Stage mode at rest: sqrt(k/m) of the thesis's stage, within the coupling to the base."""
+    f = model.natural_frequencies()
+    f_stage = np.sqrt(params.stage.stiffness / params.stage.body.mass) / (2 * np.pi)
+    assert np.min(np.abs(f - f_stage)) / f_stage < 0.01
+    assert len(f) == 8
+
+
+def test_forward_dynamics_rejects_bad_floor_acc(model):
+    with pytest.raises(ValueError, match="floor_acc must have shape"):
+        model.forward_dynamics(np.zeros(14), np.zeros(14), np.zeros(8), np.zeros(3))
+
+
+def test_energy_conserved_in_free_vibration(model):
+    """10 s undamped, unforced, floor fixed; RK4 at dt = 1/18000 s (two steps per 9 kHz sample)."""
+    rng = np.random.default_rng(7)
+    q0, v0 = random_state(model, rng, tilt=0.1)
+    t, e = free_vibration_energy(model, q0, v0, duration=10.0, dt=1 / 18000)
+    assert t[-1] == pytest.approx(10.0)
+    assert e[0] > 1.0  # a real vibration, not a state at rest
+    assert np.max(np.abs(e - e[0])) / abs(e[0]) < 1e-6
