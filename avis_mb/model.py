@@ -126,6 +126,10 @@ class AvisModel:
         self._to_pin = idx  # q_pin[idx] = q
         self._ordered = bool(np.all(idx == np.arange(14)))
         self.K, self.D = stiffness_damping_matrices(params)
+        # the same matrices in Pinocchio's joint order, for code that works on Pinocchio vectors
+        self._Kp, self._Dp = np.zeros((14, 14)), np.zeros((14, 14))
+        self._Kp[np.ix_(self._to_pin, self._to_pin)] = self.K
+        self._Dp[np.ix_(self._to_pin, self._to_pin)] = self.D
         self._K_dyn = np.ascontiguousarray(self.K[DYNAMIC])
         self._D_dyn = np.ascontiguousarray(self.D[DYNAMIC])
         self._dyn_pin = idx[DYNAMIC]

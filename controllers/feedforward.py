@@ -1,0 +1,482 @@
+"""Base and stage feedforward from the equations of motion (thesis 3.3-3.5, 6.4).
+
+Let F(q_b, v_b; d) be the base actuator wrench that gives the base zero
+acceleration (Pinocchio inverse dynamics), with the disturbance side
+
+    d = [q_f (6), v_f (6), a_f (6), r, r', r'']                       (21)
+
+(floor state and stage motion; in tracking, the reference; dz_c enters at
+zero) and its time derivative ``dd = [v_f, a_f, 0, r', r'', r''']`` (the floor
+jerk slot is zero: the floor has no inertial coupling to the base).  Only the
+disturbance part is feedforward:
+
+- :class:`LinearFeedforward` - F(0, 0; d) - F(0, 0; 0), the thesis's form, as
+  W (6x22) times psi = [a_f, H a_f, H^2 a_f, r''', r'', r', r] (3.17);
+- :class:`ExtendedFeedforward` - (dF/dd)(q_b_hat, v_b_hat; 0) d, re-linearised
+  at the estimated base state every few samples;
+- :class:`NonlinearFeedforward` - F(q_b_hat, v_b_hat; d) - F(q_b_hat, v_b_hat; 0).
+
+Forces become VCM voltages through V = k_f^-1 (L s + R) F, i.e.
+``V = (R F + L dF/dt) / k_f``, with dF/dt exact (linear and extended: the
+Jacobian times dd; nonlinear: Pinocchio's RNEA derivatives along the motion).
+
+Every form exposes a regressor: signals times a parameter vector.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pinocchio as pin
+from numpy.typing import NDArray
+
+from avis_mb.model import AvisModel
+from avis_mb.parameters import AvisParameters
+
+__all__ = [
+    "D_NAMES",
+    "disturbance",
+    "thesis_W",
+    "psi",
+    "LinearFeedforward",
+    "ExtendedFeedforward",
+    "NonlinearFeedforward",
+    "StageFeedforward",
+    "INERTIAL_NAMES",
+]
+
+Array = NDArray[np.float64]
+
+_AX = ("x", "y", "z", "theta_x", "theta_y", "theta_z")
+D_NAMES: tuple[str, ...] = (
+    *(f"q_f,{a}" for a in _AX), *(f"v_f,{a}" for a in _AX), *(f"a_f,{a}" for a in _AX), "r", "r'", "r''")
+"""The 21 disturbance signals, in the order of ``d``."""
+
+INERTIAL_NAMES: tuple[str, ...] = ("m", "m c_x", "m c_y", "m c_z", "I_xx", "I_xy", "I_yy", "I_xz", "I_yz", "I_zz")
+"""Pinocchio's dynamic parameters of a body (about its joint frame)."""
+
+_QF, _VF, _AF = slice(0, 6), slice(6, 12), slice(12, 18)
+_R, _RD, _RDD = 18, 19, 20
+
+
+def disturbance(q_f: Array, v_f: Array, a_f: Array, r: Array) -> tuple[Array, Array]:
+    """The disturbance vector d (21) and its derivative dd (21).
+
+    Parameters
+    ----------
+    q_f, v_f, a_f : ndarray, shape (6,)
+        Floor pose, velocity, acceleration (measured a_f, integrated estimates or truth).
+    r : ndarray, shape (4,)
+        Stage reference [r, r', r'', r'''] [m, m/s, m/s^2, m/s^3].
+    """
+    d = np.concatenate([q_f, v_f, a_f, r[:3]])
+    dd = np.concatenate([v_f, a_f, np.zeros(6), r[1:4]])
+    return d, dd
+
+
+def thesis_W(params: AvisParameters) -> Array:
+    """W of (3.17): 6x22 voltage feedforward gains, V = W psi, from a parameter set.
+
+    Derived from F = -K_f q_f - D_f v_f + A2 r'' + A0 r (3.11, signs as the
+    equations give them: A2 = m_m [1, 0, 0, 0, h_m - h_i, 0],
+    A0 = -m_m g e_theta_y) and V = k_f^-1 (L s + R) F::
+
+        W = k_f^-1 [ -D_f L, -(K_f L + D_f R), -K_f R, L A2, R A2, L A0, R A0 ]
+
+    acting on psi = [a_f, H a_f, H^2 a_f, r''', r'', r', r] (3.17).
+    """
+    k = np.diag(params.suspension.stiffness)
+    c = np.diag(params.suspension.damping)
+    L, R, kf = params.vcm.inductance, params.vcm.resistance, params.vcm.force_constant
+    mm, g = params.stage.body.mass, params.gravity
+    hm = params.stage.body.height - params.base.height
+    a2 = mm * np.array([1.0, 0.0, 0.0, 0.0, hm, 0.0])
+    a0 = -mm * g * np.array([0.0, 0.0, 0.0, 0.0, 1.0, 0.0])
+    w = np.hstack([-c * L, -(k * L + c * R), -k * R, (L * a2)[:, None], (R * a2)[:, None],
+                   (L * a0)[:, None], (R * a0)[:, None]])
+    return w / kf
+
+
+def psi(d: Array, dd: Array) -> Array:
+    """psi of (3.17) from d and dd: [a_f, v_f, q_f, r''', r'', r', r] (22).
+
+    With weak-integrator estimates in d, v_f = H a_f and q_f = H^2 a_f as in the thesis.
+    """
+    return np.concatenate([d[_AF], d[_VF], d[_QF], [dd[_RDD], d[_RDD], d[_RD], d[_R]]])
+
+
+_ROWS = np.arange(6)
+
+
+def _suspension_columns(phi: Array, q_f: Array, v_f: Array) -> None:
+    """Write -diag(q_f), -diag(v_f) into columns 10:22 of a (6, 22) regressor (zeros elsewhere)."""
+    phi[:, 10:22] = 0.0
+    phi[_ROWS, _ROWS + 10] = -q_f
+    phi[_ROWS, _ROWS + 16] = -v_f
+
+
+class _Guard:
+    """Hold the last output on non-finite input and count the events."""
+
+    def __init__(self) -> None:
+        self.bad_samples = 0
+        self._held = np.zeros(6)
+
+    def _finite(self, *arrays: Array) -> bool:
+        total = 0.0
+        for a in arrays:
+            total += a.sum()
+        if math.isfinite(total):
+            return True
+        self.bad_samples += 1
+        return False
+
+
+class LinearFeedforward(_Guard):
+    """The thesis's linear feedforward (3.17): V = W psi.
+
+    Parameters
+    ----------
+    params : AvisParameters
+        The controller's parameter set (may differ from the plant's).
+    W : ndarray, shape (6, 22), optional
+        Gains to use instead of :func:`thesis_W` (e.g. adapted ones).
+
+    Notes
+    -----
+    Regressor: ``V = Phi theta`` with ``theta = W.ravel()`` (132 parameters,
+    row-major) and ``Phi = kron(I_6, psi^T)``: one shared 22-element regressor
+    per row, the structure behind the thesis's block-diagonal adaptation (3.53).
+    A non-finite input holds the previous voltage and counts ``bad_samples``.
+    """
+
+    def __init__(self, params: AvisParameters, W: Array | None = None) -> None:
+        super().__init__()
+        self.params = params
+        self.W = thesis_W(params) if W is None else np.array(W, dtype=float)
+        self._psi = np.zeros(22)
+        self._J = _linear_jacobian(params)
+
+    def force(self, d: Array) -> Array:
+        """F(0, 0; d) - F(0, 0; 0) [N, N m] from the parameters (no actuator dynamics)."""
+        return self._J @ d
+
+    def voltage(self, d: Array, dd: Array) -> Array:
+        """Feedforward VCM voltages V = W psi(d, dd) [V], (3.17).
+
+        Returns an internal buffer that the next call overwrites.
+        """
+        p = self._psi
+        p[0:6] = d[_AF]
+        p[6:12] = d[_VF]
+        p[12:18] = d[_QF]
+        p[18], p[19], p[20], p[21] = dd[_RDD], d[_RDD], d[_RD], d[_R]
+        if not np.isfinite(p.sum()):
+            self.bad_samples += 1
+            return self._held
+        np.dot(self.W, p, out=self._held)
+        return self._held
+
+    @property
+    def theta(self) -> Array:
+        """Parameter vector, W row-major (132)."""
+        return self.W.ravel()
+
+    def regressor(self, d: Array, dd: Array) -> Array:
+        """The shared row regressor psi (22): V_i = W[i] @ psi for every axis i (3.53)."""
+        return psi(d, dd)
+
+    @property
+    def last_psi(self) -> Array:
+        """psi of the last :meth:`voltage` call (no extra cost in the per-sample path)."""
+        return self._psi
+
+    def regressor_matrix(self, d: Array, dd: Array) -> Array:
+        """Phi (6x132) with V = Phi theta = kron(I_6, psi^T) theta."""
+        return np.kron(np.eye(6), psi(d, dd)[None, :])
+
+
+def _linear_jacobian(params: AvisParameters) -> Array:
+    """dF/dd at base state zero from the parameters (6x21), the force part of (3.11)."""
+    j = np.zeros((6, 21))
+    j[:, _QF] = -np.diag(params.suspension.stiffness)
+    j[:, _VF] = -np.diag(params.suspension.damping)
+    mm, g = params.stage.body.mass, params.gravity
+    hm = params.stage.body.height - params.base.height
+    j[0, _RDD] = mm
+    j[4, _RDD] = mm * hm
+    j[4, _R] = -mm * g
+    return j
+
+
+class _BaseSubtree:
+    """The base's subtree (base chain, stage, compliant mode) of the controller's model.
+
+    The floor couples to the base only through the (linear) suspension, so
+    F(q_b, v_b; d) = tau_b(q_b, v_b; r, r', r'') + K_s (q_b - q_f) + D_s (v_b - v_f)
+    with tau_b from Pinocchio on the 8-coordinate subtree (floor joints locked).
+    Coordinate vectors are preallocated; stage entries carry the reference.
+    """
+
+    def __init__(self, model: pin.Model, names: tuple[str, ...]) -> None:
+        floor = [model.getJointId(n) for n in ("x_f", "y_f", "z_f", "theta_fx", "theta_fy", "theta_fz")]
+        self.model = pin.buildReducedModel(model, floor, np.zeros(model.nq))
+        self.data = self.model.createData()
+        idx = [self.model.joints[self.model.getJointId(n)].idx_q for n in names[6:]]
+        base = np.array(idx[0:6])
+        self.base = slice(base[0], base[0] + 6) if np.all(np.diff(base) == 1) else base
+        self.stage = int(idx[6])
+        self.base_before_stage = bool(np.all(base < self.stage))
+        if not (self.base_before_stage or np.all(base > self.stage)):
+            raise ValueError("base joints must all precede or all follow the stage joint")
+        self.q, self.v, self.a = np.zeros(8), np.zeros(8), np.zeros(8)
+        self.vdot = np.zeros(8)
+
+    def load(self, q_b: Array, v_b: Array, r0: float, r1: float, r2: float) -> None:
+        q, v, a, s = self.q, self.v, self.a, self.stage
+        q[self.base], v[self.base] = q_b, v_b
+        q[s], v[s], a[s] = r0, r1, r2
+
+    def tau_and_rate(self, q_b: Array, v_b: Array, a_b: Array, r: Array | None) -> tuple[Array, Array]:
+        """Base rows of tau(q, v, a) and of its time derivative along the motion.
+
+        ``a_b`` is the actual base acceleration (rate of v_b); the base's own
+        acceleration argument of tau is zero (the feedforward condition), and
+        the compliant mode is held at zero (not measured).
+        """
+        s = self.stage
+        if r is None:
+            self.load(q_b, v_b, 0.0, 0.0, 0.0)
+            jerk = 0.0
+        else:
+            self.load(q_b, v_b, r[0], r[1], r[2])
+            jerk = r[3]
+        vdot = self.vdot
+        vdot[self.base] = a_b
+        vdot[s] = self.a[s]
+        pin.computeRNEADerivatives(self.model, self.data, self.q, self.v, self.a)
+        d, b = self.data, self.base
+        # M is stored upper-triangular; only the stage column is needed (adot = jerk e_stage)
+        m_bs = d.M[b, s] if self.base_before_stage else d.M[s, b]
+        rate = d.dtau_dq[b] @ self.v + d.dtau_dv[b] @ vdot + m_bs * jerk
+        return d.tau[b].copy(), rate
+
+
+class NonlinearFeedforward(_Guard):
+    """F(q_b_hat, v_b_hat; d) - F(q_b_hat, v_b_hat; 0): every term kept, no small angles.
+
+    Parameters
+    ----------
+    model : AvisModel
+        The controller's model (its parameter set may differ from the plant's).
+
+    Notes
+    -----
+    The suspension part is -K_s q_f - D_s v_f exactly (linear springs); the
+    stage part (reaction, gravity in the tilted base frame, velocity terms) is
+    Pinocchio inverse dynamics of the base subtree, and its rate for the VCM
+    conversion comes exactly from Pinocchio's RNEA derivatives (one call per
+    trajectory gives both tau and the derivatives).
+
+    Regressor (force level): rigid-body dynamics are linear in the inertial
+    parameters, so with Pinocchio's joint-torque regressor Y,
+    ``F = [Y_b(d) - Y_b(0)] pi + [-diag(q_f), -diag(v_f)] [k_s; d_s]``.  The
+    base's and compliant mode's own terms cancel in the difference (they do
+    not depend on d), leaving the stage's 10 inertial parameters and the
+    suspension's 12: theta = [pi_stage (10), k_s (6), d_s (6)].
+    """
+
+    def __init__(self, model: AvisModel) -> None:
+        super().__init__()
+        self.model = model
+        self.params = p = model.params
+        self._sub = _BaseSubtree(model.model, model.q_names)
+        stage_joint = self._sub.model.getJointId("dx_m")
+        self._stage_cols = slice(10 * (stage_joint - 1), 10 * stage_joint)
+        self.theta = np.concatenate([self._sub.model.inertias[stage_joint].toDynamicParameters(),
+                                     p.suspension.stiffness, p.suspension.damping])
+        self._k, self._c = p.suspension.stiffness.copy(), p.suspension.damping.copy()
+        vcm = p.vcm
+        self._r_kf, self._l_kf = vcm.resistance / vcm.force_constant, vcm.inductance / vcm.force_constant
+        self._r4 = np.zeros(4)
+        self._phi = np.zeros((6, 22))
+
+    def _parts(self, d: Array, dd: Array | None, q_b: Array, v_b: Array, a_b: Array) -> tuple[Array, Array]:
+        r4 = self._r4
+        r4[:3] = d[_R:_RDD + 1]
+        r4[3] = 0.0 if dd is None else dd[_RDD]
+        t1, rate1 = self._sub.tau_and_rate(q_b, v_b, a_b, r4)
+        t0, rate0 = self._sub.tau_and_rate(q_b, v_b, a_b, None)
+        force = t1 - t0 - self._k * d[_QF] - self._c * d[_VF]
+        rate = rate1 - rate0 - self._k * d[_VF] - self._c * d[_AF]
+        return force, rate
+
+    def force(self, d: Array, q_b: Array, v_b: Array) -> Array:
+        """Feedforward wrench [N, N m] at the estimated base state."""
+        return self._parts(d, None, q_b, v_b, np.zeros(6))[0]
+
+    def force_rate(self, d: Array, dd: Array, q_b: Array, v_b: Array, a_b: Array) -> Array:
+        """Exact dF/dt along the motion [N/s, N m/s]; ``a_b`` is the measured base acceleration."""
+        return self._parts(d, dd, q_b, v_b, a_b)[1]
+
+    def voltage(self, d: Array, dd: Array, q_b: Array, v_b: Array, a_b: Array) -> Array:
+        """VCM voltages (R F + L dF/dt) / k_f [V]."""
+        if not self._finite(d, dd, q_b, v_b, a_b):
+            return self._held
+        force, rate = self._parts(d, dd, q_b, v_b, a_b)
+        self._held = self._r_kf * force + self._l_kf * rate
+        return self._held
+
+    def regressor(self, d: Array, q_b: Array, v_b: Array) -> Array:
+        """Phi (6x22) with force = Phi theta, theta = [pi_stage, k_s, d_s]."""
+        sub, phi = self._sub, self._phi
+        sub.load(q_b, v_b, d[_R], d[_RD], d[_RDD])
+        phi[:, :10] = pin.computeJointTorqueRegressor(sub.model, sub.data, sub.q, sub.v, sub.a)[sub.base, self._stage_cols]
+        sub.load(q_b, v_b, 0.0, 0.0, 0.0)
+        phi[:, :10] -= pin.computeJointTorqueRegressor(sub.model, sub.data, sub.q, sub.v, sub.a)[sub.base, self._stage_cols]
+        _suspension_columns(phi, d[_QF], d[_VF])
+        return phi
+
+
+class ExtendedFeedforward(_Guard):
+    """(dF/dd)(q_b_hat, v_b_hat; 0) d: linear in d and in the parameters, re-linearised as the estimate moves.
+
+    Parameters
+    ----------
+    model : AvisModel
+        The controller's model.
+    relinearize_every : int
+        Samples between re-linearisations at the current estimate (default 90,
+        i.e. 100 Hz at 9 kHz).
+
+    Notes
+    -----
+    The floor columns of the Jacobian are the suspension's, -K_s and -D_s
+    (zero for a_f); the stage columns (r, r', r'') come from Pinocchio's
+    analytic RNEA derivatives (dtau/dq, dtau/dv, M) of the base subtree.  They
+    are linear in the stage's inertial parameters, ``J_r = sum_j pi_j G_j``;
+    each G_j is the Jacobian of a copy of the subtree whose stage carries the
+    nominal parameters plus a unit step in parameter j, minus the nominal one
+    (exact by linearity).  So ``J d = Phi(d) theta`` with
+    theta = [pi_stage (10), k_s (6), d_s (6)], and the voltage regressor is
+    ``V = [Phi(d), Phi(dd)] [R theta; L theta] / k_f`` (44 parameters, like the
+    thesis's products K_f R_i, K_f L_i).
+    """
+
+    def __init__(self, model: AvisModel, relinearize_every: int = 90) -> None:
+        super().__init__()
+        self.model = model
+        self.params = p = model.params
+        self.relinearize_every = relinearize_every
+        self._subs = []
+        for j in range(11):
+            sub = _BaseSubtree(model.model, model.q_names)
+            stage_joint = sub.model.getJointId("dx_m")
+            pi = sub.model.inertias[stage_joint].toDynamicParameters()
+            if j == 10:
+                pi0 = pi.copy()
+            else:
+                pi[j] += 1.0
+            sub.model.inertias[stage_joint] = pin.Inertia.FromDynamicParameters(pi)
+            sub.data = sub.model.createData()
+            self._subs.append(sub)
+        self.theta = np.concatenate([pi0, p.suspension.stiffness, p.suspension.damping])
+        vcm = p.vcm
+        self._r_kf, self._l_kf = vcm.resistance / vcm.force_constant, vcm.inductance / vcm.force_constant
+        self.G = np.zeros((10, 6, 3))
+        self._Gt = np.zeros((6, 3, 10))
+        self._phi = np.zeros((6, 44))
+        self.J = np.zeros((6, 21))
+        self._jd, self._jdd = np.zeros(6), np.zeros(6)
+        self._v = np.zeros(6)
+        self._count = 0
+        self.relinearizations = 0
+        self.linearize(np.zeros(6), np.zeros(6))
+
+    @staticmethod
+    def _stage_jacobian(sub: _BaseSubtree, q_b: Array, v_b: Array) -> Array:
+        sub.load(q_b, v_b, 0.0, 0.0, 0.0)
+        pin.computeRNEADerivatives(sub.model, sub.data, sub.q, sub.v, sub.a)
+        d, b, s = sub.data, sub.base, sub.stage
+        m_bs = d.M[b, s] if sub.base_before_stage else d.M[s, b]  # M is stored upper-triangular
+        return np.column_stack([d.dtau_dq[b, s], d.dtau_dv[b, s], m_bs])
+
+    def linearize(self, q_b: Array, v_b: Array) -> None:
+        """Recompute the G_j and J at the base estimate (q_b, v_b)."""
+        nominal = self._stage_jacobian(self._subs[10], q_b, v_b)
+        for j in range(10):
+            self.G[j] = self._stage_jacobian(self._subs[j], q_b, v_b) - nominal
+        self._Gt[:] = self.G.transpose(1, 2, 0)
+        self._update_J()
+        self.relinearizations += 1
+
+    def _update_J(self) -> None:
+        th = self.theta
+        self.J[:] = 0.0
+        self.J[:, _R:_RDD + 1] = np.einsum("j,jkl->kl", th[:10], self.G)
+        self.J[:, _QF] = -np.diag(th[10:16])
+        self.J[:, _VF] = -np.diag(th[16:22])
+
+    def force(self, d: Array) -> Array:
+        """J d [N, N m] at the last linearisation."""
+        return self.J @ d
+
+    def voltage(self, d: Array, dd: Array, q_b: Array, v_b: Array) -> Array:
+        """(R J d + L J dd) / k_f [V]; re-linearises every ``relinearize_every`` calls."""
+        if not self._finite(d, dd, q_b, v_b):
+            return self._held
+        if self._count % self.relinearize_every == 0:
+            self.linearize(q_b, v_b)
+        self._count += 1
+        np.dot(self.J, d, out=self._jd)
+        np.dot(self.J, dd, out=self._jdd)
+        np.multiply(self._jd, self._r_kf, out=self._held)
+        self._held += self._l_kf * self._jdd
+        return self._held
+
+    def _fill(self, phi: Array, d: Array) -> Array:
+        phi[:, :10] = np.dot(d[_R:_RDD + 1], self._Gt)
+        _suspension_columns(phi, d[_QF], d[_VF])
+        return phi
+
+    def force_regressor(self, d: Array) -> Array:
+        """Phi(d) (6x22) with J d = Phi(d) theta (an internal buffer)."""
+        return self._fill(self._phi[:, :22], d)
+
+    def regressor(self, d: Array, dd: Array) -> Array:
+        """[Phi(d), Phi(dd)] (6x44), V = regressor @ voltage_theta (an internal buffer)."""
+        self._fill(self._phi[:, :22], d)
+        self._fill(self._phi[:, 22:], dd)
+        return self._phi
+
+    @property
+    def voltage_theta(self) -> Array:
+        """[R theta; L theta] / k_f (44)."""
+        return np.concatenate([self._r_kf * self.theta, self._l_kf * self.theta])
+
+
+class StageFeedforward:
+    """Stage inversion feedforward (3.21): I_FF = m_eq [1, d/m, k/m] [r'', r', r].
+
+    With the current-driven VCM, (3.20) has 1/m_eq = k_f,m / m, so
+    theta = [m_eq, m_eq d/m, m_eq k/m] = [m, d, k] / k_f,m [A s^2/m, A s/m, A/m].
+
+    Parameters
+    ----------
+    params : AvisParameters
+        The controller's parameter set.
+    """
+
+    def __init__(self, params: AvisParameters) -> None:
+        st = params.stage
+        self.theta = np.array([st.body.mass, st.damping, st.stiffness]) / st.force_constant
+
+    @staticmethod
+    def regressor(r: Array) -> Array:
+        """[r'', r', r] from the reference [r, r', r'', r''']."""
+        return np.array([r[2], r[1], r[0]])
+
+    def current(self, r: Array) -> Array | float:
+        """Feedforward current [A]."""
+        return float(self.theta @ self.regressor(r))

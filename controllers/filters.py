@@ -1,0 +1,140 @@
+"""Discrete-time filter blocks at the controller rate, per-sample and whole-array.
+
+Continuous designs are discretised once (bilinear by default) into a state
+space; :meth:`ChannelFilter.step` advances one sample, :meth:`ChannelFilter.run`
+runs a whole array through the same recursion, so the two agree to the bit.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.signal as sig
+from numpy.typing import NDArray
+
+__all__ = ["ChannelFilter", "weak_integrator_tf", "weak_integrator"]
+
+Array = NDArray[np.float64]
+
+
+class ChannelFilter:
+    """A single-input, multi-output discrete state space run on ``channels`` channels.
+
+    ``x[k+1] = A x[k] + B u[k]``, ``y[k] = C x[k] + D u[k]``, the same SISO/SIMO
+    system on every channel (states stored as an (n, channels) array).
+
+    Parameters
+    ----------
+    A, B, C, D : array_like
+        Discrete state space, shapes (n, n), (n,), (p, n), (p,).
+    channels : int
+        Number of parallel channels.
+    dt : float
+        Sample time [s] (kept for reference).
+    """
+
+    def __init__(self, A: Array, B: Array, C: Array, D: Array, channels: int, dt: float) -> None:
+        self.A = np.ascontiguousarray(A, dtype=float)
+        self.B = np.ascontiguousarray(np.reshape(B, (-1, 1)), dtype=float)
+        self.C = np.ascontiguousarray(np.atleast_2d(C), dtype=float)
+        self.D = np.ascontiguousarray(np.reshape(D, (-1, 1)), dtype=float)
+        self.channels, self.dt = channels, dt
+        n, p = self.A.shape[0], self.C.shape[0]
+        self.x = np.zeros((n, channels))
+        self._y = np.zeros((p, channels))
+        self._ax = np.zeros((n, channels))
+
+    def reset(self) -> None:
+        """Zero the state."""
+        self.x[:] = 0.0
+
+    def step(self, u: Array) -> Array:
+        """Advance one sample.
+
+        Parameters
+        ----------
+        u : ndarray, shape (channels,)
+
+        Returns
+        -------
+        ndarray, shape (p, channels)
+            Outputs at this sample (a view that the next call overwrites).
+        """
+        y, x = self._y, self.x
+        np.matmul(self.C, x, out=y)
+        y += self.D * u
+        np.matmul(self.A, x, out=self._ax)
+        np.add(self._ax, self.B * u, out=x)
+        return y
+
+    def run(self, u: Array) -> Array:
+        """Run an array of samples from the current state (which it advances).
+
+        Parameters
+        ----------
+        u : ndarray, shape (N, channels)
+
+        Returns
+        -------
+        ndarray, shape (N, p, channels)
+            Identical to ``N`` calls of :meth:`step`.
+        """
+        u = np.asarray(u, dtype=float)
+        out = np.empty((u.shape[0],) + self._y.shape)
+        for k in range(u.shape[0]):
+            out[k] = self.step(u[k])
+        return out
+
+
+def weak_integrator_tf(order: int, cutoff_rad_s: float) -> tuple[Array, Array]:
+    """H_{a,n}(s) = (1 - L_{a,n}(s)) / s with L_{a,n} = (alpha / (alpha + s))^n, (3.15)-(3.16).
+
+    Returns numerator and denominator polynomials (highest power first):
+    ``H = ((s + alpha)^n - alpha^n) / (s (s + alpha)^n)``, the factor s cancelled.
+    H approximates 1/s above alpha and has finite DC gain n/alpha.
+    """
+    if order < 1:
+        raise ValueError(f"weak integrator order must be >= 1, got {order}")
+    if not cutoff_rad_s > 0:
+        raise ValueError(f"weak integrator cut-off must be > 0 rad/s, got {cutoff_rad_s}")
+    den = np.poly(-cutoff_rad_s * np.ones(order))  # (s + alpha)^n
+    num = den.copy()
+    num[-1] -= cutoff_rad_s**order
+    num = num[:-1]  # divide by s (constant term is now zero)
+    return num, den
+
+
+def weak_integrator(order: int = 3, cutoff_hz: float = 1.0, fs_hz: float = 9000.0, channels: int = 6,
+                    method: str = "bilinear") -> ChannelFilter:
+    """Velocity and position estimates from accelerations: outputs [H a, H^2 a] per channel.
+
+    Two weak integrators H_{a,n} (3.15) in cascade, discretised once.
+
+    Parameters
+    ----------
+    order : int
+        n of (3.16) (thesis: 3).
+    cutoff_hz : float
+        alpha / (2 pi) [Hz] (thesis: 1 Hz for the feedforward; skyhook uses 1 rad/s).
+    fs_hz : float
+        Sample rate [Hz].
+    channels : int
+        Parallel channels (6 floor or base axes).
+    method : str
+        ``scipy.signal.cont2discrete`` method ("bilinear", "zoh", ...).
+
+    Returns
+    -------
+    ChannelFilter
+        ``step(a)`` returns a (2, channels) array: row 0 velocity [m/s, rad/s],
+        row 1 position [m, rad].
+    """
+    num, den = weak_integrator_tf(order, 2 * np.pi * cutoff_hz)
+    a1, b1, c1, d1 = sig.tf2ss(num, den)
+    n = a1.shape[0]
+    # cascade: u -> H -> y1 -> H -> y2
+    A = np.block([[a1, np.zeros((n, n))], [b1 @ c1, a1]])
+    B = np.vstack([b1, b1 @ d1])
+    C = np.block([[c1, np.zeros((1, n))], [d1 @ c1, c1]])
+    D = np.vstack([d1, d1 @ d1])
+    ad, bd, cd, dd, _ = sig.cont2discrete((A, B, C, D), 1.0 / fs_hz, method=method)
+    return ChannelFilter(ad, bd.ravel(), cd, dd.ravel(), channels, 1.0 / fs_hz)

@@ -1,0 +1,202 @@
+"""Motion-stage references: third-order set-points with r, r', r'', r''' analytic at every sample.
+
+:class:`JerkSquareWave` is the thesis's reference (section 4.1, figure 4.2): the
+jerk is a square wave, so acceleration is a triangle, velocity piecewise
+quadratic and position piecewise cubic, all periodic with only odd harmonics
+of the fundamental (6.25 Hz by default).  :class:`PointToPoint` is a
+jerk-limited third-order move between two positions.
+
+Both give ``evaluate(t)`` for arrays of times and a per-sample ``step()`` at
+``fs_hz``; the two use the same formulas and agree to the bit.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numpy.typing import NDArray
+
+__all__ = ["JerkSquareWave", "PointToPoint", "ReferenceError", "check_stage_reference"]
+
+Array = NDArray[np.float64]
+
+
+class ReferenceError(ValueError):
+    """A reference the stage cannot follow (stroke, current); the message names the limit."""
+
+
+class _Sampled:
+    """Per-sample stepping over ``evaluate`` at t = k / fs."""
+
+    fs_hz: float
+    _k: int
+
+    def evaluate(self, t: Array | float) -> Array:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def step(self) -> Array:
+        """[r, r', r'', r'''] at the next sample (t = k / fs, k = 0, 1, ...) [m, m/s, m/s^2, m/s^3]."""
+        out = self.evaluate(np.array([self._k / self.fs_hz]))[:, 0]
+        self._k += 1
+        return out
+
+    def samples(self, n: int) -> Array:
+        """The next ``n`` samples at once, shape (4, n); advances like ``n`` calls of :meth:`step`."""
+        t = np.arange(self._k, self._k + n) / self.fs_hz
+        self._k += n
+        return self.evaluate(t)
+
+    def reset(self) -> None:
+        """Back to sample 0."""
+        self._k = 0
+
+
+class JerkSquareWave(_Sampled):
+    """Periodic third-order profile with a square-wave jerk (thesis figure 4.2).
+
+    Parameters
+    ----------
+    stroke : float
+        Peak-to-peak position amplitude [m]; r moves between +-stroke/2.
+    frequency_hz : float
+        Fundamental [Hz] (thesis: 6.25 Hz).
+    fs_hz : float
+        Sample rate of :meth:`step` [Hz].
+    t_start : float
+        Before this time the stage rests at +stroke/2 [s].
+
+    Notes
+    -----
+    With jerk +-J over half periods and T = 1/f, the zero-mean antiderivatives are
+    r(t) = r_max - J T t^2 / 8 + J t^3 / 6 on [0, T/2) and r(t + T/2) = -r(t),
+    with r_max = J T^3 / 192 (so J = 192 f^3 r_max).  The series
+    r(t) = (4 J / (pi w^3)) sum_k odd cos(k w t) / k^4 has only odd harmonics.
+    """
+
+    def __init__(self, stroke: float, frequency_hz: float = 6.25, fs_hz: float = 9000.0, t_start: float = 0.0) -> None:
+        if not stroke > 0 or not math.isfinite(stroke):
+            raise ReferenceError(f"reference stroke must be a positive number [m], got {stroke}")
+        if not frequency_hz > 0 or not math.isfinite(frequency_hz):
+            raise ReferenceError(f"reference frequency must be positive [Hz], got {frequency_hz}")
+        self.stroke, self.frequency_hz, self.fs_hz, self.t_start = stroke, frequency_hz, fs_hz, t_start
+        self.period = 1.0 / frequency_hz
+        self.r_max = stroke / 2
+        self.jerk = 192.0 * frequency_hz**3 * self.r_max
+        self._k = 0
+
+    def evaluate(self, t: Array | float) -> Array:
+        """[r, r', r'', r'''] at times ``t`` [s], shape (4, len(t))."""
+        t = np.atleast_1d(np.asarray(t, dtype=float))
+        T, J = self.period, self.jerk
+        tau = np.mod(t - self.t_start, T)
+        second = tau >= T / 2
+        tau = np.where(second, tau - T / 2, tau)
+        sign = np.where(second, -1.0, 1.0)
+        r = self.r_max - J * T * tau**2 / 8 + J * tau**3 / 6
+        v = -J * T * tau / 4 + J * tau**2 / 2
+        a = -J * T / 4 + J * tau
+        out = np.vstack([sign * r, sign * v, sign * a, sign * J * np.ones_like(tau)])
+        before = t < self.t_start
+        if np.any(before):
+            out[:, before] = 0.0
+            out[0, before] = self.r_max
+        return out
+
+
+class PointToPoint(_Sampled):
+    """Jerk-limited third-order move from ``start`` to ``end``, at rest at both ends.
+
+    Seven phases (jerk +j, 0, -j, cruise, -j, 0, +j) with the segment times
+    chosen as in Lambrechts et al. (2005): the jerk time is limited by the
+    acceleration, velocity and distance, then the constant-acceleration time,
+    then the cruise time.
+
+    Parameters
+    ----------
+    start, end : float
+        Positions [m].
+    v_max, a_max, j_max : float
+        Limits [m/s, m/s^2, m/s^3].
+    fs_hz : float
+        Sample rate of :meth:`step` [Hz].
+    t_start : float
+        Start of the move [s].
+    """
+
+    def __init__(self, start: float, end: float, v_max: float, a_max: float, j_max: float,
+                 fs_hz: float = 9000.0, t_start: float = 0.0) -> None:
+        for name, val in (("v_max", v_max), ("a_max", a_max), ("j_max", j_max)):
+            if not val > 0 or not math.isfinite(val):
+                raise ReferenceError(f"point-to-point {name} must be positive, got {val}")
+        self.start, self.end, self.fs_hz, self.t_start = start, end, fs_hz, t_start
+        h = abs(end - start)
+        self._dir = 1.0 if end >= start else -1.0
+        j = j_max
+        if h == 0.0:
+            tj = ta = tv = 0.0
+        else:
+            tj = min(a_max / j, (h / (2 * j)) ** (1 / 3), math.sqrt(v_max / j))
+            ta_v = v_max / (j * tj) - tj
+            ta_h = (-3 * tj + math.sqrt(tj**2 + 4 * h / (j * tj))) / 2
+            ta = max(0.0, min(ta_v, ta_h))
+            v_peak = j * tj * (tj + ta)
+            tv = max(0.0, h / v_peak - (2 * tj + ta))
+        self.tj, self.ta, self.tv = tj, ta, tv
+        durations = np.array([tj, ta, tj, tv, tj, ta, tj])
+        jerks = np.array([j, 0.0, -j, 0.0, -j, 0.0, j]) * self._dir
+        self._t0 = np.concatenate([[0.0], np.cumsum(durations)])
+        self.duration = float(self._t0[-1])
+        # state (r, v, a) at each segment start, integrated exactly
+        states = np.zeros((8, 3))
+        states[0] = (start, 0.0, 0.0)
+        for s in range(7):
+            r0, v0, a0 = states[s]
+            dt, js = durations[s], jerks[s]
+            states[s + 1] = (r0 + v0 * dt + a0 * dt**2 / 2 + js * dt**3 / 6, v0 + a0 * dt + js * dt**2 / 2, a0 + js * dt)
+        self._states, self._jerks = states, jerks
+        self._k = 0
+
+    def evaluate(self, t: Array | float) -> Array:
+        """[r, r', r'', r'''] at times ``t`` [s], shape (4, len(t))."""
+        t = np.atleast_1d(np.asarray(t, dtype=float)) - self.t_start
+        seg = np.clip(np.searchsorted(self._t0, t, side="right") - 1, 0, 6)
+        tau = t - self._t0[seg]
+        r0, v0, a0 = self._states[seg].T
+        js = self._jerks[seg]
+        out = np.vstack([r0 + v0 * tau + a0 * tau**2 / 2 + js * tau**3 / 6,
+                         v0 + a0 * tau + js * tau**2 / 2, a0 + js * tau, js])
+        out[:, t < 0] = np.array([[self.start], [0.0], [0.0], [0.0]])
+        done = t >= self.duration
+        out[:, done] = np.array([[self.end], [0.0], [0.0], [0.0]])
+        return out
+
+
+def check_stage_reference(reference: JerkSquareWave | PointToPoint, params, duration: float | None = None) -> float:
+    """Refuse a reference the stage cannot follow; return the peak current it needs [A].
+
+    Checks the position against the stage joint limit (``stage.stroke``) and the
+    current of the inversion feedforward (3.21), (m r'' + d r' + k r) / k_f,
+    against ``stage.current_limit``, sampled at the reference's rate over one
+    period (or the whole move).
+
+    Raises
+    ------
+    ReferenceError
+        Naming the limit and the value that exceeds it.
+    """
+    if duration is None:
+        duration = reference.period if isinstance(reference, JerkSquareWave) else reference.duration
+    t = reference.t_start + np.arange(int(np.ceil(duration * reference.fs_hz)) + 1) / reference.fs_hz
+    r, rd, rdd, _ = reference.evaluate(t)
+    st = params.stage
+    peak = float(np.max(np.abs(r)))
+    if peak > st.stroke:
+        raise ReferenceError(f"reference reaches |r| = {peak:.6g} m, beyond the stage joint limit "
+                             f"'stage.stroke' = {st.stroke} m")
+    current = (st.body.mass * rdd + st.damping * rd + st.stiffness * r) / st.force_constant
+    i_peak = float(np.max(np.abs(current)))
+    if i_peak > st.current_limit:
+        raise ReferenceError(f"reference needs {i_peak:.4g} A peak stage current, above 'stage.current_limit' = "
+                             f"{st.current_limit} A: the stage cannot follow it (lower the stroke or frequency)")
+    return i_peak
