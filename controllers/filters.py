@@ -42,6 +42,9 @@ class ChannelFilter:
         self.x = np.zeros((n, channels))
         self._y = np.zeros((p, channels))
         self._ax = np.zeros((n, channels))
+        self._u = np.zeros(channels)
+        self.bad_samples = 0
+        """Samples with a non-finite input, which were replaced by the last finite input."""
 
     def reset(self) -> None:
         """Zero the state."""
@@ -58,7 +61,18 @@ class ChannelFilter:
         -------
         ndarray, shape (p, channels)
             Outputs at this sample (a view that the next call overwrites).
+
+        Notes
+        -----
+        A sample with a NaN or Inf entry is replaced by the last finite input
+        (sample-and-hold) and counted in ``bad_samples``, so the state never
+        becomes non-finite.
         """
+        if np.isfinite(u.sum()):
+            self._u[:] = u
+        else:
+            self.bad_samples += 1
+            u = self._u
         y, x = self._y, self.x
         np.matmul(self.C, x, out=y)
         y += self.D * u
