@@ -232,6 +232,8 @@ class _BaseSubtree:
             raise ValueError("base joints must all precede or all follow the stage joint")
         self.q, self.v, self.a = np.zeros(8), np.zeros(8), np.zeros(8)
         self.vdot = np.zeros(8)
+        self._rate = np.zeros(6)
+        self._tmp = np.zeros(6)
 
     def load(self, q_b: Array, v_b: Array, r0: float, r1: float, r2: float) -> None:
         q, v, a, s = self.q, self.v, self.a, self.stage
@@ -259,8 +261,13 @@ class _BaseSubtree:
         d, b = self.data, self.base
         # M is stored upper-triangular; only the stage column is needed (adot = jerk e_stage)
         m_bs = d.M[b, s] if self.base_before_stage else d.M[s, b]
-        rate = d.dtau_dq[b] @ self.v + d.dtau_dv[b] @ vdot + m_bs * jerk
-        return d.tau[b].copy(), rate
+        rate, tmp = self._rate, self._tmp
+        np.dot(d.dtau_dq[b], self.v, out=rate)
+        np.dot(d.dtau_dv[b], vdot, out=tmp)
+        rate += tmp
+        np.multiply(m_bs, jerk, out=tmp)
+        rate += tmp
+        return d.tau[b], rate
 
 
 class NonlinearFeedforward(_Guard):
@@ -291,7 +298,8 @@ class NonlinearFeedforward(_Guard):
         super().__init__()
         self.model = model
         self.params = p = model.params
-        self._sub = _BaseSubtree(model.model, model.q_names)
+        self._sub = _BaseSubtree(model.model, model.q_names)  # disturbed trajectory
+        self._sub0 = _BaseSubtree(model.model, model.q_names)  # undisturbed trajectory
         stage_joint = self._sub.model.getJointId("dx_m")
         self._stage_cols = slice(10 * (stage_joint - 1), 10 * stage_joint)
         self.theta = np.concatenate([self._sub.model.inertias[stage_joint].toDynamicParameters(),
@@ -301,13 +309,18 @@ class NonlinearFeedforward(_Guard):
         self._r_kf, self._l_kf = vcm.resistance / vcm.force_constant, vcm.inductance / vcm.force_constant
         self._r4 = np.zeros(4)
         self._phi = np.zeros((6, 22))
+        # V = r_kf (t1 - t0) + l_kf (rate1 - rate0) - g_q q_f - g_v v_f - g_a a_f
+        self._g_q = self._r_kf * self._k
+        self._g_v = self._r_kf * self._c + self._l_kf * self._k
+        self._g_a = self._l_kf * self._c
+        self._tmp, self._out = np.zeros(6), np.zeros(6)
 
     def _parts(self, d: Array, dd: Array | None, q_b: Array, v_b: Array, a_b: Array) -> tuple[Array, Array]:
         r4 = self._r4
         r4[:3] = d[_R:_RDD + 1]
         r4[3] = 0.0 if dd is None else dd[_RDD]
         t1, rate1 = self._sub.tau_and_rate(q_b, v_b, a_b, r4)
-        t0, rate0 = self._sub.tau_and_rate(q_b, v_b, a_b, None)
+        t0, rate0 = self._sub0.tau_and_rate(q_b, v_b, a_b, None)
         force = t1 - t0 - self._k * d[_QF] - self._c * d[_VF]
         rate = rate1 - rate0 - self._k * d[_VF] - self._c * d[_AF]
         return force, rate
@@ -321,20 +334,42 @@ class NonlinearFeedforward(_Guard):
         return self._parts(d, dd, q_b, v_b, a_b)[1]
 
     def voltage(self, d: Array, dd: Array, q_b: Array, v_b: Array, a_b: Array) -> Array:
-        """VCM voltages (R F + L dF/dt) / k_f [V]."""
-        if not self._finite(d, dd, q_b, v_b, a_b):
+        """VCM voltages (R F + L dF/dt) / k_f [V] (an internal buffer the next call overwrites).
+
+        A non-finite result (from a NaN or Inf input) holds the previous
+        voltage and counts ``bad_samples``.
+        """
+        r4 = self._r4
+        r4[:3] = d[_R:_RDD + 1]
+        r4[3] = dd[_RDD]
+        t1, rate1 = self._sub.tau_and_rate(q_b, v_b, a_b, r4)
+        t0, rate0 = self._sub0.tau_and_rate(q_b, v_b, a_b, None)
+        out, tmp = self._out, self._tmp
+        np.subtract(t1, t0, out=out)
+        out *= self._r_kf
+        np.subtract(rate1, rate0, out=tmp)
+        tmp *= self._l_kf
+        out += tmp
+        np.multiply(self._g_q, d[_QF], out=tmp)
+        out -= tmp
+        np.multiply(self._g_v, d[_VF], out=tmp)
+        out -= tmp
+        np.multiply(self._g_a, d[_AF], out=tmp)
+        out -= tmp
+        if not math.isfinite(out.sum()):
+            self.bad_samples += 1
             return self._held
-        force, rate = self._parts(d, dd, q_b, v_b, a_b)
-        self._held = self._r_kf * force + self._l_kf * rate
+        self._held[:] = out
         return self._held
 
     def regressor(self, d: Array, q_b: Array, v_b: Array) -> Array:
         """Phi (6x22) with force = Phi theta, theta = [pi_stage, k_s, d_s]."""
-        sub, phi = self._sub, self._phi
+        sub, sub0, phi = self._sub, self._sub0, self._phi
         sub.load(q_b, v_b, d[_R], d[_RD], d[_RDD])
-        phi[:, :10] = pin.computeJointTorqueRegressor(sub.model, sub.data, sub.q, sub.v, sub.a)[sub.base, self._stage_cols]
-        sub.load(q_b, v_b, 0.0, 0.0, 0.0)
-        phi[:, :10] -= pin.computeJointTorqueRegressor(sub.model, sub.data, sub.q, sub.v, sub.a)[sub.base, self._stage_cols]
+        y1 = pin.computeJointTorqueRegressor(sub.model, sub.data, sub.q, sub.v, sub.a)
+        sub0.load(q_b, v_b, 0.0, 0.0, 0.0)
+        y0 = pin.computeJointTorqueRegressor(sub0.model, sub0.data, sub0.q, sub0.v, sub0.a)
+        np.subtract(y1[sub.base, self._stage_cols], y0[sub0.base, self._stage_cols], out=phi[:, :10])
         _suspension_columns(phi, d[_QF], d[_VF])
         return phi
 

@@ -1,0 +1,167 @@
+"""The simulated plant: the nonlinear Pinocchio model with base VCMs and a current-driven stage.
+
+State: the 8 dynamic coordinates, their velocities and the six base VCM
+currents, ``x = [q_d (8), v_d (8), i (6)]``.  Per controller sample the command
+(base VCM voltages, stage current) is held (zero-order hold) and the state is
+integrated with ``substeps`` classical RK4 steps: fixed step (repeatable,
+real-time-like cost), fourth order (energy error 6e-8 over 10 s at
+dt = 1/18000 s, see the tests), and the fastest dynamics, the VCM electrical
+pole R / (2 pi L) = 318 Hz and the 156 Hz compliant mode, are far below the
+RK4 stability limit at that step.
+
+Base VCMs are voltage-driven: ``L di/dt + R i = V`` and ``F = k_f i`` (3.26); the
+stage VCM is current-driven, ``F = k_f,m I``.  Voltages and currents are
+clipped at the parameter set's limits (``vcm.voltage_limit``,
+``stage.current_limit``) and the clipped samples counted.  The floor is
+prescribed per sample (pose, velocity, acceleration; a second-order Taylor
+expansion inside the sample).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .coordinates import DYNAMIC, FLOOR
+from .model import AvisModel
+
+__all__ = ["Plant"]
+
+Array = NDArray[np.float64]
+
+
+class Plant:
+    """Fixed-step simulation of the AVIS at the controller rate.
+
+    Parameters
+    ----------
+    model : AvisModel
+        The plant's model (its parameter set is the "true" one).
+    fs_hz : float
+        Controller sample rate [Hz].
+    substeps : int
+        RK4 steps per sample (default 2, i.e. dt = 1/18000 s at 9 kHz).
+    """
+
+    def __init__(self, model: AvisModel, fs_hz: float = 9000.0, substeps: int = 2) -> None:
+        self.model = model
+        p = model.params
+        self.fs_hz, self.substeps = fs_hz, substeps
+        self.dt = 1.0 / (fs_hz * substeps)
+        self.x = np.zeros(22)
+        self.t = 0.0
+        self._kf, self._R, self._L = p.vcm.force_constant, p.vcm.resistance, p.vcm.inductance
+        self._kf_m = p.stage.force_constant
+        self._v_lim, self._i_lim = p.vcm.voltage_limit, p.stage.current_limit
+        self.clipped_samples = 0
+        self._q, self._v = np.zeros(14), np.zeros(14)
+        self._tau = np.zeros(8)
+        self._dx = np.zeros(22)
+        self.wrench = np.zeros(6)
+        """Direct disturbance wrench on the base [N, N m], held like the command."""
+        self._floor = (np.zeros(6), np.zeros(6), np.zeros(6))
+
+    # -- state access -------------------------------------------------------------------
+    @property
+    def q(self) -> Array:
+        """14 coordinates (floor at the current sample)."""
+        q = np.zeros(14)
+        q[FLOOR] = self._floor[0]
+        q[DYNAMIC] = self.x[:8]
+        return q
+
+    @property
+    def v(self) -> Array:
+        """14 velocities (floor at the current sample)."""
+        v = np.zeros(14)
+        v[FLOOR] = self._floor[1]
+        v[DYNAMIC] = self.x[8:16]
+        return v
+
+    def acceleration(self) -> Array:
+        """Accelerations of the 8 dynamic coordinates at the current state and command [m/s^2, rad/s^2]."""
+        return self._rhs(0.0, self.x)[8:16].copy()
+
+    def set_state(self, q_d: Array, v_d: Array | None = None, currents: Array | None = None) -> None:
+        """Set the dynamic coordinates, velocities and VCM currents."""
+        self.x[:8] = q_d
+        self.x[8:16] = 0.0 if v_d is None else v_d
+        self.x[16:] = 0.0 if currents is None else currents
+
+    def static_equilibrium(self, voltages: Array | None = None, stage_current: float = 0.0,
+                           iterations: int = 20) -> Array:
+        """Move to rest at the static equilibrium under gravity, the held wrench and command.
+
+        Newton iteration on the accelerations with the linearised model; the
+        VCM currents are set to their steady state V / R.  Returns q_d.
+        """
+        v_cmd = np.zeros(6) if voltages is None else np.asarray(voltages, dtype=float)
+        self.x[8:16] = 0.0
+        self.x[16:] = v_cmd / self._R
+        self._hold(v_cmd, stage_current)
+        for _ in range(iterations):
+            acc = self._rhs(0.0, self.x)[8:16].copy()  # also loads the generalised forces
+            if np.max(np.abs(acc)) < 1e-12:
+                break
+            q, v = self._state14(0.0, self.x)
+            lin = self.model.linearize(q, v, self._tau)
+            self.x[:8] -= np.linalg.solve(lin.A[8:, :8], acc)
+        return self.x[:8].copy()
+
+    # -- integration --------------------------------------------------------------------
+    def _hold(self, voltages: Array, stage_current: float) -> None:
+        v_cmd = np.clip(voltages, -self._v_lim, self._v_lim)
+        i_cmd = min(max(stage_current, -self._i_lim), self._i_lim)
+        if i_cmd != stage_current or np.any(v_cmd != voltages):
+            self.clipped_samples += 1
+        self._v_cmd = v_cmd
+        self._tau[6] = self._kf_m * i_cmd
+
+    def _state14(self, tau_s: float, x: Array) -> tuple[Array, Array]:
+        qf, vf, af = self._floor
+        q, v = self._q, self._v
+        q[FLOOR] = qf + vf * tau_s + 0.5 * af * tau_s**2
+        v[FLOOR] = vf + af * tau_s
+        q[DYNAMIC] = x[:8]
+        v[DYNAMIC] = x[8:16]
+        return q, v
+
+    def _rhs(self, tau_s: float, x: Array) -> Array:
+        q, v = self._state14(tau_s, x)
+        tau = self._tau
+        tau[:6] = self._kf * x[16:] + self.wrench
+        dx = self._dx
+        dx[:8] = x[8:16]
+        dx[8:16] = self.model.forward_dynamics(q, v, tau)
+        dx[16:] = (self._v_cmd - self._R * x[16:]) / self._L
+        return dx
+
+    def step(self, voltages: Array, stage_current: float,
+             floor: tuple[Array, Array, Array] | None = None) -> None:
+        """Advance one controller sample with the command held.
+
+        Parameters
+        ----------
+        voltages : ndarray, shape (6,)
+            Base VCM voltages [V].
+        stage_current : float
+            Stage VCM current [A].
+        floor : (q_f, v_f, a_f), optional
+            Floor state at the start of the sample; default: at rest.
+        """
+        self._hold(voltages, stage_current)
+        if floor is not None:
+            self._floor = floor
+        x, h = self.x, self.dt
+        for k in range(self.substeps):
+            t0 = k * h
+            k1 = self._rhs(t0, x).copy()
+            k2 = self._rhs(t0 + h / 2, x + (h / 2) * k1).copy()
+            k3 = self._rhs(t0 + h / 2, x + (h / 2) * k2).copy()
+            k4 = self._rhs(t0 + h, x + h * k3)
+            x = x + (h / 6) * (k1 + 2 * k2 + 2 * k3 + k4)
+        self.x = x
+        qf, vf, af = self._floor
+        ts = 1.0 / self.fs_hz
+        self._floor = (qf + vf * ts + 0.5 * af * ts**2, vf + af * ts, af)
+        self.t += ts

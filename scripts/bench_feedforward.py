@@ -1,0 +1,85 @@
+"""Per-sample cost of the base feedforward forms from Python, next to the 111 us budget of 9 kHz.
+
+For each form: the voltage (the per-sample output) and the voltage plus its
+regressor (what an adaptation law needs every sample), median over many
+samples at a tilted, moving base state.  The extended form re-linearises every
+90 samples; its per-sample figure includes that, amortised, and the cost of
+one re-linearisation is printed separately.
+
+    python scripts/bench_feedforward.py [--calls 5000]
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+
+from avis_mb import AvisModel
+from controllers.feedforward import ExtendedFeedforward, LinearFeedforward, NonlinearFeedforward, disturbance
+
+BUDGET_US = 1e6 / 9000.0
+
+
+def median_us(fn, calls: int) -> float:
+    for _ in range(min(200, calls)):
+        fn()
+    times = np.empty(calls)
+    for k in range(calls):
+        t0 = time.perf_counter()
+        fn()
+        times[k] = time.perf_counter() - t0
+    return float(np.median(times) * 1e6)
+
+
+def mean_us(fn, calls: int) -> float:
+    fn()
+    t0 = time.perf_counter()
+    for _ in range(calls):
+        fn()
+    return (time.perf_counter() - t0) / calls * 1e6
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--calls", type=int, default=5000)
+    args = parser.parse_args()
+    model = AvisModel.default()
+    rng = np.random.default_rng(0)
+    d, dd = disturbance(rng.normal(size=6) * 1e-6, rng.normal(size=6) * 1e-4, rng.normal(size=6) * 1e-2,
+                        np.array([1e-3, 0.02, 1.5, 47.0]))
+    q_b, v_b, a_b = rng.normal(size=6) * 1e-4, rng.normal(size=6) * 1e-3, rng.normal(size=6) * 1e-2
+    lin, ext, nl = LinearFeedforward(model.params), ExtendedFeedforward(model), NonlinearFeedforward(model)
+    n = args.calls
+
+    def lin_both():
+        lin.voltage(d, dd)
+        return lin.last_psi
+
+    def ext_both():
+        ext.voltage(d, dd, q_b, v_b)
+        return ext.regressor(d, dd)
+
+    def nl_both():
+        nl.voltage(d, dd, q_b, v_b, a_b)
+        return nl.regressor(d, q_b, v_b)
+
+    rows = [
+        ("linear (thesis, W psi)", median_us(lambda: lin.voltage(d, dd), n), median_us(lin_both, n), 10.0),
+        ("extended (every 90 samples)", mean_us(lambda: ext.voltage(d, dd, q_b, v_b), n), mean_us(ext_both, n), 50.0),
+        ("nonlinear (RNEA + derivatives)", median_us(lambda: nl.voltage(d, dd, q_b, v_b, a_b), n),
+         median_us(nl_both, n), 50.0),
+    ]
+    relin = median_us(lambda: ext.linearize(q_b, v_b), max(200, n // 20))
+    print(f"Per-sample cost from Python [us] ({n} samples); 9 kHz budget {BUDGET_US:.0f} us\n")
+    print("| form | voltage | voltage + regressor | target | share of budget |")
+    print("| --- | --- | --- | --- | --- |")
+    for name, t_v, t_vr, target in rows:
+        print(f"| {name} | {t_v:.1f} | {t_vr:.1f} | < {target:.0f} | {t_vr / BUDGET_US:.0%} |")
+    print(f"\nextended: one re-linearisation (11 RNEA-derivative calls on the base subtree) {relin:.0f} us; "
+          f"every 90 samples that is {relin / 90:.1f} us per sample (included above, mean over samples)")
+
+
+if __name__ == "__main__":
+    main()

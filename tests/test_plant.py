@@ -1,0 +1,87 @@
+"""The simulated plant: rest, VCM electrical dynamics, step size, limits, and the linearisation."""
+
+import numpy as np
+import pytest
+import scipy.linalg as sla
+
+from avis_mb import AvisModel
+from avis_mb.plant import Plant
+
+FS = 9000.0
+
+
+@pytest.fixture
+def plant(model):
+    p = Plant(model, FS)
+    p.static_equilibrium()
+    return p
+
+
+def test_static_equilibrium_stays_at_rest(plant):
+    x0 = plant.x.copy()
+    for _ in range(900):
+        plant.step(np.zeros(6), 0.0)
+    assert np.max(np.abs(plant.acceleration())) < 1e-11
+    assert np.max(np.abs(plant.x - x0)) < 1e-15 + 1e-12 * np.max(np.abs(x0))
+    assert x0[2] < 0  # gravity sags the base
+
+
+def test_vcm_current_is_a_first_order_lag(plant, params):
+    """L di/dt + R i = V: i(t) = V/R (1 - exp(-t R / L)) for a held voltage."""
+    volts = np.array([1.0, -2.0, 0.5, 0.3, -0.7, 0.2])
+    n = 9
+    for _ in range(n):
+        plant.step(volts, 0.0)
+    t = n / FS
+    R, L = params.vcm.resistance, params.vcm.inductance
+    expected = volts / R * (1 - np.exp(-t * R / L))
+    # RK4 at h R / L = 0.11 has a local error (h R / L)^5 / 120 ~ 1.4e-7 per step
+    assert np.max(np.abs(plant.x[16:] - expected)) < 1e-6 * np.max(np.abs(expected))
+
+
+def test_two_substeps_agree_with_a_finer_step(model, rng):
+    coarse, fine = Plant(model, FS, substeps=2), Plant(model, FS, substeps=16)
+    for p in (coarse, fine):
+        q_eq = p.static_equilibrium()
+    for _ in range(1800):
+        volts = rng.normal(size=6)
+        current = rng.normal() * 0.1
+        coarse.step(volts, current)
+        fine.step(volts, current)
+    dq = coarse.x[:8] - fine.x[:8]
+    motion = np.max(np.abs(fine.x[:8] - q_eq))
+    assert motion > 1e-7  # the random input really moved the plant
+    assert np.max(np.abs(dq)) < 1e-6 * motion
+
+
+def test_small_signal_response_matches_the_linearisation(model, params):
+    """A held voltage step on the plant against expm of the linearised model (16 states + 6 currents)."""
+    plant = Plant(model, FS, substeps=4)
+    q_eq = plant.static_equilibrium()
+    q, v = np.zeros(14), np.zeros(14)
+    q[6:] = q_eq
+    lin = model.linearize(q, v, plant._tau.copy())
+    kf, R, L = params.vcm.force_constant, params.vcm.resistance, params.vcm.inductance
+    a = np.zeros((22, 22))
+    a[:16, :16] = lin.A
+    a[:16, 16:] = lin.B[:, :6] * kf
+    a[16:, 16:] = -R / L * np.eye(6)
+    b = np.zeros((22, 6))
+    b[16:] = np.eye(6) / L
+    volts = np.array([0.01, 0.0, 0.02, 0.0, -0.01, 0.005])
+    n = 180
+    x0 = plant.x.copy()
+    for _ in range(n):
+        plant.step(volts, 0.0)
+    t = n / FS
+    phi = sla.expm(np.block([[a, b], [np.zeros((6, 28))]]) * t)
+    dx_lin = phi[:22, 22:] @ volts
+    dx = plant.x - x0
+    assert np.max(np.abs(dx[:8] - dx_lin[:8])) < 1e-4 * np.max(np.abs(dx_lin[:8]))
+
+
+def test_commands_are_clipped_at_the_limits(plant, params):
+    plant.step(np.full(6, 100.0), 10.0)
+    assert plant.clipped_samples == 1
+    assert plant._v_cmd.max() == params.vcm.voltage_limit
+    assert plant._tau[6] == pytest.approx(params.stage.force_constant * params.stage.current_limit)
