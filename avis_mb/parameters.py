@@ -30,6 +30,7 @@ __all__ = [
     "Stage",
     "Suspension",
     "Vcm",
+    "Io",
     "load_parameters",
     "nominal_parameters",
     "NOMINAL_PATH",
@@ -120,6 +121,17 @@ class Vcm:
 
 
 @dataclass(frozen=True)
+class Io:
+    """Controller I/O: sample rate, ADC/DAC delays, sensor noise and resolution."""
+
+    fs_hz: float
+    adc_delay_samples: int
+    dac_delay_samples: int
+    accelerometer_noise_density: float
+    encoder_resolution: float
+
+
+@dataclass(frozen=True)
 class AvisParameters:
     """The complete, validated parameter set.
 
@@ -135,6 +147,7 @@ class AvisParameters:
     compliant: CompliantMode
     suspension: Suspension
     vcm: Vcm
+    io: Io
     raw: Mapping[str, Any] = dataclasses.field(repr=False, compare=False)
     source: str = "<memory>"
 
@@ -167,6 +180,7 @@ _SCHEMA: dict[str, set[str] | None] = {
     "compliant": _BODY_KEYS | {"stiffness", "damping", "stroke"},
     "suspension": {"stiffness", "damping", "stroke", "tilt_limit"},
     "vcm": {"force_constant", "resistance", "inductance", "voltage_limit"},
+    "io": {"fs_hz", "adc_delay_samples", "dac_delay_samples", "accelerometer_noise_density", "encoder_resolution"},
 }
 _OPTIONAL = {"visual_offset"}
 
@@ -289,6 +303,12 @@ class _Reader:
             raise ParameterError(f"{self.source}: parameter '{key}' must be >= 0, got {value}")
         return value
 
+    def count(self, key: str) -> int:
+        value = self._get(key)
+        if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+            raise ParameterError(f"{self.source}: parameter '{key}' must be a whole number >= 0, got {value!r}")
+        return value
+
     def vector(self, key: str, n: int, *, positive: bool = False, nonnegative: bool = False) -> NDArray[np.float64]:
         value = self._get(key)
         if not isinstance(value, list) or len(value) != n:
@@ -396,6 +416,13 @@ def _from_tree(tree: Mapping[str, Any], source: str) -> AvisParameters:
             resistance=r.scalar("vcm.resistance", positive=True),
             inductance=r.scalar("vcm.inductance", positive=True),
             voltage_limit=r.scalar("vcm.voltage_limit", positive=True),
+        ),
+        io=Io(
+            fs_hz=r.scalar("io.fs_hz", positive=True),
+            adc_delay_samples=r.count("io.adc_delay_samples"),
+            dac_delay_samples=r.count("io.dac_delay_samples"),
+            accelerometer_noise_density=r.scalar("io.accelerometer_noise_density", nonnegative=True),
+            encoder_resolution=r.scalar("io.encoder_resolution", nonnegative=True),
         ),
         raw=_deepcopy(tree),
         source=source,

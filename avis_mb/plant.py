@@ -82,6 +82,10 @@ class Plant:
         """Accelerations of the 8 dynamic coordinates at the current state and command [m/s^2, rad/s^2]."""
         return self._rhs(0.0, self.x)[8:16].copy()
 
+    def set_floor(self, q_f: Array, v_f: Array, a_f: Array) -> None:
+        """Set the floor state of the current sample."""
+        self._floor = (q_f, v_f, a_f)
+
     def set_state(self, q_d: Array, v_d: Array | None = None, currents: Array | None = None) -> None:
         """Set the dynamic coordinates, velocities and VCM currents."""
         self.x[:8] = q_d

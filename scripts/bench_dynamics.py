@@ -12,7 +12,6 @@ sample leaves 111 us.
 from __future__ import annotations
 
 import argparse
-import time
 
 import numpy as np
 
@@ -21,17 +20,7 @@ from avis_mb import augmented as aug
 from avis_mb.check import linearize_fd, random_state
 from avis_mb.constrained import ConstrainedAvis
 from avis_mb.coordinates import DYNAMIC
-
-
-def median_us(fn, calls: int) -> float:
-    for _ in range(min(200, calls)):
-        fn()
-    times = np.empty(calls)
-    for k in range(calls):
-        t0 = time.perf_counter()
-        fn()
-        times[k] = time.perf_counter() - t0
-    return float(np.median(times) * 1e6)
+from avis_mb.timing import median_us
 
 
 def main() -> None:

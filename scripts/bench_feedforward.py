@@ -12,33 +12,14 @@ one re-linearisation is printed separately.
 from __future__ import annotations
 
 import argparse
-import time
 
 import numpy as np
 
 from avis_mb import AvisModel
+from avis_mb.timing import mean_us, median_us
 from controllers.feedforward import ExtendedFeedforward, LinearFeedforward, NonlinearFeedforward, disturbance
 
 BUDGET_US = 1e6 / 9000.0
-
-
-def median_us(fn, calls: int) -> float:
-    for _ in range(min(200, calls)):
-        fn()
-    times = np.empty(calls)
-    for k in range(calls):
-        t0 = time.perf_counter()
-        fn()
-        times[k] = time.perf_counter() - t0
-    return float(np.median(times) * 1e6)
-
-
-def mean_us(fn, calls: int) -> float:
-    fn()
-    t0 = time.perf_counter()
-    for _ in range(calls):
-        fn()
-    return (time.perf_counter() - t0) / calls * 1e6
 
 
 def main() -> None:

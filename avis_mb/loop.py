@@ -1,0 +1,142 @@
+"""The loop runner: controller and plant meet only through the read/step/write interface."""
+
+from __future__ import annotations
+
+import sys
+import time
+from dataclasses import dataclass
+from typing import Any, Callable, Protocol
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .interface import Command, Measurement, PlantIO
+from .runlog import RunLog
+
+__all__ = ["Controller", "Reference", "LoopResult", "run_loop", "Progress"]
+
+Array = NDArray[np.float64]
+
+
+class Controller(Protocol):
+    """What the loop needs of a controller."""
+
+    bad_samples: int
+    last_bad: bool
+
+    def step(self, meas: Measurement, r: Array) -> Command: ...
+
+
+class Reference(Protocol):
+    """A reference generator with a per-sample ``step`` returning [r, r', r'', r''']."""
+
+    def step(self) -> Array: ...
+
+
+@dataclass
+class LoopResult:
+    """What a run did: samples run, whether it was interrupted, wall time."""
+
+    samples: int
+    interrupted: bool
+    wall_s: float
+    bad_samples: int
+
+    @property
+    def real_time_factor(self) -> float:
+        """Simulated seconds per wall second (at the loop's sample rate); set by :func:`run_loop`."""
+        return self._rtf
+
+    _rtf: float = 0.0
+
+
+class Progress:
+    """A minimal progress bar on standard error (updates every 2 %)."""
+
+    def __init__(self, total: int, label: str = "", stream: Any = None) -> None:
+        self.total, self.label = total, label
+        self.stream = sys.stderr if stream is None else stream
+        self._next = 0
+        self._t0 = time.perf_counter()
+
+    def __call__(self, k: int) -> None:
+        if k < self._next and k != self.total:
+            return
+        self._next = k + max(1, self.total // 50)
+        frac = k / max(self.total, 1)
+        bar = "#" * int(30 * frac)
+        elapsed = time.perf_counter() - self._t0
+        eta = elapsed / frac - elapsed if frac > 0 else 0.0
+        self.stream.write(f"\r{self.label} [{bar:<30}] {100 * frac:5.1f} %  eta {eta:5.0f} s")
+        if k >= self.total:
+            self.stream.write("\n")
+        self.stream.flush()
+
+
+def run_loop(io: PlantIO, controller: Controller, reference: Reference, n_samples: int,
+             log: RunLog | None = None, progress: Callable[[int], None] | None = None,
+             on_sample: Callable[[int, Measurement], None] | None = None) -> LoopResult:
+    """Step controller and plant sample by sample, logging every sample.
+
+    Per sample: ``meas = io.read()``, ``r = reference.step()``,
+    ``cmd = controller.step(meas, r)``, ``io.write(cmd)``.  A
+    KeyboardInterrupt ends the run cleanly: the samples done are in the log,
+    which is closed with ``complete = False``.
+
+    Parameters
+    ----------
+    io : PlantIO
+        Back-end (simulated plant, network target, replay).
+    controller : Controller
+    reference : Reference
+    n_samples : int
+    log : RunLog, optional
+    progress : callable, optional
+        Called with the sample count now and then.
+    on_sample : callable, optional
+        Hook called with (k, meas) after each read (tests use it to inject faults).
+    """
+    truth = getattr(io, "truth", None)
+    t0 = time.perf_counter()
+    k = 0
+    interrupted = False
+    try:
+        with io:
+            for k in range(n_samples):
+                meas = io.read()
+                if on_sample is not None:
+                    on_sample(k, meas)
+                r = reference.step()
+                cmd = controller.step(meas, r)
+                if log is not None:
+                    row = log.row()
+                    row["t"][0] = meas.time
+                    row["a_i_meas"][:] = meas.base_acc
+                    row["a_f_meas"][:] = meas.floor_acc
+                    row["x_m_meas"][0] = meas.stage_position
+                    row["r"][:] = r
+                    row["u_base"][:] = cmd.base_voltage
+                    row["u_stage"][0] = cmd.stage_current
+                    row["bad_sample"][0] = 1.0 if controller.last_bad else 0.0
+                    if truth is not None:
+                        row["a_i_true"][:] = truth["a_i"]
+                        row["a_f_true"][:] = truth["a_f"]
+                        row["q_i_true"][:] = truth["q_i"]
+                        row["x_m_true"][0] = truth["dx_m"]
+                        row["stage_error"][0] = r[0] - truth["dx_m"]
+                io.write(cmd)
+                if log is not None:
+                    log.commit()
+                if progress is not None:
+                    progress(k + 1)
+            k = n_samples
+    except KeyboardInterrupt:
+        interrupted = True
+    finally:
+        wall = time.perf_counter() - t0
+        if log is not None:
+            log.close(complete=not interrupted, interrupted=interrupted, samples_run=k)
+    res = LoopResult(samples=k, interrupted=interrupted, wall_s=wall, bad_samples=controller.bad_samples)
+    fs = getattr(io, "fs_hz", None)
+    res._rtf = (k / fs) / wall if fs and wall > 0 else 0.0
+    return res

@@ -1,0 +1,185 @@
+"""Run logs: every sample of a run in one HDF5 file, written so that an interrupted run keeps what it had.
+
+Rows are buffered and appended to resizable datasets every ``chunk`` samples
+(and on close), each time flushed to disk; ``attrs["n_samples"]`` always
+equals the rows on disk and ``attrs["complete"]`` says whether the run ended
+normally.  The same layout serves simulated and hardware runs (true signals
+are NaN where a back-end has none).
+
+Layout (N samples; units in each dataset's ``unit`` attribute):
+
+============== ======= ========================================================
+dataset        shape   content
+============== ======= ========================================================
+t              (N,)    time of the sample [s]
+a_i_meas       (N, 6)  base accelerometers as the controller saw them [m/s^2, rad/s^2]
+a_i_true       (N, 6)  true base acceleration (x y z theta_x theta_y theta_z)
+a_f_meas       (N, 6)  floor accelerometers as the controller saw them
+a_f_true       (N, 6)  true floor acceleration
+q_i_true       (N, 6)  true base pose [m, rad]
+r              (N, 4)  stage reference r, r', r'', r''' [m, m/s, m/s^2, m/s^3]
+x_m_meas       (N,)    stage encoder [m]
+x_m_true       (N,)    true stage displacement dx_m [m]
+stage_error    (N,)    r - x_m_true [m]
+u_base         (N, 6)  controller output, base VCM voltages [V]
+u_stage        (N,)    controller output, stage current [A]
+bad_sample     (N,)    1 where a measurement was NaN/Inf and the command was held
+============== ======= ========================================================
+
+File attributes: ``parameters`` (the plant's parameter set, JSON),
+``controller_parameters`` (JSON), ``git_revision``, ``scenario``, ``seed``,
+``fs_hz``, ``n_samples``, ``complete`` and any others the caller passes.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+from pathlib import Path
+from typing import Any
+
+import h5py
+import numpy as np
+from numpy.typing import NDArray
+
+__all__ = ["CHANNELS", "RunLog", "read_log", "git_revision", "LogError"]
+
+Array = NDArray[np.float64]
+
+CHANNELS: dict[str, tuple[tuple[int, ...], str, str]] = {
+    "t": ((), "s", "time of the sample"),
+    "a_i_meas": ((6,), "m/s^2, rad/s^2", "base accelerometers as the controller saw them"),
+    "a_i_true": ((6,), "m/s^2, rad/s^2", "true base acceleration"),
+    "a_f_meas": ((6,), "m/s^2, rad/s^2", "floor accelerometers as the controller saw them"),
+    "a_f_true": ((6,), "m/s^2, rad/s^2", "true floor acceleration"),
+    "q_i_true": ((6,), "m, rad", "true base pose"),
+    "r": ((4,), "m, m/s, m/s^2, m/s^3", "stage reference and derivatives"),
+    "x_m_meas": ((), "m", "stage encoder"),
+    "x_m_true": ((), "m", "true stage displacement"),
+    "stage_error": ((), "m", "r - x_m_true"),
+    "u_base": ((6,), "V", "base VCM voltages (controller output)"),
+    "u_stage": ((), "A", "stage current (controller output)"),
+    "bad_sample": ((), "1", "1: NaN/Inf measurement, command held"),
+}
+
+
+class LogError(ValueError):
+    """A run log is missing, unreadable or not in this layout; the message names the file."""
+
+
+def git_revision(path: Path | None = None) -> str:
+    """The git revision of the source tree (with '+dirty' for local changes), or 'unknown'."""
+    cwd = Path(__file__).resolve().parent if path is None else path
+    try:
+        rev = subprocess.run(["git", "rev-parse", "HEAD"], cwd=cwd, capture_output=True, text=True, timeout=5)
+        if rev.returncode != 0:
+            return "unknown"
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=cwd,
+                               capture_output=True, text=True, timeout=5)
+        return rev.stdout.strip() + ("+dirty" if dirty.stdout.strip() else "")
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+
+
+class RunLog:
+    """Append-only HDF5 log of one run.
+
+    Parameters
+    ----------
+    path : Path
+        File to create (overwritten).
+    metadata : dict
+        File attributes; dicts and lists are stored as JSON.
+    chunk : int
+        Rows buffered between writes (default 9000: one second at 9 kHz).
+    """
+
+    def __init__(self, path: str | Path, metadata: dict[str, Any], chunk: int = 9000) -> None:
+        self.path = Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._file = h5py.File(self.path, "w")
+        for key, value in metadata.items():
+            self._file.attrs[key] = json.dumps(value) if isinstance(value, (dict, list)) else value
+        self._file.attrs["n_samples"] = 0
+        self._file.attrs["complete"] = False
+        self.chunk = chunk
+        self._buf = {name: np.full((chunk, *shape), np.nan) for name, (shape, _, _) in CHANNELS.items()}
+        for name, (shape, unit, desc) in CHANNELS.items():
+            ds = self._file.create_dataset(name, shape=(0, *shape), maxshape=(None, *shape), dtype="f8",
+                                           chunks=(min(chunk, 4096), *shape))
+            ds.attrs["unit"], ds.attrs["description"] = unit, desc
+        self._fill = 0
+        self.n_samples = 0
+        self._file.flush()
+
+    def row(self) -> dict[str, Array]:
+        """Views of the next row's buffers, to fill in place (then call :meth:`commit`)."""
+        i = self._fill
+        return {name: buf[i] if buf.ndim > 1 else buf[i:i + 1] for name, buf in self._buf.items()}
+
+    def commit(self) -> None:
+        """Finish the current row; writes the buffer to disk when it is full."""
+        self._fill += 1
+        if self._fill == self.chunk:
+            self._write()
+
+    def _write(self) -> None:
+        n = self._fill
+        if n == 0:
+            return
+        for name, buf in self._buf.items():
+            ds = self._file[name]
+            ds.resize(self.n_samples + n, axis=0)
+            ds[self.n_samples:] = buf[:n]
+            buf[:n] = np.nan
+        self.n_samples += n
+        self._fill = 0
+        self._file.attrs["n_samples"] = self.n_samples
+        self._file.flush()
+
+    def close(self, complete: bool = True, **attrs: Any) -> None:
+        """Write what is buffered, record whether the run completed, close the file."""
+        if not self._file.id.valid:
+            return
+        self._write()
+        self._file.attrs["complete"] = complete
+        for key, value in attrs.items():
+            self._file.attrs[key] = json.dumps(value) if isinstance(value, (dict, list)) else value
+        self._file.close()
+
+    def __enter__(self) -> "RunLog":
+        return self
+
+    def __exit__(self, exc_type: object, *exc: object) -> None:
+        self.close(complete=exc_type is None)
+
+
+def read_log(path: str | Path) -> dict[str, Any]:
+    """Read a run log: the datasets as arrays and ``attrs`` (JSON attributes decoded).
+
+    Raises
+    ------
+    LogError
+        If the file is missing, not HDF5, or lacks a channel of :data:`CHANNELS`.
+    """
+    path = Path(path)
+    if not path.exists():
+        raise LogError(f"{path}: no such run log")
+    try:
+        with h5py.File(path, "r") as f:
+            missing = [name for name in CHANNELS if name not in f]
+            if missing:
+                raise LogError(f"{path}: not an avis run log (missing channel(s) {', '.join(missing)})")
+            out: dict[str, Any] = {name: f[name][...] for name in CHANNELS}
+            attrs = {}
+            for key, value in f.attrs.items():
+                if isinstance(value, str) and value[:1] in "{[":
+                    try:
+                        value = json.loads(value)
+                    except json.JSONDecodeError:
+                        pass
+                attrs[key] = value.item() if isinstance(value, np.generic) else value
+            out["attrs"] = attrs
+            return out
+    except OSError as exc:
+        raise LogError(f"{path}: not readable as HDF5 ({exc})") from None

@@ -1,0 +1,185 @@
+"""Closed-loop scenarios of chapter 4: assembly of plant, I/O, controller and reference, and one run.
+
+Scenarios (the base controllers; the stage always runs PID+ with inversion
+feedforward):
+
+- ``passive``: base uncontrolled;
+- ``fb``: skyhook;
+- ``fb+ff-linear``, ``fb+ff-nonlinear``, ``fb+ff-extended``: skyhook plus that base feedforward.
+
+This module is where the plant side (``avis_mb``) and the controller side
+(``controllers``) are put together; neither imports the other.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+
+from .disturbances import AXES, FloorSpectrum, floor_motion
+from .interface import Measurement
+from .loop import LoopResult, Progress, run_loop
+from .model import AvisModel
+from .parameters import AvisParameters, nominal_parameters
+from .plant import Plant
+from .runlog import RunLog, git_revision, read_log
+from .sim_io import SimulatedIO
+
+__all__ = ["SCENARIOS", "SimulationConfig", "simulate", "summarize", "ScenarioError"]
+
+SCENARIOS: dict[str, tuple[bool, str | None]] = {
+    "passive": (False, None),
+    "fb": (True, None),
+    "fb+ff-linear": (True, "linear"),
+    "fb+ff-nonlinear": (True, "nonlinear"),
+    "fb+ff-extended": (True, "extended"),
+}
+"""name -> (skyhook on, base feedforward form)."""
+
+
+class ScenarioError(ValueError):
+    """A bad scenario request (name, duration, options); the message names it."""
+
+
+@dataclass
+class SimulationConfig:
+    """Everything that defines a run besides the two parameter sets.
+
+    Attributes
+    ----------
+    scenario : str
+        One of :data:`SCENARIOS`.
+    duration : float
+        Simulated time [s].
+    seed : int
+        Seeds the floor motion and the sensor noise.
+    floor_level : str
+        VC criterion of the floor ("VC-D", ...), or "none" for a still floor.
+    floor_axes : tuple of str
+        Excited floor axes; the experiment's case is ("z", "theta_x", "theta_y").
+    stroke : float
+        Stage reference stroke, peak to peak [m].
+    frequency_hz : float
+        Stage reference fundamental [Hz] (thesis: 6.25 Hz).
+    noise : bool
+        Sensor noise and encoder quantisation.
+    substeps : int
+        RK4 steps per sample.
+    """
+
+    scenario: str = "fb+ff-linear"
+    duration: float = 10.0
+    seed: int = 0
+    floor_level: str = "VC-D"
+    floor_axes: tuple[str, ...] = AXES
+    stroke: float = 2e-3
+    frequency_hz: float = 6.25
+    noise: bool = True
+    substeps: int = 2
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    def validate(self) -> None:
+        if self.scenario not in SCENARIOS:
+            raise ScenarioError(f"unknown scenario '{self.scenario}'; choose one of {', '.join(SCENARIOS)}")
+        if not self.duration > 0:
+            raise ScenarioError(f"duration must be > 0 s, got {self.duration}")
+        if self.floor_level != "none":
+            FloorSpectrum(level=self.floor_level, axes=tuple(self.floor_axes))  # raises on bad names
+
+
+def simulate(config: SimulationConfig, out_dir: str | Path, plant_params: AvisParameters | None = None,
+             controller_params: AvisParameters | None = None, progress: bool = True,
+             on_sample: Callable[[int, Measurement], None] | None = None) -> dict[str, Any]:
+    """Run one scenario; write ``run.h5`` and ``summary.json`` into ``out_dir``; return the summary.
+
+    Parameters
+    ----------
+    config : SimulationConfig
+    out_dir : path
+    plant_params, controller_params : AvisParameters, optional
+        The simulated plant's true values and the controller's model (both
+        nominal by default; differ for mismatch studies).
+    progress : bool
+        Show a progress bar on standard error.
+    on_sample : callable, optional
+        Hook after each read (fault injection in tests).
+    """
+    from controllers.avis_controller import AvisController
+    from controllers.reference import JerkSquareWave, check_stage_reference
+
+    config.validate()
+    plant_params = plant_params or nominal_parameters()
+    controller_params = controller_params or plant_params
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    fs = plant_params.io.fs_hz
+    n = int(round(config.duration * fs))
+    plant = Plant(AvisModel(plant_params), fs, config.substeps)
+    reference = JerkSquareWave(stroke=config.stroke, frequency_hz=config.frequency_hz, fs_hz=fs)
+    check_stage_reference(reference, plant_params)
+    st = plant_params.stage
+    plant.x[6] = reference.r_max
+    plant.static_equilibrium(stage_current=st.stiffness * reference.r_max / st.force_constant)
+    floor = None
+    if config.floor_level != "none":
+        floor = floor_motion(FloorSpectrum(level=config.floor_level, axes=tuple(config.floor_axes)), n, fs,
+                             seed=config.seed)
+    io = SimulatedIO(plant, floor, seed=config.seed + 1, noise=config.noise)
+    skyhook, form = SCENARIOS[config.scenario]
+    controller = AvisController(AvisModel(controller_params), skyhook=skyhook, base_ff=form)
+    meta = {
+        "scenario": config.scenario, "seed": config.seed, "fs_hz": fs, "config": _jsonable(asdict(config)),
+        "parameters": plant_params.to_dict(), "controller_parameters": controller_params.to_dict(),
+        "git_revision": git_revision(), "skyhook_gains": controller.skyhook_gains.tolist(),
+    }
+    log = RunLog(out_dir / "run.h5", meta)
+    bar = Progress(n, f"{config.scenario:<16}") if progress else None
+    result = run_loop(io, controller, reference, n, log, bar, on_sample)
+    summary = summarize(read_log(out_dir / "run.h5"), config.frequency_hz)
+    summary.update({
+        "scenario": config.scenario, "duration_s": config.duration, "seed": config.seed,
+        "samples": result.samples, "interrupted": result.interrupted, "real_time_factor": result.real_time_factor,
+        "bad_samples": result.bad_samples, "clipped_samples": plant.clipped_samples,
+        "skyhook_gains": controller.skyhook_gains.tolist(), "log": str(out_dir / "run.h5"),
+    })
+    (out_dir / "summary.json").write_text(json.dumps(summary, indent=2))
+    return summary
+
+
+def _jsonable(obj: Any) -> Any:
+    if isinstance(obj, dict):
+        return {k: _jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_jsonable(v) for v in obj]
+    if isinstance(obj, np.generic):
+        return obj.item()
+    return obj
+
+
+def summarize(log: dict[str, Any], frequency_hz: float = 6.25, settle_s: float = 1.0) -> dict[str, Any]:
+    """Figures of a run log: RMS of a_i per axis, stage error, PSD of a_i,x at the odd harmonics.
+
+    The first ``settle_s`` seconds (start-up transient) are left out when the
+    run is long enough.
+    """
+    from .analysis import harmonic_psd
+
+    fs = float(log["attrs"].get("fs_hz", 9000.0))
+    n = len(log["t"])
+    start = int(settle_s * fs) if n > 2 * int(settle_s * fs) else 0
+    a = log["a_i_true"][start:]
+    err = log["stage_error"][start:]
+    out: dict[str, Any] = {
+        "settle_s": start / fs,
+        "rms_a_i": dict(zip(AXES, np.sqrt(np.nanmean(a**2, axis=0)).tolist())) if len(a) else {},
+        "stage_error_max_m": float(np.nanmax(np.abs(err))) if len(err) else float("nan"),
+        "stage_error_rms_m": float(np.sqrt(np.nanmean(err**2))) if len(err) else float("nan"),
+    }
+    if len(a) >= int(fs / frequency_hz) * 2:
+        harm, _ = harmonic_psd(a[:, 0], fs, frequency_hz)
+        out["psd_a_i_x_harmonics"] = {str(k): v for k, v in harm.items()}
+    return out

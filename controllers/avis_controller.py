@@ -1,0 +1,123 @@
+"""The mixed feedback/feedforward controller of figure 3.3, one sample at a time.
+
+Inputs per sample: the measurement (floor and base accelerometers, stage
+encoder) and the stage reference [r, r', r'', r''']; output: six base VCM
+voltages and the stage current.  Nothing else of the plant is seen.
+
+- stage: inversion feedforward (3.21) plus PID+ (3.22) on r - encoder;
+- base feedback: skyhook (3.19), optional;
+- base feedforward: linear (3.17), extended or nonlinear, optional, fed by the
+  floor accelerometers through 3rd-order 1 Hz weak integrators (3.15)-(3.16)
+  and, for the extended and nonlinear forms, by the base state estimated the
+  same way from the base accelerometers.
+
+A sample with a NaN or Inf measurement holds the previous command and is
+counted in ``bad_samples`` (and reported by ``last_bad``).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numpy.typing import NDArray
+
+from avis_mb.interface import Command, Measurement
+from avis_mb.model import AvisModel
+
+from .feedforward import ExtendedFeedforward, LinearFeedforward, NonlinearFeedforward, StageFeedforward
+from .filters import weak_integrator
+from .pid_plus import pid_plus
+from .skyhook import Skyhook, skyhook_gains
+
+__all__ = ["AvisController", "BASE_FF_FORMS"]
+
+Array = NDArray[np.float64]
+BASE_FF_FORMS = ("linear", "extended", "nonlinear")
+
+
+class AvisController:
+    """Skyhook + base feedforward + stage PID+ with inversion feedforward.
+
+    Parameters
+    ----------
+    model : AvisModel
+        The controller's model (its parameters may differ from the plant's).
+    skyhook : bool
+        Base velocity feedback on.
+    base_ff : str or None
+        "linear", "extended", "nonlinear" or None (off).
+    skyhook_zeta : float
+        Target relative damping of the base modes (thesis: 0.7).
+    weak_integrator_hz : float
+        Cut-off of the feedforward weak integrators (thesis: 1 Hz, 3rd order).
+    """
+
+    def __init__(self, model: AvisModel, skyhook: bool = True, base_ff: str | None = "linear",
+                 skyhook_zeta: float = 0.7, weak_integrator_hz: float = 1.0) -> None:
+        if base_ff is not None and base_ff not in BASE_FF_FORMS:
+            raise ValueError(f"unknown base feedforward '{base_ff}'; choose one of {', '.join(BASE_FF_FORMS)}")
+        p = model.params
+        fs = p.io.fs_hz
+        self.fs_hz = fs
+        st = p.stage
+        self.stage_ff = StageFeedforward(p)
+        self.pid = pid_plus(st.body.mass / st.force_constant, fs)
+        self.skyhook_gains = skyhook_gains(model, skyhook_zeta)
+        self.skyhook = Skyhook(self.skyhook_gains, p.vcm.force_constant, p.vcm.resistance, fs) if skyhook else None
+        self.base_ff_form = base_ff
+        self.base_ff = {None: None, "linear": lambda: LinearFeedforward(p), "extended": lambda: ExtendedFeedforward(model),
+                        "nonlinear": lambda: NonlinearFeedforward(model)}[base_ff]
+        if self.base_ff is not None:
+            self.base_ff = self.base_ff()
+        self.floor_integrator = weak_integrator(3, weak_integrator_hz, fs, channels=6)
+        self.base_integrator = weak_integrator(3, weak_integrator_hz, fs, channels=6)
+        self.command = Command()
+        self.bad_samples = 0
+        self.last_bad = False
+        self._e = np.zeros(1)
+        self._d, self._dd = np.zeros(21), np.zeros(21)
+
+    def step(self, meas: Measurement, r: Array) -> Command:
+        """One controller sample.
+
+        Parameters
+        ----------
+        meas : Measurement
+        r : ndarray, shape (4,)
+            Stage reference and its derivatives [m, m/s, m/s^2, m/s^3].
+
+        Returns
+        -------
+        Command
+            An internal object, updated in place every sample.
+        """
+        total = meas.floor_acc.sum() + meas.base_acc.sum() + meas.stage_position + r.sum()
+        if not math.isfinite(total):
+            self.bad_samples += 1
+            self.last_bad = True
+            return self.command
+        self.last_bad = False
+        cmd = self.command
+        self._e[0] = r[0] - meas.stage_position
+        cmd.stage_current = self.stage_ff.current(r) + float(self.pid.step(self._e)[0, 0])
+        volts = cmd.base_voltage
+        volts[:] = 0.0
+        if self.skyhook is not None:
+            volts += self.skyhook.step(meas.base_acc)
+        if self.base_ff is not None:
+            fl = self.floor_integrator.step(meas.floor_acc)  # rows: H a_f, H^2 a_f
+            d, dd = self._d, self._dd
+            d[0:6], d[6:12], d[12:18], d[18:21] = fl[1], fl[0], meas.floor_acc, r[:3]
+            dd[0:6], dd[6:12], dd[18:21] = fl[0], meas.floor_acc, r[1:4]
+            form = self.base_ff_form
+            if form == "linear":
+                volts += self.base_ff.voltage(d, dd)
+            else:
+                est = self.base_integrator.step(meas.base_acc)
+                q_b, v_b = est[1], est[0]
+                if form == "extended":
+                    volts += self.base_ff.voltage(d, dd, q_b, v_b)
+                else:
+                    volts += self.base_ff.voltage(d, dd, q_b, v_b, meas.base_acc)
+        return cmd

@@ -1,0 +1,86 @@
+"""Skyhook damping of the base (3.19): weak-integrated base acceleration times k_v.
+
+The base acceleration is integrated by a first-order weak integrator
+H = 1 / (s + w_i) (3.15 with n = 1, w_i = 1 rad/s) and fed back as a damping
+force ``F = -c v_hat`` per axis; the VCM voltage is ``V = R F / k_f`` (the
+electrical pole at R / (2 pi L) is far above the base modes).  The gains c
+(the thesis's k_v, here in N s/m and N m s/rad) are tuned per axis so the
+base modes get a relative damping of about 0.7.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+
+from avis_mb.coordinates import BASE, DYNAMIC
+from avis_mb.model import AvisModel
+
+from .filters import ChannelFilter, weak_integrator_tf
+
+__all__ = ["skyhook_gains", "closed_loop_damping", "Skyhook"]
+
+Array = NDArray[np.float64]
+
+
+def skyhook_gains(model: AvisModel, zeta: float = 0.7) -> Array:
+    """Per-axis skyhook damping c_i = 2 zeta sqrt(k_i m_i) - d_i [N s/m, N m s/rad].
+
+    ``m_i`` is the base block of the mass matrix at rest (stage and compliant
+    mode included), ``k_i``, ``d_i`` the suspension's.  A modal estimate; the
+    damping it achieves on the coupled model is what :func:`closed_loop_damping`
+    reports.
+    """
+    m = np.diag(model.mass_matrix(np.zeros(14)))[BASE]
+    k, d = model.params.suspension.stiffness, model.params.suspension.damping
+    return np.maximum(2 * zeta * np.sqrt(k * m) - d, 0.0)
+
+
+def closed_loop_damping(model: AvisModel, gains: Array) -> tuple[Array, Array]:
+    """Natural frequencies [Hz] and relative damping of the 8 modes with ideal skyhook (F = -c v_b).
+
+    From the linearised model at rest; returns the modes sorted by frequency.
+    """
+    q0 = np.zeros(14)
+    lin = model.linearize(q0, q0, model.bias_forces(q0, q0)[DYNAMIC])
+    a = lin.A.copy()
+    c = np.zeros((8, 16))
+    c[:6, 8:14] = np.diag(gains)
+    a -= lin.B @ c
+    lam = np.linalg.eigvals(a)
+    lam = lam[lam.imag > 0]
+    wn = np.abs(lam)
+    order = np.argsort(wn)
+    return wn[order] / (2 * np.pi), (-lam.real / wn)[order]
+
+
+class Skyhook:
+    """Skyhook block: ``step(base_acc) -> voltages``.
+
+    Parameters
+    ----------
+    gains : ndarray, shape (6,)
+        Damping per axis [N s/m, N m s/rad].
+    force_constant, resistance : float
+        VCM k_f [N/A] and R [Ohm] for V = R F / k_f.
+    fs_hz : float
+        Sample rate [Hz].
+    cutoff_rad_s : float
+        Weak integrator cut-off w_i [rad/s] (thesis: 1 rad/s).
+    """
+
+    def __init__(self, gains: Array, force_constant: float, resistance: float, fs_hz: float,
+                 cutoff_rad_s: float = 1.0) -> None:
+        import scipy.signal as sig
+
+        num, den = weak_integrator_tf(1, cutoff_rad_s)
+        a, b, c, d = sig.tf2ss(num, den)
+        ad, bd, cd, dd, _ = sig.cont2discrete((a, b, c, d), 1.0 / fs_hz, method="bilinear")
+        self.velocity = ChannelFilter(ad, bd.ravel(), cd, dd.ravel(), channels=6, dt=1.0 / fs_hz)
+        self.gain_v = -np.asarray(gains, dtype=float) * resistance / force_constant  # V per (m/s)
+        self._out = np.zeros(6)
+
+    def step(self, base_acc: Array) -> Array:
+        """Voltages for this sample [V] (an internal buffer)."""
+        np.multiply(self.gain_v, self.velocity.step(base_acc)[0], out=self._out)
+        return self._out
