@@ -1,7 +1,8 @@
 """The ``avis`` command line.
 
-``avis check``  cross-check the equations of motion and print the derived (3.11);
-``avis urdf``   write the URDF from a parameter set.
+``avis simulate``  run a closed-loop scenario at 9 kHz, write its log and summary;
+``avis check``     cross-check the equations of motion and print the derived (3.11);
+``avis urdf``      write the URDF from a parameter set.
 """
 
 from __future__ import annotations
@@ -65,6 +66,30 @@ def _cmd_check(args: argparse.Namespace) -> int:
     return 1 if failed else 0
 
 
+def _cmd_simulate(args: argparse.Namespace) -> int:
+    from .scenarios import SimulationConfig, simulate
+
+    base = load_parameters(args.params)
+    controller_params = base.with_values(_changes(args.param)) if args.param else base
+    plant_params = base.with_values(_changes(args.plant_param)) if args.plant_param else base
+    config = SimulationConfig(scenario=args.scenario, duration=args.duration, seed=args.seed,
+                              floor_level=args.floor, floor_axes=tuple(a.strip() for a in args.floor_axes.split(",")),
+                              stroke=args.stroke, noise=not args.no_noise)
+    summary = simulate(config, args.out, plant_params, controller_params, progress=not args.quiet)
+    print(f"scenario {summary['scenario']}: {summary['samples']} samples "
+          f"({summary['duration_s']:g} s at {base.io.fs_hz:g} Hz){' - INTERRUPTED' if summary['interrupted'] else ''}")
+    print(f"real-time factor {summary['real_time_factor']:.2f} (simulated s per wall s); "
+          f"bad sensor samples {summary['bad_samples']}; clipped command samples {summary['clipped_samples']}")
+    print(f"measured from t = {summary['settle_s']:g} s:")
+    print("  RMS a_i [m/s^2, rad/s^2]: " + ", ".join(f"{k} {v:.3e}" for k, v in summary["rms_a_i"].items()))
+    print(f"  stage error: max {summary['stage_error_max_m'] * 1e9:.1f} nm, RMS {summary['stage_error_rms_m'] * 1e9:.1f} nm")
+    if "psd_a_i_x_harmonics" in summary:
+        print("  PSD a_i,x at odd harmonics of 6.25 Hz [(m/s^2)^2/Hz]: "
+              + ", ".join(f"{k}: {v:.3g}" for k, v in summary["psd_a_i_x_harmonics"].items()))
+    print(f"log {summary['log']} and {Path(args.out) / 'summary.json'}")
+    return 0
+
+
 def _cmd_urdf(args: argparse.Namespace) -> int:
     params = load_parameters(args.params, _changes(args.param))
     text = urdf_from_parameters(params)
@@ -87,6 +112,26 @@ def main(argv: list[str] | None = None) -> int:
         p.add_argument("--param", action="append", default=[], metavar="KEY=VALUE",
                        help="change one parameter, e.g. stage.mass=0.2 (repeatable)")
 
+    from .scenarios import SCENARIOS
+
+    p = sub.add_parser("simulate", help="run a closed-loop scenario, write run.h5 and summary.json")
+    p.add_argument("--scenario", default="fb+ff-linear", help=f"one of {', '.join(SCENARIOS)} (default fb+ff-linear)")
+    p.add_argument("--duration", type=float, default=10.0, help="simulated time [s] (default 10)")
+    p.add_argument("--seed", type=int, default=0, help="seed of floor motion and sensor noise")
+    p.add_argument("--out", type=Path, default=Path("out/run"), help="output folder (default out/run)")
+    p.add_argument("--params", type=Path, default=NOMINAL_PATH, help="parameter file of plant and controller")
+    p.add_argument("--param", action="append", default=[], metavar="KEY=VALUE",
+                   help="change a parameter of the controller's model (repeatable)")
+    p.add_argument("--plant-param", action="append", default=[], metavar="KEY=VALUE",
+                   help="change a parameter of the simulated plant only, for mismatch studies (repeatable)")
+    p.add_argument("--floor", default="VC-D", help="floor criterion VC-A..VC-E, or none (default VC-D)")
+    p.add_argument("--floor-axes", default="x,y,z,theta_x,theta_y,theta_z",
+                   help="excited floor axes, comma separated (the experiment: z,theta_x,theta_y)")
+    p.add_argument("--stroke", type=float, default=2e-3, help="stage reference stroke, peak to peak [m]")
+    p.add_argument("--no-noise", action="store_true", help="switch sensor noise and quantisation off")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=_cmd_simulate)
+
     p = sub.add_parser("check", help="cross-check the equations of motion, print the derived (3.11)")
     common(p)
     p.add_argument("--urdf", type=Path, default=None, help="URDF file (default: the shipped one for the "
@@ -105,7 +150,7 @@ def main(argv: list[str] | None = None) -> int:
     np.set_printoptions(precision=4, linewidth=120)
     try:
         return int(args.func(args))
-    except (ParameterError, UrdfError) as exc:
+    except (ParameterError, UrdfError, ValueError) as exc:
         print(f"avis: error: {exc}", file=sys.stderr)
         return 2
 

@@ -119,18 +119,20 @@ def simulate(config: SimulationConfig, out_dir: str | Path, plant_params: AvisPa
     fs = plant_params.io.fs_hz
     n = int(round(config.duration * fs))
     plant = Plant(AvisModel(plant_params), fs, config.substeps)
-    reference = JerkSquareWave(stroke=config.stroke, frequency_hz=config.frequency_hz, fs_hz=fs)
-    check_stage_reference(reference, plant_params)
-    st = plant_params.stage
-    plant.x[6] = reference.r_max
-    plant.static_equilibrium(stage_current=st.stiffness * reference.r_max / st.force_constant)
+    # the stroke fades in over two periods from rest at r = 0: a start without steps
+    reference = JerkSquareWave(stroke=config.stroke, frequency_hz=config.frequency_hz, fs_hz=fs,
+                               ramp_s=2.0 / config.frequency_hz)
+    check_stage_reference(reference, plant_params, duration=reference.ramp_s + 1.0 / config.frequency_hz)
+    plant.static_equilibrium()
     floor = None
     if config.floor_level != "none":
         floor = floor_motion(FloorSpectrum(level=config.floor_level, axes=tuple(config.floor_axes)), n, fs,
                              seed=config.seed)
     io = SimulatedIO(plant, floor, seed=config.seed + 1, noise=config.noise)
     skyhook, form = SCENARIOS[config.scenario]
-    controller = AvisController(AvisModel(controller_params), skyhook=skyhook, base_ff=form)
+    controller = AvisController(AvisModel(controller_params), skyhook=skyhook, base_ff=form,
+                                reference=JerkSquareWave(stroke=config.stroke, frequency_hz=config.frequency_hz,
+                                                         fs_hz=fs, ramp_s=reference.ramp_s))
     meta = {
         "scenario": config.scenario, "seed": config.seed, "fs_hz": fs, "config": _jsonable(asdict(config)),
         "parameters": plant_params.to_dict(), "controller_parameters": controller_params.to_dict(),

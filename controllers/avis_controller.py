@@ -51,10 +51,17 @@ class AvisController:
         Target relative damping of the base modes (thesis: 0.7).
     weak_integrator_hz : float
         Cut-off of the feedforward weak integrators (thesis: 1 Hz, 3rd order).
+    reference : object with ``evaluate(t)``, optional
+        The stage reference generator.  With it the controller compensates
+        its known I/O delays: the feedforward acts on the reference at the
+        centre of the sample its command reaches the actuators,
+        t + (dac_delay + 1/2) / fs, and the PID+ compares the encoder with
+        the reference at the time the encoder was read, t - adc_delay / fs.
+        Without it, the ``r`` passed to :meth:`step` is used for both.
     """
 
     def __init__(self, model: AvisModel, skyhook: bool = True, base_ff: str | None = "linear",
-                 skyhook_zeta: float = 0.7, weak_integrator_hz: float = 1.0) -> None:
+                 skyhook_zeta: float = 0.7, weak_integrator_hz: float = 1.0, reference=None) -> None:
         if base_ff is not None and base_ff not in BASE_FF_FORMS:
             raise ValueError(f"unknown base feedforward '{base_ff}'; choose one of {', '.join(BASE_FF_FORMS)}")
         p = model.params
@@ -77,6 +84,8 @@ class AvisController:
         self.last_bad = False
         self._e = np.zeros(1)
         self._d, self._dd = np.zeros(21), np.zeros(21)
+        self.reference = reference
+        self._offsets = np.array([(p.io.dac_delay_samples + 0.5) / fs, -p.io.adc_delay_samples / fs])
 
     def step(self, meas: Measurement, r: Array) -> Command:
         """One controller sample.
@@ -99,7 +108,11 @@ class AvisController:
             return self.command
         self.last_bad = False
         cmd = self.command
-        self._e[0] = r[0] - meas.stage_position
+        r_err = r
+        if self.reference is not None:
+            both = self.reference.evaluate(meas.time + self._offsets)
+            r, r_err = both[:, 0], both[:, 1]
+        self._e[0] = r_err[0] - meas.stage_position
         cmd.stage_current = self.stage_ff.current(r) + float(self.pid.step(self._e)[0, 0])
         volts = cmd.base_voltage
         volts[:] = 0.0

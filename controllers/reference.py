@@ -64,7 +64,12 @@ class JerkSquareWave(_Sampled):
     fs_hz : float
         Sample rate of :meth:`step` [Hz].
     t_start : float
-        Before this time the stage rests at +stroke/2 [s].
+        Before this time the stage rests at +stroke/2 (or at 0 with a ramp) [s].
+    ramp_s : float
+        If > 0, the amplitude fades in over this time with the septic
+        smoothstep w(s) = 35 s^4 - 84 s^5 + 70 s^6 - 20 s^7, so the profile
+        starts from rest at r = 0 with zero derivatives up to the jerk; all
+        derivatives stay analytic (r = w p, r' = w' p + w p', and so on).
 
     Notes
     -----
@@ -74,12 +79,16 @@ class JerkSquareWave(_Sampled):
     r(t) = (4 J / (pi w^3)) sum_k odd cos(k w t) / k^4 has only odd harmonics.
     """
 
-    def __init__(self, stroke: float, frequency_hz: float = 6.25, fs_hz: float = 9000.0, t_start: float = 0.0) -> None:
+    def __init__(self, stroke: float, frequency_hz: float = 6.25, fs_hz: float = 9000.0, t_start: float = 0.0,
+                 ramp_s: float = 0.0) -> None:
         if not stroke > 0 or not math.isfinite(stroke):
             raise ReferenceError(f"reference stroke must be a positive number [m], got {stroke}")
         if not frequency_hz > 0 or not math.isfinite(frequency_hz):
             raise ReferenceError(f"reference frequency must be positive [Hz], got {frequency_hz}")
+        if not ramp_s >= 0:
+            raise ReferenceError(f"reference ramp must be >= 0 s, got {ramp_s}")
         self.stroke, self.frequency_hz, self.fs_hz, self.t_start = stroke, frequency_hz, fs_hz, t_start
+        self.ramp_s = ramp_s
         self.period = 1.0 / frequency_hz
         self.r_max = stroke / 2
         self.jerk = 192.0 * frequency_hz**3 * self.r_max
@@ -97,11 +106,25 @@ class JerkSquareWave(_Sampled):
         v = -J * T * tau / 4 + J * tau**2 / 2
         a = -J * T / 4 + J * tau
         out = np.vstack([sign * r, sign * v, sign * a, sign * J * np.ones_like(tau)])
+        if self.ramp_s > 0:
+            out = self._ramp(t - self.t_start, out)
         before = t < self.t_start
         if np.any(before):
             out[:, before] = 0.0
-            out[0, before] = self.r_max
+            out[0, before] = 0.0 if self.ramp_s > 0 else self.r_max
         return out
+
+    def _ramp(self, t: Array, p: Array) -> Array:
+        """r = w(t) p(t) with the septic smoothstep w and the product rule for the derivatives."""
+        T = self.ramp_s
+        s = np.clip(t / T, 0.0, 1.0)
+        inside = (t > 0) & (t < T)
+        w = 35 * s**4 - 84 * s**5 + 70 * s**6 - 20 * s**7
+        w1 = np.where(inside, (140 * s**3 - 420 * s**4 + 420 * s**5 - 140 * s**6) / T, 0.0)
+        w2 = np.where(inside, (420 * s**2 - 1680 * s**3 + 2100 * s**4 - 840 * s**5) / T**2, 0.0)
+        w3 = np.where(inside, (840 * s - 5040 * s**2 + 8400 * s**3 - 4200 * s**4) / T**3, 0.0)
+        return np.vstack([w * p[0], w1 * p[0] + w * p[1], w2 * p[0] + 2 * w1 * p[1] + w * p[2],
+                          w3 * p[0] + 3 * w2 * p[1] + 3 * w1 * p[2] + w * p[3]])
 
 
 class PointToPoint(_Sampled):

@@ -96,3 +96,16 @@ def test_bad_reference_parameters():
         JerkSquareWave(stroke=-1.0)
     with pytest.raises(ReferenceError, match="j_max must be positive"):
         PointToPoint(0, 1, 1, 1, 0.0)
+
+
+def test_ramped_wave_starts_from_rest_and_stays_consistent():
+    ref = JerkSquareWave(stroke=2e-3, frequency_hz=6.25, ramp_s=0.32)
+    start = ref.evaluate([0.0])[:, 0]
+    assert np.array_equal(start, np.zeros(4))
+    t = np.linspace(0, 0.5, 400001)
+    r = ref.evaluate(t)
+    for i in range(2):  # position and velocity from their derivatives (continuous integrands)
+        integrated = r[i, 0] + cumulative_trapezoid(r[i + 1], t, initial=0.0)
+        assert np.max(np.abs(integrated - r[i])) < 1e-6 * np.max(np.abs(r[i]))
+    after = t > 0.32
+    assert np.array_equal(r[:, after], JerkSquareWave(stroke=2e-3).evaluate(t[after]))
