@@ -51,7 +51,7 @@ class AvisController:
         Target relative damping of the base modes (thesis: 0.7).
     weak_integrator_hz : float
         Cut-off of the feedforward weak integrators (thesis: 1 Hz, 3rd order).
-    reference : object with ``evaluate(t)``, optional
+    reference : object with ``at(t) -> (r, r', r'', r''')``, optional
         The stage reference generator.  With it the controller compensates
         its known I/O delays: the feedforward acts on the reference at the
         centre of the sample its command reaches the actuators,
@@ -85,7 +85,8 @@ class AvisController:
         self._e = np.zeros(1)
         self._d, self._dd = np.zeros(21), np.zeros(21)
         self.reference = reference
-        self._offsets = np.array([(p.io.dac_delay_samples + 0.5) / fs, -p.io.adc_delay_samples / fs])
+        self._offsets = ((p.io.dac_delay_samples + 0.5) / fs, -p.io.adc_delay_samples / fs)
+        self._r_ff, self._r_err = np.zeros(4), np.zeros(4)
 
     def step(self, meas: Measurement, r: Array) -> Command:
         """One controller sample.
@@ -110,8 +111,9 @@ class AvisController:
         cmd = self.command
         r_err = r
         if self.reference is not None:
-            both = self.reference.evaluate(meas.time + self._offsets)
-            r, r_err = both[:, 0], both[:, 1]
+            r, r_err = self._r_ff, self._r_err
+            r[:] = self.reference.at(meas.time + self._offsets[0])
+            r_err[:] = self.reference.at(meas.time + self._offsets[1])
         self._e[0] = r_err[0] - meas.stage_position
         cmd.stage_current = self.stage_ff.current(r) + float(self.pid.step(self._e)[0, 0])
         volts = cmd.base_voltage

@@ -12,6 +12,7 @@ Both give ``evaluate(t)`` for arrays of times and a per-sample ``step()`` at
 
 from __future__ import annotations
 
+import bisect
 import math
 
 import numpy as np
@@ -31,13 +32,23 @@ class _Sampled:
 
     fs_hz: float
     _k: int
+    _buf: Array
 
-    def evaluate(self, t: Array | float) -> Array:  # pragma: no cover - abstract
+    def at(self, t: float) -> tuple[float, float, float, float]:  # pragma: no cover - abstract
         raise NotImplementedError
 
+    def evaluate(self, t: Array | float) -> Array:
+        """[r, r', r'', r'''] at times ``t`` [s], shape (4, len(t)): the per-sample kernel at each time."""
+        t = np.atleast_1d(np.asarray(t, dtype=float))
+        out = np.empty((4, t.size))
+        for i, ti in enumerate(t.tolist()):
+            out[:, i] = self.at(ti)
+        return out
+
     def step(self) -> Array:
-        """[r, r', r'', r'''] at the next sample (t = k / fs, k = 0, 1, ...) [m, m/s, m/s^2, m/s^3]."""
-        out = self.evaluate(np.array([self._k / self.fs_hz]))[:, 0]
+        """[r, r', r'', r'''] at the next sample (t = k / fs) [m, m/s, m/s^2, m/s^3], in a reused buffer."""
+        out = self._buf
+        out[:] = self.at(self._k / self.fs_hz)
         self._k += 1
         return out
 
@@ -93,38 +104,37 @@ class JerkSquareWave(_Sampled):
         self.r_max = stroke / 2
         self.jerk = 192.0 * frequency_hz**3 * self.r_max
         self._k = 0
+        self._buf = np.zeros(4)
 
-    def evaluate(self, t: Array | float) -> Array:
-        """[r, r', r'', r'''] at times ``t`` [s], shape (4, len(t))."""
-        t = np.atleast_1d(np.asarray(t, dtype=float))
+    def at(self, t: float) -> tuple[float, float, float, float]:
+        """(r, r', r'', r''') at one time ``t`` [s]: the per-sample kernel (pure Python floats)."""
+        t = t - self.t_start
+        if t < 0.0:
+            return (0.0 if self.ramp_s > 0 else self.r_max), 0.0, 0.0, 0.0
         T, J = self.period, self.jerk
-        tau = np.mod(t - self.t_start, T)
-        second = tau >= T / 2
-        tau = np.where(second, tau - T / 2, tau)
-        sign = np.where(second, -1.0, 1.0)
-        r = self.r_max - J * T * tau**2 / 8 + J * tau**3 / 6
-        v = -J * T * tau / 4 + J * tau**2 / 2
-        a = -J * T / 4 + J * tau
-        out = np.vstack([sign * r, sign * v, sign * a, sign * J * np.ones_like(tau)])
-        if self.ramp_s > 0:
-            out = self._ramp(t - self.t_start, out)
-        before = t < self.t_start
-        if np.any(before):
-            out[:, before] = 0.0
-            out[0, before] = 0.0 if self.ramp_s > 0 else self.r_max
-        return out
-
-    def _ramp(self, t: Array, p: Array) -> Array:
-        """r = w(t) p(t) with the septic smoothstep w and the product rule for the derivatives."""
-        T = self.ramp_s
-        s = np.clip(t / T, 0.0, 1.0)
-        inside = (t > 0) & (t < T)
-        w = 35 * s**4 - 84 * s**5 + 70 * s**6 - 20 * s**7
-        w1 = np.where(inside, (140 * s**3 - 420 * s**4 + 420 * s**5 - 140 * s**6) / T, 0.0)
-        w2 = np.where(inside, (420 * s**2 - 1680 * s**3 + 2100 * s**4 - 840 * s**5) / T**2, 0.0)
-        w3 = np.where(inside, (840 * s - 5040 * s**2 + 8400 * s**3 - 4200 * s**4) / T**3, 0.0)
-        return np.vstack([w * p[0], w1 * p[0] + w * p[1], w2 * p[0] + 2 * w1 * p[1] + w * p[2],
-                          w3 * p[0] + 3 * w2 * p[1] + 3 * w1 * p[2] + w * p[3]])
+        tau = t % T
+        sign = 1.0
+        if tau >= 0.5 * T:
+            tau -= 0.5 * T
+            sign = -1.0
+        tau2 = tau * tau
+        r = sign * (self.r_max - J * T * tau2 / 8.0 + J * tau2 * tau / 6.0)
+        v = sign * (-J * T * tau / 4.0 + J * tau2 / 2.0)
+        a = sign * (-J * T / 4.0 + J * tau)
+        j = sign * J
+        Tr = self.ramp_s
+        if Tr <= 0.0 or t >= Tr:
+            return r, v, a, j
+        s_ = t / Tr
+        s2 = s_ * s_
+        s3 = s2 * s_
+        s4 = s3 * s_
+        w = s4 * (35.0 + s_ * (-84.0 + s_ * (70.0 - 20.0 * s_)))
+        w1 = s3 * (140.0 + s_ * (-420.0 + s_ * (420.0 - 140.0 * s_))) / Tr
+        w2 = s2 * (420.0 + s_ * (-1680.0 + s_ * (2100.0 - 840.0 * s_))) / (Tr * Tr)
+        w3 = s_ * (840.0 + s_ * (-5040.0 + s_ * (8400.0 - 4200.0 * s_))) / (Tr * Tr * Tr)
+        return (w * r, w1 * r + w * v, w2 * r + 2.0 * w1 * v + w * a,
+                w3 * r + 3.0 * w2 * v + 3.0 * w1 * a + w * j)
 
 
 class PointToPoint(_Sampled):
@@ -177,22 +187,25 @@ class PointToPoint(_Sampled):
             r0, v0, a0 = states[s]
             dt, js = durations[s], jerks[s]
             states[s + 1] = (r0 + v0 * dt + a0 * dt**2 / 2 + js * dt**3 / 6, v0 + a0 * dt + js * dt**2 / 2, a0 + js * dt)
-        self._states, self._jerks = states, jerks
+        self._t0_list = self._t0.tolist()
+        self._states_list = [tuple(row) for row in states.tolist()]
+        self._jerks_list = jerks.tolist()
         self._k = 0
+        self._buf = np.zeros(4)
 
-    def evaluate(self, t: Array | float) -> Array:
-        """[r, r', r'', r'''] at times ``t`` [s], shape (4, len(t))."""
-        t = np.atleast_1d(np.asarray(t, dtype=float)) - self.t_start
-        seg = np.clip(np.searchsorted(self._t0, t, side="right") - 1, 0, 6)
-        tau = t - self._t0[seg]
-        r0, v0, a0 = self._states[seg].T
-        js = self._jerks[seg]
-        out = np.vstack([r0 + v0 * tau + a0 * tau**2 / 2 + js * tau**3 / 6,
-                         v0 + a0 * tau + js * tau**2 / 2, a0 + js * tau, js])
-        out[:, t < 0] = np.array([[self.start], [0.0], [0.0], [0.0]])
-        done = t >= self.duration
-        out[:, done] = np.array([[self.end], [0.0], [0.0], [0.0]])
-        return out
+    def at(self, t: float) -> tuple[float, float, float, float]:
+        """(r, r', r'', r''') at one time ``t`` [s]."""
+        t = t - self.t_start
+        if t < 0.0:
+            return self.start, 0.0, 0.0, 0.0
+        if t >= self.duration:
+            return self.end, 0.0, 0.0, 0.0
+        seg = min(max(bisect.bisect_right(self._t0_list, t) - 1, 0), 6)
+        tau = t - self._t0_list[seg]
+        r0, v0, a0 = self._states_list[seg]
+        js = self._jerks_list[seg]
+        return (r0 + v0 * tau + a0 * tau * tau / 2.0 + js * tau * tau * tau / 6.0,
+                v0 + a0 * tau + js * tau * tau / 2.0, a0 + js * tau, js)
 
 
 def check_stage_reference(reference: JerkSquareWave | PointToPoint, params, duration: float | None = None) -> float:

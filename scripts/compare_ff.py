@@ -220,6 +220,7 @@ def write_outputs(results: list[Result], out: Path) -> str:
 
 
 def plot(results: list[Result], path: Path) -> None:
+    """Four panels, one per sweep: the residual (solid) and each form's difference from the nonlinear form (dashed)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -227,25 +228,34 @@ def plot(results: list[Result], path: Path) -> None:
 
     fig, axes = plt.subplots(2, 2, figsize=(11, 8))
     colours = {"linear": "tab:blue", "extended": "tab:orange", "nonlinear": "tab:green"}
-    for ax, sweep, xlabel, logx in ((axes[0, 0], "tilt", "static base tilt about x and y [rad]", True),
-                                    (axes[0, 1], "stroke", "stage stroke, peak to peak [m]", True),
-                                    (axes[1, 0], "params", "controller parameters / true", False),
-                                    (axes[1, 1], "delay", "I/O delay [samples at 9 kHz]", False)):
-        for form in FORMS:
-            pts = sorted((r.case.value, r.rms[0], r.rms[4]) for r in results if r.case.sweep == sweep and r.form == form)
-            if not pts:
-                continue
-            xs, ax_rms, ty_rms = map(np.array, zip(*pts))
-            ax.plot(xs, ax_rms, "o-", color=colours[form], label=f"{form}: a_x [m/s$^2$]")
-            ax.plot(xs, ty_rms, "s--", color=colours[form], alpha=0.6, label=f"{form}: a_$\\theta_y$ [rad/s$^2$]")
+    panels = ((axes[0, 0], ("tilt",), "static base tilt about x and y [rad]", True),
+              (axes[0, 1], ("stroke",), "stage stroke, peak to peak [m]", True),
+              (axes[1, 0], ("params",), "controller's parameters / true values", False),
+              (axes[1, 1], ("delay", "delay+preview"), "I/O delay [samples at 9 kHz]", False))
+    for ax, sweeps, xlabel, logx in panels:
+        for sweep in sweeps:
+            tag = " + reference preview" if sweep == "delay+preview" else ""
+            for form in FORMS:
+                pts = sorted((r.case.value, edge_norm(r.rms), edge_norm(r.diff_rms)) for r in results
+                             if r.case.sweep == sweep and r.form == form)
+                if not pts:
+                    continue
+                xs, res, diff = map(np.array, zip(*pts))
+                style = "o-" if not tag else "^-."
+                if form == "nonlinear" or not tag:
+                    ax.plot(xs, res, style, color=colours[form], lw=1.5 if form == "nonlinear" else 0.8,
+                            label=f"{form}: residual{tag}")
+                if form != "nonlinear" and np.any(diff > 0) and not tag:
+                    ax.plot(xs, diff, "s--", color=colours[form], label=f"{form}: difference from nonlinear")
         ax.set_yscale("log")
         if logx:
             ax.set_xscale("log")
         ax.set_xlabel(xlabel)
-        ax.set_ylabel("residual base acceleration, RMS")
+        ax.set_ylabel(f"RMS base acceleration at {EDGE} m [m/s$^2$]")
         ax.grid(True, which="both", alpha=0.3)
-    axes[0, 0].legend(fontsize=7)
-    fig.suptitle("Residual base acceleration with base feedforward only (noise free, base feedback off)")
+        ax.legend(fontsize=7)
+    fig.suptitle("Base feedforward only (noise free, base feedback off): residual base acceleration\n"
+                 "and the part each form adds to the exact nonlinear form")
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)

@@ -75,7 +75,7 @@ def test_short_move_is_jerk_limited():
 
 def test_step_and_samples_agree_exactly():
     a, b = JerkSquareWave(stroke=2e-3), JerkSquareWave(stroke=2e-3)
-    stepped = np.column_stack([a.step() for _ in range(3000)])
+    stepped = np.column_stack([a.step().copy() for _ in range(3000)])  # step() reuses its buffer
     assert np.array_equal(stepped, b.samples(3000))
 
 
