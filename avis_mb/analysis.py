@@ -16,11 +16,18 @@ from numpy.typing import NDArray
 
 from .disturbances import AXES
 
-__all__ = ["psd", "harmonic_psd", "harmonic_table", "plot_chapter4", "HARMONICS"]
+__all__ = ["settled_start", "psd", "harmonic_psd", "harmonic_table", "plot_chapter4", "HARMONICS"]
 
 Array = NDArray[np.float64]
 HARMONICS = (1, 3, 5, 7, 9, 11, 13)
 _UNITS = {a: ("m/s$^2$" if i < 3 else "rad/s$^2$") for i, a in enumerate(AXES)}
+
+
+def settled_start(log: Mapping[str, Any], settle_s: float) -> int:
+    """First sample after the start-up transient: ``settle_s`` in, if the run is at least twice as long."""
+    fs = float(log["attrs"].get("fs_hz", 9000.0))
+    start = int(settle_s * fs)
+    return start if len(log["t"]) > 2 * start else 0
 
 
 def psd(x: Array, fs_hz: float, resolution_hz: float = 0.78125) -> tuple[Array, Array]:
@@ -46,13 +53,13 @@ def harmonic_table(logs: Mapping[str, Mapping[str, Any]], f0_hz: float = 6.25, s
                    axis: int = 0, settle_s: float = 1.0) -> tuple[str, list[list[Any]]]:
     """Table 4.1 for a set of runs: markdown text and rows (run, PSD at each odd harmonic).
 
-    The first ``settle_s`` seconds of each run are left out.
+    The first ``settle_s`` seconds of each run are left out (if the run is long enough).
     """
     rows = []
     res = None
     for name, log in logs.items():
         fs = float(log["attrs"].get("fs_hz", 9000.0))
-        start = int(settle_s * fs)
+        start = settled_start(log, settle_s)
         vals, res = harmonic_psd(log[signal][start:, axis], fs, f0_hz)
         rows.append([name, *[vals[k] for k in HARMONICS]])
     head = "| run | " + " | ".join(f"{k} ({k * f0_hz:g} Hz)" for k in HARMONICS) + " |"
@@ -77,7 +84,7 @@ def plot_chapter4(logs: Mapping[str, Mapping[str, Any]], out_dir: str | Path, se
     spectra = {}
     for name, log in logs.items():
         fs = float(log["attrs"].get("fs_hz", 9000.0))
-        start = int(settle_s * fs)
+        start = settled_start(log, settle_s)
         spectra[name] = psd(log["a_i_true"][start:], fs)
     paths = []
 

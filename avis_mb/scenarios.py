@@ -168,11 +168,10 @@ def summarize(log: dict[str, Any], frequency_hz: float = 6.25, settle_s: float =
     The first ``settle_s`` seconds (start-up transient) are left out when the
     run is long enough.
     """
-    from .analysis import harmonic_psd
+    from .analysis import harmonic_psd, settled_start
 
     fs = float(log["attrs"].get("fs_hz", 9000.0))
-    n = len(log["t"])
-    start = int(settle_s * fs) if n > 2 * int(settle_s * fs) else 0
+    start = settled_start(log, settle_s)
     a = log["a_i_true"][start:]
     err = log["stage_error"][start:]
     out: dict[str, Any] = {

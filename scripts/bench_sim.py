@@ -1,0 +1,56 @@
+"""Real-time factor of the closed loop per scenario, and the controller's per-sample cost alone.
+
+Real-time factor = simulated seconds per wall second of the whole loop (plant
+with RK4, sensors, controller, logging) on one core at 9 kHz; the controller
+alone is timed on recorded-like measurements (median per sample).  Targets:
+the closed loop at least 5x faster than real time, the controller under 20 us.
+
+    python scripts/bench_sim.py [--duration 2]
+"""
+
+from __future__ import annotations
+
+import argparse
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from avis_mb import AvisModel
+from avis_mb.interface import Measurement
+from avis_mb.scenarios import SCENARIOS, SimulationConfig, simulate
+from avis_mb.timing import median_us
+from controllers.avis_controller import AvisController
+from controllers.reference import JerkSquareWave
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--duration", type=float, default=2.0, help="simulated seconds per scenario")
+    parser.add_argument("--calls", type=int, default=5000)
+    args = parser.parse_args()
+    model = AvisModel.default()
+    rng = np.random.default_rng(0)
+    meas = Measurement(floor_acc=rng.normal(size=6) * 1e-3, base_acc=rng.normal(size=6) * 1e-3,
+                       stage_position=1e-4, sample=1000, time=1000 / 9000)
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for name, (skyhook, form) in SCENARIOS.items():
+            summary = simulate(SimulationConfig(scenario=name, duration=args.duration), Path(tmp) / name,
+                               progress=False)
+            ref = JerkSquareWave(2e-3, ramp_s=0.32)
+            ctrl = AvisController(model, skyhook=skyhook, base_ff=form, reference=ref)
+            r = np.array(ref.at(meas.time))
+            rows.append((name, summary["real_time_factor"], median_us(lambda: ctrl.step(meas, r), args.calls)))
+    print(f"Closed loop at 9 kHz, {args.duration:g} s per scenario, one core\n")
+    print("| scenario | real-time factor (sim s / wall s) | controller alone [us/sample] |")
+    print("| --- | --- | --- |")
+    for name, rtf, us in rows:
+        print(f"| {name} | {rtf:.2f} | {us:.1f} |")
+    worst = min(r[1] for r in rows)
+    print(f"\ntargets: closed loop >= 5x real time ({'met' if worst >= 5 else 'NOT met'}: slowest {worst:.2f}x); "
+          f"controller < 20 us ({'met' if max(r[2] for r in rows) < 20 else 'NOT met'}); 9 kHz budget 111 us")
+
+
+if __name__ == "__main__":
+    main()
