@@ -20,6 +20,7 @@ expansion inside the sample).
 from __future__ import annotations
 
 import numpy as np
+import pinocchio as pin
 from numpy.typing import NDArray
 
 from .coordinates import DYNAMIC, FLOOR
@@ -60,6 +61,20 @@ class Plant:
         self.wrench = np.zeros(6)
         """Direct disturbance wrench on the base [N, N m], held like the command."""
         self._floor = (np.zeros(6), np.zeros(6), np.zeros(6))
+        # per-sample path, in Pinocchio's joint order (mapped by name)
+        self._pm, self._pd = model.model, model.model.createData()
+        self._dp = model._to_pin[DYNAMIC]
+        if np.all(np.diff(self._dp) == 1):
+            self._dp = slice(int(self._dp[0]), int(self._dp[0]) + 8)
+        self._qp, self._vp, self._tau_full = np.zeros(14), np.zeros(14), np.zeros(14)
+        self._g = np.zeros(8)
+        self._K_dd = np.ascontiguousarray(model.K[np.ix_(DYNAMIC, DYNAMIC)])
+        self._D_dd = np.ascontiguousarray(model.D[np.ix_(DYNAMIC, DYNAMIC)])
+        self._K_df = np.ascontiguousarray(model.K[np.ix_(DYNAMIC, FLOOR)])
+        self._D_df = np.ascontiguousarray(model.D[np.ix_(DYNAMIC, FLOOR)])
+        self._stage_force = 0.0
+        self._v_cmd = np.zeros(6)
+        self._prepare_floor()
 
     # -- state access -------------------------------------------------------------------
     @property
@@ -85,6 +100,7 @@ class Plant:
     def set_floor(self, q_f: Array, v_f: Array, a_f: Array) -> None:
         """Set the floor state of the current sample."""
         self._floor = (q_f, v_f, a_f)
+        self._prepare_floor()
 
     def set_state(self, q_d: Array, v_d: Array | None = None, currents: Array | None = None) -> None:
         """Set the dynamic coordinates, velocities and VCM currents."""
@@ -107,8 +123,9 @@ class Plant:
             acc = self._rhs(0.0, self.x)[8:16].copy()  # also loads the generalised forces
             if np.max(np.abs(acc)) < 1e-12:
                 break
-            q, v = self._state14(0.0, self.x)
-            lin = self.model.linearize(q, v, self._tau)
+            q, v = self.q, self.v
+            tau = np.r_[self._kf * self.x[16:] + self.wrench, self._stage_force, 0.0]
+            lin = self.model.linearize(q, v, tau)
             self.x[:8] -= np.linalg.solve(lin.A[8:, :8], acc)
         return self.x[:8].copy()
 
@@ -119,25 +136,37 @@ class Plant:
         if i_cmd != stage_current or np.any(v_cmd != voltages):
             self.clipped_samples += 1
         self._v_cmd = v_cmd
-        self._tau[6] = self._kf_m * i_cmd
+        self._stage_force = self._kf_m * i_cmd
+        self._tau[6] = self._stage_force
 
-    def _state14(self, tau_s: float, x: Array) -> tuple[Array, Array]:
+    def _prepare_floor(self) -> None:
+        """Floor forces on the dynamic coordinates over the sample: f(s) = f0 + s (f1 + s f2)."""
         qf, vf, af = self._floor
-        q, v = self._q, self._v
-        q[FLOOR] = qf + vf * tau_s + 0.5 * af * tau_s**2
-        v[FLOOR] = vf + af * tau_s
-        q[DYNAMIC] = x[:8]
-        v[DYNAMIC] = x[8:16]
-        return q, v
+        kdf, ddf = self._K_df, self._D_df
+        self._f0 = -(kdf @ qf + ddf @ vf)
+        self._f1 = -(kdf @ vf + ddf @ af)
+        self._f2 = -0.5 * (kdf @ af)
 
     def _rhs(self, tau_s: float, x: Array) -> Array:
-        q, v = self._state14(tau_s, x)
-        tau = self._tau
-        tau[:6] = self._kf * x[16:] + self.wrench
+        """dx/dt at time ``tau_s`` into the sample; the floor enters through the suspension forces only."""
+        q, v, g = self._qp, self._vp, self._g
+        q[self._dp] = x[:8]
+        v[self._dp] = x[8:16]
+        np.multiply(self._kf, x[16:], out=g[:6])
+        g[:6] += self.wrench
+        g[6] = self._stage_force
+        g[7] = 0.0
+        g += self._f0 + tau_s * (self._f1 + tau_s * self._f2)
+        g -= self._K_dd @ x[:8]
+        g -= self._D_dd @ x[8:16]
+        tf = self._tau_full
+        tf[self._dp] = g
+        a = pin.aba(self._pm, self._pd, q, v, tf)
         dx = self._dx
         dx[:8] = x[8:16]
-        dx[8:16] = self.model.forward_dynamics(q, v, tau)
-        dx[16:] = (self._v_cmd - self._R * x[16:]) / self._L
+        dx[8:16] = a[self._dp]
+        np.subtract(self._v_cmd, self._R * x[16:], out=dx[16:])
+        dx[16:] /= self._L
         return dx
 
     def step(self, voltages: Array, stage_current: float,
@@ -155,7 +184,7 @@ class Plant:
         """
         self._hold(voltages, stage_current)
         if floor is not None:
-            self._floor = floor
+            self.set_floor(*floor)
         x, h = self.x, self.dt
         for k in range(self.substeps):
             t0 = k * h
@@ -163,9 +192,13 @@ class Plant:
             k2 = self._rhs(t0 + h / 2, x + (h / 2) * k1).copy()
             k3 = self._rhs(t0 + h / 2, x + (h / 2) * k2).copy()
             k4 = self._rhs(t0 + h, x + h * k3)
-            x = x + (h / 6) * (k1 + 2 * k2 + 2 * k3 + k4)
+            k2 += k3
+            k2 *= 2.0
+            k2 += k1
+            k2 += k4
+            x = x + (h / 6) * k2
         self.x = x
         qf, vf, af = self._floor
         ts = 1.0 / self.fs_hz
-        self._floor = (qf + vf * ts + 0.5 * af * ts**2, vf + af * ts, af)
+        self.set_floor(qf + vf * ts + 0.5 * af * ts**2, vf + af * ts, af)
         self.t += ts
