@@ -51,6 +51,8 @@ class AvisController:
         Target relative damping of the base modes (thesis: 0.7).
     weak_integrator_hz : float
         Cut-off of the feedforward weak integrators (thesis: 1 Hz, 3rd order).
+    stage_ff : bool
+        Stage inversion feedforward on (default); off for loop measurements.
     reference : object with ``at(t) -> (r, r', r'', r''')``, optional
         The stage reference generator.  With it the controller compensates
         its known I/O delays: the feedforward acts on the reference at the
@@ -61,14 +63,15 @@ class AvisController:
     """
 
     def __init__(self, model: AvisModel, skyhook: bool = True, base_ff: str | None = "linear",
-                 skyhook_zeta: float = 0.7, weak_integrator_hz: float = 1.0, reference=None) -> None:
+                 skyhook_zeta: float = 0.7, weak_integrator_hz: float = 1.0, reference=None,
+                 stage_ff: bool = True) -> None:
         if base_ff is not None and base_ff not in BASE_FF_FORMS:
             raise ValueError(f"unknown base feedforward '{base_ff}'; choose one of {', '.join(BASE_FF_FORMS)}")
         p = model.params
         fs = p.io.fs_hz
         self.fs_hz = fs
         st = p.stage
-        self.stage_ff = StageFeedforward(p)
+        self.stage_ff = StageFeedforward(p) if stage_ff else None
         self.pid = pid_plus(st.body.mass / st.force_constant, fs)
         self.skyhook_gains = skyhook_gains(model, skyhook_zeta)
         self.skyhook = Skyhook(self.skyhook_gains, p.vcm.force_constant, p.vcm.resistance, fs) if skyhook else None
@@ -115,7 +118,9 @@ class AvisController:
             r[:] = self.reference.at(meas.time + self._offsets[0])
             r_err[:] = self.reference.at(meas.time + self._offsets[1])
         self._e[0] = r_err[0] - meas.stage_position
-        cmd.stage_current = self.stage_ff.current(r) + float(self.pid.step(self._e)[0, 0])
+        cmd.stage_current = float(self.pid.step(self._e)[0, 0])
+        if self.stage_ff is not None:
+            cmd.stage_current += self.stage_ff.current(r)
         volts = cmd.base_voltage
         volts[:] = 0.0
         if self.skyhook is not None:

@@ -18,7 +18,7 @@ import math
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["JerkSquareWave", "PointToPoint", "ReferenceError", "check_stage_reference"]
+__all__ = ["JerkSquareWave", "PointToPoint", "Sinusoid", "ReferenceError", "check_stage_reference"]
 
 Array = NDArray[np.float64]
 
@@ -206,6 +206,33 @@ class PointToPoint(_Sampled):
         js = self._jerks_list[seg]
         return (r0 + v0 * tau + a0 * tau * tau / 2.0 + js * tau * tau * tau / 6.0,
                 v0 + a0 * tau + js * tau * tau / 2.0, a0 + js * tau, js)
+
+
+class Sinusoid(_Sampled):
+    """r = A sin(2 pi f t) with its derivatives, for loop measurements.
+
+    Parameters
+    ----------
+    amplitude : float
+        [m].
+    frequency_hz : float
+        [Hz].
+    fs_hz : float
+        Sample rate of :meth:`step` [Hz].
+    """
+
+    def __init__(self, amplitude: float, frequency_hz: float, fs_hz: float = 9000.0) -> None:
+        self.amplitude, self.frequency_hz, self.fs_hz = amplitude, frequency_hz, fs_hz
+        self.t_start = 0.0
+        self._w = 2 * math.pi * frequency_hz
+        self._k = 0
+        self._buf = np.zeros(4)
+
+    def at(self, t: float) -> tuple[float, float, float, float]:
+        """(r, r', r'', r''') at one time ``t`` [s]."""
+        a, w = self.amplitude, self._w
+        s, c = math.sin(w * t), math.cos(w * t)
+        return a * s, a * w * c, -a * w * w * s, -a * w * w * w * c
 
 
 def check_stage_reference(reference: JerkSquareWave | PointToPoint, params, duration: float | None = None) -> float:

@@ -1,0 +1,188 @@
+"""Frequency-domain analysis of the loops, from the linearised model (thesis 2.2, 3.3-3.4).
+
+- The stage loop: P_nom (3.20), PID+ (3.22) and the I/O delay, as python-control
+  systems; margins, sensitivity, Bode and Nichols plots (figures 3.4, 3.5).
+- The base: transmissibility (floor acceleration to base acceleration) and the
+  reference compliance (stage reference to base acceleration) for passive,
+  skyhook feedback, and feedback plus feedforward with weak integrators, with
+  exact or mismatched controller parameters (figures 2.2, 2.3, 3.6).
+
+The base responses come from :meth:`avis_mb.AvisModel.linearize` at rest (the
+8 coupled dynamic coordinates) evaluated on a frequency grid, with the VCM
+dynamics k_f / (L s + R), the skyhook of (3.19), the feedforward of (3.17)
+with its weak integrators, the stage loop and the I/O delay e^{-s T_d}.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import control as ct
+import numpy as np
+from numpy.typing import NDArray
+
+from avis_mb.coordinates import DYNAMIC
+from avis_mb.model import AvisModel
+from avis_mb.parameters import AvisParameters
+
+from .feedforward import thesis_W
+from .filters import weak_integrator_tf
+from .pid_plus import pid_plus_tf
+from .skyhook import skyhook_gains
+
+__all__ = ["stage_loop", "StageMargins", "stage_margins", "base_responses", "BaseResponses"]
+
+Array = NDArray[np.complex128]
+
+
+def stage_loop(params: AvisParameters, delay_samples: float | None = None) -> tuple[ct.TransferFunction, ct.TransferFunction, Array]:
+    """P_nom (3.20) and K (3.22) as python-control transfer functions, and the delay factor.
+
+    Parameters
+    ----------
+    params : AvisParameters
+        The stage's m, d, k and force constant.
+    delay_samples : float, optional
+        I/O delay in samples (default: ADC + DAC of the parameter set).
+
+    Returns
+    -------
+    P, K : TransferFunction
+        Plant current -> position [m/A] and controller [A/m].
+    delay_s : float
+        The delay [s]; the loop is ``K P exp(-s delay_s)``.
+    """
+    st = params.stage
+    m_eq = st.body.mass / st.force_constant
+    P = ct.tf([1.0 / m_eq], [1.0, st.damping / st.body.mass, st.stiffness / st.body.mass])
+    K = ct.tf(*pid_plus_tf(m_eq))
+    if delay_samples is None:
+        delay_samples = params.io.adc_delay_samples + params.io.dac_delay_samples
+    return P, K, delay_samples / params.io.fs_hz
+
+
+@dataclass(frozen=True)
+class StageMargins:
+    """Margins of the stage loop with its delay (frequencies in Hz, gains in dB)."""
+
+    phase_margin_deg: float
+    crossover_hz: float
+    gain_margins_db: tuple[float, ...]
+    gain_margin_hz: tuple[float, ...]
+
+
+def stage_margins(params: AvisParameters, delay_samples: float | None = None,
+                  f_hz: NDArray[np.float64] | None = None) -> StageMargins:
+    """Phase margin and all gain margins of K P e^{-s T_d}, on a dense grid (the delay is exact)."""
+    P, K, td = stage_loop(params, delay_samples)
+    f = np.logspace(0, 3.6, 200000) if f_hz is None else f_hz
+    w = 2 * np.pi * f
+    loop = (K(1j * w) * P(1j * w)) * np.exp(-1j * w * td)
+    mag, ph = np.abs(loop), np.angle(loop)
+    cross = np.flatnonzero(np.diff(np.sign(mag - 1.0)))
+    if len(cross) == 0:
+        raise ValueError("the stage loop has no gain crossover in the frequency grid")
+    i = cross[0]
+    flips = [k for k in np.flatnonzero(np.diff(np.sign(ph))) if abs(ph[k]) > 3.0]
+    return StageMargins(phase_margin_deg=float(np.degrees(ph[i]) + 180.0), crossover_hz=float(f[i]),
+                        gain_margins_db=tuple(float(-20 * np.log10(mag[k])) for k in flips),
+                        gain_margin_hz=tuple(float(f[k]) for k in flips))
+
+
+@dataclass(frozen=True)
+class BaseResponses:
+    """Base frequency responses on ``f_hz`` (6 base axes).
+
+    Attributes
+    ----------
+    transmissibility : ndarray, shape (F, 6, 6)
+        Base acceleration per floor acceleration, [out axis, in axis].
+    compliance : ndarray, shape (F, 6)
+        Base acceleration per stage reference acceleration r'' (closed stage loop) [1, rad/m].
+    """
+
+    f_hz: NDArray[np.float64]
+    transmissibility: Array
+    compliance: Array
+
+
+def base_responses(model: AvisModel, f_hz: NDArray[np.float64], skyhook: bool = False, feedforward: bool = False,
+                   controller_params: AvisParameters | None = None, weak_integrators: bool = True,
+                   delay_samples: float | None = None, skyhook_zeta: float = 0.7,
+                   stage_control: bool = True) -> BaseResponses:
+    """Transmissibility and reference compliance of the linearised base with the chosen controllers.
+
+    Parameters
+    ----------
+    model : AvisModel
+        The plant (true parameters).
+    f_hz : ndarray
+        Frequencies [Hz].
+    skyhook, feedforward : bool
+        Base feedback (3.19) and base feedforward (3.17) on.
+    controller_params : AvisParameters, optional
+        The controller's parameter set (mismatch studies); default: the plant's.
+    weak_integrators : bool
+        Feedforward integrates a_f with 3rd-order 1 Hz weak integrators (True) or exactly.
+    delay_samples : float, optional
+        I/O delay (default ADC + DAC of the parameter set).
+    stage_control : bool
+        The stage runs its PID+ and inversion feedforward (3.21) (default); off:
+        the stage hangs on its flexure (all controllers off).
+
+    Notes
+    -----
+    The compliance is the base acceleration per unit stage reference
+    acceleration with the stage loop closed.
+    """
+    p = model.params
+    cp = controller_params or p
+    q0 = np.zeros(14)
+    lin = model.linearize(q0, q0, model.bias_forces(q0, q0)[DYNAMIC])
+    A, B, E = lin.A, lin.B, lin.E
+    n = A.shape[0]
+    td = (p.io.adc_delay_samples + p.io.dac_delay_samples if delay_samples is None else delay_samples) / p.io.fs_hz
+    kf, L, R = p.vcm.force_constant, p.vcm.inductance, p.vcm.resistance
+    gains = skyhook_gains(AvisModel(cp), skyhook_zeta) * cp.vcm.resistance / cp.vcm.force_constant  # V/(m/s)
+    W = thesis_W(cp)
+    hn, hd = weak_integrator_tf(3, 2 * np.pi)
+    sn, sd = weak_integrator_tf(1, 1.0)
+    P, K, _ = stage_loop(p)
+    stage_ff = np.array([cp.stage.body.mass, cp.stage.damping, cp.stage.stiffness]) / cp.stage.force_constant
+    kfm = p.stage.force_constant
+    T = np.zeros((len(f_hz), 6, 6), dtype=complex)
+    C = np.zeros((len(f_hz), 6), dtype=complex)
+    for i, f in enumerate(f_hz):
+        s = 2j * np.pi * f
+        delay = np.exp(-s * td)
+        vcm = kf / (L * s + R)
+        H = np.polyval(hn, s) / np.polyval(hd, s) if weak_integrators else 1.0 / s
+        Hs = np.polyval(sn, s) / np.polyval(sd, s)
+        # state x = [q_d, v_d]; base acceleration a_b = s * v_b = s x[8:14]
+        # skyhook: generalised force on the base = -vcm * gains * Hs * a_b * delay
+        fb = np.zeros((8, n), dtype=complex)
+        if skyhook:
+            fb[:6, 8:14] = -np.diag(vcm * gains * Hs * delay) * s
+        # stage loop: force = kfm * K * (r - x_m) * delay + kfm * FF(r) * delay
+        kstage = kfm * K(s) * delay if stage_control else 0.0
+        fb[6, 6] -= kstage
+        M = s * np.eye(n) - A - B @ fb
+        # floor input per axis: q_f = a_f / s^2, v_f = a_f / s
+        w_per_af = np.vstack([np.eye(6) / s**2, np.eye(6) / s])
+        u_ff = np.zeros((8, 6), dtype=complex)
+        if feedforward:
+            psi_f = np.vstack([np.eye(6), H * np.eye(6), H * H * np.eye(6)])  # a_f, H a_f, H^2 a_f
+            u_ff[:6] = vcm * delay * (W[:, :18] @ psi_f)
+        x = np.linalg.solve(M, E @ w_per_af + B @ u_ff)
+        T[i] = s * x[8:14]
+        # compliance: reference r = r'' / s^2
+        r = 1.0 / s**2
+        u_r = np.zeros(8, dtype=complex)
+        if stage_control:
+            u_r[6] = (kstage + kfm * delay * (stage_ff @ np.array([s * s, s, 1.0]))) * r
+        if feedforward:
+            psi_r = np.array([s**3, s**2, s, 1.0]) * r
+            u_r[:6] = vcm * delay * (W[:, 18:22] @ psi_r)
+        x = np.linalg.solve(M, B @ u_r)
+        C[i] = s * x[8:14]
+    return BaseResponses(f_hz=np.asarray(f_hz), transmissibility=T, compliance=C)

@@ -1,0 +1,97 @@
+"""Frequency-domain predictions from the linearised model against the simulated plant."""
+
+import numpy as np
+import pytest
+
+from avis_mb import AvisModel
+from avis_mb.disturbances import FloorMotion, FloorSpectrum, floor_motion
+from avis_mb.interface import Command
+from avis_mb.loop import run_loop
+from avis_mb.plant import Plant
+from avis_mb.runlog import RunLog, read_log
+from avis_mb.sim_io import SimulatedIO
+from controllers.avis_controller import AvisController
+from controllers.loop_analysis import base_responses, stage_loop, stage_margins
+from controllers.reference import Sinusoid
+
+FS = 9000.0
+
+
+def test_stage_margins_are_the_thesis_numbers(params):
+    m = stage_margins(params)
+    assert m.phase_margin_deg == pytest.approx(30.9, abs=0.5) and m.crossover_hz == pytest.approx(101, abs=1)
+    gms = dict(zip(np.round(m.gain_margin_hz), m.gain_margins_db))
+    assert any(abs(f - 217) < 2 and abs(g - 7.61) < 0.1 for f, g in gms.items())
+    assert any(abs(f - 33.7) < 0.5 and abs(-g - 12.6) < 0.1 for f, g in gms.items())
+
+
+@pytest.mark.parametrize("f_hz", [20.0, 100.0, 300.0])
+def test_simulated_stage_sensitivity_matches_python_control(tmp_path, f_hz):
+    """Stage error per reference, e / r = 1 / (1 + K P e^{-s T_d}), in the sampled closed loop.
+
+    Feedforward off, base passive, floor still, no noise.  The prediction uses the
+    2 samples of I/O delay plus half a sample for the zero-order hold.
+    """
+    model = AvisModel.default()
+    plant = Plant(model, FS)
+    plant.static_equilibrium()
+    amp = 1e-6
+    ref = Sinusoid(amp, f_hz, FS)
+    ctrl = AvisController(model, skyhook=False, base_ff=None, reference=Sinusoid(amp, f_hz, FS), stage_ff=False)
+    periods = int(np.ceil(0.15 * f_hz))
+    n_settle = int(round(0.25 * FS))
+    n_meas = int(round(periods * FS / f_hz))
+    log = RunLog(tmp_path / "s.h5", {"fs_hz": FS})
+    run_loop(SimulatedIO(plant, None, noise=False), ctrl, ref, n_settle + n_meas, log)
+    data = read_log(tmp_path / "s.h5")
+    e, r = data["stage_error"][n_settle:], data["r"][n_settle:, 0]
+    t = np.arange(n_meas) / FS
+    phasor = np.exp(-2j * np.pi * f_hz * t)
+    s_sim = (e @ phasor) / (r @ phasor)
+    P, K, td = stage_loop(model.params)
+    s = 2j * np.pi * f_hz
+    s_pred = 1.0 / (1.0 + K(s) * P(s) * np.exp(-s * (td + 0.5 / FS)))
+    assert abs(20 * np.log10(abs(s_sim) / abs(s_pred))) < 1.0, (s_sim, s_pred)
+
+
+class _Off:
+    """All controllers off: zero commands."""
+
+    bad_samples, last_bad = 0, False
+
+    def __init__(self):
+        self.cmd = Command()
+
+    def step(self, meas, r):
+        return self.cmd
+
+
+class _Still:
+    def step(self):
+        return np.zeros(4)
+
+
+def test_plant_follows_the_linearised_transmissibility(tmp_path):
+    """Floor driven in z only, every controller off: a_i,z / a_f,z within 1 dB of the linearised
+    model from 5 to 100 Hz.
+
+    The floor motion is periodic (random-phase multisine over 2 s, repeated three times); the
+    last period, after the transient, gives the response exactly at each excited bin.
+    """
+    model = AvisModel.default()
+    plant = Plant(model, FS)
+    plant.static_equilibrium()
+    n_per = int(2 * FS)
+    one = floor_motion(FloorSpectrum(level="VC-D", axes=("z",), f_high=200.0), n_per, FS, seed=11)
+    floor = FloorMotion(q=np.tile(one.q, (3, 1)), v=np.tile(one.v, (3, 1)), a=np.tile(one.a, (3, 1)), fs_hz=FS)
+    log = RunLog(tmp_path / "t.h5", {"fs_hz": FS})
+    run_loop(SimulatedIO(plant, floor, noise=False), _Off(), _Still(), 3 * n_per, log)
+    data = read_log(tmp_path / "t.h5")
+    a_f, a_i = data["a_f_true"][-n_per:, 2], data["a_i_true"][-n_per:, 2]
+    f = np.fft.rfftfreq(n_per, 1 / FS)
+    h = np.fft.rfft(a_i) / np.fft.rfft(a_f)
+    band = (f >= 5) & (f <= 100)
+    pred = base_responses(model, f[band], stage_control=False).transmissibility[:, 2, 2]
+    err_db = 20 * np.log10(np.abs(h[band]) / np.abs(pred))
+    assert np.max(np.abs(err_db)) < 1.0, err_db
+    assert np.max(np.abs(pred)) > 3.0  # the resonance is in the band: a real test of the model
