@@ -95,3 +95,34 @@ def test_plant_follows_the_linearised_transmissibility(tmp_path):
     err_db = 20 * np.log10(np.abs(h[band]) / np.abs(pred))
     assert np.max(np.abs(err_db)) < 1.0, err_db
     assert np.max(np.abs(pred)) > 3.0  # the resonance is in the band: a real test of the model
+
+
+def test_frequency_analysis_script_writes_its_figures(tmp_path):
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parent.parent
+    res = subprocess.run([sys.executable, "scripts/frequency_analysis.py", "--out", str(tmp_path)],
+                         capture_output=True, text=True, cwd=root, timeout=300)
+    assert res.returncode == 0, res.stderr
+    assert "phase margin 31.1 deg" in res.stdout
+    for name in ("fig3_4_stage_bode.png", "fig3_5_stage_nichols.png", "fig3_6_transmissibility.png",
+                 "fig3_6_compliance.png"):
+        assert (tmp_path / name).stat().st_size > 10000
+
+
+def test_feedforward_and_weak_integrators_shape_the_transmissibility():
+    """Figure 3.6's message: feedforward cuts the transmissibility in band, weak integrators limit
+    it below their cut-off, a parameter mismatch limits it everywhere."""
+    model = AvisModel.default()
+    f = np.array([0.5, 10.0, 40.0])
+    fb = np.abs(base_responses(model, f, skyhook=True).transmissibility[:, 2, 2])
+    ff = np.abs(base_responses(model, f, skyhook=True, feedforward=True).transmissibility[:, 2, 2])
+    exact = np.abs(base_responses(model, f, skyhook=True, feedforward=True,
+                                  weak_integrators=False).transmissibility[:, 2, 2])
+    assert np.all(ff[1:] < 0.05 * fb[1:])
+    assert ff[0] > 100 * exact[0]  # below 1 Hz the weak integrators no longer integrate
+    stiff = model.params.with_values({"suspension.stiffness": [v * 1.1 for v in model.params.raw["suspension"]["stiffness"]]})
+    mis = np.abs(base_responses(model, f, skyhook=True, feedforward=True, controller_params=stiff).transmissibility[:, 2, 2])
+    assert mis[1] > 3 * ff[1]
