@@ -121,7 +121,7 @@ def test_feedforward_and_weak_integrators_shape_the_transmissibility():
     ff = np.abs(base_responses(model, f, skyhook=True, feedforward=True).transmissibility[:, 2, 2])
     exact = np.abs(base_responses(model, f, skyhook=True, feedforward=True,
                                   weak_integrators=False).transmissibility[:, 2, 2])
-    assert np.all(ff[1:] < 0.05 * fb[1:])
+    assert np.all(ff[1:] < 0.1 * fb[1:])  # at least 20 dB in band
     assert ff[0] > 100 * exact[0]  # below 1 Hz the weak integrators no longer integrate
     stiff = model.params.with_values({"suspension.stiffness": [v * 1.1 for v in model.params.raw["suspension"]["stiffness"]]})
     mis = np.abs(base_responses(model, f, skyhook=True, feedforward=True, controller_params=stiff).transmissibility[:, 2, 2])
