@@ -74,7 +74,7 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     plant_params = base.with_values(_changes(args.plant_param)) if args.plant_param else base
     config = SimulationConfig(scenario=args.scenario, duration=args.duration, seed=args.seed,
                               floor_level=args.floor, floor_axes=tuple(a.strip() for a in args.floor_axes.split(",")),
-                              stroke=args.stroke, noise=not args.no_noise)
+                              stroke=args.stroke, noise=not args.no_noise, base_force_rms=args.base_force)
     summary = simulate(config, args.out, plant_params, controller_params, progress=not args.quiet)
     print(f"scenario {summary['scenario']}: {summary['samples']} samples "
           f"({summary['duration_s']:g} s at {base.io.fs_hz:g} Hz){' - INTERRUPTED' if summary['interrupted'] else ''}")
@@ -86,6 +86,9 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     if "psd_a_i_x_harmonics" in summary:
         print("  PSD a_i,x at odd harmonics of 6.25 Hz [(m/s^2)^2/Hz]: "
               + ", ".join(f"{k}: {v:.3g}" for k, v in summary["psd_a_i_x_harmonics"].items()))
+    if "skyhook_modes" in summary:
+        print("  modes with ideal skyhook (linearised): " + ", ".join(f"{m['f_hz']:.1f} Hz (zeta {m['damping']:.2f})"
+                                              for m in summary["skyhook_modes"]))
     print(f"log {summary['log']} and {Path(args.out) / 'summary.json'}")
     return 0
 
@@ -129,6 +132,8 @@ def main(argv: list[str] | None = None) -> int:
                    help="excited floor axes, comma separated (the experiment: z,theta_x,theta_y)")
     p.add_argument("--stroke", type=float, default=2e-3, help="stage reference stroke, peak to peak [m]")
     p.add_argument("--no-noise", action="store_true", help="switch sensor noise and quantisation off")
+    p.add_argument("--base-force", type=float, default=0.0,
+                   help="RMS of a direct disturbance force on the base, white up to 500 Hz [N, N m] (default 0)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_simulate)
 

@@ -69,6 +69,9 @@ class SimulationConfig:
         Sensor noise and encoder quantisation.
     substeps : int
         RK4 steps per sample.
+    base_force_rms : float
+        RMS of an optional direct disturbance force on the base, white and band-limited
+        to 500 Hz, on every axis [N, and N m on rotations]; 0 = off.
     """
 
     scenario: str = "fb+ff-linear"
@@ -80,6 +83,7 @@ class SimulationConfig:
     frequency_hz: float = 6.25
     noise: bool = True
     substeps: int = 2
+    base_force_rms: float = 0.0
     extra: dict[str, Any] = field(default_factory=dict)
 
     def validate(self) -> None:
@@ -87,6 +91,8 @@ class SimulationConfig:
             raise ScenarioError(f"unknown scenario '{self.scenario}'; choose one of {', '.join(SCENARIOS)}")
         if not self.duration > 0:
             raise ScenarioError(f"duration must be > 0 s, got {self.duration}")
+        if not self.base_force_rms >= 0:
+            raise ScenarioError(f"base_force_rms must be >= 0, got {self.base_force_rms}")
         if self.floor_level != "none":
             FloorSpectrum(level=self.floor_level, axes=tuple(self.floor_axes))  # raises on bad names
 
@@ -128,8 +134,11 @@ def simulate(config: SimulationConfig, out_dir: str | Path, plant_params: AvisPa
     if config.floor_level != "none":
         floor = floor_motion(FloorSpectrum(level=config.floor_level, axes=tuple(config.floor_axes)), n, fs,
                              seed=config.seed)
-    io = SimulatedIO(plant, floor, seed=config.seed + 1, noise=config.noise)
+    io = SimulatedIO(plant, floor, seed=config.seed + 1, noise=config.noise,
+                     base_force=_base_force(config, n, fs))
     skyhook, form = SCENARIOS[config.scenario]
+    from controllers.skyhook import closed_loop_damping
+
     controller = AvisController(AvisModel(controller_params), skyhook=skyhook, base_ff=form,
                                 reference=JerkSquareWave(stroke=config.stroke, frequency_hz=config.frequency_hz,
                                                          fs_hz=fs, ramp_s=reference.ramp_s))
@@ -148,8 +157,23 @@ def simulate(config: SimulationConfig, out_dir: str | Path, plant_params: AvisPa
         "bad_samples": result.bad_samples, "clipped_samples": plant.clipped_samples,
         "skyhook_gains": controller.skyhook_gains.tolist(), "log": str(out_dir / "run.h5"),
     })
+    if skyhook:
+        freq, zeta = closed_loop_damping(AvisModel(plant_params), controller.skyhook_gains)
+        summary["skyhook_modes"] = [{"f_hz": float(f), "damping": float(z)} for f, z in zip(freq, zeta)]
     (out_dir / "summary.json").write_text(json.dumps(summary, indent=2))
     return summary
+
+
+def _base_force(config: SimulationConfig, n: int, fs: float) -> np.ndarray | None:
+    """White force noise band-limited to 500 Hz (4th-order Butterworth), scaled to the RMS asked."""
+    if config.base_force_rms == 0.0:
+        return None
+    import scipy.signal as sig
+
+    rng = np.random.default_rng(config.seed + 2)
+    sos = sig.butter(4, 500.0, fs=fs, output="sos")
+    w = sig.sosfilt(sos, rng.standard_normal((n, 6)), axis=0)
+    return w * (config.base_force_rms / np.sqrt(np.mean(w**2, axis=0)))
 
 
 def _jsonable(obj: Any) -> Any:

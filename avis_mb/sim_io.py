@@ -28,6 +28,8 @@ class SimulatedIO(PlantIO):
         Seed of the sensor noise.
     noise : bool
         Sensor noise and encoder quantisation on (default) or off.
+    base_force : ndarray, shape (N, 6), optional
+        Direct disturbance wrench on the base per sample [N, N m].
 
     Notes
     -----
@@ -40,9 +42,10 @@ class SimulatedIO(PlantIO):
     ``truth`` for the log.
     """
 
-    def __init__(self, plant: Plant, floor: FloorMotion | None = None, seed: int = 0, noise: bool = True) -> None:
+    def __init__(self, plant: Plant, floor: FloorMotion | None = None, seed: int = 0, noise: bool = True,
+                 base_force: Array | None = None) -> None:
         io = plant.model.params.io
-        self.plant, self.floor = plant, floor
+        self.plant, self.floor, self.base_force = plant, floor, base_force
         self.fs_hz = plant.fs_hz
         self._rng = np.random.default_rng(seed)
         self._sigma = io.accelerometer_noise_density * np.sqrt(self.fs_hz / 2) if noise else 0.0
@@ -110,6 +113,8 @@ class SimulatedIO(PlantIO):
         slot.base_voltage[:] = command.base_voltage
         slot.stage_current = command.stage_current
         applied = self._dac[(self.k + 1) % n] if n > 1 else slot
+        if self.base_force is not None and self.k < self.base_force.shape[0]:
+            self.plant.wrench[:] = self.base_force[self.k]
         if not self.active:
             self.plant.step(self._zero, 0.0, self._floor_sample(self.k))
         else:

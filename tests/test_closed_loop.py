@@ -98,3 +98,14 @@ def test_cli_simulate_with_a_plant_mismatch(tmp_path):
     res = subprocess.run([sys.executable, "-m", "avis_mb.cli", "simulate", "--plant-param", "stage.mas=1"],
                          capture_output=True, text=True, cwd=ROOT, timeout=300)
     assert res.returncode == 2 and "unknown parameter key 'stage.mas'" in res.stderr
+
+
+def test_direct_base_force_disturbance_and_skyhook_damping_report(tmp_path):
+    quiet = simulate(SimulationConfig(duration=0.3, floor_level="none", noise=False), tmp_path / "a", progress=False)
+    pushed = simulate(SimulationConfig(duration=0.3, floor_level="none", noise=False, base_force_rms=1.0),
+                      tmp_path / "b", progress=False)
+    assert pushed["rms_a_i"]["z"] > 10 * quiet["rms_a_i"]["z"]
+    zetas = [m["damping"] for m in pushed["skyhook_modes"] if 30 < m["f_hz"] < 60]
+    assert len(zetas) == 6 and all(0.65 < z < 0.75 for z in zetas)
+    with pytest.raises(ScenarioError, match="base_force_rms must be >= 0"):
+        simulate(SimulationConfig(base_force_rms=-1.0), tmp_path, progress=False)
