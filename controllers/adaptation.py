@@ -1,0 +1,287 @@
+"""Filtered-error parameter adaptation: Kalman (FeKF), RLS (FeRLS) and normalised LMS (FeLMS).
+
+Thesis 3.5, (3.40)-(3.53).  The feedforward output is linear in its parameters,
+``u = Psi w`` (3.40); with the filtered regressor ``Phi = N Psi_hat`` and the
+filtered error ``e_f = N P2_hat^-1 e`` (3.46) the measurement model is
+``e_f = Phi (w - w_hat) + noise``, and the Kalman recursion is
+
+    S = Phi P Phi^T + R                      (3.47)
+    K = P Phi^T S^-1                         (3.48)
+    w_hat <- w_hat + K e_f                   (3.49)
+    P <- P - K Phi P                         (3.50)
+    P <- P + Q                               (3.51)-(3.52)
+
+:class:`FeKF` is that general form (any Phi, full covariance).
+:class:`FeKFBlock` is the efficient form (3.53) for the base's block-diagonal
+Phi = kron(I_m, phi^T): one shared regressor phi, m covariances, scalar
+innovations, no matrix inversion.  :class:`FeRLS` is recursive least squares
+with a forgetting factor (the Kalman form with Q = 0 and a forgetting factor)
+and :class:`FeLMS` the normalised LMS, both in the block form.
+
+Safeguards (all forms): a non-finite error or regressor sample is skipped and
+counted; parameters are clipped to optional bounds; an optional Stenlund-
+Gustafsson anti-windup (thesis ref. [14]) replaces Q so that the covariance
+tends to a chosen ``P_d`` in excited directions and stays put in unexcited
+ones (no windup when excitation is poor); a divergence guard freezes the
+adaptation (and reports it in ``frozen``/``freeze_reason``) when the
+normalised innovation stays implausibly large or the parameters leave their
+bounds.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+__all__ = ["Safeguards", "FeKF", "FeKFBlock", "FeRLS", "FeLMS"]
+
+Array = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class Safeguards:
+    """Options shared by the adaptation laws.
+
+    Attributes
+    ----------
+    lower, upper : ndarray or None
+        Parameter bounds (shape of w); None: unbounded.
+    divergence_ratio : float
+        The guard trips when e_f^2 / S exceeds this for ``divergence_samples``
+        samples in a row (a consistent filter gives e_f^2 / S ~ 1).
+    divergence_samples : int
+    freeze_outside_bounds : bool
+        Trip the guard (instead of clipping silently) when an update leaves the bounds.
+    """
+
+    lower: Array | None = None
+    upper: Array | None = None
+    divergence_ratio: float = 1e6
+    divergence_samples: int = 900
+    freeze_outside_bounds: bool = False
+
+
+class _Law:
+    """Bookkeeping shared by the laws: skipped samples, freezing, bounds."""
+
+    def __init__(self, w0: Array, guards: Safeguards | None) -> None:
+        self.w = np.array(w0, dtype=float)
+        self.guards = guards or Safeguards()
+        self.skipped = 0
+        self.updates = 0
+        self.frozen = False
+        self.freeze_reason = ""
+        self._strikes = 0
+
+    def _usable(self, *arrays: Array) -> bool:
+        if self.frozen:
+            return False
+        total = 0.0
+        for a in arrays:
+            total += float(np.sum(a))
+        if not math.isfinite(total):
+            self.skipped += 1
+            return False
+        return True
+
+    def _check(self, ratio: float) -> None:
+        g = self.guards
+        if ratio > g.divergence_ratio:
+            self._strikes += 1
+            if self._strikes >= g.divergence_samples:
+                self.freeze(f"normalised innovation e^2/S > {g.divergence_ratio:g} for {self._strikes} samples")
+        else:
+            self._strikes = 0
+        if g.lower is not None or g.upper is not None:
+            lo = -np.inf if g.lower is None else g.lower
+            hi = np.inf if g.upper is None else g.upper
+            outside = (self.w < lo) | (self.w > hi)
+            if np.any(outside):
+                if g.freeze_outside_bounds:
+                    self.freeze(f"{int(outside.sum())} parameter(s) left their bounds")
+                np.clip(self.w, lo, hi, out=self.w)
+        if not np.all(np.isfinite(self.w)):
+            self.freeze("non-finite parameters")
+
+    def freeze(self, reason: str) -> None:
+        """Stop adapting; the parameters keep their last value."""
+        if not self.frozen:
+            self.frozen, self.freeze_reason = True, reason
+
+
+class FeKF(_Law):
+    """Filtered-error Kalman update, general form with the full covariance (3.47)-(3.52).
+
+    Parameters
+    ----------
+    w0 : ndarray, shape (p,)
+        Initial parameters.
+    P0 : ndarray, shape (p, p)
+        Initial covariance (the parameter uncertainty squared).
+    R : ndarray, shape (m, m)
+        Measurement noise covariance of the filtered error.
+    Q : ndarray, shape (p, p)
+        Process noise covariance (parameter drift per sample).
+    forgetting : float
+        lambda in (0, 1]; P <- (P - K Phi P) / lambda (1: none).
+    P_d : ndarray, shape (p, p), optional
+        Stenlund-Gustafsson anti-windup target: if given, Q is not added and
+        P <- P - P Phi^T S^-1 Phi P + P_d Phi^T (Phi P_d Phi^T + R)^-1 Phi P_d.
+    guards : Safeguards, optional
+    """
+
+    def __init__(self, w0: Array, P0: Array, R: Array, Q: Array | None = None, forgetting: float = 1.0,
+                 P_d: Array | None = None, guards: Safeguards | None = None) -> None:
+        super().__init__(w0, guards)
+        p = self.w.size
+        self.P = np.array(P0, dtype=float)
+        self.R = np.atleast_2d(np.array(R, dtype=float))
+        self.Q = np.zeros((p, p)) if Q is None else np.array(Q, dtype=float)
+        self.forgetting = forgetting
+        self.P_d = None if P_d is None else np.array(P_d, dtype=float)
+
+    def update(self, phi: Array, e: Array) -> Array:
+        """One sample: filtered regressor Phi (m x p) and filtered error e_f (m). Returns w."""
+        phi = np.atleast_2d(phi)
+        e = np.atleast_1d(e)
+        if not self._usable(phi, e):
+            return self.w
+        P = self.P
+        pht = P @ phi.T
+        S = phi @ pht + self.R
+        K = np.linalg.solve(S.T, pht.T).T  # P Phi^T S^-1
+        self.w += K @ e
+        if self.P_d is None:
+            P -= K @ pht.T
+            if self.forgetting != 1.0:
+                P /= self.forgetting
+            P += self.Q
+        else:
+            pdt = self.P_d @ phi.T
+            Sd = phi @ pdt + self.R
+            P -= K @ pht.T
+            P += pdt @ np.linalg.solve(Sd, pdt.T)
+        self.updates += 1
+        self._check(float(e @ np.linalg.solve(S, e)) / max(len(e), 1))
+        return self.w
+
+
+class FeKFBlock(_Law):
+    """Filtered-error Kalman, efficient form (3.53): m rows sharing one regressor phi.
+
+    The parameters are W (m x p), row i driving output i, V = W phi; the
+    covariance is block diagonal, one p x p block per row, the innovation of a
+    row a scalar.  Equal to :class:`FeKF` with Phi = kron(I_m, phi^T) and a
+    block-diagonal P0, Q and diagonal R.
+
+    Parameters
+    ----------
+    W0 : ndarray, shape (m, p)
+    P0 : ndarray, shape (m, p, p) or (p, p) (same for every row)
+    R : ndarray, shape (m,) or float
+    Q : ndarray, shape (m, p, p) or (p, p), optional
+    forgetting : float
+    P_d : ndarray, shape (m, p, p) or (p, p), optional
+        Stenlund-Gustafsson anti-windup target (replaces Q).
+    guards : Safeguards, optional
+        Bounds in the shape of W.
+    """
+
+    def __init__(self, W0: Array, P0: Array, R: Array | float, Q: Array | None = None, forgetting: float = 1.0,
+                 P_d: Array | None = None, guards: Safeguards | None = None) -> None:
+        super().__init__(W0, guards)
+        m, p = self.w.shape
+        self.P = np.array(np.broadcast_to(P0, (m, p, p)), dtype=float)
+        self.R = np.array(np.broadcast_to(R, (m,)), dtype=float)
+        self.Q = np.zeros((m, p, p)) if Q is None else np.array(np.broadcast_to(Q, (m, p, p)), dtype=float)
+        self.forgetting = forgetting
+        self.P_d = None if P_d is None else np.array(np.broadcast_to(P_d, (m, p, p)), dtype=float)
+        self._pphi = np.zeros((m, p))
+        self._k = np.zeros((m, p))
+        self._s = np.zeros(m)
+        self._outer = np.zeros((m, p, p))
+
+    @property
+    def W(self) -> Array:
+        """The parameters, one row per output."""
+        return self.w
+
+    def update(self, phi: Array, e: Array) -> Array:
+        """One sample: shared filtered regressor phi (p) and filtered errors e_f (m). Returns W."""
+        if not self._usable(phi, e):
+            return self.w
+        P, pphi, k, s, outer = self.P, self._pphi, self._k, self._s, self._outer
+        np.matmul(P, phi, out=pphi)  # P_i phi (P symmetric: also phi^T P_i)
+        np.matmul(pphi, phi, out=s)
+        s += self.R
+        np.divide(pphi, s[:, None], out=k)
+        self.w += k * e[:, None]
+        np.multiply(k[:, :, None], pphi[:, None, :], out=outer)
+        P -= outer
+        if self.P_d is None:
+            if self.forgetting != 1.0:
+                P /= self.forgetting
+            P += self.Q
+        else:
+            pd = self.P_d @ phi
+            sd = pd @ phi + self.R
+            P += pd[:, :, None] * pd[:, None, :] / sd[:, None, None]
+        self.updates += 1
+        self._check(float(np.max(e * e / s)))
+        return self.w
+
+
+class FeRLS(FeKFBlock):
+    """Filtered-error RLS with a forgetting factor, block form: the Kalman form with Q = 0.
+
+    Classic recursion per row: k = P phi / (lambda + phi^T P phi),
+    w <- w + k e, P <- (P - k phi^T P) / lambda (R = lambda, as in RLS).
+
+    Parameters
+    ----------
+    W0 : ndarray, shape (m, p)
+    P0 : ndarray, shape (p, p) or (m, p, p)
+    forgetting : float
+        lambda in (0, 1].
+    guards : Safeguards, optional
+    """
+
+    def __init__(self, W0: Array, P0: Array, forgetting: float = 1.0, guards: Safeguards | None = None) -> None:
+        super().__init__(W0, P0, R=forgetting, Q=None, forgetting=forgetting, guards=guards)
+
+
+class FeLMS(_Law):
+    """Filtered-error normalised LMS, block form: W_i <- W_i + mu e_i phi / (eps + phi^T phi).
+
+    Parameters
+    ----------
+    W0 : ndarray, shape (m, p)
+    mu : float
+        Normalised step size in (0, 2) for stability.
+    eps : float
+        Regularisation of the normalisation [regressor units squared].
+    guards : Safeguards, optional
+    """
+
+    def __init__(self, W0: Array, mu: float = 0.1, eps: float = 1e-12, guards: Safeguards | None = None) -> None:
+        if not 0 < mu < 2:
+            raise ValueError(f"FeLMS step size mu must be in (0, 2), got {mu}")
+        super().__init__(W0, guards)
+        self.mu, self.eps = mu, eps
+
+    @property
+    def W(self) -> Array:
+        return self.w
+
+    def update(self, phi: Array, e: Array) -> Array:
+        """One sample: shared filtered regressor phi (p) and filtered errors e_f (m). Returns W."""
+        if not self._usable(phi, e):
+            return self.w
+        norm = self.eps + float(phi @ phi)
+        self.w += (self.mu / norm) * np.outer(e, phi)
+        self.updates += 1
+        self._check(float(np.max(e * e)) / norm)
+        return self.w

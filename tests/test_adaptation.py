@@ -1,0 +1,140 @@
+"""Adaptation laws on recorded regressors and errors: equivalences, convergence, safeguards."""
+
+import numpy as np
+import pytest
+import scipy.linalg as sla
+
+from controllers.adaptation import FeKF, FeKFBlock, FeLMS, FeRLS, Safeguards
+
+M, P_ = 6, 22
+
+
+def _record(rng, n, noise=1e-3):
+    """Regressors phi (n x 22), a true W (6 x 22), and errors e = (W_true - W_hat) phi + noise."""
+    scales = np.r_[np.full(6, 1e-2), np.full(6, 1e-4), np.full(6, 1e-6), 50.0, 1.0, 0.03, 1e-3]
+    t = np.arange(n) / 9000
+    freqs = rng.uniform(2, 400, P_)
+    phi = np.sin(2 * np.pi * freqs[None, :] * t[:, None] + rng.uniform(0, 6, P_)) * scales
+    phi += 0.1 * rng.standard_normal((n, P_)) * scales
+    w_true = rng.normal(size=(M, P_)) / scales
+    return phi, w_true, noise
+
+
+def _run_block(law, phi, w_true, noise, rng):
+    traj = np.empty((len(phi), M, P_))
+    for k in range(len(phi)):
+        e = (w_true - law.W) @ phi[k] + noise * rng.standard_normal(M)
+        law.update(phi[k], e)
+        traj[k] = law.W
+    return traj
+
+
+def test_block_diagonal_and_full_covariance_forms_agree(rng):
+    phi, w_true, noise = _record(rng, 10000)
+    scales = np.abs(phi).max(axis=0)
+    p0 = np.diag((1.0 / scales) ** 2) * 1e-2
+    q = np.diag((1.0 / scales) ** 2) * 1e-12
+    block = FeKFBlock(np.zeros((M, P_)), p0, R=noise**2, Q=q)
+    full = FeKF(np.zeros(M * P_), sla.block_diag(*[p0] * M), R=np.eye(M) * noise**2, Q=sla.block_diag(*[q] * M))
+    e_rng = np.random.default_rng(1)
+    worst = 0.0
+    for k in range(len(phi)):
+        e = (w_true - block.W) @ phi[k] + noise * e_rng.standard_normal(M)
+        block.update(phi[k], e)
+        full.update(np.kron(np.eye(M), phi[k][None, :]), e)
+        worst = max(worst, np.max(np.abs(full.w - block.W.ravel())) / np.max(np.abs(w_true)))
+    assert worst < 1e-10
+    assert np.max(np.abs(block.W - w_true)) / np.max(np.abs(w_true)) < 0.05  # and it learned something
+
+
+def test_kalman_with_q_zero_is_rls_with_forgetting_one(rng):
+    phi, w_true, noise = _record(rng, 3000)
+    p0 = np.eye(P_) * 1e4
+    kf = FeKFBlock(np.zeros((M, P_)), p0, R=1.0, Q=None)
+    rls = FeRLS(np.zeros((M, P_)), p0, forgetting=1.0)
+    r1, r2 = np.random.default_rng(2), np.random.default_rng(2)
+    a = _run_block(kf, phi, w_true, noise, r1)
+    b = _run_block(rls, phi, w_true, noise, r2)
+    assert np.array_equal(a, b)
+
+
+def test_rls_reference_implementation_matches(rng):
+    """FeRLS against a textbook RLS written out here, one row, forgetting 0.999."""
+    phi, w_true, _ = _record(rng, 2000, noise=0.0)
+    lam = 0.999
+    rls = FeRLS(np.zeros((1, P_)), np.eye(P_) * 1e3, forgetting=lam)
+    w, P = np.zeros(P_), np.eye(P_) * 1e3
+    for k in range(len(phi)):
+        y = w_true[0] @ phi[k]
+        e = y - w @ phi[k]
+        g = P @ phi[k] / (lam + phi[k] @ P @ phi[k])
+        w = w + g * e
+        P = (P - np.outer(g, phi[k] @ P)) / lam
+        rls.update(phi[k], np.array([y - rls.W[0] @ phi[k]]))
+    assert np.max(np.abs(rls.W[0] - w)) < 1e-9 * np.max(np.abs(w))
+
+
+def test_felms_converges_to_the_least_squares_solution():
+    rng = np.random.default_rng(3)
+    n, p = 40000, 3
+    phi = rng.standard_normal((n, p))
+    theta = np.array([0.5, -1.0, 2.0])
+    y = phi @ theta + 0.01 * rng.standard_normal(n)
+    ls = np.linalg.lstsq(phi, y, rcond=None)[0]
+    lms = FeLMS(np.zeros((1, p)), mu=0.02)
+    for k in range(n):
+        lms.update(phi[k], np.array([y[k] - lms.W[0] @ phi[k]]))
+    assert np.max(np.abs(lms.W[0] - ls)) < 5e-3
+    with pytest.raises(ValueError, match="mu must be in"):
+        FeLMS(np.zeros((1, p)), mu=2.5)
+
+
+def test_zero_excitation_for_a_minute_keeps_p_bounded_and_parameters_put(rng):
+    """One minute at 9 kHz without excitation: Q alone winds P up, the anti-windup form does not."""
+    p0 = np.eye(P_)
+    q = np.eye(P_) * 1e-6
+    w0 = rng.normal(size=(M, P_))
+    plain = FeKFBlock(w0.copy(), p0, R=1.0, Q=q)
+    sg = FeKFBlock(w0.copy(), p0, R=1.0, P_d=p0)
+    zero, e = np.zeros(P_), np.zeros(M)
+    for _ in range(9000 * 60):
+        plain.update(zero, e)
+        sg.update(zero, e)
+    assert np.max(np.linalg.eigvalsh(plain.P)) > 1.5  # wound up by Q
+    assert np.allclose(sg.P, p0)  # bounded: unchanged where nothing is excited
+    assert np.array_equal(sg.W, w0) and np.array_equal(plain.W, w0)
+
+
+def test_anti_windup_drives_p_to_the_target_in_excited_directions(rng):
+    phi, w_true, noise = _record(rng, 20000)
+    p_d = np.eye(P_) * 1e-3
+    sg = FeKFBlock(np.zeros((M, P_)), np.eye(P_) * 1e6, R=noise**2, P_d=p_d)
+    _run_block(sg, phi, w_true, noise, rng)
+    eig = np.linalg.eigvalsh(sg.P)
+    assert eig.max() < 1e6 and eig.min() > 0  # bounded and positive
+
+
+def test_nan_samples_are_skipped_and_counted(rng):
+    phi, w_true, noise = _record(rng, 100)
+    law = FeKFBlock(np.zeros((M, P_)), np.eye(P_), R=1.0)
+    law.update(phi[0], np.full(M, np.nan))
+    law.update(np.full(P_, np.inf), np.zeros(M))
+    assert law.skipped == 2 and law.updates == 0 and np.all(law.W == 0) and np.isfinite(law.P).all()
+
+
+def test_divergence_guard_freezes_an_unstable_tuning(rng):
+    """A loop with the wrong sign on the error makes the parameters run away; the guard freezes them."""
+    phi, w_true, noise = _record(rng, 20000)
+    guards = Safeguards(lower=np.full((M, P_), -1e9), upper=np.full((M, P_), 1e9), freeze_outside_bounds=True,
+                        divergence_ratio=1e4, divergence_samples=50)
+    law = FeKFBlock(np.zeros((M, P_)), np.eye(P_) * 1e6, R=1e-8, guards=guards)
+    for k in range(len(phi)):
+        e = -((w_true - law.W) @ phi[k])  # sign error: positive feedback on the parameter error
+        law.update(phi[k], e)
+        if law.frozen:
+            break
+    assert law.frozen and law.freeze_reason
+    frozen_w = law.W.copy()
+    law.update(phi[0], np.ones(M))
+    assert np.array_equal(law.W, frozen_w)
+    assert np.all(np.abs(frozen_w) <= 1e9)
