@@ -36,9 +36,12 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from ._kernels import fekf_block_update
+
 __all__ = ["Safeguards", "FeKF", "FeKFBlock", "FeRLS", "FeLMS"]
 
 Array = NDArray[np.float64]
+_NO_Q = np.zeros((0, 0, 0))
 
 
 @dataclass(frozen=True)
@@ -76,13 +79,10 @@ class _Law:
         self.freeze_reason = ""
         self._strikes = 0
 
-    def _usable(self, *arrays: Array) -> bool:
+    def _usable(self, phi: Array, e: Array) -> bool:
         if self.frozen:
             return False
-        total = 0.0
-        for a in arrays:
-            total += float(np.sum(a))
-        if not math.isfinite(total):
+        if not math.isfinite(phi.sum() + e.sum()):
             self.skipped += 1
             return False
         return True
@@ -103,7 +103,7 @@ class _Law:
                 if g.freeze_outside_bounds:
                     self.freeze(f"{int(outside.sum())} parameter(s) left their bounds")
                 np.clip(self.w, lo, hi, out=self.w)
-        if not np.all(np.isfinite(self.w)):
+        if not math.isfinite(self.w.sum()):
             self.freeze("non-finite parameters")
 
     def freeze(self, reason: str) -> None:
@@ -145,8 +145,8 @@ class FeKF(_Law):
 
     def update(self, phi: Array, e: Array) -> Array:
         """One sample: filtered regressor Phi (m x p) and filtered error e_f (m). Returns w."""
-        phi = np.atleast_2d(phi)
-        e = np.atleast_1d(e)
+        phi = np.atleast_2d(np.asarray(phi, dtype=float))
+        e = np.atleast_1d(np.asarray(e, dtype=float))
         if not self._usable(phi, e):
             return self.w
         P = self.P
@@ -200,9 +200,8 @@ class FeKFBlock(_Law):
         self.forgetting = forgetting
         self.P_d = None if P_d is None else np.array(np.broadcast_to(P_d, (m, p, p)), dtype=float)
         self._pphi = np.zeros((m, p))
-        self._k = np.zeros((m, p))
         self._s = np.zeros(m)
-        self._outer = np.zeros((m, p, p))
+        self._q_kernel = self.Q if Q is not None else _NO_Q
 
     @property
     def W(self) -> Array:
@@ -210,27 +209,22 @@ class FeKFBlock(_Law):
         return self.w
 
     def update(self, phi: Array, e: Array) -> Array:
-        """One sample: shared filtered regressor phi (p) and filtered errors e_f (m). Returns W."""
+        """One sample: shared filtered regressor phi (p) and filtered errors e_f (m). Returns W.
+
+        Runs the compiled kernel :func:`controllers._kernels.fekf_block_update`.
+        """
         if not self._usable(phi, e):
             return self.w
-        P, pphi, k, s, outer = self.P, self._pphi, self._k, self._s, self._outer
-        np.matmul(P, phi, out=pphi)  # P_i phi (P symmetric: also phi^T P_i)
-        np.matmul(pphi, phi, out=s)
-        s += self.R
-        np.divide(pphi, s[:, None], out=k)
-        self.w += k * e[:, None]
-        np.multiply(k[:, :, None], pphi[:, None, :], out=outer)
-        P -= outer
         if self.P_d is None:
-            if self.forgetting != 1.0:
-                P /= self.forgetting
-            P += self.Q
-        else:
+            worst = fekf_block_update(self.P, self.w, phi, e, self.R, self._q_kernel, self.forgetting,
+                                      self._pphi, self._s)
+        else:  # Stenlund-Gustafsson: no Q, add back the information of P_d in the excited direction
+            worst = fekf_block_update(self.P, self.w, phi, e, self.R, _NO_Q, 1.0, self._pphi, self._s)
             pd = self.P_d @ phi
             sd = pd @ phi + self.R
-            P += pd[:, :, None] * pd[:, None, :] / sd[:, None, None]
+            self.P += pd[:, :, None] * pd[:, None, :] / sd[:, None, None]
         self.updates += 1
-        self._check(float(np.max(e * e / s)))
+        self._check(worst)
         return self.w
 
 

@@ -7,9 +7,13 @@ runs a whole array through the same recursion, so the two agree to the bit.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import scipy.signal as sig
 from numpy.typing import NDArray
+
+from ._kernels import state_space_step
 
 __all__ = ["ChannelFilter", "weak_integrator_tf", "weak_integrator"]
 
@@ -43,6 +47,7 @@ class ChannelFilter:
         self._y = np.zeros((p, channels))
         self._ax = np.zeros((n, channels))
         self._u = np.zeros(channels)
+        self._b, self._d = np.ascontiguousarray(self.B[:, 0]), np.ascontiguousarray(self.D[:, 0])
         self.bad_samples = 0
         """Samples with a non-finite input, which were replaced by the last finite input."""
 
@@ -68,17 +73,12 @@ class ChannelFilter:
         (sample-and-hold) and counted in ``bad_samples``, so the state never
         becomes non-finite.
         """
-        if np.isfinite(u.sum()):
+        if math.isfinite(u.sum()):
             self._u[:] = u
         else:
             self.bad_samples += 1
-            u = self._u
-        y, x = self._y, self.x
-        np.matmul(self.C, x, out=y)
-        y += self.D * u
-        np.matmul(self.A, x, out=self._ax)
-        np.add(self._ax, self.B * u, out=x)
-        return y
+        state_space_step(self.A, self._b, self.C, self._d, self.x, self._u, self._y, self._ax)
+        return self._y
 
     def run(self, u: Array) -> Array:
         """Run an array of samples from the current state (which it advances).
