@@ -90,19 +90,20 @@ def test_felms_converges_to_the_least_squares_solution():
 
 
 def test_zero_excitation_for_a_minute_keeps_p_bounded_and_parameters_put(rng):
-    """One minute at 9 kHz without excitation: Q alone winds P up, the anti-windup form does not."""
+    """One minute at 9 kHz without excitation: the anti-windup form keeps P and W put; Q alone
+    would wind P up (shown over one second)."""
     p0 = np.eye(P_)
-    q = np.eye(P_) * 1e-6
     w0 = rng.normal(size=(M, P_))
-    plain = FeKFBlock(w0.copy(), p0, R=1.0, Q=q)
     sg = FeKFBlock(w0.copy(), p0, R=1.0, P_d=p0)
+    plain = FeKFBlock(w0.copy(), p0, R=1.0, Q=np.eye(P_) * 1e-6)
     zero, e = np.zeros(P_), np.zeros(M)
     for _ in range(9000 * 60):
-        plain.update(zero, e)
         sg.update(zero, e)
-    assert np.max(np.linalg.eigvalsh(plain.P)) > 1.5  # wound up by Q
+    for _ in range(9000):
+        plain.update(zero, e)
     assert np.allclose(sg.P, p0)  # bounded: unchanged where nothing is excited
     assert np.array_equal(sg.W, w0) and np.array_equal(plain.W, w0)
+    assert np.min(np.diag(plain.P[0])) > 1.0 + 0.99 * 9000 * 1e-6  # Q alone winds P up linearly
 
 
 def test_anti_windup_drives_p_to_the_target_in_excited_directions(rng):

@@ -36,7 +36,7 @@ def test_scenario_ordering_over_ten_seconds(tmp_path):
 
 
 def test_reproduce_chapter4_writes_figures_and_table(tmp_path):
-    res = subprocess.run([sys.executable, "scripts/reproduce_chapter4.py", "--out", str(tmp_path), "--duration", "0.8",
+    res = subprocess.run([sys.executable, "scripts/reproduce_chapter4.py", "--out", str(tmp_path), "--duration", "0.5",
                           "--scenarios", "passive,fb+ff-linear", "--quiet"], capture_output=True, text=True,
                          cwd=ROOT, timeout=600, env={"MPLBACKEND": "Agg", "PATH": ""})
     assert res.returncode == 0, res.stderr

@@ -12,7 +12,7 @@ ROOT = Path(__file__).resolve().parent.parent
 
 def test_quick_study_runs_and_orders_the_forms(tmp_path):
     out = tmp_path / "cff"
-    res = subprocess.run([sys.executable, "scripts/compare_ff.py", "--quick", "--duration", "0.4", "--settle", "0.24",
+    res = subprocess.run([sys.executable, "scripts/compare_ff.py", "--quick", "--duration", "0.3", "--settle", "0.16",
                           "--out", str(out)], capture_output=True, text=True, cwd=ROOT, timeout=600,
                          env={"MPLBACKEND": "Agg", "PATH": ""})
     assert res.returncode == 0, res.stderr

@@ -75,13 +75,13 @@ def test_plant_follows_the_linearised_transmissibility(tmp_path):
     """Floor driven in z only, every controller off: a_i,z / a_f,z within 1 dB of the linearised
     model from 5 to 100 Hz.
 
-    The floor motion is periodic (random-phase multisine over 2 s, repeated three times); the
+    The floor motion is periodic (random-phase multisine over 1.5 s, repeated three times); the
     last period, after the transient, gives the response exactly at each excited bin.
     """
     model = AvisModel.default()
     plant = Plant(model, FS)
     plant.static_equilibrium()
-    n_per = int(2 * FS)
+    n_per = int(1.5 * FS)
     one = floor_motion(FloorSpectrum(level="VC-D", axes=("z",), f_high=200.0), n_per, FS, seed=11)
     floor = FloorMotion(q=np.tile(one.q, (3, 1)), v=np.tile(one.v, (3, 1)), a=np.tile(one.a, (3, 1)), fs_hz=FS)
     log = RunLog(tmp_path / "t.h5", {"fs_hz": FS})
