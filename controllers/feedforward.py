@@ -110,8 +110,11 @@ _ROWS = np.arange(6)
 
 
 def _suspension_columns(phi: Array, q_f: Array, v_f: Array) -> None:
-    """Write -diag(q_f), -diag(v_f) into columns 10:22 of a (6, 22) regressor (zeros elsewhere)."""
-    phi[:, 10:22] = 0.0
+    """Write -diag(q_f), -diag(v_f) into columns 10:22 of a (6, 22) regressor.
+
+    Only the diagonals are written: the buffers are created zero and their
+    off-diagonal entries in these columns are never touched.
+    """
     phi[_ROWS, _ROWS + 10] = -q_f
     phi[_ROWS, _ROWS + 16] = -v_f
 
