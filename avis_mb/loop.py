@@ -118,6 +118,9 @@ def run_loop(io: PlantIO, controller: Controller, reference: Reference, n_sample
                     row["u_base"][:] = cmd.base_voltage
                     row["u_stage"][0] = cmd.stage_current
                     row["bad_sample"][0] = 1.0 if controller.last_bad else 0.0
+                    theta = getattr(controller, "stage_theta", None)
+                    if theta is not None:
+                        row["stage_theta"][:] = theta
                     if truth is not None:
                         row["a_i_true"][:] = truth["a_i"]
                         row["a_f_true"][:] = truth["a_f"]

@@ -24,6 +24,7 @@ stage_error    (N,)    r - x_m_true [m]
 u_base         (N, 6)  controller output, base VCM voltages [V]
 u_stage        (N,)    controller output, stage current [A]
 bad_sample     (N,)    1 where a measurement was NaN/Inf and the command was held
+stage_theta    (N, 3)  stage feedforward parameters in use (adapted or fixed)
 ============== ======= ========================================================
 
 File attributes: ``parameters`` (the plant's parameter set, JSON),
@@ -60,6 +61,7 @@ CHANNELS: dict[str, tuple[tuple[int, ...], str, str]] = {
     "u_base": ((6,), "V", "base VCM voltages (controller output)"),
     "u_stage": ((), "A", "stage current (controller output)"),
     "bad_sample": ((), "1", "1: NaN/Inf measurement, command held"),
+    "stage_theta": ((3,), "A s^2/m, A s/m, A/m", "stage feedforward parameters [m_eq, m_eq d/m, m_eq k/m]"),
 }
 
 

@@ -5,7 +5,11 @@ feedforward):
 
 - ``passive``: base uncontrolled;
 - ``fb``: skyhook;
-- ``fb+ff-linear``, ``fb+ff-nonlinear``, ``fb+ff-extended``: skyhook plus that base feedforward.
+- ``fb+ff-linear``, ``fb+ff-nonlinear``, ``fb+ff-extended``: skyhook plus that base feedforward;
+- ``adaptive``: skyhook, linear base feedforward, and the stage feedforward starting at
+  ``adapt_fraction`` of nominal and adapted online (filtered-error Kalman) from
+  ``adapt_start_s`` on.  The base feedforward is not adapted yet: it keeps the
+  controller's parameters.
 
 This module is where the plant side (``avis_mb``) and the controller side
 (``controllers``) are put together; neither imports the other.
@@ -37,6 +41,7 @@ SCENARIOS: dict[str, tuple[bool, str | None]] = {
     "fb+ff-linear": (True, "linear"),
     "fb+ff-nonlinear": (True, "nonlinear"),
     "fb+ff-extended": (True, "extended"),
+    "adaptive": (True, "linear"),
 }
 """name -> (skyhook on, base feedforward form)."""
 
@@ -72,6 +77,13 @@ class SimulationConfig:
     base_force_rms : float
         RMS of an optional direct disturbance force on the base, white and band-limited
         to 500 Hz, on every axis [N, and N m on rotations]; 0 = off.
+    adapt_fraction, adapt_start_s : float
+        ``adaptive`` scenario: the stage feedforward starts at this fraction of the
+        controller's nominal values (thesis: 10 %) and adapts from this time on [s].
+    adapt_r : float
+        R of the stage adaptation [A^2]: the filtered-error variance it trusts; smaller
+        adapts faster (1e-2 converges in seconds; 1e-4 is unstable on this loop and
+        trips the divergence guard).
     """
 
     scenario: str = "fb+ff-linear"
@@ -84,6 +96,9 @@ class SimulationConfig:
     noise: bool = True
     substeps: int = 2
     base_force_rms: float = 0.0
+    adapt_fraction: float = 0.1
+    adapt_start_s: float = 1.0
+    adapt_r: float = 1e-2
     extra: dict[str, Any] = field(default_factory=dict)
 
     def validate(self) -> None:
@@ -139,9 +154,21 @@ def simulate(config: SimulationConfig, out_dir: str | Path, plant_params: AvisPa
     skyhook, form = SCENARIOS[config.scenario]
     from controllers.skyhook import closed_loop_damping
 
+    adaptation = None
+    if config.scenario == "adaptive":
+        from controllers.feedforward import StageFeedforward
+        from controllers.stage_adaptation import StageAdaptation
+
+        theta_nom = StageFeedforward(controller_params).theta
+        from controllers.adaptation import Safeguards
+
+        guards = Safeguards(lower=np.zeros((1, 3)), upper=10 * theta_nom[None, :])  # clipped
+        adaptation = StageAdaptation(controller_params, config.adapt_fraction * theta_nom, sigma0=theta_nom,
+                                     r_noise=config.adapt_r, q_drift=theta_nom * 1e-7, guards=guards)
     controller = AvisController(AvisModel(controller_params), skyhook=skyhook, base_ff=form,
                                 reference=JerkSquareWave(stroke=config.stroke, frequency_hz=config.frequency_hz,
-                                                         fs_hz=fs, ramp_s=reference.ramp_s))
+                                                         fs_hz=fs, ramp_s=reference.ramp_s),
+                                stage_adaptation=adaptation, adapt_from_s=config.adapt_start_s)
     meta = {
         "scenario": config.scenario, "seed": config.seed, "fs_hz": fs, "config": _jsonable(asdict(config)),
         "parameters": plant_params.to_dict(), "controller_parameters": controller_params.to_dict(),
@@ -157,6 +184,13 @@ def simulate(config: SimulationConfig, out_dir: str | Path, plant_params: AvisPa
         "bad_samples": result.bad_samples, "clipped_samples": plant.clipped_samples,
         "skyhook_gains": controller.skyhook_gains.tolist(), "log": str(out_dir / "run.h5"),
     })
+    if adaptation is not None:
+        from controllers.feedforward import StageFeedforward
+
+        true = StageFeedforward(plant_params).theta
+        summary["stage_theta"] = adaptation.theta.tolist()
+        summary["stage_theta_over_true"] = (adaptation.theta / true).tolist()
+        summary["adaptation_frozen"] = adaptation.law.freeze_reason or False
     if skyhook:
         freq, zeta = closed_loop_damping(AvisModel(plant_params), controller.skyhook_gains)
         summary["skyhook_modes"] = [{"f_hz": float(f), "damping": float(z)} for f, z in zip(freq, zeta)]

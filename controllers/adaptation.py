@@ -54,7 +54,8 @@ class Safeguards:
         Parameter bounds (shape of w); None: unbounded.
     divergence_ratio : float
         The guard trips when e_f^2 / S exceeds this for ``divergence_samples``
-        samples in a row (a consistent filter gives e_f^2 / S ~ 1).
+        samples in a row (a consistent filter gives e_f^2 / S ~ 1).  On a trip
+        the parameters go back to their value at the last plausible sample.
     divergence_samples : int
     freeze_outside_bounds : bool
         Trip the guard (instead of clipping silently) when an update leaves the bounds.
@@ -62,8 +63,8 @@ class Safeguards:
 
     lower: Array | None = None
     upper: Array | None = None
-    divergence_ratio: float = 1e6
-    divergence_samples: int = 900
+    divergence_ratio: float = 1e4
+    divergence_samples: int = 90
     freeze_outside_bounds: bool = False
 
 
@@ -78,6 +79,8 @@ class _Law:
         self.frozen = False
         self.freeze_reason = ""
         self._strikes = 0
+        self._w_good = self.w.copy()
+        self._w_before = self.w.copy()
 
     def _usable(self, phi: Array, e: Array) -> bool:
         if self.frozen:
@@ -90,9 +93,12 @@ class _Law:
     def _check(self, ratio: float) -> None:
         g = self.guards
         if ratio > g.divergence_ratio:
+            if self._strikes == 0:
+                self._w_good[...] = self._w_before
             self._strikes += 1
             if self._strikes >= g.divergence_samples:
-                self.freeze(f"normalised innovation e^2/S > {g.divergence_ratio:g} for {self._strikes} samples")
+                self.freeze(f"normalised innovation e^2/S > {g.divergence_ratio:g} for {self._strikes} samples",
+                            revert=True)
         else:
             self._strikes = 0
         if g.lower is not None or g.upper is not None:
@@ -101,15 +107,18 @@ class _Law:
             outside = (self.w < lo) | (self.w > hi)
             if np.any(outside):
                 if g.freeze_outside_bounds:
-                    self.freeze(f"{int(outside.sum())} parameter(s) left their bounds")
+                    self.freeze(f"{int(outside.sum())} parameter(s) left their bounds", revert=True)
                 np.clip(self.w, lo, hi, out=self.w)
         if not math.isfinite(self.w.sum()):
-            self.freeze("non-finite parameters")
+            self.freeze("non-finite parameters", revert=True)
 
-    def freeze(self, reason: str) -> None:
-        """Stop adapting; the parameters keep their last value."""
+    def freeze(self, reason: str, revert: bool = False) -> None:
+        """Stop adapting; the parameters keep their last value, or with ``revert`` the last plausible one."""
         if not self.frozen:
             self.frozen, self.freeze_reason = True, reason
+            if revert:
+                good = self._w_good if self._strikes else self._w_before
+                self.w[...] = good
 
 
 class FeKF(_Law):
@@ -149,6 +158,7 @@ class FeKF(_Law):
         e = np.atleast_1d(np.asarray(e, dtype=float))
         if not self._usable(phi, e):
             return self.w
+        self._w_before = self.w.copy()
         P = self.P
         pht = P @ phi.T
         S = phi @ pht + self.R
@@ -215,6 +225,7 @@ class FeKFBlock(_Law):
         """
         if not self._usable(phi, e):
             return self.w
+        self._w_before[...] = self.w
         if self.P_d is None:
             worst = fekf_block_update(self.P, self.w, phi, e, self.R, self._q_kernel, self.forgetting,
                                       self._pphi, self._s)
@@ -274,6 +285,7 @@ class FeLMS(_Law):
         """One sample: shared filtered regressor phi (p) and filtered errors e_f (m). Returns W."""
         if not self._usable(phi, e):
             return self.w
+        self._w_before[...] = self.w
         norm = self.eps + float(phi @ phi)
         self.w += (self.mu / norm) * np.outer(e, phi)
         self.updates += 1

@@ -53,6 +53,9 @@ class AvisController:
         Cut-off of the feedforward weak integrators (thesis: 1 Hz, 3rd order).
     stage_ff : bool
         Stage inversion feedforward on (default); off for loop measurements.
+    stage_adaptation : StageAdaptation, optional
+        Adapts the stage feedforward parameters online (its initial theta
+        replaces the model's); updates start at ``adapt_from_s``.
     reference : object with ``at(t) -> (r, r', r'', r''')``, optional
         The stage reference generator.  With it the controller compensates
         its known I/O delays: the feedforward acts on the reference at the
@@ -64,7 +67,7 @@ class AvisController:
 
     def __init__(self, model: AvisModel, skyhook: bool = True, base_ff: str | None = "linear",
                  skyhook_zeta: float = 0.7, weak_integrator_hz: float = 1.0, reference=None,
-                 stage_ff: bool = True) -> None:
+                 stage_ff: bool = True, stage_adaptation=None, adapt_from_s: float = 0.0) -> None:
         if base_ff is not None and base_ff not in BASE_FF_FORMS:
             raise ValueError(f"unknown base feedforward '{base_ff}'; choose one of {', '.join(BASE_FF_FORMS)}")
         p = model.params
@@ -72,6 +75,10 @@ class AvisController:
         self.fs_hz = fs
         st = p.stage
         self.stage_ff = StageFeedforward(p) if stage_ff else None
+        self.stage_adaptation = stage_adaptation
+        self.adapt_from_s = adapt_from_s
+        if stage_adaptation is not None and self.stage_ff is not None:
+            self.stage_ff.theta = stage_adaptation.theta.copy()
         self.pid = pid_plus(st.body.mass / st.force_constant, fs)
         self.skyhook_gains = skyhook_gains(model, skyhook_zeta)
         self.skyhook = Skyhook(self.skyhook_gains, p.vcm.force_constant, p.vcm.resistance, fs) if skyhook else None
@@ -90,6 +97,11 @@ class AvisController:
         self.reference = reference
         self._offsets = ((p.io.dac_delay_samples + 0.5) / fs, -p.io.adc_delay_samples / fs)
         self._r_ff, self._r_err = np.zeros(4), np.zeros(4)
+
+    @property
+    def stage_theta(self) -> Array | None:
+        """Stage feedforward parameters in use (None without stage feedforward)."""
+        return None if self.stage_ff is None else self.stage_ff.theta
 
     def step(self, meas: Measurement, r: Array) -> Command:
         """One controller sample.
@@ -118,7 +130,11 @@ class AvisController:
             r[:] = self.reference.at(meas.time + self._offsets[0])
             r_err[:] = self.reference.at(meas.time + self._offsets[1])
         self._e[0] = r_err[0] - meas.stage_position
-        cmd.stage_current = float(self.pid.step(self._e)[0, 0])
+        i_fb = float(self.pid.step(self._e)[0, 0])
+        cmd.stage_current = i_fb
+        if self.stage_adaptation is not None and self.stage_ff is not None:
+            theta = self.stage_adaptation.step(self._e[0], i_fb, r_err, adapt=meas.time >= self.adapt_from_s)
+            self.stage_ff.theta[:] = theta
         if self.stage_ff is not None:
             cmd.stage_current += self.stage_ff.current(r)
         volts = cmd.base_voltage

@@ -1,0 +1,119 @@
+"""Online adaptation of the stage feedforward (3.21) with the filtered-error Kalman update.
+
+Parameters theta = [m_eq, m_eq d/m, m_eq k/m] of I_FF = theta . [r'', r', r] (3.39).
+The filtered error (3.46) is ``e_f = N(q) P2_hat^-1(q) e`` with the noise-shaping
+band-pass N (5-500 Hz by default, two high-frequency poles so N P2_hat^-1 is
+proper) and P2_hat = k_f / (m s^2 + d s + k) of the controller's model.  In
+closed loop the feedback current supplies what the feedforward misses, so the
+error model uses the feedforward error it implies,
+
+    e_f = N [ P2_hat^-1 e + I_fb ] = N psi^T (theta_true - theta_hat),
+
+with e the encoder error at the time the encoder was read, I_fb the feedback
+current that drove the stage then (the controller's output ``adc + dac``
+samples earlier) and psi = [r'', r', r] at that same time; with the feedback
+off this is (3.46) itself.  The regressor is filtered by the same N (3.47).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import scipy.signal as sig
+from numpy.typing import NDArray
+
+from avis_mb.parameters import AvisParameters
+
+from .adaptation import FeKFBlock, Safeguards
+from .filters import ChannelFilter
+
+__all__ = ["noise_shaping_tf", "StageAdaptation"]
+
+Array = NDArray[np.float64]
+
+
+def noise_shaping_tf(f_low_hz: float = 5.0, f_high_hz: float = 500.0, high_order: int = 2) -> tuple[Array, Array]:
+    """N(s) = s / (s + w_l) * (w_h / (s + w_h))^n: the band-pass of (3.46), unit gain in band."""
+    wl, wh = 2 * np.pi * f_low_hz, 2 * np.pi * f_high_hz
+    num = np.array([wh**high_order, 0.0])
+    den = np.polymul([1.0, wl], np.poly(-wh * np.ones(high_order)))
+    return num, den
+
+
+def _block(num: Array, den: Array, fs_hz: float, channels: int) -> ChannelFilter:
+    a, b, c, d = sig.tf2ss(num, den)
+    ad, bd, cd, dd, _ = sig.cont2discrete((a, b, c, d), 1.0 / fs_hz, method="bilinear")
+    return ChannelFilter(ad, bd.ravel(), cd, dd.ravel(), channels=channels, dt=1.0 / fs_hz)
+
+
+class StageAdaptation:
+    """Filtered-error Kalman adaptation of the stage feedforward.
+
+    Parameters
+    ----------
+    params : AvisParameters
+        The controller's model: P2_hat and the I/O delays come from it.
+    theta0 : ndarray, shape (3,)
+        Initial feedforward parameters [A s^2/m, A s/m, A/m].
+    sigma0 : ndarray, shape (3,)
+        Initial standard deviation of the parameters (P0 = diag(sigma0^2)).
+    r_noise : float
+        Variance R of the filtered error [A^2].
+    q_drift : ndarray, shape (3,), optional
+        Standard deviation of the parameter drift per sample (Q = diag(q^2)).
+    f_low_hz, f_high_hz : float
+        Pass band of N.
+    """
+
+    def __init__(self, params: AvisParameters, theta0: Array, sigma0: Array, r_noise: float = 1e-8,
+                 q_drift: Array | None = None, f_low_hz: float = 5.0, f_high_hz: float = 500.0,
+                 guards: Safeguards | None = None) -> None:
+        st, io = params.stage, params.io
+        fs = io.fs_hz
+        self.delay = io.adc_delay_samples + io.dac_delay_samples
+        num_n, den_n = noise_shaping_tf(f_low_hz, f_high_hz)
+        inv_p2 = np.array([st.body.mass, st.damping, st.stiffness]) / st.force_constant
+        self.error_filter = _block(np.polymul(num_n, inv_p2), den_n, fs, 1)  # N P2_hat^-1
+        self.fb_filter = _block(num_n, den_n, fs, 1)  # N on I_fb
+        self.regressor_filter = _block(num_n, den_n, fs, 3)  # N on psi
+        q = None if q_drift is None else np.diag(np.asarray(q_drift, dtype=float) ** 2)
+        self.law = FeKFBlock(np.asarray(theta0, dtype=float)[None, :], np.diag(np.asarray(sigma0) ** 2),
+                             R=r_noise, Q=q, guards=guards)
+        self._fb = np.zeros(self.delay + 1)
+        self._k = 0
+        self._e, self._u, self._psi = np.zeros(1), np.zeros(1), np.zeros(3)
+        self._ef = np.zeros(1)
+
+    @property
+    def theta(self) -> Array:
+        """Current parameters [m_eq, m_eq d/m, m_eq k/m]."""
+        return self.law.W[0]
+
+    def step(self, error: float, feedback_current: float, r_meas: Array, adapt: bool = True) -> Array:
+        """One sample.
+
+        Parameters
+        ----------
+        error : float
+            r - encoder at the time the encoder was read [m].
+        feedback_current : float
+            The PID+ output of this sample [A] (delayed here by adc + dac samples).
+        r_meas : ndarray, shape (4,)
+            Reference at the time the encoder was read [r, r', r'', r'''].
+        adapt : bool
+            Update the parameters (the filters always run).
+        """
+        n = len(self._fb)
+        self._fb[self._k % n] = feedback_current
+        fb_then = self._fb[(self._k + 1) % n]
+        self._k += 1
+        self._e[0] = error
+        self._u[0] = fb_then
+        ef = self.error_filter.step(self._e)[0, 0] + self.fb_filter.step(self._u)[0, 0]
+        self._psi[0], self._psi[1], self._psi[2] = r_meas[2], r_meas[1], r_meas[0]
+        phi = self.regressor_filter.step(self._psi)[0]
+        if adapt and math.isfinite(ef):
+            self._ef[0] = ef
+            self.law.update(phi, self._ef)
+        return self.theta

@@ -1,0 +1,37 @@
+"""Stage feedforward adaptation in the closed loop (thesis 4.3, figure 4.7)."""
+
+import numpy as np
+import pytest
+
+from avis_mb import nominal_parameters
+from avis_mb.runlog import read_log
+from avis_mb.scenarios import SimulationConfig, simulate
+from controllers.feedforward import StageFeedforward
+
+
+def _ratio(log, plant_params):
+    return log["stage_theta"][-1] / StageFeedforward(plant_params).theta
+
+
+def test_adaptation_moves_the_stage_parameters_from_ten_percent_towards_the_truth(tmp_path):
+    summary = simulate(SimulationConfig(scenario="adaptive", duration=3.0, adapt_start_s=1.0), tmp_path,
+                       progress=False)
+    log = read_log(tmp_path / "run.h5")
+    start = log["stage_theta"][0] / StageFeedforward(nominal_parameters()).theta
+    assert np.allclose(start, 0.1)
+    ratio = _ratio(log, nominal_parameters())
+    assert np.all(np.abs(ratio - 1) < 0.2), ratio  # from 0.9 off to within 20 % in 2 s
+    assert summary["adaptation_frozen"] is False
+    assert np.allclose(summary["stage_theta_over_true"], ratio)
+    before = int(1.0 * 9000) - 1
+    assert np.array_equal(log["stage_theta"][before], log["stage_theta"][0])  # nothing before the start
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("mass_scale", [1.0, 1.3])
+def test_stage_converges_within_two_percent_in_ten_seconds(tmp_path, mass_scale):
+    plant = nominal_parameters().with_values({"stage.mass": 0.1689 * mass_scale})
+    simulate(SimulationConfig(scenario="adaptive", duration=11.0, adapt_start_s=1.0), tmp_path,
+             plant_params=plant, progress=False)
+    ratio = _ratio(read_log(tmp_path / "run.h5"), plant)
+    assert np.all(np.abs(ratio - 1) < 0.02), ratio
