@@ -35,3 +35,18 @@ def test_stage_converges_within_two_percent_in_ten_seconds(tmp_path, mass_scale)
              plant_params=plant, progress=False)
     ratio = _ratio(read_log(tmp_path / "run.h5"), plant)
     assert np.all(np.abs(ratio - 1) < 0.02), ratio
+
+
+def test_reproduce_adaptation_script_writes_figures_and_table(tmp_path):
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parent.parent
+    res = subprocess.run([sys.executable, "scripts/reproduce_adaptation.py", "--out", str(tmp_path), "--duration", "1.5",
+                          "--start", "0.6", "--quiet"], capture_output=True, text=True, cwd=root, timeout=600,
+                         env={"MPLBACKEND": "Agg", "PATH": ""})
+    assert res.returncode == 0, res.stderr
+    assert "| m_eq |" in res.stdout and "stage error max" in res.stdout
+    for name in ("fig4_7_stage_parameters.png", "fig4_8_stage_error_adaptation.png", "final_errors.md", "run.h5"):
+        assert (tmp_path / name).stat().st_size > 300, name
