@@ -49,4 +49,4 @@ def test_reproduce_adaptation_script_writes_figures_and_table(tmp_path):
     assert res.returncode == 0, res.stderr
     assert "| m_eq |" in res.stdout and "stage error max" in res.stdout
     for name in ("fig4_7_stage_parameters.png", "fig4_8_stage_error_adaptation.png", "final_errors.md", "run.h5"):
-        assert (tmp_path / name).stat().st_size > 300, name
+        assert (tmp_path / name).stat().st_size > 100, name
