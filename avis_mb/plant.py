@@ -3,7 +3,8 @@
 State: the 8 dynamic coordinates, their velocities and the six base VCM
 currents, ``x = [q_d (8), v_d (8), i (6)]``.  Per controller sample the command
 (base VCM voltages, stage current) is held (zero-order hold) and the state is
-integrated with ``substeps`` classical RK4 steps: fixed step (repeatable,
+integrated with ``substeps`` classical RK4 steps (by default in one compiled
+call, see ``backend``): fixed step (repeatable,
 real-time-like cost), fourth order (energy error 6e-8 over 10 s at
 dt = 1/18000 s, see the tests), and the fastest dynamics, the VCM electrical
 pole R / (2 pi L) = 318 Hz and the 156 Hz compliant mode, are far below the
@@ -42,9 +43,17 @@ class Plant:
         Controller sample rate [Hz].
     substeps : int
         RK4 steps per sample (default 2, i.e. dt = 1/18000 s at 9 kHz).
+    backend : str
+        "compiled" (default): the closed-form equations of motion of
+        :mod:`avis_mb._plant_kernel`, one compiled call per sample (they equal
+        Pinocchio's to 1e-15, see the tests); "pinocchio": Pinocchio's ABA
+        from Python at every RK4 stage (the reference, about 20x slower).
     """
 
-    def __init__(self, model: AvisModel, fs_hz: float = 9000.0, substeps: int = 2) -> None:
+    def __init__(self, model: AvisModel, fs_hz: float = 9000.0, substeps: int = 2, backend: str = "compiled") -> None:
+        if backend not in ("compiled", "pinocchio"):
+            raise ValueError(f"unknown plant backend '{backend}'; choose 'compiled' or 'pinocchio'")
+        self.backend = backend
         self.model = model
         p = model.params
         self.fs_hz, self.substeps = fs_hz, substeps
@@ -75,6 +84,14 @@ class Plant:
         self._stage_force = 0.0
         self._v_cmd = np.zeros(6)
         self._prepare_floor()
+        if backend == "compiled":
+            from . import _plant_kernel as kernel
+
+            self._kernel = kernel
+            self._kp = kernel.pack_parameters(model)
+            self._gen = np.zeros(8)
+            self._work = np.zeros((5, 22))
+            self._acc_work = (np.zeros(8), np.zeros((8, 8)), np.zeros(8), np.zeros(64), np.zeros(8))
 
     # -- state access -------------------------------------------------------------------
     @property
@@ -95,12 +112,21 @@ class Plant:
 
     def acceleration(self) -> Array:
         """Accelerations of the 8 dynamic coordinates at the current state and command [m/s^2, rad/s^2]."""
+        if self._floor_dirty:
+            self._prepare_floor()
+        if self.backend == "compiled":
+            out, M, h, w, tau = self._acc_work
+            tau[:6] = self._kf * self.x[16:] + self.wrench
+            tau[6], tau[7] = self._stage_force, 0.0
+            tau += self._f0
+            self._kernel.dynamics_into(self.x[:8], self.x[8:16], tau, *self._kp, out, M, h, w)
+            return out.copy()
         return self._rhs(0.0, self.x)[8:16].copy()
 
     def set_floor(self, q_f: Array, v_f: Array, a_f: Array) -> None:
         """Set the floor state of the current sample."""
         self._floor = (q_f, v_f, a_f)
-        self._prepare_floor()
+        self._floor_dirty = True
 
     def set_state(self, q_d: Array, v_d: Array | None = None, currents: Array | None = None) -> None:
         """Set the dynamic coordinates, velocities and VCM currents."""
@@ -120,6 +146,8 @@ class Plant:
         self.x[16:] = v_cmd / self._R
         self._hold(v_cmd, stage_current)
         for _ in range(iterations):
+            if self._floor_dirty:
+                self._prepare_floor()
             acc = self._rhs(0.0, self.x)[8:16].copy()  # also loads the generalised forces
             if np.max(np.abs(acc)) < 1e-12:
                 break
@@ -141,6 +169,7 @@ class Plant:
 
     def _prepare_floor(self) -> None:
         """Floor forces on the dynamic coordinates over the sample: f(s) = f0 + s (f1 + s f2)."""
+        self._floor_dirty = False
         qf, vf, af = self._floor
         kdf, ddf = self._K_df, self._D_df
         self._f0 = -(kdf @ qf + ddf @ vf)
@@ -185,6 +214,16 @@ class Plant:
         self._hold(voltages, stage_current)
         if floor is not None:
             self.set_floor(*floor)
+        if self._floor_dirty:
+            self._prepare_floor()
+        if self.backend == "compiled":
+            gen = self._gen
+            gen[:6] = self.wrench
+            gen[6], gen[7] = self._stage_force, 0.0
+            self._kernel.rk4_sample_into(self.x, gen, self._f0, self._f1, self._f2, self._v_cmd, self._kf, self._R,
+                                         self._L, self.dt, self.substeps, *self._kp, self._work)
+            self._advance_floor()
+            return
         x, h = self.x, self.dt
         for k in range(self.substeps):
             t0 = k * h
@@ -198,6 +237,9 @@ class Plant:
             k2 += k4
             x = x + (h / 6) * k2
         self.x = x
+        self._advance_floor()
+
+    def _advance_floor(self) -> None:
         qf, vf, af = self._floor
         ts = 1.0 / self.fs_hz
         self.set_floor(qf + vf * ts + 0.5 * af * ts**2, vf + af * ts, af)

@@ -85,3 +85,35 @@ def test_commands_are_clipped_at_the_limits(plant, params):
     assert plant.clipped_samples == 1
     assert plant._v_cmd.max() == params.vcm.voltage_limit
     assert plant._tau[6] == pytest.approx(params.stage.force_constant * params.stage.current_limit)
+
+
+def test_compiled_kernel_dynamics_equal_pinocchio(model, rng):
+    """The closed-form kernel is a third derivation of the equations of motion (floor at rest)."""
+    from avis_mb._plant_kernel import dynamics_into, pack_parameters
+    from avis_mb.check import random_state, rel_err
+
+    kp = pack_parameters(model)
+    out, M, h, w = np.zeros(8), np.zeros((8, 8)), np.zeros(8), np.zeros(64)
+    for _ in range(25):
+        q, v = random_state(model, rng, tilt=0.5)
+        q[:6], v[:6] = 0.0, 0.0
+        tau = rng.normal(size=8) * 10
+        dynamics_into(q[6:].copy(), v[6:].copy(), tau, *kp, out, M, h, w)
+        assert rel_err(out, model.forward_dynamics(q, v, tau)) < 1e-12
+
+
+def test_compiled_and_pinocchio_backends_give_the_same_trajectory(model, rng):
+    a, b = Plant(model, FS, backend="compiled"), Plant(model, FS, backend="pinocchio")
+    for p in (a, b):
+        p.static_equilibrium()
+    floor = (rng.normal(size=6) * 1e-7, rng.normal(size=6) * 1e-5, rng.normal(size=6) * 1e-3)
+    a.set_floor(*floor)
+    b.set_floor(*floor)
+    for _ in range(900):
+        volts, current = rng.normal(size=6), rng.normal() * 0.1
+        a.step(volts, current)
+        b.step(volts, current)
+    assert np.max(np.abs(a.x - b.x)) < 1e-10 * np.max(np.abs(b.x))
+    assert np.max(np.abs(a.acceleration() - b.acceleration())) < 1e-9 * np.max(np.abs(b.acceleration()))
+    with pytest.raises(ValueError, match="unknown plant backend 'mujoco'"):
+        Plant(model, FS, backend="mujoco")
