@@ -81,7 +81,9 @@ def run_loop(io: PlantIO, controller: Controller, reference: Reference, n_sample
     Per sample: ``meas = io.read()``, ``r = reference.step()``,
     ``cmd = controller.step(meas, r)``, ``io.write(cmd)``.  A
     KeyboardInterrupt ends the run cleanly: the samples done are in the log,
-    which is closed with ``complete = False``.
+    which is closed with ``complete = False``; any other exception also closes
+    the log with ``complete = False`` (and its message in ``error``) and is
+    raised again.
 
     Parameters
     ----------
@@ -98,8 +100,8 @@ def run_loop(io: PlantIO, controller: Controller, reference: Reference, n_sample
     """
     truth = getattr(io, "truth", None)
     t0 = time.perf_counter()
-    k = 0
-    interrupted = False
+    done = 0  # samples stepped through the plant and committed to the log
+    interrupted = failed = False
     try:
         with io:
             for k in range(n_samples):
@@ -130,16 +132,21 @@ def run_loop(io: PlantIO, controller: Controller, reference: Reference, n_sample
                 io.write(cmd)
                 if log is not None:
                     log.commit()
+                done = k + 1
                 if progress is not None:
                     progress(k + 1)
-            k = n_samples
     except KeyboardInterrupt:
         interrupted = True
+    except BaseException as exc:
+        failed = True
+        if log is not None:
+            log.close(complete=False, interrupted=False, samples_run=done, error=f"{type(exc).__name__}: {exc}")
+        raise
     finally:
         wall = time.perf_counter() - t0
-        if log is not None:
-            log.close(complete=not interrupted, interrupted=interrupted, samples_run=k)
-    res = LoopResult(samples=k, interrupted=interrupted, wall_s=wall, bad_samples=controller.bad_samples)
+        if log is not None and not failed:
+            log.close(complete=not interrupted, interrupted=interrupted, samples_run=done)
+    res = LoopResult(samples=done, interrupted=interrupted, wall_s=wall, bad_samples=controller.bad_samples)
     fs = getattr(io, "fs_hz", None)
-    res._rtf = (k / fs) / wall if fs and wall > 0 else 0.0
+    res._rtf = (done / fs) / wall if fs and wall > 0 else 0.0
     return res

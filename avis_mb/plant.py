@@ -209,7 +209,8 @@ class Plant:
         stage_current : float
             Stage VCM current [A].
         floor : (q_f, v_f, a_f), optional
-            Floor state at the start of the sample; default: at rest.
+            Floor state at the start of the sample; if omitted, the last floor
+            state continues (extrapolated at constant acceleration).
         """
         self._hold(voltages, stage_current)
         if floor is not None:

@@ -133,11 +133,12 @@ class RunLog:
             ds = self._file[name]
             ds.resize(self.n_samples + n, axis=0)
             ds[self.n_samples:] = buf[:n]
-            buf[:n] = np.nan
         self.n_samples += n
         self._fill = 0
         self._file.attrs["n_samples"] = self.n_samples
         self._file.flush()
+        for buf in self._buf.values():  # only after every channel is on disk
+            buf[:n] = np.nan
 
     def close(self, complete: bool = True, **attrs: Any) -> None:
         """Write what is buffered, record whether the run completed, close the file."""

@@ -59,8 +59,10 @@ class SimulatedIO(PlantIO):
 
     def _floor_sample(self, k: int) -> tuple[Array, Array, Array]:
         fl = self.floor
-        if fl is None or k >= fl.a.shape[0]:
+        if fl is None:
             return self._zero, self._zero, self._zero
+        if k >= fl.a.shape[0]:  # after the recorded motion: the floor rests at its last pose
+            return fl.q[-1], self._zero, self._zero
         return fl.q[k], fl.v[k], fl.a[k]
 
     def activate(self) -> None:
@@ -113,8 +115,11 @@ class SimulatedIO(PlantIO):
         slot.base_voltage[:] = command.base_voltage
         slot.stage_current = command.stage_current
         applied = self._dac[(self.k + 1) % n] if n > 1 else slot
-        if self.base_force is not None and self.k < self.base_force.shape[0]:
-            self.plant.wrench[:] = self.base_force[self.k]
+        if self.base_force is not None:
+            if self.k < self.base_force.shape[0]:
+                self.plant.wrench[:] = self.base_force[self.k]
+            else:
+                self.plant.wrench[:] = 0.0
         if not self.active:
             self.plant.step(self._zero, 0.0, self._floor_sample(self.k))
         else:

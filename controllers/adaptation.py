@@ -261,6 +261,9 @@ class FeRLS(FeKFBlock):
 class FeLMS(_Law):
     """Filtered-error normalised LMS, block form: W_i <- W_i + mu e_i phi / (eps + phi^T phi).
 
+    The divergence guard's innovation test does not apply (LMS has no
+    innovation variance); bounds and finiteness are checked.
+
     Parameters
     ----------
     W0 : ndarray, shape (m, p)
@@ -289,5 +292,5 @@ class FeLMS(_Law):
         norm = self.eps + float(phi @ phi)
         self.w += (self.mu / norm) * np.outer(e, phi)
         self.updates += 1
-        self._check(float(np.max(e * e)) / norm)
+        self._check(0.0)  # no innovation variance in LMS: bounds and finiteness only
         return self.w

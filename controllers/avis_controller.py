@@ -97,6 +97,7 @@ class AvisController:
         self.reference = reference
         self._offsets = ((p.io.dac_delay_samples + 0.5) / fs, -p.io.adc_delay_samples / fs)
         self._r_ff, self._r_err = np.zeros(4), np.zeros(4)
+        self._i_fb = 0.0
 
     @property
     def stage_theta(self) -> Array | None:
@@ -121,6 +122,8 @@ class AvisController:
         if not math.isfinite(total):
             self.bad_samples += 1
             self.last_bad = True
+            if self.stage_adaptation is not None:  # keep its delay line aligned; no update
+                self.stage_adaptation.step(self._e[0], self._i_fb, self._r_err, adapt=False)
             return self.command
         self.last_bad = False
         cmd = self.command
@@ -131,6 +134,7 @@ class AvisController:
             r_err[:] = self.reference.at(meas.time + self._offsets[1])
         self._e[0] = r_err[0] - meas.stage_position
         i_fb = float(self.pid.step(self._e)[0, 0])
+        self._i_fb = i_fb
         cmd.stage_current = i_fb
         if self.stage_adaptation is not None and self.stage_ff is not None:
             theta = self.stage_adaptation.step(self._e[0], i_fb, r_err, adapt=meas.time >= self.adapt_from_s)

@@ -125,8 +125,8 @@ def run_case(case: Case, form: str, duration: float, settle: float) -> Result:
         r_ff = ref.evaluate((np.arange(n) + case.delay_samples + 0.5) / FS)
     zero = np.zeros(6)
     delay = case.delay_samples
-    v_buf = np.zeros((delay + 1, 6))
-    i_buf = np.zeros(delay + 1)
+    v_buf = np.zeros((max(delay, 1), 6))  # a ring of `delay` commands: read the oldest, then overwrite it
+    i_buf = np.zeros(max(delay, 1))
     i_buf[:] = plant_model.params.stage.stiffness * ref.r_max / plant_model.params.stage.force_constant
     acc = np.zeros((n, 6))
     err = np.zeros(n)
@@ -145,11 +145,12 @@ def run_case(case: Case, form: str, duration: float, settle: float) -> Result:
         err[k] = r_now[0, k] - x[6]
         e_in[0] = err[k]
         current = stage_ff.current(r4) + float(pid.step(e_in)[0, 0])
-        slot = k % (delay + 1)
-        v_out, i_out = v_buf[slot].copy(), i_buf[slot]
-        v_buf[slot], i_buf[slot] = volts, current
         if delay == 0:
             v_out, i_out = volts, current
+        else:
+            slot = k % delay
+            v_out, i_out = v_buf[slot].copy(), i_buf[slot]
+            v_buf[slot], i_buf[slot] = volts, current
         plant.step(v_out, i_out)
         acc[k] = plant.acceleration()[0:6]
     keep = int(round(settle * FS))

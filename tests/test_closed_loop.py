@@ -109,3 +109,15 @@ def test_direct_base_force_disturbance_and_skyhook_damping_report(tmp_path):
     assert len(zetas) == 6 and all(0.65 < z < 0.75 for z in zetas)
     with pytest.raises(ScenarioError, match="base_force_rms must be >= 0"):
         simulate(SimulationConfig(base_force_rms=-1.0), tmp_path, progress=False)
+
+
+def test_a_crash_mid_run_leaves_an_incomplete_log(tmp_path):
+    def crash(k, meas):
+        if k == 50:
+            raise RuntimeError("sensor driver died")
+
+    with pytest.raises(RuntimeError, match="sensor driver died"):
+        simulate(SimulationConfig(duration=0.1), tmp_path, progress=False, on_sample=crash)
+    log = read_log(tmp_path / "run.h5")
+    assert not log["attrs"]["complete"] and log["attrs"]["n_samples"] == 50
+    assert "sensor driver died" in log["attrs"]["error"]
