@@ -515,6 +515,7 @@ class StageFeedforward:
         """[r'', r', r] from the reference [r, r', r'', r''']."""
         return np.array([r[2], r[1], r[0]])
 
-    def current(self, r: Array) -> Array | float:
-        """Feedforward current [A]."""
-        return float(self.theta @ self.regressor(r))
+    def current(self, r: Array) -> float:
+        """Feedforward current theta . [r'', r', r] [A]."""
+        th = self.theta
+        return float(th[0] * r[2] + th[1] * r[1] + th[2] * r[0])
