@@ -64,7 +64,6 @@ class Plant:
         self._kf_m = p.stage.force_constant
         self._v_lim, self._i_lim = p.vcm.voltage_limit, p.stage.current_limit
         self.clipped_samples = 0
-        self._q, self._v = np.zeros(14), np.zeros(14)
         self._tau = np.zeros(8)
         self._dx = np.zeros(22)
         self.wrench = np.zeros(6)
