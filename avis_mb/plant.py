@@ -158,11 +158,15 @@ class Plant:
 
     # -- integration --------------------------------------------------------------------
     def _hold(self, voltages: Array, stage_current: float) -> None:
-        v_cmd = np.clip(voltages, -self._v_lim, self._v_lim)
+        v_cmd, lim = self._v_cmd, self._v_lim
+        clipped = max(voltages.max(), -voltages.min()) > lim
+        if clipped:
+            np.clip(voltages, -lim, lim, out=v_cmd)
+        else:
+            v_cmd[:] = voltages
         i_cmd = min(max(stage_current, -self._i_lim), self._i_lim)
-        if i_cmd != stage_current or np.any(v_cmd != voltages):
+        if clipped or i_cmd != stage_current:
             self.clipped_samples += 1
-        self._v_cmd = v_cmd
         self._stage_force = self._kf_m * i_cmd
         self._tau[6] = self._stage_force
 

@@ -53,6 +53,7 @@ class SimulatedIO(PlantIO):
         self._adc = [Measurement() for _ in range(io.adc_delay_samples + 1)]
         self._dac = [Command() for _ in range(io.dac_delay_samples + 1)]
         self.k = 0
+        self._sensed = -1
         self.truth = {"a_i": np.zeros(6), "a_f": np.zeros(6), "q_i": np.zeros(6), "dx_m": 0.0, "dz_c": 0.0}
         self._out = Measurement()
         self._zero = np.zeros(6)
@@ -82,6 +83,7 @@ class SimulatedIO(PlantIO):
         plant, k = self.plant, self.k
         q_f, v_f, a_f = self._floor_sample(k)
         plant.set_floor(q_f, v_f, a_f)
+        self._sensed = k  # the plant already holds this sample's floor state
         acc = plant.acceleration()
         truth = self.truth
         truth["a_i"][:] = acc[:6]
@@ -121,7 +123,8 @@ class SimulatedIO(PlantIO):
             else:
                 self.plant.wrench[:] = 0.0
         if not self.active:
-            self.plant.step(self._zero, 0.0, self._floor_sample(self.k))
+            self.plant.step(self._zero, 0.0, None if self._sensed == self.k else self._floor_sample(self.k))
         else:
-            self.plant.step(applied.base_voltage, applied.stage_current, self._floor_sample(self.k))
+            self.plant.step(applied.base_voltage, applied.stage_current,
+                            None if self._sensed == self.k else self._floor_sample(self.k))
         self.k += 1
