@@ -94,6 +94,7 @@ class AvisController:
         self.last_bad = False
         self._e = np.zeros(1)
         self._d, self._dd = np.zeros(21), np.zeros(21)
+        self._psi = np.zeros(22)
         self.reference = reference
         self._offsets = ((p.io.dac_delay_samples + 0.5) / fs, -p.io.adc_delay_samples / fs)
         self._r_ff, self._r_err = np.zeros(4), np.zeros(4)
@@ -145,19 +146,23 @@ class AvisController:
         volts[:] = 0.0
         if self.skyhook is not None:
             volts += self.skyhook.step(meas.base_acc)
-        if self.base_ff is not None:
+        if self.base_ff_form == "linear":  # psi of (3.17) assembled directly
+            fl = self.floor_integrator.step(meas.floor_acc)  # rows: H a_f, H^2 a_f
+            p = self._psi
+            p[0:6] = meas.floor_acc
+            p[6:12] = fl[0]
+            p[12:18] = fl[1]
+            p[18], p[19], p[20], p[21] = r[3], r[2], r[1], r[0]
+            volts += self.base_ff.voltage_psi(p)
+        elif self.base_ff is not None:
             fl = self.floor_integrator.step(meas.floor_acc)  # rows: H a_f, H^2 a_f
             d, dd = self._d, self._dd
             d[0:6], d[6:12], d[12:18], d[18:21] = fl[1], fl[0], meas.floor_acc, r[:3]
             dd[0:6], dd[6:12], dd[18:21] = fl[0], meas.floor_acc, r[1:4]
-            form = self.base_ff_form
-            if form == "linear":
-                volts += self.base_ff.voltage(d, dd)
+            est = self.base_integrator.step(meas.base_acc)
+            q_b, v_b = est[1], est[0]
+            if self.base_ff_form == "extended":
+                volts += self.base_ff.voltage(d, dd, q_b, v_b)
             else:
-                est = self.base_integrator.step(meas.base_acc)
-                q_b, v_b = est[1], est[0]
-                if form == "extended":
-                    volts += self.base_ff.voltage(d, dd, q_b, v_b)
-                else:
-                    volts += self.base_ff.voltage(d, dd, q_b, v_b, meas.base_acc)
+                volts += self.base_ff.voltage(d, dd, q_b, v_b, meas.base_acc)
         return cmd

@@ -175,10 +175,14 @@ class LinearFeedforward(_Guard):
         p[6:12] = d[_VF]
         p[12:18] = d[_QF]
         p[18], p[19], p[20], p[21] = dd[_RDD], d[_RDD], d[_RD], d[_R]
-        if not np.isfinite(p.sum()):
+        return self.voltage_psi(p)
+
+    def voltage_psi(self, psi_k: Array) -> Array:
+        """V = W psi for an assembled psi (22) [V]; the per-sample fast path (an internal buffer)."""
+        if not math.isfinite(psi_k.sum()):
             self.bad_samples += 1
             return self._held
-        np.dot(self.W, p, out=self._held)
+        np.dot(self.W, psi_k, out=self._held)
         return self._held
 
     @property

@@ -219,3 +219,22 @@ def test_stage_feedforward_inverts_the_nominal_stage(params):
     assert force == pytest.approx(st.body.mass * r[2] + st.damping * r[1] + st.stiffness * r[0], rel=1e-14)
     m_eq = st.body.mass / st.force_constant
     assert np.allclose(ff.theta, m_eq * np.array([1.0, st.damping / st.body.mass, st.stiffness / st.body.mass]))
+
+
+def test_controller_fast_path_equals_the_general_linear_form(model, rng):
+    """The controller assembles psi itself for the linear form; it must equal voltage(d, dd)."""
+    from avis_mb.interface import Measurement
+    from controllers.avis_controller import AvisController
+
+    a = AvisController(model, skyhook=False, base_ff="linear")
+    ff = LinearFeedforward(model.params)
+    from controllers.filters import weak_integrator
+    wi = weak_integrator()
+    for k in range(200):
+        meas = Measurement(floor_acc=rng.normal(size=6) * 1e-3, base_acc=np.zeros(6), stage_position=0.0,
+                           sample=k, time=k / 9000)
+        r = rng.normal(size=4)
+        v = a.step(meas, r).base_voltage.copy()
+        fl = wi.step(meas.floor_acc)
+        d, dd = disturbance(fl[1], fl[0], meas.floor_acc, r)
+        assert np.allclose(v, ff.voltage(d, dd), rtol=1e-13, atol=0)
