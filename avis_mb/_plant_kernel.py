@@ -12,7 +12,8 @@ the mass matrix is sum_b m_b J_t^T J_t + J_r^T I_b J_r and the bias forces are
 sum_b J_t^T m_b (R (omega x (omega x p_b) + 2 omega x p_b' + omega_dot_b x p_b) + g e_z)
 + J_r^T (I_b omega_dot_b + omega x I_b omega), with omega_dot_b = S' theta_dot.
 Checked against Pinocchio in the tests (1e-12); Pinocchio stays the reference
-model (``Plant(backend="pinocchio")``).
+model (``Plant(backend="pinocchio")``).  Everything is written out in scalar loops so that a
+sample allocates nothing.
 """
 
 from __future__ import annotations
@@ -20,7 +21,7 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 
-__all__ = ["dynamics", "dynamics_into", "rk4_sample", "rk4_sample_into", "pack_parameters"]
+__all__ = ["dynamics_into", "rk4_sample_into", "pack_parameters"]
 
 
 def pack_parameters(model) -> tuple[np.ndarray, ...]:
@@ -36,126 +37,11 @@ def pack_parameters(model) -> tuple[np.ndarray, ...]:
 
 
 @nb.njit(cache=True)
-def _rot(th):  # pragma: no cover - compiled
-    a, b, c = th[0], th[1], th[2]
-    ca, sa, cb, sb, cc, sc = np.cos(a), np.sin(a), np.cos(b), np.sin(b), np.cos(c), np.sin(c)
-    R = np.empty((3, 3))
-    R[0, 0] = cb * cc
-    R[0, 1] = -cb * sc
-    R[0, 2] = sb
-    R[1, 0] = ca * sc + sa * sb * cc
-    R[1, 1] = ca * cc - sa * sb * sc
-    R[1, 2] = -sa * cb
-    R[2, 0] = sa * sc - ca * sb * cc
-    R[2, 1] = sa * cc + ca * sb * sc
-    R[2, 2] = ca * cb
-    S = np.zeros((3, 3))
-    S[0, 0] = cb * cc
-    S[0, 1] = sc
-    S[1, 0] = -cb * sc
-    S[1, 1] = cc
-    S[2, 0] = sb
-    S[2, 2] = 1.0
-    return R, S, cb, sb, cc, sc
-
-
-@nb.njit(cache=True)
-def _cross(a, b):  # pragma: no cover - compiled
-    out = np.empty(3)
-    out[0] = a[1] * b[2] - a[2] * b[1]
-    out[1] = a[2] * b[0] - a[0] * b[2]
-    out[2] = a[0] * b[1] - a[1] * b[0]
-    return out
-
-
-@nb.njit(cache=True)
-def dynamics(q, v, tau, masses, inertias, offsets, K, D):  # pragma: no cover - compiled
-    """Accelerations of the 8 dynamic coordinates: M a = tau - h - K q - D v (floor terms in tau)."""
-    th = q[3:6]
-    thd = v[3:6]
-    R, S, cb, sb, cc, sc = _rot(th)
-    bd, cd = thd[1], thd[2]
-    Sd = np.zeros((3, 3))
-    Sd[0, 0] = -sb * cc * bd - cb * sc * cd
-    Sd[0, 1] = cc * cd
-    Sd[1, 0] = sb * sc * bd - cb * cc * cd
-    Sd[1, 1] = -sc * cd
-    Sd[2, 0] = cb * bd
-    omega = S @ thd
-    wdot = Sd @ thd
-    g = offsets[2]
-    M = np.zeros((8, 8))
-    h = np.zeros(8)
-    Jr = np.zeros((3, 8))
-    Jr[:, 3:6] = S
-    for b in range(3):
-        p = np.zeros(3)
-        pd = np.zeros(3)
-        Jt = np.zeros((3, 8))
-        Jt[0, 0] = 1.0
-        Jt[1, 1] = 1.0
-        Jt[2, 2] = 1.0
-        if b == 1:
-            p[0] = q[6]
-            p[2] = offsets[0]
-            pd[0] = v[6]
-            Jt[:, 6] = R[:, 0]
-        elif b == 2:
-            p[2] = offsets[1] + q[7]
-            pd[2] = v[7]
-            Jt[:, 7] = R[:, 2]
-        px = np.zeros((3, 3))
-        px[0, 1] = -p[2]
-        px[0, 2] = p[1]
-        px[1, 0] = p[2]
-        px[1, 2] = -p[0]
-        px[2, 0] = -p[1]
-        px[2, 1] = p[0]
-        Jt[:, 3:6] = -(R @ (px @ S))
-        m = masses[b]
-        J = inertias[b]
-        M += m * (Jt.T @ Jt) + Jr.T @ (J @ Jr)
-        wp = _cross(omega, p)
-        acc = R @ (_cross(omega, wp) + 2.0 * _cross(omega, pd) + _cross(wdot, p))
-        acc[2] += g
-        h += m * (Jt.T @ acc) + Jr.T @ (J @ wdot + _cross(omega, J @ omega))
-    rhs = tau - h - K @ q - D @ v
-    return np.linalg.solve(M, rhs)
-
-
-@nb.njit(cache=True)
-def _deriv(x, s, gen, f0, f1, f2, v_cmd, kf, Rc, Lc, masses, inertias, offsets, K, D):  # pragma: no cover
-    tau = gen.copy()
-    tau[:6] += kf * x[16:22]
-    for i in range(8):
-        tau[i] += f0[i] + s * (f1[i] + s * f2[i])
-    dx = np.empty(22)
-    dx[:8] = x[8:16]
-    dx[8:16] = dynamics(x[:8], x[8:16], tau, masses, inertias, offsets, K, D)
-    dx[16:22] = (v_cmd - Rc * x[16:22]) / Lc
-    return dx
-
-
-@nb.njit(cache=True)
-def rk4_sample(x, gen, f0, f1, f2, v_cmd, kf, Rc, Lc, dt, substeps, masses, inertias, offsets, K, D):  # pragma: no cover
-    """Advance the 22-state plant over one sample with ``substeps`` RK4 steps; returns the new state.
-
-    gen: generalised forces held over the sample (wrench on the base, stage force), floor forces
-    f(s) = f0 + s (f1 + s f2) at time s into the sample.
-    """
-    for k in range(substeps):
-        t0 = k * dt
-        k1 = _deriv(x, t0, gen, f0, f1, f2, v_cmd, kf, Rc, Lc, masses, inertias, offsets, K, D)
-        k2 = _deriv(x + 0.5 * dt * k1, t0 + 0.5 * dt, gen, f0, f1, f2, v_cmd, kf, Rc, Lc, masses, inertias, offsets, K, D)
-        k3 = _deriv(x + 0.5 * dt * k2, t0 + 0.5 * dt, gen, f0, f1, f2, v_cmd, kf, Rc, Lc, masses, inertias, offsets, K, D)
-        k4 = _deriv(x + dt * k3, t0 + dt, gen, f0, f1, f2, v_cmd, kf, Rc, Lc, masses, inertias, offsets, K, D)
-        x = x + (dt / 6.0) * (k1 + 2.0 * (k2 + k3) + k4)
-    return x
-
-
-@nb.njit(cache=True)
 def dynamics_into(q, v, tau, masses, inertias, offsets, K, D, out, M, h, w):  # pragma: no cover - compiled
-    """Allocation-free :func:`dynamics`: accelerations into ``out``; M (8, 8), h (8,), w (64,) are work arrays."""
+    """Accelerations of the 8 dynamic coordinates, M a = tau - h - K q - D v, into ``out``.
+
+    Floor terms enter through ``tau``; M (8, 8), h (8,), w (64,) are work arrays (no allocation).
+    """
     a, b, c = q[3], q[4], q[5]
     ca, sa, cb, sb, cc, sc = np.cos(a), np.sin(a), np.cos(b), np.sin(b), np.cos(c), np.sin(c)
     R00, R01, R02 = cb * cc, -cb * sc, sb
