@@ -21,7 +21,7 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 
-__all__ = ["dynamics_into", "rk4_sample_into", "pack_parameters"]
+__all__ = ["dynamics_into", "rk4_sample_into", "plant_sample_into", "acceleration_into", "pack_parameters"]
 
 
 def pack_parameters(model) -> tuple[np.ndarray, ...]:
@@ -202,3 +202,66 @@ def rk4_sample_into(x, gen, f0, f1, f2, v_cmd, kf, Rc, Lc, dt, substeps, masses,
                 k[16 + i] = (v_cmd[i] - Rc * xs[16 + i]) / Lc
         for i in range(22):
             x[i] += (dt / 6.0) * (work[0, i] + 2.0 * (work[1, i] + work[2, i]) + work[3, i])
+
+
+@nb.njit(cache=True)
+def floor_forces_into(floor, Kdf, Ddf, f):  # pragma: no cover - compiled
+    """Suspension forces of the floor motion over a sample, f(s) = f[0] + s (f[1] + s f[2]).
+
+    ``floor`` (3, 6) holds the floor pose, velocity and acceleration at the
+    start of the sample (second-order Taylor expansion inside it).
+    """
+    for i in range(8):
+        s0, s1, s2 = 0.0, 0.0, 0.0
+        for j in range(6):
+            s0 -= Kdf[i, j] * floor[0, j] + Ddf[i, j] * floor[1, j]
+            s1 -= Kdf[i, j] * floor[1, j] + Ddf[i, j] * floor[2, j]
+            s2 -= 0.5 * Kdf[i, j] * floor[2, j]
+        f[0, i], f[1, i], f[2, i] = s0, s1, s2
+
+
+@nb.njit(cache=True)
+def plant_sample_into(x, floor, wrench, volts, current, c, masses, inertias, offsets, K, D, Kdf, Ddf, f, v_cmd,
+                      gen, work):  # pragma: no cover - compiled
+    """One controller sample of the plant: command hold with limits, floor forces, RK4, floor advance.
+
+    ``c`` = [k_f, R, L, k_f,m, voltage limit, current limit, dt, substeps, 1/fs].
+    The held (clipped) voltages go to ``v_cmd``, the held generalised forces
+    (wrench, stage force, 0) to ``gen``; returns True when a command was clipped.
+    """
+    lim = c[4]
+    clipped = False
+    for i in range(6):
+        u = volts[i]
+        if u > lim:
+            u, clipped = lim, True
+        elif u < -lim:
+            u, clipped = -lim, True
+        v_cmd[i] = u
+    i_cmd = current
+    if i_cmd > c[5]:
+        i_cmd, clipped = c[5], True
+    elif i_cmd < -c[5]:
+        i_cmd, clipped = -c[5], True
+    for i in range(6):
+        gen[i] = wrench[i]
+    gen[6], gen[7] = c[3] * i_cmd, 0.0
+    floor_forces_into(floor, Kdf, Ddf, f)
+    rk4_sample_into(x, gen, f[0], f[1], f[2], v_cmd, c[0], c[1], c[2], c[6], int(c[7]), masses, inertias, offsets,
+                    K, D, work)
+    ts = c[8]
+    for j in range(6):
+        floor[0, j] += floor[1, j] * ts + 0.5 * floor[2, j] * ts * ts
+        floor[1, j] += floor[2, j] * ts
+    return clipped
+
+
+@nb.njit(cache=True)
+def acceleration_into(x, floor, wrench, stage_force, kf, masses, inertias, offsets, K, D, Kdf, Ddf, f, out, M, h,
+                      w, tau):  # pragma: no cover - compiled
+    """Accelerations of the 8 dynamic coordinates at state ``x``, the floor state and the held forces."""
+    floor_forces_into(floor, Kdf, Ddf, f)
+    for i in range(6):
+        tau[i] = kf * x[16 + i] + wrench[i] + f[0, i]
+    tau[6], tau[7] = stage_force + f[0, 6], f[0, 7]
+    dynamics_into(x[:8], x[8:16], tau, masses, inertias, offsets, K, D, out, M, h, w)

@@ -11,7 +11,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .interface import Command, Measurement, PlantIO
-from .runlog import RunLog
+from .runlog import COLUMNS, RunLog
 
 __all__ = ["Controller", "Reference", "LoopResult", "run_loop", "Progress"]
 
@@ -99,6 +99,11 @@ def run_loop(io: PlantIO, controller: Controller, reference: Reference, n_sample
         Hook called with (k, meas) after each read (tests use it to inject faults).
     """
     truth = getattr(io, "truth", None)
+    c = COLUMNS
+    c_t, c_ai, c_af, c_xm, c_r = c["t"].start, c["a_i_meas"], c["a_f_meas"], c["x_m_meas"].start, c["r"]
+    c_ub, c_us, c_bad, c_th = c["u_base"], c["u_stage"].start, c["bad_sample"].start, c["stage_theta"]
+    c_true = slice(c["a_i_true"].start, c["x_m_true"].stop)  # the layout of SimulatedIO.truth
+    c_err = c["stage_error"].start
     t0 = time.perf_counter()
     done = 0  # samples stepped through the plant and committed to the log
     interrupted = failed = False
@@ -112,23 +117,20 @@ def run_loop(io: PlantIO, controller: Controller, reference: Reference, n_sample
                 cmd = controller.step(meas, r)
                 if log is not None:
                     row = log.row()
-                    row["t"][0] = meas.time
-                    row["a_i_meas"][:] = meas.base_acc
-                    row["a_f_meas"][:] = meas.floor_acc
-                    row["x_m_meas"][0] = meas.stage_position
-                    row["r"][:] = r
-                    row["u_base"][:] = cmd.base_voltage
-                    row["u_stage"][0] = cmd.stage_current
-                    row["bad_sample"][0] = 1.0 if controller.last_bad else 0.0
+                    row[c_t] = meas.time
+                    row[c_ai] = meas.base_acc
+                    row[c_af] = meas.floor_acc
+                    row[c_xm] = meas.stage_position
+                    row[c_r] = r
+                    row[c_ub] = cmd.base_voltage
+                    row[c_us] = cmd.stage_current
+                    row[c_bad] = 1.0 if controller.last_bad else 0.0
                     theta = getattr(controller, "stage_theta", None)
                     if theta is not None:
-                        row["stage_theta"][:] = theta
+                        row[c_th] = theta
                     if truth is not None:
-                        row["a_i_true"][:] = truth["a_i"]
-                        row["a_f_true"][:] = truth["a_f"]
-                        row["q_i_true"][:] = truth["q_i"]
-                        row["x_m_true"][0] = truth["dx_m"]
-                        row["stage_error"][0] = r[0] - truth["dx_m"]
+                        row[c_true] = truth
+                        row[c_err] = r[0] - truth[-1]
                 io.write(cmd)
                 if log is not None:
                     log.commit()

@@ -64,40 +64,41 @@ class Plant:
         self._kf_m = p.stage.force_constant
         self._v_lim, self._i_lim = p.vcm.voltage_limit, p.stage.current_limit
         self.clipped_samples = 0
-        self._tau = np.zeros(8)
-        self._dx = np.zeros(22)
         self.wrench = np.zeros(6)
         """Direct disturbance wrench on the base [N, N m], held like the command."""
-        self._floor = (np.zeros(6), np.zeros(6), np.zeros(6))
-        # per-sample path, in Pinocchio's joint order (mapped by name)
-        self._pm, self._pd = model.model, model.model.createData()
-        self._dp = model._to_pin[DYNAMIC]
-        if np.all(np.diff(self._dp) == 1):
-            self._dp = slice(int(self._dp[0]), int(self._dp[0]) + 8)
-        self._qp, self._vp, self._tau_full = np.zeros(14), np.zeros(14), np.zeros(14)
-        self._g = np.zeros(8)
+        self.floor_state = np.zeros((3, 6))
+        """Floor pose, velocity and acceleration at the current sample (rows) [m, rad; /s; /s^2]."""
+        self._v_cmd = np.zeros(6)  # held (clipped) VCM voltages
+        self._gen = np.zeros(8)  # held generalised forces: wrench (6), stage force, 0
+        self._f = np.zeros((3, 8))  # floor forces over the sample, f0 + s (f1 + s f2)
         self._K_dd = np.ascontiguousarray(model.K[np.ix_(DYNAMIC, DYNAMIC)])
         self._D_dd = np.ascontiguousarray(model.D[np.ix_(DYNAMIC, DYNAMIC)])
         self._K_df = np.ascontiguousarray(model.K[np.ix_(DYNAMIC, FLOOR)])
         self._D_df = np.ascontiguousarray(model.D[np.ix_(DYNAMIC, FLOOR)])
-        self._stage_force = 0.0
-        self._v_cmd = np.zeros(6)
-        self._prepare_floor()
         if backend == "compiled":
             from . import _plant_kernel as kernel
 
             self._kernel = kernel
-            self._kp = kernel.pack_parameters(model)
-            self._gen = np.zeros(8)
+            self._kp = (*kernel.pack_parameters(model), self._K_df, self._D_df, self._f)
+            self._consts = np.array([self._kf, self._R, self._L, self._kf_m, self._v_lim, self._i_lim, self.dt,
+                                     float(substeps), 1.0 / fs_hz])
             self._work = np.zeros((5, 22))
-            self._acc_work = (np.zeros(8), np.zeros((8, 8)), np.zeros(8), np.zeros(64), np.zeros(8))
+            self._acc = np.zeros(8)
+            self._acc_work = (np.zeros((8, 8)), np.zeros(8), np.zeros(64), np.zeros(8))
+        else:  # Pinocchio's joint order, mapped by name
+            self._pm, self._pd = model.model, model.model.createData()
+            self._dp = model._to_pin[DYNAMIC]
+            if np.all(np.diff(self._dp) == 1):
+                self._dp = slice(int(self._dp[0]), int(self._dp[0]) + 8)
+            self._qp, self._vp, self._tau_full = np.zeros(14), np.zeros(14), np.zeros(14)
+            self._g, self._dx = np.zeros(8), np.zeros(22)
 
     # -- state access -------------------------------------------------------------------
     @property
     def q(self) -> Array:
         """14 coordinates (floor at the current sample)."""
         q = np.zeros(14)
-        q[FLOOR] = self._floor[0]
+        q[FLOOR] = self.floor_state[0]
         q[DYNAMIC] = self.x[:8]
         return q
 
@@ -105,27 +106,34 @@ class Plant:
     def v(self) -> Array:
         """14 velocities (floor at the current sample)."""
         v = np.zeros(14)
-        v[FLOOR] = self._floor[1]
+        v[FLOOR] = self.floor_state[1]
         v[DYNAMIC] = self.x[8:16]
         return v
 
+    @property
+    def stage_force(self) -> float:
+        """The held stage VCM force [N] (after the current limit)."""
+        return float(self._gen[6])
+
+    def acceleration_into(self, out: Array) -> Array:
+        """Accelerations of the 8 dynamic coordinates at the current state and command, into ``out`` (8,)."""
+        if self.backend == "compiled":
+            M, h, w, tau = self._acc_work
+            self._kernel.acceleration_into(self.x, self.floor_state, self.wrench, self._gen[6], self._kf, *self._kp,
+                                           out, M, h, w, tau)
+        else:
+            self._prepare_floor()
+            out[:] = self._rhs(0.0, self.x)[8:16]
+        return out
+
     def acceleration(self) -> Array:
         """Accelerations of the 8 dynamic coordinates at the current state and command [m/s^2, rad/s^2]."""
-        if self._floor_dirty:
-            self._prepare_floor()
-        if self.backend == "compiled":
-            out, M, h, w, tau = self._acc_work
-            tau[:6] = self._kf * self.x[16:] + self.wrench
-            tau[6], tau[7] = self._stage_force, 0.0
-            tau += self._f0
-            self._kernel.dynamics_into(self.x[:8], self.x[8:16], tau, *self._kp, out, M, h, w)
-            return out.copy()
-        return self._rhs(0.0, self.x)[8:16].copy()
+        return self.acceleration_into(np.zeros(8))
 
     def set_floor(self, q_f: Array, v_f: Array, a_f: Array) -> None:
         """Set the floor state of the current sample."""
-        self._floor = (q_f, v_f, a_f)
-        self._floor_dirty = True
+        fs = self.floor_state
+        fs[0], fs[1], fs[2] = q_f, v_f, a_f
 
     def set_state(self, q_d: Array, v_d: Array | None = None, currents: Array | None = None) -> None:
         """Set the dynamic coordinates, velocities and VCM currents."""
@@ -144,51 +152,47 @@ class Plant:
         self.x[8:16] = 0.0
         self.x[16:] = v_cmd / self._R
         self._hold(v_cmd, stage_current)
+        acc = np.zeros(8)
         for _ in range(iterations):
-            if self._floor_dirty:
-                self._prepare_floor()
-            acc = self._rhs(0.0, self.x)[8:16].copy()  # also loads the generalised forces
+            self.acceleration_into(acc)
             if np.max(np.abs(acc)) < 1e-12:
                 break
-            q, v = self.q, self.v
-            tau = np.r_[self._kf * self.x[16:] + self.wrench, self._stage_force, 0.0]
-            lin = self.model.linearize(q, v, tau)
+            tau = np.r_[self._kf * self.x[16:] + self.wrench, self._gen[6], 0.0]
+            lin = self.model.linearize(self.q, self.v, tau)
             self.x[:8] -= np.linalg.solve(lin.A[8:, :8], acc)
         return self.x[:8].copy()
 
     # -- integration --------------------------------------------------------------------
     def _hold(self, voltages: Array, stage_current: float) -> None:
+        """Zero-order hold of the command with the voltage and current limits (the Python path)."""
         v_cmd, lim = self._v_cmd, self._v_lim
         clipped = max(voltages.max(), -voltages.min()) > lim
-        if clipped:
-            np.clip(voltages, -lim, lim, out=v_cmd)
-        else:
-            v_cmd[:] = voltages
+        np.clip(voltages, -lim, lim, out=v_cmd)
         i_cmd = min(max(stage_current, -self._i_lim), self._i_lim)
         if clipped or i_cmd != stage_current:
             self.clipped_samples += 1
-        self._stage_force = self._kf_m * i_cmd
-        self._tau[6] = self._stage_force
+        self._gen[:6] = self.wrench
+        self._gen[6], self._gen[7] = self._kf_m * i_cmd, 0.0
 
     def _prepare_floor(self) -> None:
         """Floor forces on the dynamic coordinates over the sample: f(s) = f0 + s (f1 + s f2)."""
-        self._floor_dirty = False
-        qf, vf, af = self._floor
+        qf, vf, af = self.floor_state
         kdf, ddf = self._K_df, self._D_df
-        self._f0 = -(kdf @ qf + ddf @ vf)
-        self._f1 = -(kdf @ vf + ddf @ af)
-        self._f2 = -0.5 * (kdf @ af)
+        self._f[0] = -(kdf @ qf + ddf @ vf)
+        self._f[1] = -(kdf @ vf + ddf @ af)
+        self._f[2] = -0.5 * (kdf @ af)
 
     def _rhs(self, tau_s: float, x: Array) -> Array:
-        """dx/dt at time ``tau_s`` into the sample; the floor enters through the suspension forces only."""
+        """dx/dt at time ``tau_s`` into the sample (Pinocchio's ABA); the floor enters through the suspension."""
         q, v, g = self._qp, self._vp, self._g
         q[self._dp] = x[:8]
         v[self._dp] = x[8:16]
         np.multiply(self._kf, x[16:], out=g[:6])
         g[:6] += self.wrench
-        g[6] = self._stage_force
+        g[6] = self._gen[6]
         g[7] = 0.0
-        g += self._f0 + tau_s * (self._f1 + tau_s * self._f2)
+        f = self._f
+        g += f[0] + tau_s * (f[1] + tau_s * f[2])
         g -= self._K_dd @ x[:8]
         g -= self._D_dd @ x[8:16]
         tf = self._tau_full
@@ -215,19 +219,16 @@ class Plant:
             Floor state at the start of the sample; if omitted, the last floor
             state continues (extrapolated at constant acceleration).
         """
-        self._hold(voltages, stage_current)
         if floor is not None:
             self.set_floor(*floor)
-        if self._floor_dirty:
-            self._prepare_floor()
         if self.backend == "compiled":
-            gen = self._gen
-            gen[:6] = self.wrench
-            gen[6], gen[7] = self._stage_force, 0.0
-            self._kernel.rk4_sample_into(self.x, gen, self._f0, self._f1, self._f2, self._v_cmd, self._kf, self._R,
-                                         self._L, self.dt, self.substeps, *self._kp, self._work)
-            self._advance_floor()
+            if self._kernel.plant_sample_into(self.x, self.floor_state, self.wrench, voltages, stage_current,
+                                              self._consts, *self._kp, self._v_cmd, self._gen, self._work):
+                self.clipped_samples += 1
+            self.t += 1.0 / self.fs_hz
             return
+        self._hold(voltages, stage_current)
+        self._prepare_floor()
         x, h = self.x, self.dt
         for k in range(self.substeps):
             t0 = k * h
@@ -240,11 +241,12 @@ class Plant:
             k2 += k1
             k2 += k4
             x = x + (h / 6) * k2
-        self.x = x
+        self.x[:] = x
         self._advance_floor()
 
     def _advance_floor(self) -> None:
-        qf, vf, af = self._floor
+        qf, vf, af = self.floor_state
         ts = 1.0 / self.fs_hz
-        self.set_floor(qf + vf * ts + 0.5 * af * ts**2, vf + af * ts, af)
+        qf += vf * ts + 0.5 * af * ts**2
+        vf += af * ts
         self.t += ts

@@ -43,26 +43,40 @@ import h5py
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["CHANNELS", "RunLog", "read_log", "git_revision", "LogError"]
+__all__ = ["CHANNELS", "COLUMNS", "RunLog", "read_log", "git_revision", "LogError"]
 
 Array = NDArray[np.float64]
 
 CHANNELS: dict[str, tuple[tuple[int, ...], str, str]] = {
     "t": ((), "s", "time of the sample"),
     "a_i_meas": ((6,), "m/s^2, rad/s^2", "base accelerometers as the controller saw them"),
-    "a_i_true": ((6,), "m/s^2, rad/s^2", "true base acceleration"),
     "a_f_meas": ((6,), "m/s^2, rad/s^2", "floor accelerometers as the controller saw them"),
-    "a_f_true": ((6,), "m/s^2, rad/s^2", "true floor acceleration"),
-    "q_i_true": ((6,), "m, rad", "true base pose"),
-    "r": ((4,), "m, m/s, m/s^2, m/s^3", "stage reference and derivatives"),
     "x_m_meas": ((), "m", "stage encoder"),
-    "x_m_true": ((), "m", "true stage displacement"),
-    "stage_error": ((), "m", "r - x_m_true"),
+    "r": ((4,), "m, m/s, m/s^2, m/s^3", "stage reference and derivatives"),
     "u_base": ((6,), "V", "base VCM voltages (controller output)"),
     "u_stage": ((), "A", "stage current (controller output)"),
     "bad_sample": ((), "1", "1: NaN/Inf measurement, command held"),
     "stage_theta": ((3,), "A s^2/m, A s/m, A/m", "stage feedforward parameters [m_eq, m_eq d/m, m_eq k/m]"),
+    "a_i_true": ((6,), "m/s^2, rad/s^2", "true base acceleration"),
+    "a_f_true": ((6,), "m/s^2, rad/s^2", "true floor acceleration"),
+    "q_i_true": ((6,), "m, rad", "true base pose"),
+    "x_m_true": ((), "m", "true stage displacement"),
+    "stage_error": ((), "m", "r - x_m_true"),
 }
+
+
+def _columns() -> dict[str, slice]:
+    cols, i = {}, 0
+    for name, (shape, _, _) in CHANNELS.items():
+        width = int(np.prod(shape))
+        cols[name] = slice(i, i + width)
+        i += width
+    return cols
+
+
+COLUMNS: dict[str, slice] = _columns()
+"""Where each channel sits in a row of :meth:`RunLog.row` (the true signals a_i, a_f, q_i, x_m are contiguous)."""
+ROW_WIDTH = max(s.stop for s in COLUMNS.values())
 
 
 class LogError(ValueError):
@@ -105,7 +119,7 @@ class RunLog:
         self._file.attrs["n_samples"] = 0
         self._file.attrs["complete"] = False
         self.chunk = chunk
-        self._buf = {name: np.full((chunk, *shape), np.nan) for name, (shape, _, _) in CHANNELS.items()}
+        self._buf = np.full((chunk, ROW_WIDTH), np.nan)
         for name, (shape, unit, desc) in CHANNELS.items():
             ds = self._file.create_dataset(name, shape=(0, *shape), maxshape=(None, *shape), dtype="f8",
                                            chunks=(min(chunk, 4096), *shape))
@@ -114,10 +128,12 @@ class RunLog:
         self.n_samples = 0
         self._file.flush()
 
-    def row(self) -> dict[str, Array]:
-        """Views of the next row's buffers, to fill in place (then call :meth:`commit`)."""
-        i = self._fill
-        return {name: buf[i] if buf.ndim > 1 else buf[i:i + 1] for name, buf in self._buf.items()}
+    def row(self) -> Array:
+        """The next row, a view to fill in place with the columns of :data:`COLUMNS` (then :meth:`commit`).
+
+        Columns left unfilled stay NaN.
+        """
+        return self._buf[self._fill]
 
     def commit(self) -> None:
         """Finish the current row; writes the buffer to disk when it is full."""
@@ -129,16 +145,15 @@ class RunLog:
         n = self._fill
         if n == 0:
             return
-        for name, buf in self._buf.items():
+        for name, (shape, _, _) in CHANNELS.items():
             ds = self._file[name]
             ds.resize(self.n_samples + n, axis=0)
-            ds[self.n_samples:] = buf[:n]
+            ds[self.n_samples:] = self._buf[:n, COLUMNS[name]].reshape(n, *shape)
         self.n_samples += n
         self._fill = 0
         self._file.attrs["n_samples"] = self.n_samples
         self._file.flush()
-        for buf in self._buf.values():  # only after every channel is on disk
-            buf[:n] = np.nan
+        self._buf[:n] = np.nan  # only after every channel is on disk
 
     def close(self, complete: bool = True, **attrs: Any) -> None:
         """Write what is buffered, record whether the run completed, close the file."""

@@ -9,9 +9,14 @@ from .disturbances import FloorMotion
 from .interface import Command, Measurement, PlantIO
 from .plant import Plant
 
-__all__ = ["SimulatedIO"]
+__all__ = ["SimulatedIO", "TRUTH_LAYOUT", "TRUTH_SIZE"]
 
 Array = NDArray[np.float64]
+
+TRUTH_LAYOUT = {"a_i": slice(0, 6), "a_f": slice(6, 12), "q_i": slice(12, 18), "dx_m": 18}
+"""Where the true signals sit in :attr:`SimulatedIO.truth`."""
+TRUTH_SIZE = 19
+NOISE_BLOCK = 4096  # sensor noise is drawn this many samples at a time
 
 
 class SimulatedIO(PlantIO):
@@ -39,7 +44,7 @@ class SimulatedIO(PlantIO):
     Accelerometers measure the generalised accelerations of floor and base
     axes plus white noise of the stated density; the encoder measures dx_m
     rounded to its resolution.  The true signals of each sample are kept in
-    ``truth`` for the log.
+    ``truth`` for the log (layout :data:`TRUTH_LAYOUT`).
     """
 
     def __init__(self, plant: Plant, floor: FloorMotion | None = None, seed: int = 0, noise: bool = True,
@@ -50,81 +55,86 @@ class SimulatedIO(PlantIO):
         self._rng = np.random.default_rng(seed)
         self._sigma = io.accelerometer_noise_density * np.sqrt(self.fs_hz / 2) if noise else 0.0
         self._res = io.encoder_resolution if noise else 0.0
-        self._adc = [Measurement() for _ in range(io.adc_delay_samples + 1)]
-        self._dac = [Command() for _ in range(io.dac_delay_samples + 1)]
+        self._noise = np.zeros((NOISE_BLOCK, 12))
+        # ring buffers: ADC rows [floor 6, base 6, encoder], DAC rows [voltages 6, current]
+        self._adc = np.zeros((io.adc_delay_samples + 1, 13))
+        self._dac = np.zeros((io.dac_delay_samples + 1, 7))
+        self._floor_rows = None if floor is None else np.stack([floor.q, floor.v, floor.a], axis=1)
         self.k = 0
         self._sensed = -1
-        self.truth = {"a_i": np.zeros(6), "a_f": np.zeros(6), "q_i": np.zeros(6), "dx_m": 0.0, "dz_c": 0.0}
+        self.truth = np.zeros(TRUTH_SIZE)
+        """True signals of the current sample: a_i (6), a_f (6), q_i (6), dx_m (see TRUTH_LAYOUT)."""
+        self._acc = np.zeros(8)
         self._out = Measurement()
         self._zero = np.zeros(6)
 
-    def _floor_sample(self, k: int) -> tuple[Array, Array, Array]:
-        fl = self.floor
-        if fl is None:
-            return self._zero, self._zero, self._zero
-        if k >= fl.a.shape[0]:  # after the recorded motion: the floor rests at its last pose
-            return fl.q[-1], self._zero, self._zero
-        return fl.q[k], fl.v[k], fl.a[k]
+    def _load_floor(self, k: int) -> None:
+        """The plant's floor state at sample k (at rest at its last pose after the recorded motion)."""
+        rows = self._floor_rows
+        if rows is None:
+            return
+        if k < rows.shape[0]:
+            self.plant.floor_state[:] = rows[k]
+        else:
+            fs = self.plant.floor_state
+            fs[0], fs[1:] = rows[-1, 0], 0.0
 
     def activate(self) -> None:
-        for c in self._dac:
-            c.base_voltage[:] = 0.0
-            c.stage_current = 0.0
-        self.plant.set_floor(*self._floor_sample(0))
+        self._dac[:] = 0.0
+        self.plant.floor_state[:] = 0.0
+        self._load_floor(0)
         super().activate()
 
     def deactivate(self) -> None:
-        for c in self._dac:
-            c.base_voltage[:] = 0.0
-            c.stage_current = 0.0
+        self._dac[:] = 0.0
         super().deactivate()
 
-    def _sense(self, slot: Measurement) -> None:
+    def _sense(self, slot: Array) -> None:
         plant, k = self.plant, self.k
-        q_f, v_f, a_f = self._floor_sample(k)
-        plant.set_floor(q_f, v_f, a_f)
+        self._load_floor(k)
         self._sensed = k  # the plant already holds this sample's floor state
-        acc = plant.acceleration()
-        truth = self.truth
-        truth["a_i"][:] = acc[:6]
-        truth["a_f"][:] = a_f
-        truth["q_i"][:] = plant.x[:6]
-        truth["dx_m"], truth["dz_c"] = plant.x[6], plant.x[7]
-        slot.floor_acc[:] = a_f
-        slot.base_acc[:] = acc[:6]
+        acc = plant.acceleration_into(self._acc)
+        truth, x = self.truth, plant.x
+        truth[0:6] = acc[:6]
+        truth[6:12] = plant.floor_state[2]
+        truth[12:18] = x[:6]
+        truth[18] = x[6]
+        slot[0:6] = plant.floor_state[2]
+        slot[6:12] = acc[:6]
         if self._sigma:
-            slot.floor_acc += self._sigma * self._rng.standard_normal(6)
-            slot.base_acc += self._sigma * self._rng.standard_normal(6)
-        x_m = plant.x[6]
-        slot.stage_position = float(np.round(x_m / self._res) * self._res) if self._res else float(x_m)
-        slot.sample, slot.time = k, k / self.fs_hz
+            j = k % NOISE_BLOCK
+            if j == 0:
+                self._rng.standard_normal(out=self._noise)
+                self._noise *= self._sigma
+            slot[:12] += self._noise[j]
+        slot[12] = round(x[6] / self._res) * self._res if self._res else x[6]
 
     def read(self) -> Measurement:
         """The measurement of this sample, ``adc_delay_samples`` old (a buffer reused every call)."""
-        n = len(self._adc)
-        self._sense(self._adc[self.k % n])
-        old = self._adc[(self.k + 1) % n] if n > 1 else self._adc[0]
+        adc, k = self._adc, self.k
+        n = adc.shape[0]
+        self._sense(adc[k % n])
+        old = adc[(k + 1) % n]
         out = self._out
-        out.floor_acc[:] = old.floor_acc
-        out.base_acc[:] = old.base_acc
-        out.stage_position, out.sample, out.time = old.stage_position, self.k, self.k / self.fs_hz
+        out.floor_acc[:] = old[0:6]
+        out.base_acc[:] = old[6:12]
+        out.stage_position, out.sample, out.time = float(old[12]), k, k / self.fs_hz
         return out
 
     def write(self, command: Command) -> None:
         """Queue ``command`` and advance the plant by one sample."""
-        n = len(self._dac)
-        slot = self._dac[self.k % n]
-        slot.base_voltage[:] = command.base_voltage
-        slot.stage_current = command.stage_current
-        applied = self._dac[(self.k + 1) % n] if n > 1 else slot
+        dac, k = self._dac, self.k
+        n = dac.shape[0]
+        slot = dac[k % n]
+        slot[:6] = command.base_voltage
+        slot[6] = command.stage_current
+        applied = dac[(k + 1) % n]
         if self.base_force is not None:
-            if self.k < self.base_force.shape[0]:
-                self.plant.wrench[:] = self.base_force[self.k]
-            else:
-                self.plant.wrench[:] = 0.0
+            self.plant.wrench[:] = self.base_force[k] if k < self.base_force.shape[0] else 0.0
+        if self._sensed != k:
+            self._load_floor(k)
         if not self.active:
-            self.plant.step(self._zero, 0.0, None if self._sensed == self.k else self._floor_sample(self.k))
+            self.plant.step(self._zero, 0.0)
         else:
-            self.plant.step(applied.base_voltage, applied.stage_current,
-                            None if self._sensed == self.k else self._floor_sample(self.k))
+            self.plant.step(applied[:6], float(applied[6]))
         self.k += 1

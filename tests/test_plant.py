@@ -60,7 +60,7 @@ def test_small_signal_response_matches_the_linearisation(model, params):
     q_eq = plant.static_equilibrium()
     q, v = np.zeros(14), np.zeros(14)
     q[6:] = q_eq
-    lin = model.linearize(q, v, plant._tau.copy())
+    lin = model.linearize(q, v, np.zeros(8))
     kf, R, L = params.vcm.force_constant, params.vcm.resistance, params.vcm.inductance
     a = np.zeros((22, 22))
     a[:16, :16] = lin.A
@@ -84,7 +84,7 @@ def test_commands_are_clipped_at_the_limits(plant, params):
     plant.step(np.full(6, 100.0), 10.0)
     assert plant.clipped_samples == 1
     assert plant._v_cmd.max() == params.vcm.voltage_limit
-    assert plant._tau[6] == pytest.approx(params.stage.force_constant * params.stage.current_limit)
+    assert plant.stage_force == pytest.approx(params.stage.force_constant * params.stage.current_limit)
 
 
 def test_compiled_kernel_dynamics_equal_pinocchio(model, rng):
