@@ -21,26 +21,52 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 
-__all__ = ["dynamics_into", "rk4_sample_into", "plant_sample_into", "acceleration_into", "pack_parameters"]
+__all__ = ["dynamics_into", "rk4_sample_into", "plant_sample", "acceleration", "sense", "pack_parameters",
+           "parameter_views"]
 
 
-def pack_parameters(model) -> tuple[np.ndarray, ...]:
-    """Arrays the kernel needs from an :class:`~avis_mb.model.AvisModel`."""
+# Two contiguous buffers carry a plant through a sample, so that a compiled call takes few arguments
+# (numba's dispatch costs about 0.1 us per argument).  Parameters P: masses (3), inertias (3, 3, 3),
+# offsets [h_m - h_i, h_c - h_i, g], K_dd (8, 8), D_dd (8, 8), K_df (8, 6), D_df (8, 6), constants
+# [k_f, R, L, k_f,m, voltage limit, current limit, dt, substeps, 1/fs].
+P_SIZE = 266
+# State S: x (22), floor (3, 6), wrench (6), held voltages (6), held forces (8), floor forces (3, 8),
+# then work: RK4 (5, 22), acc (8), M (8, 8), h (8), w (64), tau (8).
+S_X, S_FLOOR, S_WRENCH, S_VCMD, S_GEN, S_F, S_WORK, S_ACC, S_M, S_H, S_W, S_TAU = (
+    0, 22, 40, 46, 52, 60, 84, 194, 202, 266, 274, 338)
+S_SIZE = 346
+
+
+def pack_parameters(model, fs_hz: float = 9000.0, substeps: int = 2) -> np.ndarray:
+    """The parameter buffer P of an :class:`~avis_mb.model.AvisModel` (layout above)."""
     p = model.params
-    masses = np.array([p.base.mass, p.stage.body.mass, p.compliant.body.mass])
-    inertias = np.stack([np.asarray(p.base.inertia), np.asarray(p.stage.body.inertia),
-                         np.asarray(p.compliant.body.inertia)])
-    offsets = np.array([p.stage.body.height - p.base.height, p.compliant.body.height - p.base.height, p.gravity])
-    dyn = np.arange(6, 14)
-    return (masses, inertias, offsets, np.ascontiguousarray(model.K[np.ix_(dyn, dyn)]),
-            np.ascontiguousarray(model.D[np.ix_(dyn, dyn)]))
+    dyn, fl = np.arange(6, 14), np.arange(0, 6)
+    parts = [
+        [p.base.mass, p.stage.body.mass, p.compliant.body.mass],
+        np.stack([np.asarray(p.base.inertia), np.asarray(p.stage.body.inertia), np.asarray(p.compliant.body.inertia)]),
+        [p.stage.body.height - p.base.height, p.compliant.body.height - p.base.height, p.gravity],
+        model.K[np.ix_(dyn, dyn)], model.D[np.ix_(dyn, dyn)], model.K[np.ix_(dyn, fl)], model.D[np.ix_(dyn, fl)],
+        [p.vcm.force_constant, p.vcm.resistance, p.vcm.inductance, p.stage.force_constant, p.vcm.voltage_limit,
+         p.stage.current_limit, 1.0 / (fs_hz * substeps), float(substeps), 1.0 / fs_hz],
+    ]
+    out = np.concatenate([np.ravel(np.asarray(x, dtype=float)) for x in parts])
+    assert out.size == P_SIZE
+    return out
+
+
+@nb.njit(cache=True)
+def parameter_views(P):  # pragma: no cover - compiled
+    """(masses, inertias, offsets, K_dd, D_dd, K_df, D_df, constants) as views into P."""
+    return (P[0:3], P[3:30].reshape((3, 3, 3)), P[30:33], P[33:97].reshape((8, 8)), P[97:161].reshape((8, 8)),
+            P[161:209].reshape((8, 6)), P[209:257].reshape((8, 6)), P[257:266])
 
 
 @nb.njit(cache=True)
 def dynamics_into(q, v, tau, masses, inertias, offsets, K, D, out, M, h, w):  # pragma: no cover - compiled
     """Accelerations of the 8 dynamic coordinates, M a = tau - h - K q - D v, into ``out``.
 
-    Floor terms enter through ``tau``; M (8, 8), h (8,), w (64,) are work arrays (no allocation).
+    Floor terms enter through ``tau``; M (8, 8), h (8,), w (64,) are work arrays (no allocation);
+    only the lower triangle of M is formed (and overwritten by its Cholesky factor).
     """
     a, b, c = q[3], q[4], q[5]
     ca, sa, cb, sb, cc, sc = np.cos(a), np.sin(a), np.cos(b), np.sin(b), np.cos(c), np.sin(c)
@@ -67,31 +93,43 @@ def dynamics_into(q, v, tau, masses, inertias, offsets, K, D, out, M, h, w):  # 
         h[i] = 0.0
         for j in range(8):
             M[i, j] = 0.0
-    # rotational part, identical for the three bodies (same orientation): J_r = [0 | S | 0]
-    for bidx in range(3):
+    # rotational part: J_r = [0 | S | 0] for every body (same orientation), so it needs only the summed
+    # inertia I: S^T I S into M[3:6, 3:6] and S^T (I wdot + omega x I omega) into h[3:6]
+    I00 = inertias[0, 0, 0] + inertias[1, 0, 0] + inertias[2, 0, 0]
+    I01 = inertias[0, 0, 1] + inertias[1, 0, 1] + inertias[2, 0, 1]
+    I02 = inertias[0, 0, 2] + inertias[1, 0, 2] + inertias[2, 0, 2]
+    I11 = inertias[0, 1, 1] + inertias[1, 1, 1] + inertias[2, 1, 1]
+    I12 = inertias[0, 1, 2] + inertias[1, 1, 2] + inertias[2, 1, 2]
+    I22 = inertias[0, 2, 2] + inertias[1, 2, 2] + inertias[2, 2, 2]
+    # I S, columns s0 = (S00, S10, S20), s1 = (S01, S11, 0), s2 = (0, 0, 1)
+    a00 = I00 * S00 + I01 * S10 + I02 * S20
+    a10 = I01 * S00 + I11 * S10 + I12 * S20
+    a20 = I02 * S00 + I12 * S10 + I22 * S20
+    a01 = I00 * S01 + I01 * S11
+    a11 = I01 * S01 + I11 * S11
+    a21 = I02 * S01 + I12 * S11
+    M[3, 3] = S00 * a00 + S10 * a10 + S20 * a20
+    M[4, 3] = S01 * a00 + S11 * a10
+    M[4, 4] = S01 * a01 + S11 * a11
+    M[5, 3] = a20
+    M[5, 4] = a21
+    M[5, 5] = I22
+    Io0 = I00 * o0 + I01 * o1 + I02 * o2
+    Io1 = I01 * o0 + I11 * o1 + I12 * o2
+    Io2 = I02 * o0 + I12 * o1 + I22 * o2
+    t0 = I00 * wd0 + I01 * wd1 + I02 * wd2 + (o1 * Io2 - o2 * Io1)
+    t1 = I01 * wd0 + I11 * wd1 + I12 * wd2 + (o2 * Io0 - o0 * Io2)
+    t2 = I02 * wd0 + I12 * wd1 + I22 * wd2 + (o0 * Io1 - o1 * Io0)
+    h[3] = S00 * t0 + S10 * t1 + S20 * t2
+    h[4] = S01 * t0 + S11 * t1
+    h[5] = t2
+    # translational part of the base itself (at the base frame origin): J_t = [I_3 | 0 | 0], bias g e_z
+    M[0, 0] += masses[0]
+    M[1, 1] += masses[0]
+    M[2, 2] += masses[0]
+    h[2] += masses[0] * g
+    for bidx in range(1, 3):
         m = masses[bidx]
-        I = inertias[bidx]
-        # S^T I S into M[3:6, 3:6]; S columns: s0 = (S00, S10, S20), s1 = (S01, S11, 0), s2 = (0, 0, 1)
-        for r in range(3):
-            sr0 = S00 if r == 0 else (S01 if r == 1 else 0.0)
-            sr1 = S10 if r == 0 else (S11 if r == 1 else 0.0)
-            sr2 = S20 if r == 0 else (0.0 if r == 1 else 1.0)
-            for col in range(3):
-                sc0 = S00 if col == 0 else (S01 if col == 1 else 0.0)
-                sc1 = S10 if col == 0 else (S11 if col == 1 else 0.0)
-                sc2 = S20 if col == 0 else (0.0 if col == 1 else 1.0)
-                t0 = I[0, 0] * sc0 + I[0, 1] * sc1 + I[0, 2] * sc2
-                t1 = I[1, 0] * sc0 + I[1, 1] * sc1 + I[1, 2] * sc2
-                t2 = I[2, 0] * sc0 + I[2, 1] * sc1 + I[2, 2] * sc2
-                M[3 + r, 3 + col] += sr0 * t0 + sr1 * t1 + sr2 * t2
-            # bias: S^T (I wdot + omega x I omega)
-            Io0 = I[0, 0] * o0 + I[0, 1] * o1 + I[0, 2] * o2
-            Io1 = I[1, 0] * o0 + I[1, 1] * o1 + I[1, 2] * o2
-            Io2 = I[2, 0] * o0 + I[2, 1] * o1 + I[2, 2] * o2
-            t0 = I[0, 0] * wd0 + I[0, 1] * wd1 + I[0, 2] * wd2 + (o1 * Io2 - o2 * Io1)
-            t1 = I[1, 0] * wd0 + I[1, 1] * wd1 + I[1, 2] * wd2 + (o2 * Io0 - o0 * Io2)
-            t2 = I[2, 0] * wd0 + I[2, 1] * wd1 + I[2, 2] * wd2 + (o0 * Io1 - o1 * Io0)
-            h[3 + r] += sr0 * t0 + sr1 * t1 + sr2 * t2
         # translational part: position p in the base frame, its rate pd, extra column e (base frame axis)
         p0, p1, p2 = 0.0, 0.0, 0.0
         pd0, pd2 = 0.0, 0.0
@@ -125,8 +163,8 @@ def dynamics_into(q, v, tau, masses, inertias, offsets, K, D, out, M, h, w):  # 
             w[0 * 8 + 6], w[1 * 8 + 6], w[2 * 8 + 6] = R00, R10, R20
         elif extra == 7:
             w[0 * 8 + 7], w[1 * 8 + 7], w[2 * 8 + 7] = R02, R12, R22
-        for i in range(8):
-            for j in range(8):
+        for i in range(8):  # lower triangle: all the Cholesky solve reads
+            for j in range(i + 1):
                 M[i, j] += m * (w[i] * w[j] + w[8 + i] * w[8 + j] + w[16 + i] * w[16 + j])
         # bias acceleration in the base frame: omega x (omega x p) + 2 omega x pd + wdot x p
         wp0 = o1 * p2 - o2 * p1
@@ -170,13 +208,11 @@ def dynamics_into(q, v, tau, masses, inertias, offsets, K, D, out, M, h, w):  # 
 
 @nb.njit(cache=True)
 def rk4_sample_into(x, gen, f0, f1, f2, v_cmd, kf, Rc, Lc, dt, substeps, masses, inertias, offsets, K, D,
-                    work):  # pragma: no cover - compiled
-    """Allocation-free RK4 over one sample, in place on ``x`` (22); ``work`` is a (5, 22) scratch array."""
-    M = np.empty((8, 8))
-    h = np.empty(8)
-    w = np.empty(64)
-    acc = np.empty(8)
-    tau = np.empty(8)
+                    work, acc, M, h, w, tau):  # pragma: no cover - compiled
+    """Allocation-free RK4 over one sample, in place on ``x`` (22).
+
+    ``work`` (5, 22), ``acc`` (8), ``M`` (8, 8), ``h`` (8), ``w`` (64), ``tau`` (8) are scratch.
+    """
     for sub in range(substeps):
         for stage in range(4):
             xs = work[4]
@@ -221,14 +257,15 @@ def floor_forces_into(floor, Kdf, Ddf, f):  # pragma: no cover - compiled
 
 
 @nb.njit(cache=True)
-def plant_sample_into(x, floor, wrench, volts, current, c, masses, inertias, offsets, K, D, Kdf, Ddf, f, v_cmd,
-                      gen, work):  # pragma: no cover - compiled
-    """One controller sample of the plant: command hold with limits, floor forces, RK4, floor advance.
+def plant_sample(S, P, volts, current):  # pragma: no cover - compiled
+    """One controller sample of the plant in S: command hold with limits, floor forces, RK4, floor advance.
 
-    ``c`` = [k_f, R, L, k_f,m, voltage limit, current limit, dt, substeps, 1/fs].
-    The held (clipped) voltages go to ``v_cmd``, the held generalised forces
-    (wrench, stage force, 0) to ``gen``; returns True when a command was clipped.
+    The held (clipped) voltages and generalised forces (wrench, stage force, 0) stay in S; returns
+    True when a command was clipped.
     """
+    masses, inertias, offsets, K, D, Kdf, Ddf, c = parameter_views(P)
+    x, floor, wrench = S[S_X:S_X + 22], S[S_FLOOR:S_FLOOR + 18].reshape((3, 6)), S[S_WRENCH:S_WRENCH + 6]
+    v_cmd, gen, f = S[S_VCMD:S_VCMD + 6], S[S_GEN:S_GEN + 8], S[S_F:S_F + 24].reshape((3, 8))
     lim = c[4]
     clipped = False
     for i in range(6):
@@ -248,7 +285,8 @@ def plant_sample_into(x, floor, wrench, volts, current, c, masses, inertias, off
     gen[6], gen[7] = c[3] * i_cmd, 0.0
     floor_forces_into(floor, Kdf, Ddf, f)
     rk4_sample_into(x, gen, f[0], f[1], f[2], v_cmd, c[0], c[1], c[2], c[6], int(c[7]), masses, inertias, offsets,
-                    K, D, work)
+                    K, D, S[S_WORK:S_WORK + 110].reshape((5, 22)), S[S_ACC:S_ACC + 8],
+                    S[S_M:S_M + 64].reshape((8, 8)), S[S_H:S_H + 8], S[S_W:S_W + 64], S[S_TAU:S_TAU + 8])
     ts = c[8]
     for j in range(6):
         floor[0, j] += floor[1, j] * ts + 0.5 * floor[2, j] * ts * ts
@@ -257,11 +295,30 @@ def plant_sample_into(x, floor, wrench, volts, current, c, masses, inertias, off
 
 
 @nb.njit(cache=True)
-def acceleration_into(x, floor, wrench, stage_force, kf, masses, inertias, offsets, K, D, Kdf, Ddf, f, out, M, h,
-                      w, tau):  # pragma: no cover - compiled
-    """Accelerations of the 8 dynamic coordinates at state ``x``, the floor state and the held forces."""
+def acceleration(S, P):  # pragma: no cover - compiled
+    """Accelerations of the 8 dynamic coordinates at the state, floor and held forces in S, into S[S_ACC:]."""
+    masses, inertias, offsets, K, D, Kdf, Ddf, c = parameter_views(P)
+    x, floor, wrench = S[S_X:S_X + 22], S[S_FLOOR:S_FLOOR + 18].reshape((3, 6)), S[S_WRENCH:S_WRENCH + 6]
+    f, tau, out = S[S_F:S_F + 24].reshape((3, 8)), S[S_TAU:S_TAU + 8], S[S_ACC:S_ACC + 8]
     floor_forces_into(floor, Kdf, Ddf, f)
+    kf = c[0]
     for i in range(6):
         tau[i] = kf * x[16 + i] + wrench[i] + f[0, i]
-    tau[6], tau[7] = stage_force + f[0, 6], f[0, 7]
-    dynamics_into(x[:8], x[8:16], tau, masses, inertias, offsets, K, D, out, M, h, w)
+    tau[6], tau[7] = S[S_GEN + 6] + f[0, 6], f[0, 7]
+    dynamics_into(x[:8], x[8:16], tau, masses, inertias, offsets, K, D, out, S[S_M:S_M + 64].reshape((8, 8)),
+                  S[S_H:S_H + 8], S[S_W:S_W + 64])
+    return out
+
+
+@nb.njit(cache=True)
+def sense(S, P, slot, truth, noise, resolution):  # pragma: no cover - compiled
+    """The sensors of this sample: slot = [floor acc + noise, base acc + noise, quantised dx_m] (13),
+    truth = [a_i, a_f, q_i, dx_m] (19); ``noise`` (12) is added as given, ``resolution`` 0 = no quantisation."""
+    acc = acceleration(S, P)
+    for i in range(6):
+        af = S[S_FLOOR + 12 + i]
+        truth[i], truth[6 + i], truth[12 + i] = acc[i], af, S[S_X + i]
+        slot[i], slot[6 + i] = af + noise[i], acc[i] + noise[6 + i]
+    xm = S[S_X + 6]
+    truth[18] = xm
+    slot[12] = np.round(xm / resolution) * resolution if resolution > 0.0 else xm

@@ -25,6 +25,7 @@ import pinocchio as pin
 from numpy.typing import NDArray
 
 from .coordinates import DYNAMIC, FLOOR
+from . import _plant_kernel as kernel
 from .model import AvisModel
 
 __all__ = ["Plant"]
@@ -58,34 +59,31 @@ class Plant:
         p = model.params
         self.fs_hz, self.substeps = fs_hz, substeps
         self.dt = 1.0 / (fs_hz * substeps)
-        self.x = np.zeros(22)
         self.t = 0.0
         self._kf, self._R, self._L = p.vcm.force_constant, p.vcm.resistance, p.vcm.inductance
         self._kf_m = p.stage.force_constant
         self._v_lim, self._i_lim = p.vcm.voltage_limit, p.stage.current_limit
         self.clipped_samples = 0
-        self.wrench = np.zeros(6)
+        # state, floor, held command and work in one buffer, parameters in another (see _plant_kernel)
+        self._S = np.zeros(kernel.S_SIZE)
+        self._P = kernel.pack_parameters(model, fs_hz, substeps)
+        S = self._S
+        self.x = S[kernel.S_X:kernel.S_X + 22]
+        """State [q_d (8), v_d (8), VCM currents (6)] [m, rad; m/s, rad/s; A]."""
+        self.wrench = S[kernel.S_WRENCH:kernel.S_WRENCH + 6]
         """Direct disturbance wrench on the base [N, N m], held like the command."""
-        self.floor_state = np.zeros((3, 6))
+        self.floor_state = S[kernel.S_FLOOR:kernel.S_FLOOR + 18].reshape(3, 6)
         """Floor pose, velocity and acceleration at the current sample (rows) [m, rad; /s; /s^2]."""
-        self._v_cmd = np.zeros(6)  # held (clipped) VCM voltages
-        self._gen = np.zeros(8)  # held generalised forces: wrench (6), stage force, 0
-        self._f = np.zeros((3, 8))  # floor forces over the sample, f0 + s (f1 + s f2)
+        self._v_cmd = S[kernel.S_VCMD:kernel.S_VCMD + 6]  # held (clipped) VCM voltages
+        self._gen = S[kernel.S_GEN:kernel.S_GEN + 8]  # held generalised forces: wrench (6), stage force, 0
+        self._f = S[kernel.S_F:kernel.S_F + 24].reshape(3, 8)  # floor forces over the sample, f0 + s (f1 + s f2)
+        self._acc = S[kernel.S_ACC:kernel.S_ACC + 8]
         self._K_dd = np.ascontiguousarray(model.K[np.ix_(DYNAMIC, DYNAMIC)])
         self._D_dd = np.ascontiguousarray(model.D[np.ix_(DYNAMIC, DYNAMIC)])
         self._K_df = np.ascontiguousarray(model.K[np.ix_(DYNAMIC, FLOOR)])
         self._D_df = np.ascontiguousarray(model.D[np.ix_(DYNAMIC, FLOOR)])
-        if backend == "compiled":
-            from . import _plant_kernel as kernel
-
-            self._kernel = kernel
-            self._kp = (*kernel.pack_parameters(model), self._K_df, self._D_df, self._f)
-            self._consts = np.array([self._kf, self._R, self._L, self._kf_m, self._v_lim, self._i_lim, self.dt,
-                                     float(substeps), 1.0 / fs_hz])
-            self._work = np.zeros((5, 22))
-            self._acc = np.zeros(8)
-            self._acc_work = (np.zeros((8, 8)), np.zeros(8), np.zeros(64), np.zeros(8))
-        else:  # Pinocchio's joint order, mapped by name
+        self._kernel = kernel
+        if backend == "pinocchio":  # Pinocchio's joint order, mapped by name
             self._pm, self._pd = model.model, model.model.createData()
             self._dp = model._to_pin[DYNAMIC]
             if np.all(np.diff(self._dp) == 1):
@@ -118,9 +116,7 @@ class Plant:
     def acceleration_into(self, out: Array) -> Array:
         """Accelerations of the 8 dynamic coordinates at the current state and command, into ``out`` (8,)."""
         if self.backend == "compiled":
-            M, h, w, tau = self._acc_work
-            self._kernel.acceleration_into(self.x, self.floor_state, self.wrench, self._gen[6], self._kf, *self._kp,
-                                           out, M, h, w, tau)
+            out[:] = self._kernel.acceleration(self._S, self._P)
         else:
             self._prepare_floor()
             out[:] = self._rhs(0.0, self.x)[8:16]
@@ -222,8 +218,7 @@ class Plant:
         if floor is not None:
             self.set_floor(*floor)
         if self.backend == "compiled":
-            if self._kernel.plant_sample_into(self.x, self.floor_state, self.wrench, voltages, stage_current,
-                                              self._consts, *self._kp, self._v_cmd, self._gen, self._work):
+            if self._kernel.plant_sample(self._S, self._P, voltages, stage_current):
                 self.clipped_samples += 1
             self.t += 1.0 / self.fs_hz
             return

@@ -33,7 +33,7 @@ from .plant import Plant
 from .runlog import RunLog, git_revision, read_log
 from .sim_io import SimulatedIO
 
-__all__ = ["SCENARIOS", "SimulationConfig", "simulate", "summarize", "ScenarioError"]
+__all__ = ["SCENARIOS", "SimulationConfig", "build_controller", "simulate", "summarize", "ScenarioError"]
 
 SCENARIOS: dict[str, tuple[bool, str | None]] = {
     "passive": (False, None),
@@ -112,6 +112,35 @@ class SimulationConfig:
             FloorSpectrum(level=self.floor_level, axes=tuple(self.floor_axes))  # raises on bad names
 
 
+def build_controller(config: SimulationConfig, controller_params: AvisParameters | None = None):
+    """The scenario's controller on the controller's model (nominal by default).
+
+    The reference is the scenario's (a jerk square wave faded in over two
+    periods); the ``adaptive`` scenario adapts the stage feedforward from
+    ``adapt_fraction`` of nominal, from ``adapt_start_s`` on.
+    """
+    from controllers.avis_controller import AvisController
+    from controllers.reference import JerkSquareWave
+
+    controller_params = controller_params or nominal_parameters()
+    fs = controller_params.io.fs_hz
+    skyhook, form = SCENARIOS[config.scenario]
+    adaptation = None
+    if config.scenario == "adaptive":
+        from controllers.adaptation import Safeguards
+        from controllers.feedforward import StageFeedforward
+        from controllers.stage_adaptation import StageAdaptation
+
+        theta_nom = StageFeedforward(controller_params).theta
+        guards = Safeguards(lower=np.zeros((1, 3)), upper=10 * theta_nom[None, :])  # clipped
+        adaptation = StageAdaptation(controller_params, config.adapt_fraction * theta_nom, sigma0=theta_nom,
+                                     r_noise=config.adapt_r, q_drift=theta_nom * 1e-7, guards=guards)
+    reference = JerkSquareWave(stroke=config.stroke, frequency_hz=config.frequency_hz, fs_hz=fs,
+                               ramp_s=2.0 / config.frequency_hz)
+    return AvisController(AvisModel(controller_params), skyhook=skyhook, base_ff=form, reference=reference,
+                          stage_adaptation=adaptation, adapt_from_s=config.adapt_start_s)
+
+
 def simulate(config: SimulationConfig, out_dir: str | Path, plant_params: AvisParameters | None = None,
              controller_params: AvisParameters | None = None, progress: bool = True,
              on_sample: Callable[[int, Measurement], None] | None = None) -> dict[str, Any]:
@@ -129,7 +158,6 @@ def simulate(config: SimulationConfig, out_dir: str | Path, plant_params: AvisPa
     on_sample : callable, optional
         Hook after each read (fault injection in tests).
     """
-    from controllers.avis_controller import AvisController
     from controllers.reference import JerkSquareWave, check_stage_reference
 
     config.validate()
@@ -154,21 +182,8 @@ def simulate(config: SimulationConfig, out_dir: str | Path, plant_params: AvisPa
     skyhook, form = SCENARIOS[config.scenario]
     from controllers.skyhook import closed_loop_damping
 
-    adaptation = None
-    if config.scenario == "adaptive":
-        from controllers.feedforward import StageFeedforward
-        from controllers.stage_adaptation import StageAdaptation
-
-        theta_nom = StageFeedforward(controller_params).theta
-        from controllers.adaptation import Safeguards
-
-        guards = Safeguards(lower=np.zeros((1, 3)), upper=10 * theta_nom[None, :])  # clipped
-        adaptation = StageAdaptation(controller_params, config.adapt_fraction * theta_nom, sigma0=theta_nom,
-                                     r_noise=config.adapt_r, q_drift=theta_nom * 1e-7, guards=guards)
-    controller = AvisController(AvisModel(controller_params), skyhook=skyhook, base_ff=form,
-                                reference=JerkSquareWave(stroke=config.stroke, frequency_hz=config.frequency_hz,
-                                                         fs_hz=fs, ramp_s=reference.ramp_s),
-                                stage_adaptation=adaptation, adapt_from_s=config.adapt_start_s)
+    controller = build_controller(config, controller_params)
+    adaptation = controller.stage_adaptation
     meta = {
         "scenario": config.scenario, "seed": config.seed, "fs_hz": fs, "config": _jsonable(asdict(config)),
         "parameters": plant_params.to_dict(), "controller_parameters": controller_params.to_dict(),

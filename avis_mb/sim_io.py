@@ -7,6 +7,7 @@ from numpy.typing import NDArray
 
 from .disturbances import FloorMotion
 from .interface import Command, Measurement, PlantIO
+from ._plant_kernel import sense
 from .plant import Plant
 
 __all__ = ["SimulatedIO", "TRUTH_LAYOUT", "TRUTH_SIZE"]
@@ -64,7 +65,6 @@ class SimulatedIO(PlantIO):
         self._sensed = -1
         self.truth = np.zeros(TRUTH_SIZE)
         """True signals of the current sample: a_i (6), a_f (6), q_i (6), dx_m (see TRUTH_LAYOUT)."""
-        self._acc = np.zeros(8)
         self._out = Measurement()
         self._zero = np.zeros(6)
 
@@ -93,21 +93,11 @@ class SimulatedIO(PlantIO):
         plant, k = self.plant, self.k
         self._load_floor(k)
         self._sensed = k  # the plant already holds this sample's floor state
-        acc = plant.acceleration_into(self._acc)
-        truth, x = self.truth, plant.x
-        truth[0:6] = acc[:6]
-        truth[6:12] = plant.floor_state[2]
-        truth[12:18] = x[:6]
-        truth[18] = x[6]
-        slot[0:6] = plant.floor_state[2]
-        slot[6:12] = acc[:6]
-        if self._sigma:
-            j = k % NOISE_BLOCK
-            if j == 0:
-                self._rng.standard_normal(out=self._noise)
-                self._noise *= self._sigma
-            slot[:12] += self._noise[j]
-        slot[12] = round(x[6] / self._res) * self._res if self._res else x[6]
+        noise = self._noise[k % NOISE_BLOCK]
+        if self._sigma and k % NOISE_BLOCK == 0:
+            self._rng.standard_normal(out=self._noise)
+            self._noise *= self._sigma
+        sense(plant._S, plant._P, slot, self.truth, noise, self._res)
 
     def read(self) -> Measurement:
         """The measurement of this sample, ``adc_delay_samples`` old (a buffer reused every call)."""

@@ -9,15 +9,18 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 
-__all__ = ["fekf_block_update", "state_space_step"]
+__all__ = ["fekf_block_update", "state_space_step", "filter_bank_step", "controller_core_step"]
 
 
 @nb.njit(cache=True, fastmath=False)
-def fekf_block_update(P, W, phi, e, R, Q, forgetting, pphi, s):  # pragma: no cover - compiled
+def fekf_block_update(P, W, phi, e, R, Q, forgetting, pphi, s, Pd):  # pragma: no cover - compiled
     """Block-diagonal filtered-error Kalman update (3.47)-(3.53), in place.
 
     P (m, p, p), W (m, p), phi (p,), e (m,), R (m,), Q (m, p, p) or empty (0, 0, 0);
-    work arrays pphi (m, p), s (m,).  Returns max_i e_i^2 / s_i.
+    work arrays pphi (m, p), s (m,).  Pd (m, p, p) or empty: the Stenlund-Gustafsson
+    anti-windup target, whose information in the excited direction is added back,
+    P += P_d phi phi^T P_d / (phi^T P_d phi + R) (then Q and forgetting should be off).
+    Returns max_i e_i^2 / s_i.
     """
     m, p = W.shape
     worst = 0.0
@@ -45,6 +48,18 @@ def fekf_block_update(P, W, phi, e, R, Q, forgetting, pphi, s):  # pragma: no co
             for a in range(p):
                 for b in range(p):
                     P[i, a, b] += Q[i, a, b]
+        if Pd.shape[0] > 0:  # P_d phi into pphi (no longer needed), then the rank-one term
+            sd = R[i]
+            for a in range(p):
+                t = 0.0
+                for b in range(p):
+                    t += Pd[i, a, b] * phi[b]
+                pphi[i, a] = t
+                sd += t * phi[a]
+            for a in range(p):
+                ka = pphi[i, a] / sd
+                for b in range(p):
+                    P[i, a, b] += ka * pphi[i, b]
         r = e[i] * e[i] * inv
         if r > worst:
             worst = r
@@ -73,3 +88,76 @@ def state_space_step(A, B, C, D, x, u, y, ax):  # pragma: no cover - compiled
     for r in range(n):
         for j in range(c):
             x[r, j] = ax[r, j]
+
+
+@nb.njit(cache=True, fastmath=False)
+def filter_bank_step(P, T, X, wk, u, y):  # pragma: no cover - compiled
+    """One sample of a bank of SISO/SIMO state spaces on a shared input and output vector, in place.
+
+    Block b (row of T: n, q, channels, offsets of A, B, C, D in P, of its states in X, of its input in u
+    and its outputs in y): the same arithmetic as :func:`state_space_step`, states (n, c) and outputs
+    (q, c) row-major; ``wk`` is scratch of the largest n.
+    """
+    for b in range(T.shape[0]):
+        n, q, c = T[b, 0], T[b, 1], T[b, 2]
+        oa, ob, oc, od, ox, iu, iy = T[b, 3], T[b, 4], T[b, 5], T[b, 6], T[b, 7], T[b, 8], T[b, 9]
+        for j in range(c):
+            uj = u[iu + j]
+            for r in range(q):
+                t = P[od + r] * uj
+                for k in range(n):
+                    t += P[oc + r * n + k] * X[ox + k * c + j]
+                y[iy + r * c + j] = t
+            for r in range(n):
+                t = P[ob + r] * uj
+                for k in range(n):
+                    t += P[oa + r * n + k] * X[ox + k * c + j]
+                wk[r] = t
+            for r in range(n):
+                X[ox + r * c + j] = wk[r]
+
+
+@nb.njit(cache=True, fastmath=False)
+def controller_core_step(P, T, X, wk, u, y, floor_acc, base_acc, encoder, rr, W, gain_v, theta, mode,
+                         out):  # pragma: no cover - compiled
+    """The linear per-sample part of the AVIS controller in one call; False (nothing touched) on a bad sample.
+
+    u = [r_err - encoder, base_acc (6), floor_acc (6)] drives the filter bank (PID+, skyhook velocity,
+    floor and base weak integrators); ``rr`` (2, 4) holds the reference [r, r', r'', r'''] for the
+    feedforward (row 0) and for the error (row 1).  ``mode`` bits: 1 skyhook, 2 linear base
+    feedforward V = W psi, 4 stage feedforward theta . [r'', r', r].  ``out``: voltages (6),
+    stage current, PID+ current, psi (22).  The bank's outputs are, in order: PID+ (1), skyhook
+    velocity (6), floor [H a_f, H^2 a_f] (12), base [H a_b, H^2 a_b] (12, if present).
+    """
+    s = encoder
+    for i in range(6):
+        s += floor_acc[i] + base_acc[i]
+    for i in range(4):
+        s += rr[0, i] + rr[1, i]
+    if not np.isfinite(s):
+        return False
+    u[0] = rr[1, 0] - encoder
+    for i in range(6):
+        u[1 + i] = base_acc[i]
+        u[7 + i] = floor_acc[i]
+    filter_bank_step(P, T, X, wk, u, y)
+    i_fb = y[0]
+    out[7] = i_fb
+    for i in range(6):
+        out[i] = gain_v[i] * y[1 + i] if mode & 1 else 0.0
+    if mode & 2:
+        psi = out[8:30]
+        for i in range(6):
+            psi[i] = floor_acc[i]
+            psi[6 + i] = y[7 + i]
+            psi[12 + i] = y[13 + i]
+        psi[18], psi[19], psi[20], psi[21] = rr[0, 3], rr[0, 2], rr[0, 1], rr[0, 0]
+        for i in range(6):
+            t = 0.0
+            for k in range(22):
+                t += W[i, k] * psi[k]
+            out[i] += t
+    out[6] = i_fb
+    if mode & 4:
+        out[6] += theta[0] * rr[0, 2] + theta[1] * rr[0, 1] + theta[2] * rr[0, 0]
+    return True

@@ -228,12 +228,9 @@ class FeKFBlock(_Law):
         self._w_before[...] = self.w
         if self.P_d is None:
             worst = fekf_block_update(self.P, self.w, phi, e, self.R, self._q_kernel, self.forgetting,
-                                      self._pphi, self._s)
+                                      self._pphi, self._s, _NO_Q)
         else:  # Stenlund-Gustafsson: no Q, add back the information of P_d in the excited direction
-            worst = fekf_block_update(self.P, self.w, phi, e, self.R, _NO_Q, 1.0, self._pphi, self._s)
-            pd = self.P_d @ phi
-            sd = pd @ phi + self.R
-            self.P += pd[:, :, None] * pd[:, None, :] / sd[:, None, None]
+            worst = fekf_block_update(self.P, self.w, phi, e, self.R, _NO_Q, 1.0, self._pphi, self._s, self.P_d)
         self.updates += 1
         self._check(worst)
         return self.w

@@ -17,8 +17,6 @@ counted in ``bad_samples`` (and reported by ``last_bad``).
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 from numpy.typing import NDArray
 
@@ -26,7 +24,8 @@ from avis_mb.interface import Command, Measurement
 from avis_mb.model import AvisModel
 
 from .feedforward import ExtendedFeedforward, LinearFeedforward, NonlinearFeedforward, StageFeedforward
-from .filters import weak_integrator
+from ._kernels import controller_core_step
+from .filters import FilterBank, weak_integrator
 from .pid_plus import pid_plus
 from .skyhook import Skyhook, skyhook_gains
 
@@ -89,16 +88,29 @@ class AvisController:
             self.base_ff = self.base_ff()
         self.floor_integrator = weak_integrator(3, weak_integrator_hz, fs, channels=6)
         self.base_integrator = weak_integrator(3, weak_integrator_hz, fs, channels=6)
-        self.command = Command()
+        # every filter of the controller in one bank on u = [e, base_acc, floor_acc]: PID+, skyhook
+        # velocity, floor weak integrators, and for the extended/nonlinear forms the base estimate
+        velocity = (self.skyhook or Skyhook(self.skyhook_gains, p.vcm.force_constant, p.vcm.resistance, fs)).velocity
+        blocks = [(self.pid, 0), (velocity, 1), (self.floor_integrator, 7)]
+        if base_ff in ("extended", "nonlinear"):
+            blocks.append((self.base_integrator, 1))
+        self.bank = FilterBank(blocks, 13)
+        y = self.bank.y
+        self._fl = y[7:19].reshape(2, 6)  # H a_f, H^2 a_f
+        self._est = y[19:31].reshape(2, 6) if len(blocks) == 4 else None  # H a_b, H^2 a_b
+        self._mode = ((1 if skyhook else 0) | (2 if base_ff == "linear" else 0)
+                      | (4 if stage_ff and stage_adaptation is None else 0))
+        self._W = self.base_ff.W if base_ff == "linear" else np.zeros((6, 22))
+        self._gain_v = self.skyhook.gain_v if skyhook else np.zeros(6)
+        self._theta = self.stage_ff.theta if self.stage_ff is not None else np.zeros(3)
+        self._out = np.zeros(30)
+        self.command = Command(base_voltage=self._out[:6])
         self.bad_samples = 0
         self.last_bad = False
-        self._e = np.zeros(1)
         self._d, self._dd = np.zeros(21), np.zeros(21)
-        self._psi = np.zeros(22)
         self.reference = reference
         self._offsets = ((p.io.dac_delay_samples + 0.5) / fs, -p.io.adc_delay_samples / fs)
-        self._r_ff, self._r_err = np.zeros(4), np.zeros(4)
-        self._i_fb = 0.0
+        self._rr = np.zeros((2, 4))  # reference for the feedforward (row 0) and for the error (row 1)
 
     @property
     def stage_theta(self) -> Array | None:
@@ -119,50 +131,34 @@ class AvisController:
         Command
             An internal object, updated in place every sample.
         """
-        total = meas.floor_acc.sum() + meas.base_acc.sum() + meas.stage_position + r.sum()
-        if not math.isfinite(total):
+        rr = self._rr
+        if self.reference is not None:
+            rr[0] = self.reference.at(meas.time + self._offsets[0])
+            rr[1] = self.reference.at(meas.time + self._offsets[1])
+        else:
+            rr[0] = r
+            rr[1] = r
+        bank, out = self.bank, self._out
+        if not controller_core_step(bank.P, bank.T, bank.X, bank.wk, bank.u, bank.y, meas.floor_acc, meas.base_acc,
+                                    meas.stage_position, rr, self._W, self._gain_v, self._theta, self._mode, out):
             self.bad_samples += 1
             self.last_bad = True
             if self.stage_adaptation is not None:  # keep its delay line aligned; no update
-                self.stage_adaptation.step(self._e[0], self._i_fb, self._r_err, adapt=False)
+                self.stage_adaptation.step(bank.u[0], out[7], rr[1], adapt=False)
             return self.command
         self.last_bad = False
         cmd = self.command
-        r_err = r
-        if self.reference is not None:
-            r, r_err = self._r_ff, self._r_err
-            r[:] = self.reference.at(meas.time + self._offsets[0])
-            r_err[:] = self.reference.at(meas.time + self._offsets[1])
-        self._e[0] = r_err[0] - meas.stage_position
-        i_fb = float(self.pid.step(self._e)[0, 0])
-        self._i_fb = i_fb
-        cmd.stage_current = i_fb
-        if self.stage_adaptation is not None and self.stage_ff is not None:
-            theta = self.stage_adaptation.step(self._e[0], i_fb, r_err, adapt=meas.time >= self.adapt_from_s)
+        if self.stage_adaptation is not None:
+            theta = self.stage_adaptation.step(bank.u[0], out[7], rr[1], adapt=meas.time >= self.adapt_from_s)
             self.stage_ff.theta[:] = theta
-        if self.stage_ff is not None:
-            cmd.stage_current += self.stage_ff.current(r)
-        volts = cmd.base_voltage
-        volts[:] = 0.0
-        if self.skyhook is not None:
-            volts += self.skyhook.step(meas.base_acc)
-        if self.base_ff_form == "linear":  # psi of (3.17) assembled directly
-            fl = self.floor_integrator.step(meas.floor_acc)  # rows: H a_f, H^2 a_f
-            p = self._psi
-            p[0:6] = meas.floor_acc
-            p[6:12] = fl[0]
-            p[12:18] = fl[1]
-            p[18], p[19], p[20], p[21] = r[3], r[2], r[1], r[0]
-            volts += self.base_ff.voltage_psi(p)
-        elif self.base_ff is not None:
-            fl = self.floor_integrator.step(meas.floor_acc)  # rows: H a_f, H^2 a_f
-            d, dd = self._d, self._dd
-            d[0:6], d[6:12], d[12:18], d[18:21] = fl[1], fl[0], meas.floor_acc, r[:3]
-            dd[0:6], dd[6:12], dd[18:21] = fl[0], meas.floor_acc, r[1:4]
-            est = self.base_integrator.step(meas.base_acc)
-            q_b, v_b = est[1], est[0]
+            out[6] += theta[0] * rr[0, 2] + theta[1] * rr[0, 1] + theta[2] * rr[0, 0]
+        cmd.stage_current = out[6]
+        if self._est is not None:
+            fl, est, d, dd = self._fl, self._est, self._d, self._dd
+            d[0:6], d[6:12], d[12:18], d[18:21] = fl[1], fl[0], meas.floor_acc, rr[0, :3]
+            dd[0:6], dd[6:12], dd[18:21] = fl[0], meas.floor_acc, rr[0, 1:4]
             if self.base_ff_form == "extended":
-                volts += self.base_ff.voltage(d, dd, q_b, v_b)
+                cmd.base_voltage += self.base_ff.voltage(d, dd, est[1], est[0])
             else:
-                volts += self.base_ff.voltage(d, dd, q_b, v_b, meas.base_acc)
+                cmd.base_voltage += self.base_ff.voltage(d, dd, est[1], est[0], meas.base_acc)
         return cmd

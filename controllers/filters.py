@@ -13,9 +13,9 @@ import numpy as np
 import scipy.signal as sig
 from numpy.typing import NDArray
 
-from ._kernels import state_space_step
+from ._kernels import filter_bank_step, state_space_step
 
-__all__ = ["ChannelFilter", "weak_integrator_tf", "weak_integrator"]
+__all__ = ["ChannelFilter", "FilterBank", "weak_integrator_tf", "weak_integrator"]
 
 Array = NDArray[np.float64]
 
@@ -97,6 +97,58 @@ class ChannelFilter:
         for k in range(u.shape[0]):
             out[k] = self.step(u[k])
         return out
+
+
+class FilterBank:
+    """Several :class:`ChannelFilter` blocks stepped in one compiled call on a shared input vector.
+
+    The blocks' matrices are packed once; their states become views into the
+    bank's state vector, so a block's ``x`` and the bank's stay one and the
+    same.  Block b reads its ``channels`` inputs from ``u[offset:offset +
+    channels]`` and writes its (p, channels) outputs, row-major, one block
+    after the other into ``y``.
+
+    Parameters
+    ----------
+    blocks : list of (ChannelFilter, int)
+        The blocks and the offset of their input in ``u``.
+    n_inputs : int
+        Length of ``u``.
+    """
+
+    def __init__(self, blocks: list[tuple[ChannelFilter, int]], n_inputs: int) -> None:
+        params, table, ox, iy = [], [], 0, 0
+        op = 0
+        for f, iu in blocks:
+            n, q, c = f.A.shape[0], f.C.shape[0], f.channels
+            if iu < 0 or iu + c > n_inputs:
+                raise ValueError(f"filter bank: a block's inputs {iu}..{iu + c - 1} lie outside u (length {n_inputs})")
+            parts = [f.A.ravel(), f._b, f.C.ravel(), f._d]
+            offs = []
+            for part in parts:
+                offs.append(op)
+                params.append(part)
+                op += part.size
+            table.append([n, q, c, *offs, ox, iu, iy])
+            ox += n * c
+            iy += q * c
+        self.P = np.concatenate(params) if params else np.zeros(0)
+        self.T = np.array(table, dtype=np.int64).reshape(-1, 10)
+        self.X = np.zeros(ox)
+        for (f, _), row in zip(blocks, self.T):
+            n, c, o = int(row[0]), int(row[2]), int(row[7])
+            self.X[o:o + n * c] = f.x.ravel()
+            f.x = self.X[o:o + n * c].reshape(n, c)  # the block's state is now a view into the bank's
+        self.wk = np.zeros(max([int(r[0]) for r in self.T], default=1))
+        self.u = np.zeros(n_inputs)
+        self.y = np.zeros(iy)
+        self.blocks = [f for f, _ in blocks]
+
+    def step(self, u: Array) -> Array:
+        """Advance every block one sample on ``u``; returns the outputs ``y`` (a buffer reused every call)."""
+        self.u[:] = u
+        filter_bank_step(self.P, self.T, self.X, self.wk, self.u, self.y)
+        return self.y
 
 
 def weak_integrator_tf(order: int, cutoff_rad_s: float) -> tuple[Array, Array]:

@@ -26,7 +26,8 @@ from numpy.typing import NDArray
 from avis_mb.parameters import AvisParameters
 
 from .adaptation import FeKFBlock, Safeguards
-from .filters import ChannelFilter
+from ._kernels import filter_bank_step
+from .filters import ChannelFilter, FilterBank
 
 __all__ = ["noise_shaping_tf", "StageAdaptation"]
 
@@ -82,7 +83,9 @@ class StageAdaptation:
                              R=r_noise, Q=q, guards=guards)
         self._fb = np.zeros(self.delay + 1)
         self._k = 0
-        self._e, self._u, self._psi = np.zeros(1), np.zeros(1), np.zeros(3)
+        # the three filters in one bank on u = [e, I_fb delayed, r'', r', r]
+        self._bank = FilterBank([(self.error_filter, 0), (self.fb_filter, 1), (self.regressor_filter, 2)], 5)
+        self._phi = self._bank.y[2:5]
         self._ef = np.zeros(1)
 
     @property
@@ -106,14 +109,14 @@ class StageAdaptation:
         """
         n = len(self._fb)
         self._fb[self._k % n] = feedback_current
-        fb_then = self._fb[(self._k + 1) % n]
         self._k += 1
-        self._e[0] = error
-        self._u[0] = fb_then
-        ef = self.error_filter.step(self._e)[0, 0] + self.fb_filter.step(self._u)[0, 0]
-        self._psi[0], self._psi[1], self._psi[2] = r_meas[2], r_meas[1], r_meas[0]
-        phi = self.regressor_filter.step(self._psi)[0]
+        bank = self._bank
+        u = bank.u
+        u[0], u[1] = error, self._fb[self._k % n]
+        u[2], u[3], u[4] = r_meas[2], r_meas[1], r_meas[0]
+        filter_bank_step(bank.P, bank.T, bank.X, bank.wk, u, bank.y)
+        ef = bank.y[0] + bank.y[1]
         if adapt and math.isfinite(ef):
             self._ef[0] = ef
-            self.law.update(phi, self._ef)
+            self.law.update(self._phi, self._ef)
         return self.theta

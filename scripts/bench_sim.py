@@ -16,12 +16,9 @@ from pathlib import Path
 
 import numpy as np
 
-from avis_mb import AvisModel
 from avis_mb.interface import Measurement
-from avis_mb.scenarios import SCENARIOS, SimulationConfig, simulate
+from avis_mb.scenarios import SCENARIOS, SimulationConfig, build_controller, simulate
 from avis_mb.timing import median_us
-from controllers.avis_controller import AvisController
-from controllers.reference import JerkSquareWave
 
 
 def main() -> None:
@@ -29,18 +26,16 @@ def main() -> None:
     parser.add_argument("--duration", type=float, default=2.0, help="simulated seconds per scenario")
     parser.add_argument("--calls", type=int, default=5000)
     args = parser.parse_args()
-    model = AvisModel.default()
     rng = np.random.default_rng(0)
     meas = Measurement(floor_acc=rng.normal(size=6) * 1e-3, base_acc=rng.normal(size=6) * 1e-3,
                        stage_position=1e-4, sample=1000, time=1000 / 9000)
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
-        for name, (skyhook, form) in SCENARIOS.items():
+        for name in SCENARIOS:
             summary = simulate(SimulationConfig(scenario=name, duration=args.duration), Path(tmp) / name,
                                progress=False)
-            ref = JerkSquareWave(2e-3, ramp_s=0.32)
-            ctrl = AvisController(model, skyhook=skyhook, base_ff=form, reference=ref)
-            r = np.array(ref.at(meas.time))
+            ctrl = build_controller(SimulationConfig(scenario=name))  # as the scenario builds it
+            r = np.array(ctrl.reference.at(meas.time))
             rows.append((name, summary["real_time_factor"], median_us(lambda: ctrl.step(meas, r), args.calls)))
     print(f"Closed loop at 9 kHz, {args.duration:g} s per scenario, one core\n")
     print("| scenario | real-time factor (sim s / wall s) | controller alone [us/sample] |")

@@ -89,10 +89,10 @@ def test_commands_are_clipped_at_the_limits(plant, params):
 
 def test_compiled_kernel_dynamics_equal_pinocchio(model, rng):
     """The closed-form kernel is a third derivation of the equations of motion (floor at rest)."""
-    from avis_mb._plant_kernel import dynamics_into, pack_parameters
+    from avis_mb._plant_kernel import dynamics_into, pack_parameters, parameter_views
     from avis_mb.check import random_state, rel_err
 
-    kp = pack_parameters(model)
+    kp = parameter_views(pack_parameters(model))[:5]
     out, M, h, w = np.zeros(8), np.zeros((8, 8)), np.zeros(8), np.zeros(64)
     for _ in range(25):
         q, v = random_state(model, rng, tilt=0.5)

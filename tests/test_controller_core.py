@@ -1,0 +1,48 @@
+"""The controller's compiled per-sample core against its blocks stepped one by one."""
+
+import numpy as np
+
+from avis_mb.interface import Measurement
+from controllers.avis_controller import AvisController
+from controllers.feedforward import LinearFeedforward, StageFeedforward
+from controllers.filters import FilterBank, weak_integrator
+from controllers.pid_plus import pid_plus
+from controllers.skyhook import Skyhook, skyhook_gains
+
+FS = 9000.0
+
+
+def test_filter_bank_equals_its_blocks_stepped_alone(rng):
+    alone = [weak_integrator(3, 1.0, FS, channels=6), pid_plus(0.1, FS), weak_integrator(1, 5.0, FS, channels=2)]
+    banked = [weak_integrator(3, 1.0, FS, channels=6), pid_plus(0.1, FS), weak_integrator(1, 5.0, FS, channels=2)]
+    bank = FilterBank([(banked[0], 0), (banked[1], 6), (banked[2], 7)], 9)
+    for _ in range(2000):
+        u = rng.normal(size=9)
+        expected = np.concatenate([alone[0].step(u[0:6]).ravel(), alone[1].step(u[6:7]).ravel(),
+                                   alone[2].step(u[7:9]).ravel()])
+        assert np.array_equal(bank.step(u), expected)  # the same arithmetic, bit for bit
+    assert np.array_equal(banked[0].x, alone[0].x)  # the blocks' states are the bank's
+
+
+def test_controller_core_equals_the_blocks_of_figure_3_3(model, params, rng):
+    """Skyhook + linear base feedforward + PID+ with stage feedforward, assembled by hand from the blocks."""
+    ctrl = AvisController(model, skyhook=True, base_ff="linear")
+    pid = pid_plus(params.stage.body.mass / params.stage.force_constant, FS)
+    sky = Skyhook(skyhook_gains(model), params.vcm.force_constant, params.vcm.resistance, FS)
+    floor = weak_integrator(3, 1.0, FS, channels=6)
+    lin, stage = LinearFeedforward(params), StageFeedforward(params)
+    meas = Measurement()
+    worst = 0.0
+    for k in range(3000):
+        meas.floor_acc[:] = rng.normal(size=6) * 1e-3
+        meas.base_acc[:] = rng.normal(size=6) * 1e-4
+        meas.stage_position = 1e-4 * np.sin(k / 50)
+        r = np.array([1e-4 * np.sin(k / 40), 1e-2, 1.0, 100.0]) * rng.uniform(0.5, 1.5)
+        cmd = ctrl.step(meas, r)
+        i_exp = pid.step(np.array([r[0] - meas.stage_position]))[0, 0] + stage.current(r)
+        fl = floor.step(meas.floor_acc)
+        psi = np.concatenate([meas.floor_acc, fl[0], fl[1], r[::-1]])
+        v_exp = sky.step(meas.base_acc) + lin.W @ psi
+        assert abs(cmd.stage_current - i_exp) <= 1e-12 * abs(i_exp)
+        worst = max(worst, np.max(np.abs(cmd.base_voltage - v_exp)) / np.max(np.abs(v_exp)))
+    assert worst < 1e-12
