@@ -21,7 +21,7 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 
-__all__ = ["dynamics_into", "rk4_sample_into", "plant_sample", "acceleration", "sense", "pack_parameters",
+__all__ = ["mass_bias_into", "dynamics_into", "rk4_sample_into", "plant_sample", "acceleration", "sense", "pack_parameters",
            "parameter_views"]
 
 
@@ -62,11 +62,12 @@ def parameter_views(P):  # pragma: no cover - compiled
 
 
 @nb.njit(cache=True)
-def dynamics_into(q, v, tau, masses, inertias, offsets, K, D, out, M, h, w):  # pragma: no cover - compiled
-    """Accelerations of the 8 dynamic coordinates, M a = tau - h - K q - D v, into ``out``.
+def mass_bias_into(q, v, masses, inertias, offsets, M, h, w):  # pragma: no cover - compiled
+    """Rigid-body mass matrix (lower triangle) and bias forces h (gravity and velocity terms) into M, h.
 
-    Floor terms enter through ``tau``; M (8, 8), h (8,), w (64,) are work arrays (no allocation);
-    only the lower triangle of M is formed (and overwritten by its Cholesky factor).
+    No springs or dampers: ``tau = M a + h`` is the inverse dynamics of the base subtree.  Written
+    with arithmetic, cos and sin only, so it also runs on complex arrays (complex-step derivatives);
+    w (64,) is work.
     """
     a, b, c = q[3], q[4], q[5]
     ca, sa, cb, sb, cc, sc = np.cos(a), np.sin(a), np.cos(b), np.sin(b), np.cos(c), np.sin(c)
@@ -178,6 +179,16 @@ def dynamics_into(q, v, tau, masses, inertias, offsets, K, D, out, M, h, w):  # 
         A2 = R20 * b0 + R21 * b1 + R22 * b2 + g
         for i in range(8):
             h[i] += m * (w[i] * A0 + w[8 + i] * A1 + w[16 + i] * A2)
+
+
+@nb.njit(cache=True)
+def dynamics_into(q, v, tau, masses, inertias, offsets, K, D, out, M, h, w):  # pragma: no cover - compiled
+    """Accelerations of the 8 dynamic coordinates, M a = tau - h - K q - D v, into ``out``.
+
+    Floor terms enter through ``tau``; M (8, 8), h (8,), w (64,) are work arrays (no allocation);
+    only the lower triangle of M is formed (and overwritten by its Cholesky factor).
+    """
+    mass_bias_into(q, v, masses, inertias, offsets, M, h, w)
     # right-hand side and Cholesky solve
     for i in range(8):
         s = tau[i] - h[i]

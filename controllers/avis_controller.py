@@ -98,16 +98,17 @@ class AvisController:
         y = self.bank.y
         self._fl = y[7:19].reshape(2, 6)  # H a_f, H^2 a_f
         self._est = y[19:31].reshape(2, 6) if len(blocks) == 4 else None  # H a_b, H^2 a_b
-        self._mode = ((1 if skyhook else 0) | (2 if base_ff == "linear" else 0)
+        self._mode = ((1 if skyhook else 0) | (2 if base_ff in ("linear", "extended") else 0)
                       | (4 if stage_ff and stage_adaptation is None else 0))
-        self._W = self.base_ff.W if base_ff == "linear" else np.zeros((6, 22))
+        # the linear and the extended forms are both gains on psi: W psi in the compiled core
+        self._W = {"linear": lambda: self.base_ff.W, "extended": lambda: self.base_ff.W_psi}.get(
+            base_ff, lambda: np.zeros((6, 22)))()
         self._gain_v = self.skyhook.gain_v if skyhook else np.zeros(6)
         self._theta = self.stage_ff.theta if self.stage_ff is not None else np.zeros(3)
         self._out = np.zeros(30)
         self.command = Command(base_voltage=self._out[:6])
         self.bad_samples = 0
         self.last_bad = False
-        self._d, self._dd = np.zeros(21), np.zeros(21)
         self.reference = reference
         self._offsets = ((p.io.dac_delay_samples + 0.5) / fs, -p.io.adc_delay_samples / fs)
         self._rr = np.zeros((2, 4))  # reference for the feedforward (row 0) and for the error (row 1)
@@ -139,6 +140,8 @@ class AvisController:
             rr[0] = r
             rr[1] = r
         bank, out = self.bank, self._out
+        if self.base_ff_form == "extended":  # at the estimate of the previous sample
+            self.base_ff.maybe_relinearize(self._est[1], self._est[0])
         if not controller_core_step(bank.P, bank.T, bank.X, bank.wk, bank.u, bank.y, meas.floor_acc, meas.base_acc,
                                     meas.stage_position, rr, self._W, self._gain_v, self._theta, self._mode, out):
             self.bad_samples += 1
@@ -153,12 +156,8 @@ class AvisController:
             self.stage_ff.theta[:] = theta
             out[6] += theta[0] * rr[0, 2] + theta[1] * rr[0, 1] + theta[2] * rr[0, 0]
         cmd.stage_current = out[6]
-        if self._est is not None:
-            fl, est, d, dd = self._fl, self._est, self._d, self._dd
-            d[0:6], d[6:12], d[12:18], d[18:21] = fl[1], fl[0], meas.floor_acc, rr[0, :3]
-            dd[0:6], dd[6:12], dd[18:21] = fl[0], meas.floor_acc, rr[0, 1:4]
-            if self.base_ff_form == "extended":
-                cmd.base_voltage += self.base_ff.voltage(d, dd, est[1], est[0])
-            else:
-                cmd.base_voltage += self.base_ff.voltage(d, dd, est[1], est[0], meas.base_acc)
+        if self.base_ff_form == "nonlinear":
+            fl, est = self._fl, self._est
+            cmd.base_voltage += self.base_ff.voltage_from(fl[1], fl[0], meas.floor_acc, rr[0], est[1], est[0],
+                                                          meas.base_acc)
         return cmd

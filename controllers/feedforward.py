@@ -31,8 +31,11 @@ import numpy as np
 import pinocchio as pin
 from numpy.typing import NDArray
 
+from avis_mb._plant_kernel import pack_parameters
 from avis_mb.model import AvisModel
 from avis_mb.parameters import AvisParameters
+
+from . import _ff_kernel as _ffk
 
 __all__ = [
     "D_NAMES",
@@ -107,6 +110,11 @@ def psi(d: Array, dd: Array) -> Array:
 
 
 _ROWS = np.arange(6)
+
+
+def _check_backend(backend: str) -> None:
+    if backend not in ("compiled", "pinocchio"):
+        raise ValueError(f"unknown feedforward backend '{backend}'; choose 'compiled' or 'pinocchio'")
 
 
 def _suspension_columns(phi: Array, q_f: Array, v_f: Array) -> None:
@@ -301,8 +309,10 @@ class NonlinearFeedforward(_Guard):
     suspension's 12: theta = [pi_stage (10), k_s (6), d_s (6)].
     """
 
-    def __init__(self, model: AvisModel) -> None:
+    def __init__(self, model: AvisModel, backend: str = "compiled") -> None:
         super().__init__()
+        _check_backend(backend)
+        self.backend = backend
         self.model = model
         self.params = p = model.params
         self._sub = _BaseSubtree(model.model, model.q_names)  # disturbed trajectory
@@ -321,6 +331,9 @@ class NonlinearFeedforward(_Guard):
         self._g_v = self._r_kf * self._c + self._l_kf * self._k
         self._g_a = self._l_kf * self._c
         self._tmp, self._out = np.zeros(6), np.zeros(6)
+        self._P = pack_parameters(model, p.io.fs_hz)
+        self._gains = np.concatenate([[self._r_kf, self._l_kf], self._k, self._c])
+        self._cw, self._rw = np.zeros(_ffk.CW_SIZE, dtype=complex), np.zeros(24)
 
     def _parts(self, d: Array, dd: Array | None, q_b: Array, v_b: Array, a_b: Array) -> tuple[Array, Array]:
         r4 = self._r4
@@ -349,6 +362,8 @@ class NonlinearFeedforward(_Guard):
         r4 = self._r4
         r4[:3] = d[_R:_RDD + 1]
         r4[3] = dd[_RDD]
+        if self.backend == "compiled":
+            return self.voltage_from(d[_QF], d[_VF], d[_AF], r4, q_b, v_b, a_b)
         t1, rate1 = self._sub.tau_and_rate(q_b, v_b, a_b, r4)
         t0, rate0 = self._sub0.tau_and_rate(q_b, v_b, a_b, None)
         out, tmp = self._out, self._tmp
@@ -367,6 +382,14 @@ class NonlinearFeedforward(_Guard):
             self.bad_samples += 1
             return self._held
         self._held[:] = out
+        return self._held
+
+    def voltage_from(self, q_f: Array, v_f: Array, a_f: Array, r: Array, q_b: Array, v_b: Array,
+                     a_b: Array) -> Array:
+        """:meth:`voltage` from the signals (r: the reference and its first three derivatives), compiled."""
+        if not _ffk.nonlinear_voltage(self._P, self._gains, q_f, v_f, a_f, r, q_b, v_b, a_b, self._cw, self._rw,
+                                      self._held):
+            self.bad_samples += 1
         return self._held
 
     def regressor(self, d: Array, q_b: Array, v_b: Array) -> Array:
@@ -406,8 +429,10 @@ class ExtendedFeedforward(_Guard):
     thesis's products K_f R_i, K_f L_i).
     """
 
-    def __init__(self, model: AvisModel, relinearize_every: int = 90) -> None:
+    def __init__(self, model: AvisModel, relinearize_every: int = 90, backend: str = "compiled") -> None:
         super().__init__()
+        _check_backend(backend)
+        self.backend = backend
         self.model = model
         self.params = p = model.params
         self.relinearize_every = relinearize_every
@@ -424,14 +449,23 @@ class ExtendedFeedforward(_Guard):
             sub.data = sub.model.createData()
             self._subs.append(sub)
         self.theta = np.concatenate([pi0, p.suspension.stiffness, p.suspension.damping])
+        self._pi0 = pi0.copy()
         vcm = p.vcm
         self._r_kf, self._l_kf = vcm.resistance / vcm.force_constant, vcm.inductance / vcm.force_constant
+        self._R, self._L, self._kf = vcm.resistance, vcm.inductance, vcm.force_constant
         self.G = np.zeros((10, 6, 3))
         self._Gt = np.zeros((6, 3, 10))
+        self._g_fresh = False
         self._phi = np.zeros((6, 44))
         self.J = np.zeros((6, 21))
+        self.W_psi = np.zeros((6, 22))
+        """The same feedforward as gains on psi (3.17), V = W_psi psi, updated at every linearisation."""
         self._jd, self._jdd = np.zeros(6), np.zeros(6)
         self._v = np.zeros(6)
+        self._P = pack_parameters(model, p.io.fs_hz)
+        self._cw = np.zeros(_ffk.CW_SIZE, dtype=complex)
+        self._jr = np.zeros((6, 3))
+        self._at = (np.zeros(6), np.zeros(6))
         self._count = 0
         self.relinearizations = 0
         self.linearize(np.zeros(6), np.zeros(6))
@@ -445,20 +479,52 @@ class ExtendedFeedforward(_Guard):
         return np.column_stack([d.dtau_dq[b, s], d.dtau_dv[b, s], m_bs])
 
     def linearize(self, q_b: Array, v_b: Array) -> None:
-        """Recompute the G_j and J at the base estimate (q_b, v_b)."""
+        """Recompute J (and W_psi) at the base estimate (q_b, v_b); the G_j follow when needed."""
+        self._at[0][:], self._at[1][:] = q_b, v_b
+        if self.backend == "compiled":
+            _ffk.stage_jacobian(self._P, self._at[0], self._at[1], self._jr, self._cw)
+        else:
+            self._jr[:] = self._stage_jacobian(self._subs[10], q_b, v_b)
+        self._g_fresh = False
+        self._update_J()
+        self.relinearizations += 1
+
+    def maybe_relinearize(self, q_b: Array, v_b: Array) -> None:
+        """Count one sample; re-linearise at (q_b, v_b) every ``relinearize_every`` samples."""
+        if self._count % self.relinearize_every == 0:
+            self.linearize(q_b, v_b)
+        self._count += 1
+
+    def _ensure_G(self) -> None:
+        """The G_j at the last linearisation point (Pinocchio, 11 RNEA derivatives; for the regressor)."""
+        if self._g_fresh:
+            return
+        q_b, v_b = self._at
         nominal = self._stage_jacobian(self._subs[10], q_b, v_b)
         for j in range(10):
             self.G[j] = self._stage_jacobian(self._subs[j], q_b, v_b) - nominal
         self._Gt[:] = self.G.transpose(1, 2, 0)
-        self._update_J()
-        self.relinearizations += 1
+        self._g_fresh = True
 
     def _update_J(self) -> None:
         th = self.theta
         self.J[:] = 0.0
-        self.J[:, _R:_RDD + 1] = np.einsum("j,jkl->kl", th[:10], self.G)
+        if np.array_equal(th[:10], self._pi0):  # J_r = sum_j pi_j G_j is the nominal Jacobian itself
+            self.J[:, _R:_RDD + 1] = self._jr
+        else:
+            self._ensure_G()
+            self.J[:, _R:_RDD + 1] = np.einsum("j,jkl->kl", th[:10], self.G)
         self.J[:, _QF] = -np.diag(th[10:16])
         self.J[:, _VF] = -np.diag(th[16:22])
+        J, R, L, w = self.J, self._R, self._L, self.W_psi  # V = (R J d + L J dd) / k_f on psi's signals
+        w[:, 0:6] = R * J[:, _AF] + L * J[:, _VF]
+        w[:, 6:12] = R * J[:, _VF] + L * J[:, _QF]
+        w[:, 12:18] = R * J[:, _QF]
+        w[:, 18] = L * J[:, _RDD]
+        w[:, 19] = R * J[:, _RDD] + L * J[:, _RD]
+        w[:, 20] = R * J[:, _RD] + L * J[:, _R]
+        w[:, 21] = R * J[:, _R]
+        w /= self._kf
 
     def force(self, d: Array) -> Array:
         """J d [N, N m] at the last linearisation."""
@@ -468,9 +534,7 @@ class ExtendedFeedforward(_Guard):
         """(R J d + L J dd) / k_f [V]; re-linearises every ``relinearize_every`` calls."""
         if not self._finite(d, dd, q_b, v_b):
             return self._held
-        if self._count % self.relinearize_every == 0:
-            self.linearize(q_b, v_b)
-        self._count += 1
+        self.maybe_relinearize(q_b, v_b)
         np.dot(self.J, d, out=self._jd)
         np.dot(self.J, dd, out=self._jdd)
         np.multiply(self._jd, self._r_kf, out=self._held)
@@ -478,6 +542,7 @@ class ExtendedFeedforward(_Guard):
         return self._held
 
     def _fill(self, phi: Array, d: Array) -> Array:
+        self._ensure_G()
         phi[:, :10] = np.dot(d[_R:_RDD + 1], self._Gt)
         _suspension_columns(phi, d[_QF], d[_VF])
         return phi

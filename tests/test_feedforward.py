@@ -238,3 +238,33 @@ def test_controller_fast_path_equals_the_general_linear_form(model, rng):
         fl = wi.step(meas.floor_acc)
         d, dd = disturbance(fl[1], fl[0], meas.floor_acc, r)
         assert np.allclose(v, ff.voltage(d, dd), rtol=1e-13, atol=0)
+
+
+def test_compiled_forms_equal_pinocchio_rnea_and_its_derivatives(model, rng):
+    """Closed-form subtree dynamics with complex-step rates against Pinocchio's RNEA derivatives."""
+    nl_c, nl_p = NonlinearFeedforward(model), NonlinearFeedforward(model, backend="pinocchio")
+    ex_c, ex_p = ExtendedFeedforward(model), ExtendedFeedforward(model, backend="pinocchio")
+    for _ in range(20):
+        d, dd = _random_d(rng)
+        q_b, v_b, a_b = rng.normal(size=6) * 1e-2, rng.normal(size=6) * 1e-2, rng.normal(size=6)
+        assert rel_err(nl_c.voltage(d, dd, q_b, v_b, a_b), nl_p.voltage(d, dd, q_b, v_b, a_b)) < 1e-11
+        ex_c.linearize(q_b, v_b)
+        ex_p.linearize(q_b, v_b)
+        assert rel_err(ex_c.J, ex_p.J) < 1e-12
+        # the extended form as gains on psi, as the controller runs it
+        assert rel_err(ex_c.W_psi @ psi(d, dd), ex_c.voltage(d, dd, q_b, v_b)) < 1e-12
+    with pytest.raises(ValueError, match="unknown feedforward backend 'mujoco'"):
+        NonlinearFeedforward(model, backend="mujoco")
+
+
+def test_extended_regressor_follows_adapted_inertial_parameters(model, rng):
+    """With theta away from nominal, J is rebuilt from the G_j (computed on demand) and still equals Phi theta."""
+    ext = ExtendedFeedforward(model)
+    ext.linearize(rng.normal(size=6) * 1e-2, rng.normal(size=6) * 1e-2)
+    ext.theta[:10] *= 1.3
+    ext._update_J()
+    d, _ = _random_d(rng)
+    assert rel_err(ext.force(d), ext.force_regressor(d) @ ext.theta) < 1e-12
+    nominal = ExtendedFeedforward(model)
+    nominal.linearize(*ext._at)
+    assert rel_err(ext.J[:, 18:21], 1.3 * nominal.J[:, 18:21]) < 1e-12  # linear in the stage inertia
