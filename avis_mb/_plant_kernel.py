@@ -62,12 +62,13 @@ def parameter_views(P):  # pragma: no cover - compiled
 
 
 @nb.njit(cache=True)
-def mass_bias_into(q, v, masses, inertias, offsets, M, h, w):  # pragma: no cover - compiled
+def mass_bias_into(q, v, masses, inertias, offsets, M, h, w, mass_row=-1):  # pragma: no cover - compiled
     """Rigid-body mass matrix (lower triangle) and bias forces h (gravity and velocity terms) into M, h.
 
     No springs or dampers: ``tau = M a + h`` is the inverse dynamics of the base subtree.  Written
     with arithmetic, cos and sin only, so it also runs on complex arrays (complex-step derivatives);
-    w (64,) is work.
+    w (64,) is work.  ``mass_row`` = 6 or 7 forms only that row of M (the stage's or the compliant
+    mode's coupling, all the feedforward needs); -1 the whole lower triangle.
     """
     a, b, c = q[3], q[4], q[5]
     ca, sa, cb, sb, cc, sc = np.cos(a), np.sin(a), np.cos(b), np.sin(b), np.cos(c), np.sin(c)
@@ -109,12 +110,13 @@ def mass_bias_into(q, v, masses, inertias, offsets, M, h, w):  # pragma: no cove
     a01 = I00 * S01 + I01 * S11
     a11 = I01 * S01 + I11 * S11
     a21 = I02 * S01 + I12 * S11
-    M[3, 3] = S00 * a00 + S10 * a10 + S20 * a20
-    M[4, 3] = S01 * a00 + S11 * a10
-    M[4, 4] = S01 * a01 + S11 * a11
-    M[5, 3] = a20
-    M[5, 4] = a21
-    M[5, 5] = I22
+    if mass_row < 0:
+        M[3, 3] = S00 * a00 + S10 * a10 + S20 * a20
+        M[4, 3] = S01 * a00 + S11 * a10
+        M[4, 4] = S01 * a01 + S11 * a11
+        M[5, 3] = a20
+        M[5, 4] = a21
+        M[5, 5] = I22
     Io0 = I00 * o0 + I01 * o1 + I02 * o2
     Io1 = I01 * o0 + I11 * o1 + I12 * o2
     Io2 = I02 * o0 + I12 * o1 + I22 * o2
@@ -125,9 +127,10 @@ def mass_bias_into(q, v, masses, inertias, offsets, M, h, w):  # pragma: no cove
     h[4] = S01 * t0 + S11 * t1
     h[5] = t2
     # translational part of the base itself (at the base frame origin): J_t = [I_3 | 0 | 0], bias g e_z
-    M[0, 0] += masses[0]
-    M[1, 1] += masses[0]
-    M[2, 2] += masses[0]
+    if mass_row < 0:
+        M[0, 0] += masses[0]
+        M[1, 1] += masses[0]
+        M[2, 2] += masses[0]
     h[2] += masses[0] * g
     for bidx in range(1, 3):
         m = masses[bidx]
@@ -164,8 +167,8 @@ def mass_bias_into(q, v, masses, inertias, offsets, M, h, w):  # pragma: no cove
             w[0 * 8 + 6], w[1 * 8 + 6], w[2 * 8 + 6] = R00, R10, R20
         elif extra == 7:
             w[0 * 8 + 7], w[1 * 8 + 7], w[2 * 8 + 7] = R02, R12, R22
-        for i in range(8):  # lower triangle: all the Cholesky solve reads
-            for j in range(i + 1):
+        for i in range(0 if mass_row < 0 else mass_row, 8 if mass_row < 0 else mass_row + 1):
+            for j in range(i + 1):  # lower triangle: all the Cholesky solve reads
                 M[i, j] += m * (w[i] * w[j] + w[8 + i] * w[8 + j] + w[16 + i] * w[16 + j])
         # bias acceleration in the base frame: omega x (omega x p) + 2 omega x pd + wdot x p
         wp0 = o1 * p2 - o2 * p1
@@ -220,22 +223,30 @@ def dynamics_into(q, v, tau, masses, inertias, offsets, K, D, out, M, h, w):  # 
 @nb.njit(cache=True)
 def rk4_sample_into(x, gen, f0, f1, f2, v_cmd, kf, Rc, Lc, dt, substeps, masses, inertias, offsets, K, D,
                     work, acc, M, h, w, tau):  # pragma: no cover - compiled
-    """Allocation-free RK4 over one sample, in place on ``x`` (22).
+    """One sample in place on ``x`` (22): classical RK4 on the mechanics, the VCM currents exactly.
 
-    ``work`` (5, 22), ``acc`` (8), ``M`` (8, 8), ``h`` (8), ``w`` (64), ``tau`` (8) are scratch.
+    The currents obey the linear L di/dt + R i = V with V held, so within a step
+    i(s) = V/R + (i_0 - V/R) exp(-s R / L) exactly; RK4 evaluates the mechanics with
+    these currents at its stage times.  ``work`` (5, 22), ``acc`` (8), ``M`` (8, 8),
+    ``h`` (8), ``w`` (64), ``tau`` (8) are scratch.
     """
+    e_half, e_full = np.exp(-0.5 * dt * Rc / Lc), np.exp(-dt * Rc / Lc)
     for sub in range(substeps):
         for stage in range(4):
             xs = work[4]
+            decay = 1.0 if stage == 0 else (e_full if stage == 3 else e_half)
             if stage == 0:
-                for i in range(22):
+                for i in range(16):
                     xs[i] = x[i]
                 s = sub * dt
             else:
                 fac = dt if stage == 3 else 0.5 * dt
-                for i in range(22):
+                for i in range(16):
                     xs[i] = x[i] + fac * work[stage - 1, i]
                 s = sub * dt + fac
+            for i in range(6):
+                i_ss = v_cmd[i] / Rc
+                xs[16 + i] = i_ss + (x[16 + i] - i_ss) * decay
             for i in range(8):
                 tau[i] = gen[i] + f0[i] + s * (f1[i] + s * f2[i])
             for i in range(6):
@@ -245,10 +256,11 @@ def rk4_sample_into(x, gen, f0, f1, f2, v_cmd, kf, Rc, Lc, dt, substeps, masses,
             for i in range(8):
                 k[i] = xs[8 + i]
                 k[8 + i] = acc[i]
-            for i in range(6):
-                k[16 + i] = (v_cmd[i] - Rc * xs[16 + i]) / Lc
-        for i in range(22):
+        for i in range(16):
             x[i] += (dt / 6.0) * (work[0, i] + 2.0 * (work[1, i] + work[2, i]) + work[3, i])
+        for i in range(6):
+            i_ss = v_cmd[i] / Rc
+            x[16 + i] = i_ss + (x[16 + i] - i_ss) * e_full
 
 
 @nb.njit(cache=True)

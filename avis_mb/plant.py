@@ -2,13 +2,18 @@
 
 State: the 8 dynamic coordinates, their velocities and the six base VCM
 currents, ``x = [q_d (8), v_d (8), i (6)]``.  Per controller sample the command
-(base VCM voltages, stage current) is held (zero-order hold) and the state is
-integrated with ``substeps`` classical RK4 steps (by default in one compiled
-call, see ``backend``): fixed step (repeatable,
-real-time-like cost), fourth order (energy error 6e-8 over 10 s at
-dt = 1/18000 s, see the tests), and the fastest dynamics, the VCM electrical
-pole R / (2 pi L) = 318 Hz and the 156 Hz compliant mode, are far below the
-RK4 stability limit at that step.
+(base VCM voltages, stage current) is held (zero-order hold).  The VCM currents
+obey the linear ``L di/dt + R i = V``, so under the held voltage they are
+integrated exactly, ``i(s) = V/R + (i_0 - V/R) exp(-s R / L)``; the mechanics
+are integrated with ``substeps`` classical RK4 steps per sample (default 1,
+dt = 1/9000 s) that see these currents at their stage times.  Fixed step
+(repeatable, real-time-like cost), fourth order, and with the fastest pole, the
+VCM's R / (2 pi L) = 318 Hz, taken exactly, the fastest dynamics RK4 sees is the
+156 Hz compliant mode (omega dt = 0.11, far inside RK4's stability region).
+Against 32 substeps, one step per sample is within 4e-8 (positions) and 3e-6
+(velocities) relative under white-noise voltages (``scripts/bench_sim.py``
+prints the comparison; the tests bound it).  By default a sample is one
+compiled call (``backend``).
 
 Base VCMs are voltage-driven: ``L di/dt + R i = V`` and ``F = k_f i`` (3.26); the
 stage VCM is current-driven, ``F = k_f,m I``.  Voltages and currents are
@@ -43,7 +48,7 @@ class Plant:
     fs_hz : float
         Controller sample rate [Hz].
     substeps : int
-        RK4 steps per sample (default 2, i.e. dt = 1/18000 s at 9 kHz).
+        RK4 steps per sample (default 1, i.e. dt = 1/9000 s at 9 kHz).
     backend : str
         "compiled" (default): the closed-form equations of motion of
         :mod:`avis_mb._plant_kernel`, one compiled call per sample (they equal
@@ -51,7 +56,7 @@ class Plant:
         from Python at every RK4 stage (the reference, about 20x slower).
     """
 
-    def __init__(self, model: AvisModel, fs_hz: float = 9000.0, substeps: int = 2, backend: str = "compiled") -> None:
+    def __init__(self, model: AvisModel, fs_hz: float = 9000.0, substeps: int = 1, backend: str = "compiled") -> None:
         if backend not in ("compiled", "pinocchio"):
             raise ValueError(f"unknown plant backend '{backend}'; choose 'compiled' or 'pinocchio'")
         self.backend = backend
@@ -89,7 +94,7 @@ class Plant:
             if np.all(np.diff(self._dp) == 1):
                 self._dp = slice(int(self._dp[0]), int(self._dp[0]) + 8)
             self._qp, self._vp, self._tau_full = np.zeros(14), np.zeros(14), np.zeros(14)
-            self._g, self._dx = np.zeros(8), np.zeros(22)
+            self._g, self._dx = np.zeros(8), np.zeros(16)
 
     # -- state access -------------------------------------------------------------------
     @property
@@ -119,7 +124,7 @@ class Plant:
             out[:] = self._kernel.acceleration(self._S, self._P)
         else:
             self._prepare_floor()
-            out[:] = self._rhs(0.0, self.x)[8:16]
+            out[:] = self._rhs(0.0, self.x, self.x[16:])[8:16]
         return out
 
     def acceleration(self) -> Array:
@@ -178,12 +183,12 @@ class Plant:
         self._f[1] = -(kdf @ vf + ddf @ af)
         self._f[2] = -0.5 * (kdf @ af)
 
-    def _rhs(self, tau_s: float, x: Array) -> Array:
-        """dx/dt at time ``tau_s`` into the sample (Pinocchio's ABA); the floor enters through the suspension."""
+    def _rhs(self, tau_s: float, x: Array, currents: Array) -> Array:
+        """d[q_d, v_d]/dt at time ``tau_s`` into the sample (Pinocchio's ABA); the floor enters through the suspension."""
         q, v, g = self._qp, self._vp, self._g
         q[self._dp] = x[:8]
         v[self._dp] = x[8:16]
-        np.multiply(self._kf, x[16:], out=g[:6])
+        np.multiply(self._kf, currents, out=g[:6])
         g[:6] += self.wrench
         g[6] = self._gen[6]
         g[7] = 0.0
@@ -197,8 +202,6 @@ class Plant:
         dx = self._dx
         dx[:8] = x[8:16]
         dx[8:16] = a[self._dp]
-        np.subtract(self._v_cmd, self._R * x[16:], out=dx[16:])
-        dx[16:] /= self._L
         return dx
 
     def step(self, voltages: Array, stage_current: float,
@@ -224,19 +227,25 @@ class Plant:
             return
         self._hold(voltages, stage_current)
         self._prepare_floor()
-        x, h = self.x, self.dt
+        x, h = self.x[:16].copy(), self.dt
+        i_ss = self._v_cmd / self._R
+        e_half, e_full = np.exp(-0.5 * h * self._R / self._L), np.exp(-h * self._R / self._L)
         for k in range(self.substeps):
             t0 = k * h
-            k1 = self._rhs(t0, x).copy()
-            k2 = self._rhs(t0 + h / 2, x + (h / 2) * k1).copy()
-            k3 = self._rhs(t0 + h / 2, x + (h / 2) * k2).copy()
-            k4 = self._rhs(t0 + h, x + h * k3)
+            i0 = self.x[16:].copy()
+            i_half = i_ss + (i0 - i_ss) * e_half
+            i_end = i_ss + (i0 - i_ss) * e_full
+            k1 = self._rhs(t0, x, i0).copy()
+            k2 = self._rhs(t0 + h / 2, x + (h / 2) * k1, i_half).copy()
+            k3 = self._rhs(t0 + h / 2, x + (h / 2) * k2, i_half).copy()
+            k4 = self._rhs(t0 + h, x + h * k3, i_end)
             k2 += k3
             k2 *= 2.0
             k2 += k1
             k2 += k4
             x = x + (h / 6) * k2
-        self.x[:] = x
+            self.x[16:] = i_end
+        self.x[:16] = x
         self._advance_floor()
 
     def _advance_floor(self) -> None:

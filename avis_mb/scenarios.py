@@ -73,7 +73,7 @@ class SimulationConfig:
     noise : bool
         Sensor noise and encoder quantisation.
     substeps : int
-        RK4 steps per sample.
+        RK4 steps per sample (see :class:`~avis_mb.plant.Plant`).
     base_force_rms : float
         RMS of an optional direct disturbance force on the base, white and band-limited
         to 500 Hz, on every axis [N, and N m on rotations]; 0 = off.
@@ -94,7 +94,7 @@ class SimulationConfig:
     stroke: float = 2e-3
     frequency_hz: float = 6.25
     noise: bool = True
-    substeps: int = 2
+    substeps: int = 1
     base_force_rms: float = 0.0
     adapt_fraction: float = 0.1
     adapt_start_s: float = 1.0

@@ -28,9 +28,10 @@ CW_SIZE = 160  # complex work: q, v, a (8 each), M (64), h (8), w (64)
 
 @nb.njit(cache=True)
 def _evaluate(P, cw):  # pragma: no cover - compiled
+    """h and row 6 of M (the base-stage coupling) at the coordinates in cw."""
     masses, inertias, offsets = P[0:3], P[3:30].reshape((3, 3, 3)), P[30:33]
     M, h = cw[24:88].reshape((8, 8)), cw[88:96]
-    mass_bias_into(cw[0:8], cw[8:16], masses, inertias, offsets, M, h, cw[96:160])
+    mass_bias_into(cw[0:8], cw[8:16], masses, inertias, offsets, M, h, cw[96:160], 6)
     return M, h
 
 

@@ -13,16 +13,29 @@ __all__ = ["fekf_block_update", "state_space_step", "filter_bank_step", "control
 
 
 @nb.njit(cache=True, fastmath=False)
-def fekf_block_update(P, W, phi, e, R, Q, forgetting, pphi, s, Pd):  # pragma: no cover - compiled
+def fekf_block_update(P, W, phi, e, R, Q, forgetting, pphi, s, Pd, lo, hi, W_before):  # pragma: no cover - compiled
     """Block-diagonal filtered-error Kalman update (3.47)-(3.53), in place.
 
     P (m, p, p), W (m, p), phi (p,), e (m,), R (m,), Q (m, p, p) or empty (0, 0, 0);
     work arrays pphi (m, p), s (m,).  Pd (m, p, p) or empty: the Stenlund-Gustafsson
     anti-windup target, whose information in the excited direction is added back,
     P += P_d phi phi^T P_d / (phi^T P_d phi + R) (then Q and forgetting should be off).
-    Returns max_i e_i^2 / s_i.
+    W is copied to W_before first and clipped to [lo, hi] (m, p) after the update.
+
+    Returns (max_i e_i^2 / s_i, number of parameters clipped); (NaN, 0) with nothing touched
+    when phi or e is not finite, and (ratio, -1) when W became non-finite.
     """
     m, p = W.shape
+    total = 0.0
+    for a in range(p):
+        total += phi[a]
+    for i in range(m):
+        total += e[i]
+    if not np.isfinite(total):
+        return np.nan, 0
+    for i in range(m):
+        for a in range(p):
+            W_before[i, a] = W[i, a]
     worst = 0.0
     for i in range(m):
         acc = 0.0
@@ -63,7 +76,21 @@ def fekf_block_update(P, W, phi, e, R, Q, forgetting, pphi, s, Pd):  # pragma: n
         r = e[i] * e[i] * inv
         if r > worst:
             worst = r
-    return worst
+    clipped = 0
+    total = 0.0
+    for i in range(m):
+        for a in range(p):
+            wa = W[i, a]
+            if wa < lo[i, a]:
+                W[i, a] = lo[i, a]
+                clipped += 1
+            elif wa > hi[i, a]:
+                W[i, a] = hi[i, a]
+                clipped += 1
+            total += W[i, a]
+    if not np.isfinite(total):
+        return worst, -1
+    return worst, clipped
 
 
 @nb.njit(cache=True, fastmath=False)

@@ -90,7 +90,9 @@ class _Law:
             return False
         return True
 
-    def _check(self, ratio: float) -> None:
+    def _guard(self, ratio: float, clipped: int) -> None:
+        """The divergence guard on the normalised innovation; ``clipped`` parameters were put back in
+        their bounds (-1: the parameters became non-finite)."""
         g = self.guards
         if ratio > g.divergence_ratio:
             if self._strikes == 0:
@@ -101,6 +103,14 @@ class _Law:
                             revert=True)
         else:
             self._strikes = 0
+        if clipped > 0 and g.freeze_outside_bounds:
+            self.freeze(f"{clipped} parameter(s) left their bounds", revert=True)
+        elif clipped < 0:
+            self.freeze("non-finite parameters", revert=True)
+
+    def _check(self, ratio: float) -> None:
+        g = self.guards
+        self._guard(ratio, 0)
         if g.lower is not None or g.upper is not None:
             lo = -np.inf if g.lower is None else g.lower
             hi = np.inf if g.upper is None else g.upper
@@ -212,6 +222,9 @@ class FeKFBlock(_Law):
         self._pphi = np.zeros((m, p))
         self._s = np.zeros(m)
         self._q_kernel = self.Q if Q is not None else _NO_Q
+        g = self.guards
+        self._lo = np.array(np.broadcast_to(-np.inf if g.lower is None else g.lower, (m, p)), dtype=float)
+        self._hi = np.array(np.broadcast_to(np.inf if g.upper is None else g.upper, (m, p)), dtype=float)
 
     @property
     def W(self) -> Array:
@@ -221,18 +234,19 @@ class FeKFBlock(_Law):
     def update(self, phi: Array, e: Array) -> Array:
         """One sample: shared filtered regressor phi (p) and filtered errors e_f (m). Returns W.
 
-        Runs the compiled kernel :func:`controllers._kernels.fekf_block_update`.
+        Runs the compiled kernel :func:`controllers._kernels.fekf_block_update`, which also
+        checks the input and applies the bounds; the divergence guard is checked here.
         """
-        if not self._usable(phi, e):
+        if self.frozen:
             return self.w
-        self._w_before[...] = self.w
-        if self.P_d is None:
-            worst = fekf_block_update(self.P, self.w, phi, e, self.R, self._q_kernel, self.forgetting,
-                                      self._pphi, self._s, _NO_Q)
-        else:  # Stenlund-Gustafsson: no Q, add back the information of P_d in the excited direction
-            worst = fekf_block_update(self.P, self.w, phi, e, self.R, _NO_Q, 1.0, self._pphi, self._s, self.P_d)
+        q, forgetting, pd = (self._q_kernel, self.forgetting, _NO_Q) if self.P_d is None else (_NO_Q, 1.0, self.P_d)
+        worst, clipped = fekf_block_update(self.P, self.w, phi, e, self.R, q, forgetting, self._pphi, self._s, pd,
+                                           self._lo, self._hi, self._w_before)
+        if worst != worst:  # NaN: a non-finite input, skipped
+            self.skipped += 1
+            return self.w
         self.updates += 1
-        self._check(worst)
+        self._guard(worst, clipped)
         return self.w
 
 

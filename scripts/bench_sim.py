@@ -25,6 +25,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--duration", type=float, default=2.0, help="simulated seconds per scenario")
     parser.add_argument("--calls", type=int, default=5000)
+    parser.add_argument("--repeat", type=int, default=3, help="runs per scenario; the best is reported")
     args = parser.parse_args()
     rng = np.random.default_rng(0)
     meas = Measurement(floor_acc=rng.normal(size=6) * 1e-3, base_acc=rng.normal(size=6) * 1e-3,
@@ -32,19 +33,51 @@ def main() -> None:
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         for name in SCENARIOS:
-            summary = simulate(SimulationConfig(scenario=name, duration=args.duration), Path(tmp) / name,
-                               progress=False)
+            rtf = max(simulate(SimulationConfig(scenario=name, duration=args.duration), Path(tmp) / name,
+                               progress=False)["real_time_factor"] for _ in range(args.repeat))
             ctrl = build_controller(SimulationConfig(scenario=name))  # as the scenario builds it
             r = np.array(ctrl.reference.at(meas.time))
-            rows.append((name, summary["real_time_factor"], median_us(lambda: ctrl.step(meas, r), args.calls)))
-    print(f"Closed loop at 9 kHz, {args.duration:g} s per scenario, one core\n")
+            rows.append((name, rtf, median_us(lambda: ctrl.step(meas, r), args.calls)))
+    print(f"Closed loop at 9 kHz, {args.duration:g} s per scenario (best of {args.repeat}), one core\n")
     print("| scenario | real-time factor (sim s / wall s) | controller alone [us/sample] |")
     print("| --- | --- | --- |")
     for name, rtf, us in rows:
         print(f"| {name} | {rtf:.2f} | {us:.1f} |")
     worst = min(r[1] for r in rows)
+    plant_rows = _plant_costs()
+    print("\nThe plant alone (the integrator; accuracy against 32 RK4 steps per sample, 0.2 s of white-noise voltages)\n")
+    print("| RK4 steps per sample | us/sample | positions, rel. error | velocities, rel. error |")
+    print("| --- | --- | --- | --- |")
+    for sub, us, eq, ev in plant_rows:
+        print(f"| {sub} | {us:.1f} | {eq:.1e} | {ev:.1e} |")
     print(f"\ntargets: closed loop >= 5x real time ({'met' if worst >= 5 else 'NOT met'}: slowest {worst:.2f}x); "
           f"controller < 20 us ({'met' if max(r[2] for r in rows) < 20 else 'NOT met'}); 9 kHz budget 111 us")
+
+
+def _plant_costs() -> list[tuple[int, float, float, float]]:
+    from avis_mb import AvisModel
+    from avis_mb.plant import Plant
+
+    model = AvisModel.default()
+    fine = Plant(model, substeps=32)
+    q_eq = fine.static_equilibrium()
+    out = []
+    for sub in (1, 2):
+        plant = Plant(model, substeps=sub)
+        plant.static_equilibrium()
+        ref = Plant(model, substeps=32)
+        ref.static_equilibrium()
+        rng = np.random.default_rng(1)
+        for _ in range(1800):
+            volts, current = rng.normal(size=6), 0.1 * rng.normal()
+            plant.step(volts, current)
+            ref.step(volts, current)
+        eq = np.max(np.abs(plant.x[:8] - ref.x[:8])) / np.max(np.abs(ref.x[:8] - q_eq))
+        ev = np.max(np.abs(plant.x[8:16] - ref.x[8:16])) / np.max(np.abs(ref.x[8:16]))
+        table = rng.normal(size=(64, 6))  # excited (a state decayed to denormal numbers is slow to compute)
+        it = iter(range(10**9))
+        out.append((sub, median_us(lambda: plant.step(table[next(it) % 64], 0.0), 20000), eq, ev))
+    return out
 
 
 if __name__ == "__main__":

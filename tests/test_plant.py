@@ -39,8 +39,8 @@ def test_vcm_current_is_a_first_order_lag(plant, params):
     assert np.max(np.abs(plant.x[16:] - expected)) < 1e-6 * np.max(np.abs(expected))
 
 
-def test_two_substeps_agree_with_a_finer_step(model, rng):
-    coarse, fine = Plant(model, FS, substeps=2), Plant(model, FS, substeps=16)
+def test_one_step_per_sample_agrees_with_a_finer_step(model, rng):
+    coarse, fine = Plant(model, FS, substeps=1), Plant(model, FS, substeps=32)
     for p in (coarse, fine):
         q_eq = p.static_equilibrium()
     for _ in range(1800):
@@ -52,6 +52,9 @@ def test_two_substeps_agree_with_a_finer_step(model, rng):
     motion = np.max(np.abs(fine.x[:8] - q_eq))
     assert motion > 1e-7  # the random input really moved the plant
     assert np.max(np.abs(dq)) < 1e-6 * motion
+    # white-noise voltages up to Nyquist are the hardest case for the velocities
+    assert np.max(np.abs(coarse.x[8:16] - fine.x[8:16])) < 2e-5 * np.max(np.abs(fine.x[8:16]))
+    assert np.max(np.abs(coarse.x[16:] - fine.x[16:])) < 1e-12 * np.max(np.abs(fine.x[16:]))  # currents exact
 
 
 def test_small_signal_response_matches_the_linearisation(model, params):
