@@ -21,7 +21,8 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 
-__all__ = ["mass_bias_into", "dynamics_into", "rk4_sample_into", "plant_sample", "acceleration", "sense", "pack_parameters",
+__all__ = ["mass_bias_into", "dynamics_into", "rk4_sample_into", "plant_sample", "acceleration", "sense_sample",
+           "actuate_sample", "pack_parameters",
            "parameter_views"]
 
 
@@ -37,7 +38,7 @@ S_X, S_FLOOR, S_WRENCH, S_VCMD, S_GEN, S_F, S_WORK, S_ACC, S_M, S_H, S_W, S_TAU 
 S_SIZE = 346
 
 
-def pack_parameters(model, fs_hz: float = 9000.0, substeps: int = 2) -> np.ndarray:
+def pack_parameters(model, fs_hz: float = 9000.0, substeps: int = 1) -> np.ndarray:
     """The parameter buffer P of an :class:`~avis_mb.model.AvisModel` (layout above)."""
     p = model.params
     dyn, fl = np.arange(6, 14), np.arange(0, 6)
@@ -334,10 +335,28 @@ def acceleration(S, P):  # pragma: no cover - compiled
 
 
 @nb.njit(cache=True)
-def sense(S, P, slot, truth, noise, resolution):  # pragma: no cover - compiled
-    """The sensors of this sample: slot = [floor acc + noise, base acc + noise, quantised dx_m] (13),
-    truth = [a_i, a_f, q_i, dx_m] (19); ``noise`` (12) is added as given, ``resolution`` 0 = no quantisation."""
+def sense_sample(S, P, floor_rows, k, adc, noise, resolution, truth, out):  # pragma: no cover - compiled
+    """Sample k of the sensors: load the floor, sense, queue in the ADC ring, read the delayed row.
+
+    ``floor_rows`` (N, 3, 6) is the prescribed floor (empty: leave S's floor as it is; after its
+    last row the floor rests at its last pose).  The ring ``adc`` (n, 13) gets row k % n =
+    [floor acc + noise, base acc + noise, quantised dx_m] and ``out`` (13) the row of sample
+    k - n + 1 (``noise`` (12) added as given, ``resolution`` 0: no quantisation); ``truth`` (19)
+    = [a_i, a_f, q_i, dx_m] of this sample.
+    """
+    n_floor = floor_rows.shape[0]
+    if n_floor > 0:
+        for j in range(6):
+            if k < n_floor:
+                for r in range(3):
+                    S[S_FLOOR + 6 * r + j] = floor_rows[k, r, j]
+            else:
+                S[S_FLOOR + j] = floor_rows[n_floor - 1, 0, j]
+                S[S_FLOOR + 6 + j] = 0.0
+                S[S_FLOOR + 12 + j] = 0.0
     acc = acceleration(S, P)
+    n = adc.shape[0]
+    slot = adc[k % n]
     for i in range(6):
         af = S[S_FLOOR + 12 + i]
         truth[i], truth[6 + i], truth[12 + i] = acc[i], af, S[S_X + i]
@@ -345,3 +364,19 @@ def sense(S, P, slot, truth, noise, resolution):  # pragma: no cover - compiled
     xm = S[S_X + 6]
     truth[18] = xm
     slot[12] = np.round(xm / resolution) * resolution if resolution > 0.0 else xm
+    old = adc[(k + 1) % n]
+    for i in range(13):
+        out[i] = old[i]
+
+
+@nb.njit(cache=True)
+def actuate_sample(S, P, dac, k, volts, current):  # pragma: no cover - compiled
+    """Queue the command of sample k in the DAC ring ``dac`` (n, 7) and advance the plant one sample
+    with the command of sample k - n + 1.  Returns True if it was clipped."""
+    n = dac.shape[0]
+    slot = dac[k % n]
+    for i in range(6):
+        slot[i] = volts[i]
+    slot[6] = current
+    applied = dac[(k + 1) % n]
+    return plant_sample(S, P, applied[:6], applied[6])

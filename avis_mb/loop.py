@@ -7,11 +7,17 @@ import time
 from dataclasses import dataclass
 from typing import Any, Callable, Protocol
 
+import numba as nb
 import numpy as np
 from numpy.typing import NDArray
 
 from .interface import Command, Measurement, PlantIO
 from .runlog import COLUMNS, RunLog
+
+# first columns of the channels in a log row (compile-time constants of fill_row)
+_T, _AI, _AF, _XM, _R = (COLUMNS[c].start for c in ("t", "a_i_meas", "a_f_meas", "x_m_meas", "r"))
+_UB, _US, _BAD, _TH = (COLUMNS[c].start for c in ("u_base", "u_stage", "bad_sample", "stage_theta"))
+_TRUE, _ERR = COLUMNS["a_i_true"].start, COLUMNS["stage_error"].start
 
 __all__ = ["Controller", "Reference", "LoopResult", "run_loop", "Progress"]
 
@@ -73,6 +79,27 @@ class Progress:
         self.stream.flush()
 
 
+@nb.njit(cache=True)
+def fill_row(row, t, a_i, a_f, x_m, r, u_base, u_stage, bad, theta, truth):  # pragma: no cover - compiled
+    """One log row in the layout of :data:`avis_mb.runlog.COLUMNS`; empty ``theta`` or ``truth`` stay NaN."""
+    row[_T] = t
+    for i in range(6):
+        row[_AI + i] = a_i[i]
+        row[_AF + i] = a_f[i]
+        row[_UB + i] = u_base[i]
+    row[_XM] = x_m
+    for i in range(4):
+        row[_R + i] = r[i]
+    row[_US] = u_stage
+    row[_BAD] = 1.0 if bad else 0.0
+    for i in range(theta.shape[0]):
+        row[_TH + i] = theta[i]
+    if truth.shape[0] > 0:  # SimulatedIO.truth: a_i, a_f, q_i, x_m, the layout of the true columns
+        for i in range(truth.shape[0]):
+            row[_TRUE + i] = truth[i]
+        row[_ERR] = r[0] - truth[truth.shape[0] - 1]
+
+
 def run_loop(io: PlantIO, controller: Controller, reference: Reference, n_samples: int,
              log: RunLog | None = None, progress: Callable[[int], None] | None = None,
              on_sample: Callable[[int, Measurement], None] | None = None) -> LoopResult:
@@ -99,11 +126,7 @@ def run_loop(io: PlantIO, controller: Controller, reference: Reference, n_sample
         Hook called with (k, meas) after each read (tests use it to inject faults).
     """
     truth = getattr(io, "truth", None)
-    c = COLUMNS
-    c_t, c_ai, c_af, c_xm, c_r = c["t"].start, c["a_i_meas"], c["a_f_meas"], c["x_m_meas"].start, c["r"]
-    c_ub, c_us, c_bad, c_th = c["u_base"], c["u_stage"].start, c["bad_sample"].start, c["stage_theta"]
-    c_true = slice(c["a_i_true"].start, c["x_m_true"].stop)  # the layout of SimulatedIO.truth
-    c_err = c["stage_error"].start
+    no_truth, no_theta = np.zeros(0), np.zeros(0)
     t0 = time.perf_counter()
     done = 0  # samples stepped through the plant and committed to the log
     interrupted = failed = False
@@ -116,21 +139,10 @@ def run_loop(io: PlantIO, controller: Controller, reference: Reference, n_sample
                 r = reference.step()
                 cmd = controller.step(meas, r)
                 if log is not None:
-                    row = log.row()
-                    row[c_t] = meas.time
-                    row[c_ai] = meas.base_acc
-                    row[c_af] = meas.floor_acc
-                    row[c_xm] = meas.stage_position
-                    row[c_r] = r
-                    row[c_ub] = cmd.base_voltage
-                    row[c_us] = cmd.stage_current
-                    row[c_bad] = 1.0 if controller.last_bad else 0.0
                     theta = getattr(controller, "stage_theta", None)
-                    if theta is not None:
-                        row[c_th] = theta
-                    if truth is not None:
-                        row[c_true] = truth
-                        row[c_err] = r[0] - truth[-1]
+                    fill_row(log.row(), meas.time, meas.base_acc, meas.floor_acc, meas.stage_position, r,
+                             cmd.base_voltage, cmd.stage_current, controller.last_bad,
+                             no_theta if theta is None else theta, no_truth if truth is None else truth)
                 io.write(cmd)
                 if log is not None:
                     log.commit()

@@ -7,7 +7,7 @@ from numpy.typing import NDArray
 
 from .disturbances import FloorMotion
 from .interface import Command, Measurement, PlantIO
-from ._plant_kernel import sense
+from ._plant_kernel import actuate_sample, sense_sample
 from .plant import Plant
 
 __all__ = ["SimulatedIO", "TRUTH_LAYOUT", "TRUTH_SIZE"]
@@ -45,7 +45,10 @@ class SimulatedIO(PlantIO):
     Accelerometers measure the generalised accelerations of floor and base
     axes plus white noise of the stated density; the encoder measures dx_m
     rounded to its resolution.  The true signals of each sample are kept in
-    ``truth`` for the log (layout :data:`TRUTH_LAYOUT`).
+    ``truth`` for the log (layout :data:`TRUTH_LAYOUT`).  A sample is one
+    compiled call each for ``read`` and ``write`` (sensing uses the closed-form
+    accelerations of :mod:`avis_mb._plant_kernel`, equal to Pinocchio's to
+    1e-15; with ``Plant(backend="pinocchio")`` the integration stays Pinocchio's).
     """
 
     def __init__(self, plant: Plant, floor: FloorMotion | None = None, seed: int = 0, noise: bool = True,
@@ -60,18 +63,20 @@ class SimulatedIO(PlantIO):
         # ring buffers: ADC rows [floor 6, base 6, encoder], DAC rows [voltages 6, current]
         self._adc = np.zeros((io.adc_delay_samples + 1, 13))
         self._dac = np.zeros((io.dac_delay_samples + 1, 7))
-        self._floor_rows = None if floor is None else np.stack([floor.q, floor.v, floor.a], axis=1)
+        self._floor_rows = (np.zeros((0, 3, 6)) if floor is None
+                            else np.ascontiguousarray(np.stack([floor.q, floor.v, floor.a], axis=1)))
         self.k = 0
         self._sensed = -1
         self.truth = np.zeros(TRUTH_SIZE)
         """True signals of the current sample: a_i (6), a_f (6), q_i (6), dx_m (see TRUTH_LAYOUT)."""
-        self._out = Measurement()
+        self._read = np.zeros(13)  # the delayed ADC row handed out: [floor 6, base 6, encoder]
+        self._out = Measurement(floor_acc=self._read[0:6], base_acc=self._read[6:12])
         self._zero = np.zeros(6)
 
     def _load_floor(self, k: int) -> None:
         """The plant's floor state at sample k (at rest at its last pose after the recorded motion)."""
         rows = self._floor_rows
-        if rows is None:
+        if rows.shape[0] == 0:
             return
         if k < rows.shape[0]:
             self.plant.floor_state[:] = rows[k]
@@ -89,42 +94,37 @@ class SimulatedIO(PlantIO):
         self._dac[:] = 0.0
         super().deactivate()
 
-    def _sense(self, slot: Array) -> None:
-        plant, k = self.plant, self.k
-        self._load_floor(k)
-        self._sensed = k  # the plant already holds this sample's floor state
-        noise = self._noise[k % NOISE_BLOCK]
-        if self._sigma and k % NOISE_BLOCK == 0:
-            self._rng.standard_normal(out=self._noise)
-            self._noise *= self._sigma
-        sense(plant._S, plant._P, slot, self.truth, noise, self._res)
-
     def read(self) -> Measurement:
         """The measurement of this sample, ``adc_delay_samples`` old (a buffer reused every call)."""
-        adc, k = self._adc, self.k
-        n = adc.shape[0]
-        self._sense(adc[k % n])
-        old = adc[(k + 1) % n]
+        k, plant = self.k, self.plant
+        j = k % NOISE_BLOCK
+        if self._sigma and j == 0:
+            self._rng.standard_normal(out=self._noise)
+            self._noise *= self._sigma
+        sense_sample(plant._S, plant._P, self._floor_rows, k, self._adc, self._noise[j], self._res, self.truth,
+                     self._read)
+        self._sensed = k  # the plant already holds this sample's floor state
         out = self._out
-        out.floor_acc[:] = old[0:6]
-        out.base_acc[:] = old[6:12]
-        out.stage_position, out.sample, out.time = float(old[12]), k, k / self.fs_hz
+        out.stage_position, out.sample, out.time = float(self._read[12]), k, k / self.fs_hz
         return out
 
     def write(self, command: Command) -> None:
         """Queue ``command`` and advance the plant by one sample."""
-        dac, k = self._dac, self.k
-        n = dac.shape[0]
-        slot = dac[k % n]
-        slot[:6] = command.base_voltage
-        slot[6] = command.stage_current
-        applied = dac[(k + 1) % n]
+        k, plant = self.k, self.plant
         if self.base_force is not None:
-            self.plant.wrench[:] = self.base_force[k] if k < self.base_force.shape[0] else 0.0
+            plant.wrench[:] = self.base_force[k] if k < self.base_force.shape[0] else 0.0
         if self._sensed != k:
             self._load_floor(k)
         if not self.active:
-            self.plant.step(self._zero, 0.0)
+            plant.step(self._zero, 0.0)
+        elif plant.backend == "compiled":  # queue, apply the delayed command and integrate in one call
+            plant.clipped_samples += actuate_sample(plant._S, plant._P, self._dac, k, command.base_voltage,
+                                                    command.stage_current)
+            plant.t += 1.0 / self.fs_hz
         else:
-            self.plant.step(applied[:6], float(applied[6]))
+            dac = self._dac
+            n = dac.shape[0]
+            dac[k % n, :6], dac[k % n, 6] = command.base_voltage, command.stage_current
+            applied = dac[(k + 1) % n]
+            plant.step(applied[:6], float(applied[6]))
         self.k += 1

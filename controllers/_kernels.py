@@ -9,6 +9,8 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 
+from ._ff_kernel import nonlinear_voltage
+
 __all__ = ["fekf_block_update", "state_space_step", "filter_bank_step", "controller_core_step"]
 
 
@@ -146,14 +148,16 @@ def filter_bank_step(P, T, X, wk, u, y):  # pragma: no cover - compiled
 
 @nb.njit(cache=True, fastmath=False)
 def controller_core_step(P, T, X, wk, u, y, floor_acc, base_acc, encoder, rr, W, gain_v, theta, mode,
-                         out):  # pragma: no cover - compiled
+                         out, P_ff, g_ff, cw, rw):  # pragma: no cover - compiled
     """The linear per-sample part of the AVIS controller in one call; False (nothing touched) on a bad sample.
 
     u = [r_err - encoder, base_acc (6), floor_acc (6)] drives the filter bank (PID+, skyhook velocity,
     floor and base weak integrators); ``rr`` (2, 4) holds the reference [r, r', r'', r'''] for the
     feedforward (row 0) and for the error (row 1).  ``mode`` bits: 1 skyhook, 2 linear base
-    feedforward V = W psi, 4 stage feedforward theta . [r'', r', r].  ``out``: voltages (6),
-    stage current, PID+ current, psi (22).  The bank's outputs are, in order: PID+ (1), skyhook
+    feedforward V = W psi, 4 stage feedforward theta . [r'', r', r], 8 nonlinear base
+    feedforward (:func:`controllers._ff_kernel.nonlinear_voltage` with P_ff, g_ff, cw, rw, at the
+    base estimate of the bank).  ``out``: voltages (6), stage current, PID+ current, psi (22),
+    nonlinear feedforward voltages (6).  The bank's outputs are, in order: PID+ (1), skyhook
     velocity (6), floor [H a_f, H^2 a_f] (12), base [H a_b, H^2 a_b] (12, if present).
     """
     s = encoder
@@ -184,6 +188,12 @@ def controller_core_step(P, T, X, wk, u, y, floor_acc, base_acc, encoder, rr, W,
             for k in range(22):
                 t += W[i, k] * psi[k]
             out[i] += t
+    if mode & 8:
+        ff = out[30:36]
+        if nonlinear_voltage(P_ff, g_ff, y[13:19], y[7:13], floor_acc, rr[0], y[25:31], y[19:25], base_acc, cw,
+                             rw, ff):
+            for i in range(6):
+                out[i] += ff[i]
     out[6] = i_fb
     if mode & 4:
         out[6] += theta[0] * rr[0, 2] + theta[1] * rr[0, 1] + theta[2] * rr[0, 0]

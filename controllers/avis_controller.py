@@ -99,13 +99,15 @@ class AvisController:
         self._fl = y[7:19].reshape(2, 6)  # H a_f, H^2 a_f
         self._est = y[19:31].reshape(2, 6) if len(blocks) == 4 else None  # H a_b, H^2 a_b
         self._mode = ((1 if skyhook else 0) | (2 if base_ff in ("linear", "extended") else 0)
-                      | (4 if stage_ff and stage_adaptation is None else 0))
+                      | (4 if stage_ff and stage_adaptation is None else 0) | (8 if base_ff == "nonlinear" else 0))
+        self._nl_args = (self.base_ff.kernel_args if base_ff == "nonlinear"
+                         else (np.zeros(0), np.zeros(0), np.zeros(0, dtype=complex), np.zeros(0)))
         # the linear and the extended forms are both gains on psi: W psi in the compiled core
         self._W = {"linear": lambda: self.base_ff.W, "extended": lambda: self.base_ff.W_psi}.get(
             base_ff, lambda: np.zeros((6, 22)))()
         self._gain_v = self.skyhook.gain_v if skyhook else np.zeros(6)
         self._theta = self.stage_ff.theta if self.stage_ff is not None else np.zeros(3)
-        self._out = np.zeros(30)
+        self._out = np.zeros(36)
         self.command = Command(base_voltage=self._out[:6])
         self.bad_samples = 0
         self.last_bad = False
@@ -143,7 +145,8 @@ class AvisController:
         if self.base_ff_form == "extended":  # at the estimate of the previous sample
             self.base_ff.maybe_relinearize(self._est[1], self._est[0])
         if not controller_core_step(bank.P, bank.T, bank.X, bank.wk, bank.u, bank.y, meas.floor_acc, meas.base_acc,
-                                    meas.stage_position, rr, self._W, self._gain_v, self._theta, self._mode, out):
+                                    meas.stage_position, rr, self._W, self._gain_v, self._theta, self._mode, out,
+                                    *self._nl_args):
             self.bad_samples += 1
             self.last_bad = True
             if self.stage_adaptation is not None:  # keep its delay line aligned; no update
@@ -156,8 +159,4 @@ class AvisController:
             self.stage_ff.theta[:] = theta
             out[6] += theta[0] * rr[0, 2] + theta[1] * rr[0, 1] + theta[2] * rr[0, 0]
         cmd.stage_current = out[6]
-        if self.base_ff_form == "nonlinear":
-            fl, est = self._fl, self._est
-            cmd.base_voltage += self.base_ff.voltage_from(fl[1], fl[0], meas.floor_acc, rr[0], est[1], est[0],
-                                                          meas.base_acc)
         return cmd

@@ -384,6 +384,11 @@ class NonlinearFeedforward(_Guard):
         self._held[:] = out
         return self._held
 
+    @property
+    def kernel_args(self) -> tuple[Array, Array, Array, Array]:
+        """(P, gains, complex work, real work) of :func:`controllers._ff_kernel.nonlinear_voltage`."""
+        return self._P, self._gains, self._cw, self._rw
+
     def voltage_from(self, q_f: Array, v_f: Array, a_f: Array, r: Array, q_b: Array, v_b: Array,
                      a_b: Array) -> Array:
         """:meth:`voltage` from the signals (r: the reference and its first three derivatives), compiled."""

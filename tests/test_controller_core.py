@@ -46,3 +46,24 @@ def test_controller_core_equals_the_blocks_of_figure_3_3(model, params, rng):
         assert abs(cmd.stage_current - i_exp) <= 1e-12 * abs(i_exp)
         worst = max(worst, np.max(np.abs(cmd.base_voltage - v_exp)) / np.max(np.abs(v_exp)))
     assert worst < 1e-12
+
+
+def test_controller_nonlinear_path_equals_the_pinocchio_feedforward(model, params, rng):
+    """The compiled core's nonlinear form against NonlinearFeedforward on Pinocchio, fed by the same estimates."""
+    from controllers.feedforward import NonlinearFeedforward, disturbance
+
+    ctrl = AvisController(model, skyhook=False, base_ff="nonlinear", stage_ff=False)
+    floor, base = weak_integrator(3, 1.0, FS, channels=6), weak_integrator(3, 1.0, FS, channels=6)
+    ff = NonlinearFeedforward(model, backend="pinocchio")
+    meas = Measurement()
+    worst = 0.0
+    for k in range(500):
+        meas.floor_acc[:] = rng.normal(size=6) * 1e-2
+        meas.base_acc[:] = rng.normal(size=6) * 1e-2
+        r = np.array([1e-3 * np.sin(k / 30), 3e-2, 1.5, 60.0]) * rng.uniform(0.5, 1.5)
+        volts = ctrl.step(meas, r).base_voltage
+        fl, est = floor.step(meas.floor_acc), base.step(meas.base_acc)
+        d, dd = disturbance(fl[1], fl[0], meas.floor_acc, r)
+        expected = ff.voltage(d, dd, est[1], est[0], meas.base_acc)
+        worst = max(worst, np.max(np.abs(volts - expected)) / np.max(np.abs(expected)))
+    assert worst < 1e-10
