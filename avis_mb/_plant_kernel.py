@@ -31,6 +31,7 @@ __all__ = ["mass_bias_into", "dynamics_into", "rk4_sample_into", "plant_sample",
 # offsets [h_m - h_i, h_c - h_i, g], K_dd (8, 8), D_dd (8, 8), K_df (8, 6), D_df (8, 6), constants
 # [k_f, R, L, k_f,m, voltage limit, current limit, dt, substeps, 1/fs].
 P_SIZE = 266
+P_RESISTANCE = 258  # where R sits in P (the constants start at 257)
 # State S: x (22), floor (3, 6), wrench (6), held voltages (6), held forces (8), floor forces (3, 8),
 # then work: RK4 (5, 22), acc (8), M (8, 8), h (8), w (64), tau (8).
 S_X, S_FLOOR, S_WRENCH, S_VCMD, S_GEN, S_F, S_WORK, S_ACC, S_M, S_H, S_W, S_TAU = (

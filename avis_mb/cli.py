@@ -74,7 +74,9 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     plant_params = base.with_values(_changes(args.plant_param)) if args.plant_param else base
     config = SimulationConfig(scenario=args.scenario, duration=args.duration, seed=args.seed,
                               floor_level=args.floor, floor_axes=tuple(a.strip() for a in args.floor_axes.split(",")),
-                              stroke=args.stroke, noise=not args.no_noise, base_force_rms=args.base_force)
+                              stroke=args.stroke, noise=not args.no_noise, base_force_rms=args.base_force,
+                              adapt_fraction=args.adapt_fraction, adapt_start_s=args.adapt_start,
+                              adapt_base=not args.no_base_adapt, resistance_drift=args.resistance_drift)
     summary = simulate(config, args.out, plant_params, controller_params, progress=not args.quiet)
     print(f"scenario {summary['scenario']}: {summary['samples']} samples "
           f"({summary['duration_s']:g} s at {base.io.fs_hz:g} Hz){' - INTERRUPTED' if summary['interrupted'] else ''}")
@@ -89,6 +91,15 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     if "skyhook_modes" in summary:
         print("  modes with ideal skyhook (linearised): " + ", ".join(f"{m['f_hz']:.1f} Hz (zeta {m['damping']:.2f})"
                                               for m in summary["skyhook_modes"]))
+    if "stage_theta_over_true" in summary:
+        print("  stage feedforward / plant's true values [m_eq, d, k]: "
+              + ", ".join(f"{v:.4f}" for v in summary["stage_theta_over_true"])
+              + (f" (adaptation frozen: {summary['adaptation_frozen']})" if summary["adaptation_frozen"] else ""))
+    if "base_w_over_true" in summary:
+        w = summary["base_w_over_true"]
+        print(f"  base W / plant's true W (non-zero gains): min {w['min']:.3f}, median {w['median']:.3f}, "
+              f"max {w['max']:.3f}" + (f" (frozen: {summary['base_adaptation_frozen']})"
+                                       if summary["base_adaptation_frozen"] else ""))
     print(f"log {summary['log']} and {Path(args.out) / 'summary.json'}")
     return 0
 
@@ -134,6 +145,12 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--no-noise", action="store_true", help="switch sensor noise and quantisation off")
     p.add_argument("--base-force", type=float, default=0.0,
                    help="RMS of a direct disturbance force on the base, white up to 500 Hz [N, N m] (default 0)")
+    p.add_argument("--adapt-fraction", type=float, default=0.1,
+                   help="adaptive: feedforward parameters start at this fraction of nominal (default 0.1)")
+    p.add_argument("--adapt-start", type=float, default=1.0, help="adaptive: adaptation on from this time [s]")
+    p.add_argument("--no-base-adapt", action="store_true", help="adaptive: adapt the stage feedforward only")
+    p.add_argument("--resistance-drift", type=float, default=0.0,
+                   help="plant's VCM resistance change per minute from --adapt-start, e.g. 0.2 (+20 %%/min)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_simulate)
 

@@ -17,6 +17,7 @@ from .runlog import COLUMNS, RunLog
 # first columns of the channels in a log row (compile-time constants of fill_row)
 _T, _AI, _AF, _XM, _R = (COLUMNS[c].start for c in ("t", "a_i_meas", "a_f_meas", "x_m_meas", "r"))
 _UB, _US, _BAD, _TH = (COLUMNS[c].start for c in ("u_base", "u_stage", "bad_sample", "stage_theta"))
+_EF = COLUMNS["e_filt_base"].start
 _TRUE, _ERR = COLUMNS["a_i_true"].start, COLUMNS["stage_error"].start
 
 __all__ = ["Controller", "Reference", "LoopResult", "run_loop", "Progress"]
@@ -80,8 +81,9 @@ class Progress:
 
 
 @nb.njit(cache=True)
-def fill_row(row, t, a_i, a_f, x_m, r, u_base, u_stage, bad, theta, truth):  # pragma: no cover - compiled
-    """One log row in the layout of :data:`avis_mb.runlog.COLUMNS`; empty ``theta`` or ``truth`` stay NaN."""
+def fill_row(row, t, a_i, a_f, x_m, r, u_base, u_stage, bad, theta, e_filt, truth):  # pragma: no cover - compiled
+    """One log row in the layout of :data:`avis_mb.runlog.COLUMNS`; empty ``theta``, ``e_filt`` or ``truth``
+    stay NaN."""
     row[_T] = t
     for i in range(6):
         row[_AI + i] = a_i[i]
@@ -94,6 +96,8 @@ def fill_row(row, t, a_i, a_f, x_m, r, u_base, u_stage, bad, theta, truth):  # p
     row[_BAD] = 1.0 if bad else 0.0
     for i in range(theta.shape[0]):
         row[_TH + i] = theta[i]
+    for i in range(e_filt.shape[0]):
+        row[_EF + i] = e_filt[i]
     if truth.shape[0] > 0:  # SimulatedIO.truth: a_i, a_f, q_i, x_m, the layout of the true columns
         for i in range(truth.shape[0]):
             row[_TRUE + i] = truth[i]
@@ -140,9 +144,11 @@ def run_loop(io: PlantIO, controller: Controller, reference: Reference, n_sample
                 cmd = controller.step(meas, r)
                 if log is not None:
                     theta = getattr(controller, "stage_theta", None)
+                    e_filt = getattr(controller, "base_filtered_error", None)
                     fill_row(log.row(), meas.time, meas.base_acc, meas.floor_acc, meas.stage_position, r,
                              cmd.base_voltage, cmd.stage_current, controller.last_bad,
-                             no_theta if theta is None else theta, no_truth if truth is None else truth)
+                             no_theta if theta is None else theta, no_theta if e_filt is None else e_filt,
+                             no_truth if truth is None else truth)
                 io.write(cmd)
                 if log is not None:
                     log.commit()

@@ -136,6 +136,18 @@ class Plant:
         fs = self.floor_state
         fs[0], fs[1], fs[2] = q_f, v_f, a_f
 
+    def set_resistance(self, resistance: float) -> None:
+        """Change the base VCMs' armature resistance [Ohm] (e.g. a temperature drift), from the next sample."""
+        if not resistance > 0:
+            raise ValueError(f"VCM resistance must be > 0 Ohm, got {resistance}")
+        self._R = float(resistance)
+        self._P[kernel.P_RESISTANCE] = self._R
+
+    @property
+    def resistance(self) -> float:
+        """The base VCMs' armature resistance in use [Ohm]."""
+        return self._R
+
     def set_state(self, q_d: Array, v_d: Array | None = None, currents: Array | None = None) -> None:
         """Set the dynamic coordinates, velocities and VCM currents."""
         self.x[:8] = q_d

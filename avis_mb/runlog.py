@@ -25,6 +25,7 @@ u_base         (N, 6)  controller output, base VCM voltages [V]
 u_stage        (N,)    controller output, stage current [A]
 bad_sample     (N,)    1 where a measurement was NaN/Inf and the command was held
 stage_theta    (N, 3)  stage feedforward parameters in use (adapted or fixed)
+e_filt_base    (N, 6)  filtered error of the base adaptation [V] (NaN without it)
 ============== ======= ========================================================
 
 File attributes: ``parameters`` (the plant's parameter set, JSON),
@@ -57,6 +58,7 @@ CHANNELS: dict[str, tuple[tuple[int, ...], str, str]] = {
     "u_stage": ((), "A", "stage current (controller output)"),
     "bad_sample": ((), "1", "1: NaN/Inf measurement, command held"),
     "stage_theta": ((3,), "A s^2/m, A s/m, A/m", "stage feedforward parameters [m_eq, m_eq d/m, m_eq k/m]"),
+    "e_filt_base": ((6,), "V", "filtered error of the base adaptation (3.46), NaN without it"),
     "a_i_true": ((6,), "m/s^2, rad/s^2", "true base acceleration"),
     "a_f_true": ((6,), "m/s^2, rad/s^2", "true floor acceleration"),
     "q_i_true": ((6,), "m, rad", "true base pose"),

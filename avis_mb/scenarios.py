@@ -84,6 +84,16 @@ class SimulationConfig:
         R of the stage adaptation [A^2]: the filtered-error variance it trusts; smaller
         adapts faster (1e-2 converges in seconds; 1e-4 is unstable on this loop and
         trips the divergence guard).
+    adapt_base : bool
+        ``adaptive`` scenario: adapt the base feedforward W too (from ``adapt_fraction``).
+    base_adapt_r : float
+        R of the base adaptation [V^2].
+    base_q_resistance : float
+        Drift per sample of the gains that contain the VCM resistance, relative to their
+        initial uncertainty (Q of those columns); 0: none.
+    resistance_drift : float
+        Relative change of the plant's VCM resistance per minute (e.g. 0.2: +20 % over a
+        minute, from ``adapt_start_s`` on); the controller's model keeps its value.
     """
 
     scenario: str = "fb+ff-linear"
@@ -99,6 +109,10 @@ class SimulationConfig:
     adapt_fraction: float = 0.1
     adapt_start_s: float = 1.0
     adapt_r: float = 1e-2
+    adapt_base: bool = True
+    base_adapt_r: float = 10.0
+    base_q_resistance: float = 0.0
+    resistance_drift: float = 0.0
     extra: dict[str, Any] = field(default_factory=dict)
 
     def validate(self) -> None:
@@ -125,7 +139,7 @@ def build_controller(config: SimulationConfig, controller_params: AvisParameters
     controller_params = controller_params or nominal_parameters()
     fs = controller_params.io.fs_hz
     skyhook, form = SCENARIOS[config.scenario]
-    adaptation = None
+    adaptation = base_adaptation = None
     if config.scenario == "adaptive":
         from controllers.adaptation import Safeguards
         from controllers.feedforward import StageFeedforward
@@ -135,10 +149,21 @@ def build_controller(config: SimulationConfig, controller_params: AvisParameters
         guards = Safeguards(lower=np.zeros((1, 3)), upper=10 * theta_nom[None, :])  # clipped
         adaptation = StageAdaptation(controller_params, config.adapt_fraction * theta_nom, sigma0=theta_nom,
                                      r_noise=config.adapt_r, q_drift=theta_nom * 1e-7, guards=guards)
+        if config.adapt_base:
+            from controllers.base_adaptation import BaseAdaptation
+            from controllers.feedforward import thesis_W
+
+            w_nom = thesis_W(controller_params)
+            scale = np.abs(w_nom)
+            base_adaptation = BaseAdaptation(
+                AvisModel(controller_params), config.adapt_fraction * w_nom, sigma0=scale, r_noise=config.base_adapt_r,
+                q_resistance=config.base_q_resistance,
+                guards=Safeguards(lower=-10 * scale, upper=10 * scale))
     reference = JerkSquareWave(stroke=config.stroke, frequency_hz=config.frequency_hz, fs_hz=fs,
                                ramp_s=2.0 / config.frequency_hz)
     return AvisController(AvisModel(controller_params), skyhook=skyhook, base_ff=form, reference=reference,
-                          stage_adaptation=adaptation, adapt_from_s=config.adapt_start_s)
+                          stage_adaptation=adaptation, adapt_from_s=config.adapt_start_s,
+                          base_adaptation=base_adaptation)
 
 
 def simulate(config: SimulationConfig, out_dir: str | Path, plant_params: AvisParameters | None = None,
@@ -177,8 +202,9 @@ def simulate(config: SimulationConfig, out_dir: str | Path, plant_params: AvisPa
     if config.floor_level != "none":
         floor = floor_motion(FloorSpectrum(level=config.floor_level, axes=tuple(config.floor_axes)), n, fs,
                              seed=config.seed)
+    drift = (config.resistance_drift / 60.0, config.adapt_start_s) if config.resistance_drift else None
     io = SimulatedIO(plant, floor, seed=config.seed + 1, noise=config.noise,
-                     base_force=_base_force(config, n, fs))
+                     base_force=_base_force(config, n, fs), resistance_drift=drift)
     skyhook, form = SCENARIOS[config.scenario]
     from controllers.skyhook import closed_loop_damping
 
@@ -197,6 +223,7 @@ def simulate(config: SimulationConfig, out_dir: str | Path, plant_params: AvisPa
         "scenario": config.scenario, "duration_s": config.duration, "seed": config.seed,
         "samples": result.samples, "interrupted": result.interrupted, "real_time_factor": result.real_time_factor,
         "bad_samples": result.bad_samples, "clipped_samples": plant.clipped_samples,
+        "plant_resistance_end_ohm": plant.resistance,
         "skyhook_gains": controller.skyhook_gains.tolist(), "log": str(out_dir / "run.h5"),
     })
     if adaptation is not None:
@@ -206,6 +233,17 @@ def simulate(config: SimulationConfig, out_dir: str | Path, plant_params: AvisPa
         summary["stage_theta"] = adaptation.theta.tolist()
         summary["stage_theta_over_true"] = (adaptation.theta / true).tolist()
         summary["adaptation_frozen"] = adaptation.law.freeze_reason or False
+    if controller.base_adaptation is not None:
+        from controllers.feedforward import thesis_W
+
+        law, w = controller.base_adaptation.law, controller.base_adaptation.W
+        w_true = thesis_W(plant_params)
+        nz = w_true != 0
+        summary["base_w_over_true"] = {"min": float(np.min(w[nz] / w_true[nz])),
+                                       "median": float(np.median(w[nz] / w_true[nz])),
+                                       "max": float(np.max(w[nz] / w_true[nz]))}
+        summary["base_adaptation_frozen"] = law.freeze_reason or False
+        summary["base_adaptation_skipped"] = law.skipped
     if skyhook:
         freq, zeta = closed_loop_damping(AvisModel(plant_params), controller.skyhook_gains)
         summary["skyhook_modes"] = [{"f_hz": float(f), "damping": float(z)} for f, z in zip(freq, zeta)]

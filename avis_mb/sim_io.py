@@ -36,6 +36,9 @@ class SimulatedIO(PlantIO):
         Sensor noise and encoder quantisation on (default) or off.
     base_force : ndarray, shape (N, 6), optional
         Direct disturbance wrench on the base per sample [N, N m].
+    resistance_drift : (float, float), optional
+        (relative change per second, start time [s]): the VCM resistance drifts linearly,
+        R(t) = R0 (1 + rate (t - start)) after the start (a temperature drift).
 
     Notes
     -----
@@ -52,7 +55,7 @@ class SimulatedIO(PlantIO):
     """
 
     def __init__(self, plant: Plant, floor: FloorMotion | None = None, seed: int = 0, noise: bool = True,
-                 base_force: Array | None = None) -> None:
+                 base_force: Array | None = None, resistance_drift: tuple[float, float] | None = None) -> None:
         io = plant.model.params.io
         self.plant, self.floor, self.base_force = plant, floor, base_force
         self.fs_hz = plant.fs_hz
@@ -63,6 +66,8 @@ class SimulatedIO(PlantIO):
         # ring buffers: ADC rows [floor 6, base 6, encoder], DAC rows [voltages 6, current]
         self._adc = np.zeros((io.adc_delay_samples + 1, 13))
         self._dac = np.zeros((io.dac_delay_samples + 1, 7))
+        self._drift = resistance_drift
+        self._r0 = plant.resistance
         self._floor_rows = (np.zeros((0, 3, 6)) if floor is None
                             else np.ascontiguousarray(np.stack([floor.q, floor.v, floor.a], axis=1)))
         self.k = 0
@@ -113,6 +118,11 @@ class SimulatedIO(PlantIO):
         k, plant = self.k, self.plant
         if self.base_force is not None:
             plant.wrench[:] = self.base_force[k] if k < self.base_force.shape[0] else 0.0
+        if self._drift is not None:
+            rate, start = self._drift
+            t = k / self.fs_hz
+            if t > start:
+                plant.set_resistance(self._r0 * (1.0 + rate * (t - start)))
         if self._sensed != k:
             self._load_floor(k)
         if not self.active:

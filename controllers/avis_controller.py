@@ -55,6 +55,9 @@ class AvisController:
     stage_adaptation : StageAdaptation, optional
         Adapts the stage feedforward parameters online (its initial theta
         replaces the model's); updates start at ``adapt_from_s``.
+    base_adaptation : BaseAdaptation, optional
+        Adapts the linear base feedforward's W online (its W replaces the
+        model's, and it is the array the feedforward uses); from ``adapt_from_s``.
     reference : object with ``at(t) -> (r, r', r'', r''')``, optional
         The stage reference generator.  With it the controller compensates
         its known I/O delays: the feedforward acts on the reference at the
@@ -66,7 +69,8 @@ class AvisController:
 
     def __init__(self, model: AvisModel, skyhook: bool = True, base_ff: str | None = "linear",
                  skyhook_zeta: float = 0.7, weak_integrator_hz: float = 1.0, reference=None,
-                 stage_ff: bool = True, stage_adaptation=None, adapt_from_s: float = 0.0) -> None:
+                 stage_ff: bool = True, stage_adaptation=None, adapt_from_s: float = 0.0,
+                 base_adaptation=None) -> None:
         if base_ff is not None and base_ff not in BASE_FF_FORMS:
             raise ValueError(f"unknown base feedforward '{base_ff}'; choose one of {', '.join(BASE_FF_FORMS)}")
         p = model.params
@@ -74,7 +78,10 @@ class AvisController:
         self.fs_hz = fs
         st = p.stage
         self.stage_ff = StageFeedforward(p) if stage_ff else None
+        if base_adaptation is not None and base_ff != "linear":
+            raise ValueError(f"base adaptation needs the linear base feedforward, not '{base_ff}'")
         self.stage_adaptation = stage_adaptation
+        self.base_adaptation = base_adaptation
         self.adapt_from_s = adapt_from_s
         if stage_adaptation is not None and self.stage_ff is not None:
             self.stage_ff.theta = stage_adaptation.theta.copy()
@@ -86,6 +93,8 @@ class AvisController:
                         "nonlinear": lambda: NonlinearFeedforward(model)}[base_ff]
         if self.base_ff is not None:
             self.base_ff = self.base_ff()
+        if base_adaptation is not None:  # the feedforward reads the gains the law updates in place
+            self.base_ff.W = base_adaptation.W
         self.floor_integrator = weak_integrator(3, weak_integrator_hz, fs, channels=6)
         self.base_integrator = weak_integrator(3, weak_integrator_hz, fs, channels=6)
         # every filter of the controller in one bank on u = [e, base_acc, floor_acc]: PID+, skyhook
@@ -108,12 +117,18 @@ class AvisController:
         self._gain_v = self.skyhook.gain_v if skyhook else np.zeros(6)
         self._theta = self.stage_ff.theta if self.stage_ff is not None else np.zeros(3)
         self._out = np.zeros(36)
+        self._vfb = np.zeros(6)
         self.command = Command(base_voltage=self._out[:6])
         self.bad_samples = 0
         self.last_bad = False
         self.reference = reference
         self._offsets = ((p.io.dac_delay_samples + 0.5) / fs, -p.io.adc_delay_samples / fs)
         self._rr = np.zeros((2, 4))  # reference for the feedforward (row 0) and for the error (row 1)
+
+    @property
+    def base_filtered_error(self) -> Array | None:
+        """The base adaptation's filtered error of the last sample [V] (None without base adaptation)."""
+        return None if self.base_adaptation is None else self.base_adaptation.last_error
 
     @property
     def stage_theta(self) -> Array | None:
@@ -151,6 +166,8 @@ class AvisController:
             self.last_bad = True
             if self.stage_adaptation is not None:  # keep its delay line aligned; no update
                 self.stage_adaptation.step(bank.u[0], out[7], rr[1], adapt=False)
+            if self.base_adaptation is not None:  # the last finite base acceleration
+                self.base_adaptation.step(bank.u[1:7], self._vfb, out[8:30], adapt=False)
             return self.command
         self.last_bad = False
         cmd = self.command
@@ -159,4 +176,7 @@ class AvisController:
             self.stage_ff.theta[:] = theta
             out[6] += theta[0] * rr[0, 2] + theta[1] * rr[0, 1] + theta[2] * rr[0, 0]
         cmd.stage_current = out[6]
+        if self.base_adaptation is not None:
+            np.multiply(self._gain_v, bank.y[1:7], out=self._vfb)  # the skyhook part of this sample's voltage
+            self.base_adaptation.step(meas.base_acc, self._vfb, out[8:30], adapt=meas.time >= self.adapt_from_s)
         return cmd

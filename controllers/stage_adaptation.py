@@ -34,11 +34,18 @@ __all__ = ["noise_shaping_tf", "StageAdaptation"]
 Array = NDArray[np.float64]
 
 
-def noise_shaping_tf(f_low_hz: float = 5.0, f_high_hz: float = 500.0, high_order: int = 2) -> tuple[Array, Array]:
-    """N(s) = s / (s + w_l) * (w_h / (s + w_h))^n: the band-pass of (3.46), unit gain in band."""
+def noise_shaping_tf(f_low_hz: float = 5.0, f_high_hz: float = 500.0, high_order: int = 2,
+                     low_order: int = 1) -> tuple[Array, Array]:
+    """N(s) = (s / (s + w_l))^l (w_h / (s + w_h))^n: the band-pass of (3.46), unit gain in band.
+
+    ``low_order`` zeros at s = 0 (2 for the base, whose P2^-1 has 1/s^2), ``high_order``
+    poles at the upper corner (enough to make N P2^-1 proper).
+    """
+    if not 0 < f_low_hz < f_high_hz:
+        raise ValueError(f"noise-shaping band must satisfy 0 < f_low < f_high, got {f_low_hz} and {f_high_hz} Hz")
     wl, wh = 2 * np.pi * f_low_hz, 2 * np.pi * f_high_hz
-    num = np.array([wh**high_order, 0.0])
-    den = np.polymul([1.0, wl], np.poly(-wh * np.ones(high_order)))
+    num = np.r_[wh**high_order, np.zeros(low_order)]
+    den = np.polymul(np.poly(-wl * np.ones(low_order)), np.poly(-wh * np.ones(high_order)))
     return num, den
 
 

@@ -1,10 +1,13 @@
-"""Stage feedforward adaptation (thesis 4.3): figure 4.7, the stage error before/after, final errors.
+"""Feedforward adaptation (thesis 4.3): figures 4.7-4.10 and the final parameter errors.
 
-Runs the ``adaptive`` scenario (stage feedforward from 10 % of nominal, adapted
-from ``--start`` on) and writes into ``--out``:
+Runs the ``adaptive`` scenario (stage and base feedforward from 10 % of
+nominal, adapted from ``--start`` on) and writes into ``--out``:
 ``fig4_7_stage_parameters.png`` (parameters normalised to the plant's true
 values over time), ``fig4_8_stage_error_adaptation.png`` (stage error over time
-with the adaptation start marked), ``final_errors.md`` and the run's log.
+with the adaptation start marked), ``fig4_9_filtered_error_psd.png`` and
+``fig4_10_unfiltered_error_psd.png`` (PSD of the base's filtered error and of
+the measured base acceleration, per axis, in the second before the adaptation
+starts and in the last ``--window`` seconds), ``final_errors.md`` and the run's log.
 
     python scripts/reproduce_adaptation.py --out out/adaptation [--duration 20] [--plant-param stage.mass=0.22]
 """
@@ -36,12 +39,14 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--duration", type=float, default=20.0)
     parser.add_argument("--start", type=float, default=2.0, help="adaptation start [s]")
     parser.add_argument("--fraction", type=float, default=0.1, help="initial parameters / nominal")
+    parser.add_argument("--window", type=float, default=5.0, help="seconds at the end for the 'after' PSDs")
+    parser.add_argument("--no-base", action="store_true", help="adapt the stage feedforward only")
     parser.add_argument("--plant-param", action="append", default=[], metavar="KEY=VALUE")
     parser.add_argument("--quiet", action="store_true")
     args = parser.parse_args(argv)
     plant = nominal_parameters().with_values(_changes(args.plant_param)) if args.plant_param else nominal_parameters()
     cfg = SimulationConfig(scenario="adaptive", duration=args.duration, adapt_start_s=args.start,
-                           adapt_fraction=args.fraction)
+                           adapt_fraction=args.fraction, adapt_base=not args.no_base)
     summary = simulate(cfg, args.out, plant_params=plant, progress=not args.quiet)
     log = read_log(args.out / "run.h5")
     true = StageFeedforward(plant).theta
@@ -72,7 +77,7 @@ def main(argv: list[str] | None = None) -> int:
     fig.savefig(args.out / "fig4_8_stage_error_adaptation.png", dpi=110)
     plt.close(fig)
     fs = 9000.0
-    before = slice(int(max(args.start - 1.0, 0.5) * fs), int(args.start * fs))
+    before = slice(int(min(0.5, args.start / 2) * fs), int(args.start * fs))  # after the reference's fade-in
     after = slice(len(t) - int(1.0 * fs), len(t))
     lines = ["| parameter | true | final | error |", "| --- | --- | --- | --- |"]
     for i, name in enumerate(NAMES):
@@ -83,9 +88,54 @@ def main(argv: list[str] | None = None) -> int:
                               f"{err_a:.1f} nm in the last second\n"
     if summary.get("adaptation_frozen"):
         text += f"\nadaptation frozen: {summary['adaptation_frozen']}\n"
+    if "base_w_over_true" in summary:
+        text += _base_figures(log, plant, args.out, before, slice(len(t) - int(args.window * fs), len(t)), fs)
+        if summary.get("base_adaptation_frozen"):
+            text += f"\nbase adaptation frozen: {summary['base_adaptation_frozen']}\n"
     (args.out / "final_errors.md").write_text(text)
     print(text)
     return 0
+
+
+def _base_figures(log: dict, plant, out: Path, before: slice, after: slice, fs: float) -> str:
+    """Figures 4.9 and 4.10 and the base part of the table; returns its markdown."""
+    from avis_mb.analysis import psd, harmonic_psd
+    from controllers.feedforward import thesis_W
+
+    axes = ("x", "y", "z", "theta_x", "theta_y", "theta_z")
+    for name, key, unit, fig_no in (("filtered error", "e_filt_base", "V^2/Hz", "4_9"),
+                                    ("unfiltered error (base acceleration)", "a_i_meas", "(m/s^2)^2/Hz or (rad/s^2)^2/Hz",
+                                     "4_10")):
+        fig, axs = plt.subplots(2, 3, figsize=(13, 7), sharex=True)
+        for i, ax in enumerate(axs.ravel()):
+            for sl, label, color in ((before, "before adaptation", "tab:blue"), (after, "after adaptation", "tab:red")):
+                f, p = psd(log[key][sl, i], fs, resolution_hz=2.0)
+                ax.loglog(f[1:], p[1:], color=color, lw=0.8, label=label)
+            ax.axvspan(5, 500, color="0.9", zorder=0)
+            ax.set_title(axes[i])
+            ax.set_xlim(1, 2000)
+            ax.grid(True, which="both", alpha=0.3)
+            if i % 3 == 0:
+                ax.set_ylabel(f"PSD [{unit}]")
+            if i >= 3:
+                ax.set_xlabel("frequency [Hz]")
+        axs[0, 0].legend(fontsize=8)
+        fig.suptitle(f"Base {name} before and after adaptation (fig. {fig_no.replace('_', '.')}); "
+                     "grey: pass band of N")
+        fig.tight_layout()
+        fig.savefig(out / f"fig{fig_no}_{'filtered' if key == 'e_filt_base' else 'unfiltered'}_error_psd.png", dpi=110)
+        plt.close(fig)
+    ef = log["e_filt_base"]
+    band_b = np.nanmean(ef[before] ** 2, axis=0)
+    band_a = np.nanmean(ef[after] ** 2, axis=0)
+    lines = ["", "| base | before | after |", "| --- | --- | --- |"]
+    lines += [f"| filtered error power, {a} [V^2] | {b:.3g} | {c:.3g} |" for a, b, c in zip(axes, band_b, band_a)]
+    n_min = int(8 * fs / 6.25)  # the harmonic PSD resolves f0 / 8
+    if min(before.stop - before.start, after.stop - after.start) >= n_min:
+        h_b, _ = harmonic_psd(log["a_i_true"][before, 0], fs, 6.25)
+        h_a, _ = harmonic_psd(log["a_i_true"][after, 0], fs, 6.25)
+        lines += [f"| PSD a_i,x at harmonic {k} [(m/s^2)^2/Hz] | {h_b[k]:.3g} | {h_a[k]:.3g} |" for k in (1, 3)]
+    return "\n".join(lines) + "\n"
 
 
 if __name__ == "__main__":

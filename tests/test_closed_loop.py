@@ -23,6 +23,9 @@ def test_every_scenario_runs_and_logs_every_sample(tmp_path, scenario):
     assert summary["samples"] == n and log["attrs"]["n_samples"] == n and log["attrs"]["complete"]
     for name, (shape, _, _) in CHANNELS.items():
         assert log[name].shape == (n, *shape)
+        if name == "e_filt_base" and scenario != "adaptive":  # no base adaptation: NaN by definition
+            assert np.isnan(log[name]).all()
+            continue
         assert np.isfinite(log[name]).all(), name
     assert np.allclose(log["t"], np.arange(n) / 9000)
     assert log["attrs"]["scenario"] == scenario

@@ -47,6 +47,7 @@ def test_reproduce_adaptation_script_writes_figures_and_table(tmp_path):
                           "--start", "0.6", "--quiet"], capture_output=True, text=True, cwd=root, timeout=600,
                          env={"MPLBACKEND": "Agg", "PATH": ""})
     assert res.returncode == 0, res.stderr
-    assert "| m_eq |" in res.stdout and "stage error max" in res.stdout
-    for name in ("fig4_7_stage_parameters.png", "fig4_8_stage_error_adaptation.png", "final_errors.md", "run.h5"):
+    assert "| m_eq |" in res.stdout and "stage error max" in res.stdout and "filtered error power, x" in res.stdout
+    for name in ("fig4_7_stage_parameters.png", "fig4_8_stage_error_adaptation.png", "fig4_9_filtered_error_psd.png",
+                 "fig4_10_unfiltered_error_psd.png", "final_errors.md", "run.h5"):
         assert (tmp_path / name).stat().st_size > 100, name

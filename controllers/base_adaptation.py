@@ -1,0 +1,191 @@
+"""Online adaptation of the base feedforward W (6x22, 132 parameters) with the filtered-error Kalman update.
+
+V_FF = W psi (3.38), psi = [a_f, H a_f, H^2 a_f, r''', r'', r', r].  The error
+is the measured base acceleration (3.44), brought back to the feedforward's
+voltage by the controller's secondary path of (3.24)-(3.26),
+
+    P2_hat^-1(s) = P_a^-1 G^-1 / s^2 = (L s + R) / k_f (M s^2 + D s + K) / s^2,
+
+with M, D, K the base block of the controller's model linearised at rest.  The
+noise-shaping band-pass N (5-500 Hz) has two zeros at s = 0 (they cancel the
+double integrator) and two poles at its upper corner, so N P2_hat^-1 is
+proper.  As for the stage, the feedback voltage (skyhook) supplies what the
+feedforward misses, so the filtered error uses the feedforward error it
+implies,
+
+    e_f = N [ V_fb - P2_hat^-1 a_i ] = N Psi (w_true - w_hat)         (cf. 3.46)
+
+with V_fb and psi delayed by the ADC + DAC samples plus the half sample of the
+DAC's zero-order hold (the delay of P2_hat, which cannot be inverted causally,
+moves to the other side); with the feedback off it is (3.46) up to its sign
+convention.  The update is the block-diagonal
+filtered-error Kalman form (3.53): one shared filtered regressor N psi, six
+22x22 covariances, scalar innovations.
+
+Tuning that means something: the initial covariance from the stated relative
+uncertainty of each parameter, R the filtered-error variance [V^2], and Q per
+parameter group, larger for the columns of W that contain the VCM resistance
+(it drifts with temperature, 3.52) than for the purely inductive ones.
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+
+import numpy as np
+import scipy.signal as sig
+from numpy.typing import NDArray
+
+from avis_mb.coordinates import DYNAMIC
+from avis_mb.model import AvisModel
+
+from ._kernels import filter_bank_step
+from .adaptation import FeKFBlock, Safeguards
+from .filters import ChannelFilter, FilterBank
+from .stage_adaptation import noise_shaping_tf
+
+__all__ = ["RESISTANCE_COLUMNS", "base_secondary_path", "BaseAdaptation"]
+
+Array = NDArray[np.float64]
+
+RESISTANCE_COLUMNS = np.r_[6:18, 19, 21]
+"""Columns of W whose gains contain the VCM resistance R (thesis_W: H a_f, H^2 a_f, r'', r)."""
+
+
+def base_secondary_path(model: AvisModel) -> tuple[Array, Array, Array]:
+    """M, D, K (6x6 each) of G = (M s^2 + D s + K)^-1 (3.25): the base block of the model linearised at rest.
+
+    K includes the gravity stiffness of the stage and compliant masses (from the linearisation).
+    """
+    q0 = np.zeros(14)
+    lin = model.linearize(q0, q0, model.bias_forces(q0, q0)[DYNAMIC])
+    m8 = model.mass_matrix(q0)[np.ix_(DYNAMIC, DYNAMIC)]
+    k8, d8 = -m8 @ lin.A[8:, :8], -m8 @ lin.A[8:, 8:]
+    return m8[:6, :6].copy(), d8[:6, :6].copy(), k8[:6, :6].copy()
+
+
+def _filter(num: Array, den: Array, fs_hz: float, channels: int) -> ChannelFilter:
+    with warnings.catch_warnings():  # leading zeros of the lower-order numerators are intended
+        warnings.simplefilter("ignore", sig.BadCoefficients)
+        a, b, c, d = sig.tf2ss(num, den)
+    ad, bd, cd, dd, _ = sig.cont2discrete((a, b, c, d), 1.0 / fs_hz, method="bilinear")
+    return ChannelFilter(ad, bd.ravel(), cd, np.ravel(dd), channels=channels, dt=1.0 / fs_hz)
+
+
+class BaseAdaptation:
+    """Filtered-error Kalman adaptation of the base feedforward gains W.
+
+    Parameters
+    ----------
+    model : AvisModel
+        The controller's model: P2_hat, the VCM constants and the I/O delays come from it.
+    W0 : ndarray, shape (6, 22)
+        Initial gains [V per unit of each psi entry].
+    sigma0 : ndarray, shape (6, 22)
+        Initial standard deviation of each gain (P0 = diag(sigma0^2) per row); a zero
+        keeps that gain fixed (the structural zeros of W).
+    r_noise : float
+        Variance R of the filtered error [V^2].
+    q_resistance, q_other : float
+        Standard deviation of the drift per sample of a gain, relative to its sigma0, for
+        the columns containing R (:data:`RESISTANCE_COLUMNS`) and for the others.
+    f_low_hz, f_high_hz : float
+        Pass band of N.
+    guards : Safeguards, optional
+        Bounds in the units of W.
+
+    Notes
+    -----
+    The law's ``W`` and ``P`` are in scaled units (``theta = W / scale``).
+    """
+
+    def __init__(self, model: AvisModel, W0: Array, sigma0: Array, r_noise: float = 1e-6,
+                 q_resistance: float = 0.0, q_other: float = 0.0, f_low_hz: float = 5.0, f_high_hz: float = 500.0,
+                 guards: Safeguards | None = None) -> None:
+        p = model.params
+        fs, vcm = p.io.fs_hz, p.vcm
+        self.delay = p.io.adc_delay_samples + p.io.dac_delay_samples
+        self.M, self.D, self.K = base_secondary_path(model)
+        num_n, den_n = noise_shaping_tf(f_low_hz, f_high_hz, low_order=2)
+        # N P2_hat^-1 per input axis j as three outputs: N (Ls+R)/k_f s^k / s^2 for k = 0, 1, 2
+        num_pa = np.array([vcm.inductance, vcm.resistance]) / vcm.force_constant
+        base = np.polymul(num_n, num_pa)  # N (Ls + R) / k_f; N carries s^2 in its numerator
+        nums = np.zeros((3, len(den_n)))
+        for k in range(3):  # divide by s^(2 - k): drop that many trailing zeros of N's numerator
+            coef = base[:len(base) - (2 - k)] if k < 2 else base
+            nums[k, len(den_n) - len(coef):] = coef
+        self.error_filter = _filter(nums, den_n, fs, 6)
+        self.fb_filter = _filter(num_n, den_n, fs, 6)
+        self.regressor_filter = _filter(num_n, den_n, fs, 22)
+        self._bank = FilterBank([(self.error_filter, 0), (self.fb_filter, 6), (self.regressor_filter, 12)], 34)
+        y = self._bank.y
+        self._y0, self._y1, self._y2 = y[0:6], y[6:12], y[12:18]  # N P2^-1 pieces: K, D, M terms
+        self._nfb = y[18:24]
+        self._phi = y[24:46]
+        # the law runs on gains scaled per column (theta = W / scale, phi' = scale * phi): the columns of W
+        # span some 20 orders of magnitude, too many for the covariance update in double precision
+        sigma0 = np.array(np.broadcast_to(np.asarray(sigma0, dtype=float), (6, 22)))
+        W0 = np.array(W0, dtype=float)
+        scale = np.max(np.abs(sigma0), axis=0)
+        scale[scale == 0] = 1.0
+        self.scale = scale
+        rel = sigma0 / scale
+        q_rel = np.full(22, q_other)
+        q_rel[RESISTANCE_COLUMNS] = q_resistance
+        P0 = np.stack([np.diag(rel[i] ** 2) for i in range(6)])
+        Q = np.stack([np.diag((q_rel * rel[i]) ** 2) for i in range(6)])
+        if guards is not None:
+            guards = Safeguards(lower=None if guards.lower is None else guards.lower / scale,
+                                upper=None if guards.upper is None else guards.upper / scale,
+                                divergence_ratio=guards.divergence_ratio, divergence_samples=guards.divergence_samples,
+                                freeze_outside_bounds=guards.freeze_outside_bounds)
+        self.law = FeKFBlock(W0 / scale, P0, R=r_noise, Q=Q if np.any(Q) else None, guards=guards)
+        self._W = W0.copy()
+        self._phi_scaled = np.zeros(22)
+        self._fb_ring = np.zeros((self.delay + 2, 6))
+        self._psi_ring = np.zeros((self.delay + 2, 22))
+        self._k = 0
+        self._ef = np.zeros(6)
+        self.last_error = self._ef
+        """The filtered error of the last sample [V] (6)."""
+
+    @property
+    def W(self) -> Array:
+        """Current gains (6, 22) [V per unit of each psi entry]; updated in place every adapted sample."""
+        return self._W
+
+    def step(self, base_acc: Array, v_fb: Array, psi: Array, adapt: bool = True) -> Array:
+        """One sample.
+
+        Parameters
+        ----------
+        base_acc : ndarray, shape (6,)
+            Measured base acceleration of this sample [m/s^2, rad/s^2].
+        v_fb : ndarray, shape (6,)
+            Feedback (skyhook) voltages the controller outputs this sample [V].
+        psi : ndarray, shape (22,)
+            The regressor the feedforward used this sample.
+        adapt : bool
+            Update the gains (the filters always run).
+        """
+        n = self._fb_ring.shape[0]
+        self._fb_ring[self._k % n] = v_fb
+        self._psi_ring[self._k % n] = psi
+        self._k += 1
+        # the commands of adc + dac and adc + dac + 1 samples ago, averaged: the measurement reflects
+        # them through the DAC's zero-order hold, half a sample later than the sampled P2_hat says
+        old, older = (self._k + 1) % n, self._k % n
+        bank = self._bank
+        u = bank.u
+        u[0:6] = base_acc
+        np.add(self._fb_ring[old], self._fb_ring[older], out=u[6:12])
+        np.add(self._psi_ring[old], self._psi_ring[older], out=u[12:34])
+        u[6:34] *= 0.5
+        filter_bank_step(bank.P, bank.T, bank.X, bank.wk, u, bank.y)
+        ef = self._ef
+        np.subtract(self._nfb, self.K @ self._y0 + self.D @ self._y1 + self.M @ self._y2, out=ef)
+        if adapt and math.isfinite(ef.sum()) and not self.law.frozen:
+            np.multiply(self._phi, self.scale, out=self._phi_scaled)
+            np.multiply(self.law.update(self._phi_scaled, ef), self.scale, out=self._W)
+        return self._W
