@@ -14,18 +14,19 @@ from ._ff_kernel import nonlinear_voltage
 __all__ = ["fekf_block_update", "state_space_step", "filter_bank_step", "controller_core_step"]
 
 
-@nb.njit(cache=True, fastmath=False)
+@nb.njit(cache=True, fastmath={"nsz", "arcp", "contract", "reassoc"}, error_model="numpy")
 def fekf_block_update(P, W, phi, e, R, Q, forgetting, pphi, s, Pd, lo, hi, W_before):  # pragma: no cover - compiled
     """Block-diagonal filtered-error Kalman update (3.47)-(3.53), in place.
 
-    P (m, p, p), W (m, p), phi (p,), e (m,), R (m,), Q (m, p, p) or empty (0, 0, 0);
+    P (m, p, p), W (m, p), phi (p,), e (m,), R (m,), Q the diagonals (m, p) or empty (0, 0);
     work arrays pphi (m, p), s (m,).  Pd (m, p, p) or empty: the Stenlund-Gustafsson
     anti-windup target, whose information in the excited direction is added back,
     P += P_d phi phi^T P_d / (phi^T P_d phi + R) (then Q and forgetting should be off).
     W is copied to W_before first and clipped to [lo, hi] (m, p) after the update.
 
     Returns (max_i e_i^2 / s_i, number of parameters clipped); (NaN, 0) with nothing touched
-    when phi or e is not finite, and (ratio, -1) when W became non-finite.
+    when phi or e is not finite, and (ratio, -1) when W became non-finite.  Compiled with
+    reassociation allowed (vectorised sums) but NaN/Inf semantics kept, so the checks hold.
     """
     m, p = W.shape
     total = 0.0
@@ -51,18 +52,15 @@ def fekf_block_update(P, W, phi, e, R, Q, forgetting, pphi, s, Pd, lo, hi, W_bef
         inv = 1.0 / s[i]
         for a in range(p):
             W[i, a] += pphi[i, a] * inv * e[i]
+        inv_f = 1.0 / forgetting
         for a in range(p):
             ka = pphi[i, a] * inv
+            row = P[i, a]
             for b in range(p):
-                P[i, a, b] -= ka * pphi[i, b]
-        if forgetting != 1.0:
-            for a in range(p):
-                for b in range(p):
-                    P[i, a, b] /= forgetting
+                row[b] = (row[b] - ka * pphi[i, b]) * inv_f
         if Q.shape[0] > 0:
             for a in range(p):
-                for b in range(p):
-                    P[i, a, b] += Q[i, a, b]
+                P[i, a, a] += Q[i, a]
         if Pd.shape[0] > 0:  # P_d phi into pphi (no longer needed), then the rank-one term
             sd = R[i]
             for a in range(p):

@@ -42,6 +42,7 @@ __all__ = ["Safeguards", "FeKF", "FeKFBlock", "FeRLS", "FeLMS"]
 
 Array = NDArray[np.float64]
 _NO_Q = np.zeros((0, 0, 0))
+_NO_Q2 = np.zeros((0, 0))
 
 
 @dataclass(frozen=True)
@@ -221,7 +222,12 @@ class FeKFBlock(_Law):
         self.P_d = None if P_d is None else np.array(np.broadcast_to(P_d, (m, p, p)), dtype=float)
         self._pphi = np.zeros((m, p))
         self._s = np.zeros(m)
-        self._q_kernel = self.Q if Q is not None else _NO_Q
+        if Q is not None:
+            diag = np.stack([np.diag(np.diag(qi)) for qi in self.Q])
+            if not np.array_equal(diag, self.Q):
+                raise ValueError("FeKFBlock takes a diagonal Q per row (the drift of each parameter); "
+                                 "use FeKF for a full one")
+        self._q_kernel = np.stack([np.diag(qi) for qi in self.Q]) if Q is not None else _NO_Q2
         g = self.guards
         self._lo = np.array(np.broadcast_to(-np.inf if g.lower is None else g.lower, (m, p)), dtype=float)
         self._hi = np.array(np.broadcast_to(np.inf if g.upper is None else g.upper, (m, p)), dtype=float)
@@ -239,7 +245,7 @@ class FeKFBlock(_Law):
         """
         if self.frozen:
             return self.w
-        q, forgetting, pd = (self._q_kernel, self.forgetting, _NO_Q) if self.P_d is None else (_NO_Q, 1.0, self.P_d)
+        q, forgetting, pd = (self._q_kernel, self.forgetting, _NO_Q) if self.P_d is None else (_NO_Q2, 1.0, self.P_d)
         worst, clipped = fekf_block_update(self.P, self.w, phi, e, self.R, q, forgetting, self._pphi, self._s, pd,
                                            self._lo, self._hi, self._w_before)
         if worst != worst:  # NaN: a non-finite input, skipped

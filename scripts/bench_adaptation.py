@@ -1,6 +1,9 @@
 """Per-sample cost of the adaptation laws: block-diagonal FeKF for the base (6 x 22 = 132
 parameters) and the stage (3), the full-covariance form (132 x 132), FeRLS and FeLMS.
 
+Each law is timed per call from Python (what the loop pays) and the block form also
+inside a compiled loop (the arithmetic alone, as on a real-time target).
+
     python scripts/bench_adaptation.py [--calls 3000]
 """
 
@@ -42,8 +45,31 @@ def main() -> None:
     print("| --- | --- |")
     for name, t in rows:
         print(f"| {name} | {t:.1f} |")
-    print(f"\nfull / block = {t_full / t_block:.0f}x; targets: block < 15 us "
-          f"({'met' if t_block < 15 else 'NOT met'}), ratio >= 20 ({'met' if t_full / t_block >= 20 else 'NOT met'})")
+    t_kernel = _compiled_block_us(block, phi, e)
+    print(f"| FeKF block-diagonal, base, inside a compiled loop | {t_kernel:.1f} |")
+    print(f"\nfull / block = {t_full / t_block:.0f}x from Python, {t_full / t_kernel:.0f}x against the compiled loop; "
+          f"targets: block < 15 us ({'met' if t_block < 15 else 'NOT met'}), ratio >= 20 "
+          f"({'met' if t_full / t_block >= 20 else 'NOT met'} from Python)")
+
+
+def _compiled_block_us(law: FeKFBlock, phi: np.ndarray, e: np.ndarray, n: int = 20000) -> float:
+    import time
+
+    import numba as nb
+
+    from controllers._kernels import fekf_block_update
+
+    @nb.njit
+    def run(n, P, W, phi, e, R, Q, pphi, s, Pd, lo, hi, wb):
+        for _ in range(n):
+            fekf_block_update(P, W, phi, e, R, Q, 1.0, pphi, s, Pd, lo, hi, wb)
+
+    args = (law.P, law.w, phi, e, law.R, law._q_kernel, law._pphi, law._s, np.zeros((0, 0, 0)), law._lo, law._hi,
+            law._w_before)
+    run(1, *args)
+    t0 = time.perf_counter()
+    run(n, *args)
+    return (time.perf_counter() - t0) / n * 1e6
 
 
 if __name__ == "__main__":

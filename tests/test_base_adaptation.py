@@ -65,3 +65,47 @@ def test_base_adaptation_from_ten_percent_reduces_the_stage_harmonics(tmp_path):
     # the last second against the 0.4 s before the adaptation starts, on the axes the stage drives
     before, last = ef[int(0.6 * FS):int(1.0 * FS)], ef[-int(FS):]
     assert np.all(np.mean(last[:, :2] ** 2, axis=0) < 0.2 * np.mean(before[:, :2] ** 2, axis=0))
+
+
+def test_an_unstable_tuning_trips_the_guards_and_the_loop_stays_stable(tmp_path):
+    """R far too small for stage and base: both divergence guards freeze their law, the loop stays bounded."""
+    cfg = SimulationConfig(scenario="adaptive", duration=4.0, adapt_r=1e-5, base_adapt_r=1e-4)
+    summary = simulate(cfg, tmp_path, progress=False)
+    assert "normalised innovation" in summary["adaptation_frozen"]
+    assert "normalised innovation" in summary["base_adaptation_frozen"]
+    log = read_log(tmp_path / "run.h5")
+    assert np.isfinite(log["u_base"]).all() and np.isfinite(log["u_stage"]).all()
+    a, e = log["a_i_true"], log["stage_error"]
+    third, fourth = slice(int(2 * FS), int(3 * FS)), slice(int(3 * FS), int(4 * FS))
+    assert np.sqrt(np.mean(a[fourth] ** 2)) <= np.sqrt(np.mean(a[third] ** 2))  # not growing
+    assert np.max(np.abs(e[fourth])) <= 1.1 * np.max(np.abs(e[third])) < 1e-4
+
+
+@pytest.mark.slow
+def test_base_adaptation_converges_to_the_exact_feedforward_fundamental(tmp_path):
+    """30 s: from 10 % of nominal, the a_i,x PSD at the fundamental ends within 2x of the exact-W run."""
+    simulate(SimulationConfig(scenario="adaptive", duration=30.0), tmp_path / "adapted", progress=False)
+    simulate(SimulationConfig(scenario="fb+ff-linear", duration=30.0), tmp_path / "exact", progress=False)
+    adapted, exact = read_log(tmp_path / "adapted" / "run.h5"), read_log(tmp_path / "exact" / "run.h5")
+    h_a, h_e = _x_harmonics(adapted, 10.0), _x_harmonics(exact, 10.0)
+    assert h_a[1] < 2 * h_e[1]
+    ef = adapted["e_filt_base"]
+    before, last = ef[int(0.6 * FS):int(1.0 * FS)], ef[-int(5 * FS):]
+    assert np.all(np.mean(last[:, :2] ** 2, axis=0) < 0.1 * np.mean(before[:, :2] ** 2, axis=0))
+
+
+@pytest.mark.slow
+def test_adaptation_follows_a_resistance_drift_the_fixed_feedforward_does_not(tmp_path):
+    """The plant's VCM resistance rises 20 % over a minute; Q on the gains that contain R lets W follow."""
+    common = dict(duration=65.0, adapt_start_s=5.0, adapt_fraction=1.0, resistance_drift=0.2)
+    simulate(SimulationConfig(scenario="adaptive", base_q_resistance=1e-3, **common), tmp_path / "a", progress=False)
+    simulate(SimulationConfig(scenario="fb+ff-linear", **common), tmp_path / "f", progress=False)
+
+    def growth(path):
+        a = read_log(path / "run.h5")["a_i_true"]
+        before, end = a[int(2 * FS):int(5 * FS)], a[-int(5 * FS):]
+        return np.sqrt(np.mean(end**2, axis=0) / np.mean(before**2, axis=0))
+
+    adapted, fixed = growth(tmp_path / "a"), growth(tmp_path / "f")
+    assert np.all(adapted < 2.0), adapted
+    assert np.all(fixed[:3] > 1.5) and np.all(fixed[:3] > 1.5 * adapted[:3]), (fixed, adapted)
