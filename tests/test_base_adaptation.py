@@ -89,9 +89,9 @@ def test_base_adaptation_converges_to_the_exact_feedforward_fundamental(tmp_path
     adapted, exact = read_log(tmp_path / "adapted" / "run.h5"), read_log(tmp_path / "exact" / "run.h5")
     h_a, h_e = _x_harmonics(adapted, 10.0), _x_harmonics(exact, 10.0)
     assert h_a[1] < 2 * h_e[1]
-    ef = adapted["e_filt_base"]
+    ef = adapted["e_filt_base"][:, 0]  # x, the axis the stage drives
     before, last = ef[int(0.6 * FS):int(1.0 * FS)], ef[-int(5 * FS):]
-    assert np.all(np.mean(last[:, :2] ** 2, axis=0) < 0.1 * np.mean(before[:, :2] ** 2, axis=0))
+    assert np.mean(last**2) < 0.1 * np.mean(before**2)
 
 
 @pytest.mark.slow
