@@ -76,7 +76,8 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
                               floor_level=args.floor, floor_axes=tuple(a.strip() for a in args.floor_axes.split(",")),
                               stroke=args.stroke, noise=not args.no_noise, base_force_rms=args.base_force,
                               adapt_fraction=args.adapt_fraction, adapt_start_s=args.adapt_start,
-                              adapt_base=not args.no_base_adapt, resistance_drift=args.resistance_drift)
+                              adapt_base=not args.no_base_adapt, resistance_drift=args.resistance_drift,
+                              p2_base=None if args.p2_base is None else str(args.p2_base))
     summary = simulate(config, args.out, plant_params, controller_params, progress=not args.quiet)
     print(f"scenario {summary['scenario']}: {summary['samples']} samples "
           f"({summary['duration_s']:g} s at {base.io.fs_hz:g} Hz){' - INTERRUPTED' if summary['interrupted'] else ''}")
@@ -101,6 +102,61 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
               f"max {w['max']:.3f}" + (f" (frozen: {summary['base_adaptation_frozen']})"
                                        if summary["base_adaptation_frozen"] else ""))
     print(f"log {summary['log']} and {Path(args.out) / 'summary.json'}")
+    return 0
+
+
+def _cmd_identify(args: argparse.Namespace) -> int:
+    import json
+    import warnings
+
+    import numpy as np
+
+    from identification.experiment import Identified, identify_base, identify_stage, true_base_p2, write_identified
+    from identification.plots import plot_base, plot_stage
+
+    params = load_parameters(args.params, _changes(args.plant_param))
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    fs = params.io.fs_hz
+    report: dict = {"plant_parameters": str(args.params), "plant_param": args.plant_param}
+    stage = base = None
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        if args.path in ("stage", "both"):
+            stage, frf = identify_stage(params, out, amplitude=args.stage_amplitude, seed=args.seed,
+                                        noise=not args.no_noise)
+            plot_stage(frf, stage, fs, out / "fig5_3_stage_frf.png")
+            true = {"m_eq": params.stage.body.mass / params.stage.force_constant,
+                    "d_eq": params.stage.damping / params.stage.force_constant,
+                    "k_eq": params.stage.stiffness / params.stage.force_constant}
+            report["stage"] = {"m_eq": stage.m_eq, "d_eq": stage.d_eq, "k_eq": stage.k_eq,
+                               "std": stage.std.tolist(), "delay_samples": stage.delay_samples,
+                               "rel_residual": stage.rel_residual,
+                               "over_plant": {k: getattr(stage, k) / v for k, v in true.items()}}
+            print(f"stage: m_eq {stage.m_eq:.5g} A s^2/m (+-{stage.std[0]:.2g}), d_eq {stage.d_eq:.4g} A s/m "
+                  f"(+-{stage.std[1]:.2g}), k_eq {stage.k_eq:.5g} A/m (+-{stage.std[2]:.2g}), delay "
+                  f"{stage.delay_samples} samples; over the plant's values: "
+                  + ", ".join(f"{k} {v:.4f}" for k, v in report["stage"]["over_plant"].items()))
+        if args.path in ("base", "both"):
+            base, bfrf = identify_base(params, out, amplitude=args.base_amplitude, seed=args.seed,
+                                       noise=not args.no_noise)
+            true = true_base_p2(params, bfrf.f_hz)
+            plot_base(bfrf, base, fs, out / "fig5_4_base_frf.png", true)
+            band = (bfrf.f_hz >= 5) & (bfrf.f_hz <= 500)
+            fitted = base.model(bfrf.f_hz[band], fs)
+            ratio = [fitted[:, i, i] / true[band, i, i] for i in range(6)]  # the diagonal (off-diagonals can be 0)
+            err_db = [float(np.max(np.abs(20 * np.log10(np.abs(r))))) for r in ratio]
+            err_deg = [float(np.max(np.abs(np.angle(r, deg=True)))) for r in ratio]
+            report["base"] = {"delay_samples": base.delay_samples, "max_error_db_5_500": err_db,
+                              "max_error_deg_5_500": err_deg}
+            print(f"base: delay {base.delay_samples} samples; fit against the linearised model, 5-500 Hz, diagonal: "
+                  + ", ".join(f"{a} {d:.2f} dB/{g:.1f} deg" for a, d, g in
+                              zip(("x", "y", "z", "tx", "ty", "tz"), err_db, err_deg)))
+    for w in caught:
+        print(f"warning: {w.message}")
+    par, p2 = write_identified(out, params, Identified(stage, base))
+    (out / "identification.json").write_text(json.dumps(report, indent=2))
+    print(f"parameter file {par}" + (f", base P2 {p2}" if p2 else "") + f"; figures and logs in {out}")
     return 0
 
 
@@ -151,8 +207,22 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--no-base-adapt", action="store_true", help="adaptive: adapt the stage feedforward only")
     p.add_argument("--resistance-drift", type=float, default=0.0,
                    help="plant's VCM resistance change per minute from --adapt-start, e.g. 0.2 (+20 %%/min)")
+    p.add_argument("--p2-base", type=Path, default=None,
+                   help="adaptive: an identified base P2 (p2_base.toml of avis identify) for the filtered error")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_simulate)
+
+    p = sub.add_parser("identify", help="identify the secondary paths of the simulated plant (multisines, FRF, fits)")
+    p.add_argument("--path", choices=("stage", "base", "both"), default="both", help="which path (default both)")
+    p.add_argument("--out", type=Path, default=Path("out/identify"), help="output folder (default out/identify)")
+    p.add_argument("--params", type=Path, default=NOMINAL_PATH, help="parameter file of the simulated plant")
+    p.add_argument("--plant-param", action="append", default=[], metavar="KEY=VALUE",
+                   help="change a parameter of the simulated plant (repeatable)")
+    p.add_argument("--stage-amplitude", type=float, default=0.05, help="peak stage current [A] (default 0.05)")
+    p.add_argument("--base-amplitude", type=float, default=1.0, help="peak VCM voltage [V] (default 1)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--no-noise", action="store_true", help="switch sensor noise off")
+    p.set_defaults(func=_cmd_identify)
 
     p = sub.add_parser("check", help="cross-check the equations of motion, print the derived (3.11)")
     common(p)

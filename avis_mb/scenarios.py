@@ -91,6 +91,8 @@ class SimulationConfig:
     base_q_resistance : float
         Drift per sample of the gains that contain the VCM resistance, relative to their
         initial uncertainty (Q of those columns); 0: none.
+    p2_base : str, optional
+        File of an identified base P2_hat (``avis identify``) for the base adaptation.
     resistance_drift : float
         Relative change of the plant's VCM resistance per minute (e.g. 0.2: +20 % over a
         minute, from ``adapt_start_s`` on); the controller's model keeps its value.
@@ -113,6 +115,7 @@ class SimulationConfig:
     base_adapt_r: float = 10.0
     base_q_resistance: float = 0.0
     resistance_drift: float = 0.0
+    p2_base: str | None = None
     extra: dict[str, Any] = field(default_factory=dict)
 
     def validate(self) -> None:
@@ -154,11 +157,16 @@ def build_controller(config: SimulationConfig, controller_params: AvisParameters
             from controllers.feedforward import thesis_W
 
             w_nom = thesis_W(controller_params)
+            p2 = None
+            if config.p2_base:
+                from identification.experiment import load_p2_base
+
+                p2 = load_p2_base(Path(config.p2_base))
             scale = np.abs(w_nom)
             base_adaptation = BaseAdaptation(
                 AvisModel(controller_params), config.adapt_fraction * w_nom, sigma0=scale, r_noise=config.base_adapt_r,
                 q_resistance=config.base_q_resistance,
-                guards=Safeguards(lower=-10 * scale, upper=10 * scale))
+                guards=Safeguards(lower=-10 * scale, upper=10 * scale), p2=p2)
     reference = JerkSquareWave(stroke=config.stroke, frequency_hz=config.frequency_hz, fs_hz=fs,
                                ramp_s=2.0 / config.frequency_hz)
     return AvisController(AvisModel(controller_params), skyhook=skyhook, base_ff=form, reference=reference,

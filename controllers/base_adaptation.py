@@ -94,6 +94,9 @@ class BaseAdaptation:
         Pass band of N.
     guards : Safeguards, optional
         Bounds in the units of W.
+    p2 : (M, D, K), optional
+        An identified P2_hat (e.g. :func:`identification.experiment.load_p2_base`) instead of
+        the model's linearisation.
 
     Notes
     -----
@@ -102,11 +105,11 @@ class BaseAdaptation:
 
     def __init__(self, model: AvisModel, W0: Array, sigma0: Array, r_noise: float = 1e-6,
                  q_resistance: float = 0.0, q_other: float = 0.0, f_low_hz: float = 5.0, f_high_hz: float = 500.0,
-                 guards: Safeguards | None = None) -> None:
+                 guards: Safeguards | None = None, p2: tuple[Array, Array, Array] | None = None) -> None:
         p = model.params
         fs, vcm = p.io.fs_hz, p.vcm
         self.delay = p.io.adc_delay_samples + p.io.dac_delay_samples
-        self.M, self.D, self.K = base_secondary_path(model)
+        self.M, self.D, self.K = base_secondary_path(model) if p2 is None else (np.array(m, dtype=float) for m in p2)
         num_n, den_n = noise_shaping_tf(f_low_hz, f_high_hz, low_order=2)
         # N P2_hat^-1 per input axis j as three outputs: N (Ls+R)/k_f s^k / s^2 for k = 0, 1, 2
         num_pa = np.array([vcm.inductance, vcm.resistance]) / vcm.force_constant

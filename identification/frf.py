@@ -73,8 +73,11 @@ def _check(u: Array, y: Array, what: str) -> tuple[Array, Array]:
 
 
 def h1(experiments: Sequence[tuple[Array, Array]], fs_hz: float, resolution_hz: float = 1.0,
-       inputs: tuple[str, ...] = (), outputs: tuple[str, ...] = ()) -> FRF:
-    """H1 estimate (Welch, Hann window, 50 % overlap) from one or more experiments.
+       inputs: tuple[str, ...] = (), outputs: tuple[str, ...] = (), window: str = "hann") -> FRF:
+    """H1 estimate (Welch) from one or more experiments.
+
+    ``window`` "hann" (50 % overlap, for random excitation) or "boxcar" (no overlap: with
+    segments of whole periods of a periodic excitation the estimate has no leakage).
 
     Parameters
     ----------
@@ -90,21 +93,24 @@ def h1(experiments: Sequence[tuple[Array, Array]], fs_hz: float, resolution_hz: 
         On mismatched lengths, or when an input is not excited in any experiment.
     """
     nseg = int(round(fs_hz / resolution_hz))
+    if window not in ("hann", "boxcar"):
+        raise IdentificationError(f"window must be 'hann' or 'boxcar', got '{window}'")
+    kw = dict(nperseg=nseg, window=window, noverlap=nseg // 2 if window == "hann" else 0, detrend=False)
     per_exp = []
     for e, (u, y) in enumerate(experiments):
         u, y = _check(u, y, f"experiment {e}")
         if u.shape[0] < nseg:
             raise IdentificationError(f"experiment {e}: {u.shape[0]} samples, fewer than one segment ({nseg})")
         ni, no = u.shape[1], y.shape[1]
-        f, _ = sig.welch(u[:, 0], fs_hz, nperseg=nseg)
+        f, _ = sig.welch(u[:, 0], fs_hz, **kw)
         su = np.zeros((f.size, ni, ni), dtype=complex)
         sy = np.zeros((f.size, no, ni), dtype=complex)
         for a in range(ni):
             for b in range(ni):
-                su[:, a, b] = sig.csd(u[:, b], u[:, a], fs_hz, nperseg=nseg)[1]  # E[u_a conj(u_b)]
+                su[:, a, b] = sig.csd(u[:, b], u[:, a], fs_hz, **kw)[1]  # E[u_a conj(u_b)]
             for i in range(no):
-                sy[:, i, a] = sig.csd(u[:, a], y[:, i], fs_hz, nperseg=nseg)[1]  # E[y_i conj(u_a)]
-        yy = np.stack([sig.welch(y[:, i], fs_hz, nperseg=nseg)[1] for i in range(no)], axis=1)
+                sy[:, i, a] = sig.csd(u[:, a], y[:, i], fs_hz, **kw)[1]  # E[y_i conj(u_a)]
+        yy = np.stack([sig.welch(y[:, i], fs_hz, **kw)[1] for i in range(no)], axis=1)
         per_exp.append((su, sy, yy))
     if not per_exp:
         raise IdentificationError("no experiments given")
@@ -119,7 +125,12 @@ def h1(experiments: Sequence[tuple[Array, Array]], fs_hz: float, resolution_hz: 
     if quiet.size:
         name = inputs[quiet[0]] if inputs else f"input {quiet[0]}"
         raise IdentificationError(f"{name} is not excited in any experiment: its column of H is undetermined")
-    H = np.linalg.solve(suu.transpose(0, 2, 1), syu.transpose(0, 2, 1)).transpose(0, 2, 1)  # S_yu S_uu^-1
+    # S_yu S_uu^-1 where S_uu is invertible; NaN at frequencies without input power (between multisine lines)
+    H = np.full(syu.shape, np.nan, dtype=complex)
+    diag = np.stack([suu[:, a, a].real for a in range(suu.shape[1])], axis=1)
+    ok = np.all(diag > 1e-12 * power[None, :], axis=1)
+    ok &= np.linalg.cond(suu) < 1e12
+    H[ok] = np.linalg.solve(suu[ok].transpose(0, 2, 1), syu[ok].transpose(0, 2, 1)).transpose(0, 2, 1)
     return FRF(f_hz=f, H=H, coherence=np.clip(coh, 0.0, 1.0), inputs=inputs, outputs=outputs)
 
 

@@ -1,0 +1,179 @@
+"""Identification experiments on the simulated plant, and the identified parameter file.
+
+The simulated plant runs open loop (controllers off, floor still or moving,
+sensor noise on) with multisines played on the actuators through the same
+loop runner and log format as every other run, so the estimation reads logs
+and works the same on files recorded on hardware.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import NDArray
+
+from avis_mb.coordinates import DYNAMIC
+from avis_mb.loop import run_loop
+from avis_mb.model import AvisModel
+from avis_mb.parameters import AvisParameters
+from avis_mb.plant import Plant
+from avis_mb.runlog import RunLog, git_revision, read_log
+from avis_mb.sim_io import SimulatedIO
+
+from .excitation import ExcitationController, Multisine, multisine
+from .fit import BaseFit, StageFit, fit_base, fit_stage, zoh
+from .frf import FRF, periodic, signals_from_log
+
+__all__ = ["run_excitation", "identify_stage", "identify_base", "true_base_p2", "write_identified", "load_p2_base",
+           "Identified"]
+
+Array = NDArray[np.float64]
+AXES = ("x", "y", "z", "theta_x", "theta_y", "theta_z")
+
+
+class _Still:
+    def __init__(self) -> None:
+        self.r = np.zeros(4)
+
+    def step(self) -> Array:
+        return self.r
+
+
+def run_excitation(params: AvisParameters, out: Path, base: Array | None = None, stage: Array | None = None,
+                   seed: int = 0, noise: bool = True) -> Path:
+    """Play the signals on the simulated plant (open loop, floor still); returns the log's path."""
+    n = len(base) if base is not None else len(stage)
+    plant = Plant(AvisModel(params), params.io.fs_hz)
+    plant.static_equilibrium()
+    io = SimulatedIO(plant, None, seed=seed, noise=noise)
+    path = Path(out)
+    meta = {"scenario": "identification", "seed": seed, "fs_hz": params.io.fs_hz, "parameters": params.to_dict(),
+            "git_revision": git_revision()}
+    run_loop(io, ExcitationController(base, stage), _Still(), n, RunLog(path, meta))
+    return path
+
+
+def _ms(params: AvisParameters, f_lo: float, f_hi: float, amplitude: float, seed: int) -> Multisine:
+    fs = params.io.fs_hz
+    return multisine(f_lo, f_hi, amplitude, fs, period=int(fs), seed=seed)
+
+
+def identify_stage(params: AvisParameters, out_dir: Path, amplitude: float = 0.05, periods: int = 5,
+                   seed: int = 0, noise: bool = True) -> tuple[StageFit, FRF]:
+    """Multisine on the stage current (1-1000 Hz, 1 Hz lines), exact-bin FRF to the encoder, fit (3.20)."""
+    ms = _ms(params, 1.0, 1000.0, amplitude, seed)
+    path = run_excitation(params, Path(out_dir) / "stage_excitation.h5", stage=ms.repeat(periods), seed=seed,
+                          noise=noise)
+    log = read_log(path)
+    frf = periodic(signals_from_log(log, "u_stage"), signals_from_log(log, "x_m_meas"), ms.period, ms.bins,
+                   params.io.fs_hz, inputs=("u_stage",), outputs=("x_m_meas",))
+    return fit_stage(frf, params.io.fs_hz), frf
+
+
+def identify_base(params: AvisParameters, out_dir: Path, amplitude: float = 1.0, periods: int = 4, seed: int = 0,
+                  noise: bool = True) -> tuple[BaseFit, FRF]:
+    """One multisine experiment per VCM (2-1000 Hz, 1 Hz lines), exact-bin 6x6 FRF, fit (3.24)-(3.26)."""
+    fs = params.io.fs_hz
+    cols, covs, coh = [], [], []
+    ms = _ms(params, 2.0, 1000.0, amplitude, seed)
+    for j in range(6):
+        u = np.zeros((ms.period * periods, 6))
+        u[:, j] = ms.repeat(periods)
+        path = run_excitation(params, Path(out_dir) / f"base_excitation_{AXES[j]}.h5", base=u, seed=seed + j,
+                              noise=noise)
+        log = read_log(path)
+        col = periodic(signals_from_log(log, "u_base", [j]), signals_from_log(log, "a_i_meas"), ms.period, ms.bins,
+                       fs)
+        cols.append(col.H[:, :, 0])
+        covs.append(col.variance[:, :, 0])
+        coh.append(col.coherence[:, :, 0])
+    frf = FRF(f_hz=ms.frequencies, H=np.stack(cols, axis=2), coherence=np.stack(coh, axis=2),
+              variance=np.stack(covs, axis=2), inputs=tuple(f"u_base[{a}]" for a in AXES),
+              outputs=tuple(f"a_i_meas[{a}]" for a in AXES))
+    vcm = params.vcm
+    return fit_base(frf, fs, vcm.force_constant, vcm.inductance, vcm.resistance), frf
+
+
+def true_base_p2(params: AvisParameters, f_hz: Array) -> Array:
+    """P2,i (F, 6, 6) of the linearised model at rest with stage and compliant mode free, the I/O delays and the ZOH."""
+    model = AvisModel(params)
+    q0 = np.zeros(14)
+    lin = model.linearize(q0, q0, model.bias_forces(q0, q0)[DYNAMIC])
+    fs, vcm = params.io.fs_hz, params.vcm
+    delay = params.io.adc_delay_samples + params.io.dac_delay_samples
+    out = np.zeros((len(f_hz), 6, 6), dtype=complex)
+    lag = zoh(f_hz, fs)
+    for q, f in enumerate(f_hz):
+        s = 2j * np.pi * f
+        x = np.linalg.solve(s * np.eye(16) - lin.A, lin.B[:, :6])  # generalised forces on the base -> state
+        out[q] = s * x[8:14] * (vcm.force_constant / (vcm.inductance * s + vcm.resistance)) * lag[q] * np.exp(-s * delay / fs)
+    return out
+
+
+@dataclass
+class Identified:
+    stage: StageFit | None
+    base: BaseFit | None
+
+
+def write_identified(out_dir: Path, params: AvisParameters, ident: Identified) -> tuple[Path, Path | None]:
+    """Write what was identified as files the controllers load; returns their paths.
+
+    ``identified.toml`` is a parameter file (``extends = "nominal"``) with the stage's mass,
+    damping and stiffness (the stage feedforward and the stage adaptation's P2_hat read them);
+    ``p2_base.toml`` holds M, D, K (6x6) and the delay of the base's P2_hat for the base
+    adaptation's filtered error (:func:`load_p2_base`).
+    """
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    lines = ["# identified by avis identify", 'extends = "nominal"', ""]
+    if ident.stage is not None:
+        phys = ident.stage.physical(params.stage.force_constant)
+        lines += ["[stage]", f"mass = {phys['mass']:.8g}", f"damping = {phys['damping']:.8g}",
+                  f"stiffness = {phys['stiffness']:.8g}", ""]
+    par = out_dir / "identified.toml"
+    par.write_text("\n".join(lines))
+    p2 = None
+    if ident.base is not None:
+        b = ident.base
+
+        def mat(a: Array) -> str:
+            return "[" + ", ".join("[" + ", ".join(f"{v:.10g}" for v in row) + "]" for row in a) + "]"
+
+        p2 = out_dir / "p2_base.toml"
+        p2.write_text("\n".join([
+            "# base secondary path P2 = ZOH exp(-s n T) s^2 (M s^2 + D s + K)^-1 k_f / (L s + R), identified",
+            "[base]", f"delay_samples = {b.delay_samples}", f"M = {mat(b.M)}", f"D = {mat(b.D)}", f"K = {mat(b.K)}",
+            f"rel_residual_diagonal = [{', '.join(f'{v:.4g}' for v in np.diag(b.rel_residual))}]", ""]))
+    return par, p2
+
+
+def load_p2_base(path: Path) -> tuple[Array, Array, Array]:
+    """M, D, K of an identified base P2_hat (written by :func:`write_identified`).
+
+    Raises
+    ------
+    IdentificationError
+        Naming the file and the key when it is unreadable or a matrix is not 6x6 and finite.
+    """
+    import tomllib
+
+    from .frf import IdentificationError
+
+    path = Path(path)
+    try:
+        tree = tomllib.loads(path.read_text())
+    except (OSError, tomllib.TOMLDecodeError) as exc:
+        raise IdentificationError(f"{path}: cannot read the identified P2 ({exc})") from exc
+    out = []
+    for key in ("M", "D", "K"):
+        try:
+            a = np.array(tree["base"][key], dtype=float)
+        except (KeyError, TypeError, ValueError):
+            raise IdentificationError(f"{path}: missing or malformed key 'base.{key}'") from None
+        if a.shape != (6, 6) or not np.isfinite(a).all():
+            raise IdentificationError(f"{path}: 'base.{key}' must be a finite 6x6 matrix, got shape {a.shape}")
+        out.append(a)
+    return out[0], out[1], out[2]

@@ -1,0 +1,215 @@
+"""Parametric fits of the secondary paths with the thesis's structure.
+
+Stage (3.20): from stage current [A] to encoder [m],
+``P2,m(s) = ZOH(s) exp(-s n T) / (m_eq s^2 + d_eq s + k_eq)`` with
+``m_eq = m / k_f,m``, ``d_eq = d / k_f,m``, ``k_eq = k / k_f,m`` and an integer
+delay of n samples (the zero-order hold of the DAC is a known factor).  As the
+thesis does, m_eq starts from the high-frequency line |P2,m| = 1 / (m_eq w^2);
+the linear least-squares fit of 1 / P2,m = m_eq s^2 + d_eq s + k_eq gives all
+three for each candidate delay, and a nonlinear least-squares fit on the
+complex FRF (scipy.optimize.least_squares, weighted by the coherence and
+relative to |H|) refines them, with standard errors from its Jacobian.
+
+Base (3.24)-(3.26): from VCM voltages [V] to base accelerations,
+``P2,i = ZOH exp(-s n T) s^2 G P_a`` with the actuators ``P_a = k_f / (L s + R)``
+from the parameter set and ``G^-1 = M s^2 + D s + K`` fitted entry by entry:
+``Z = s^2 P_a ZOH exp(-s n T) H^-1`` is linear in M, D, K (Re Z = K - M w^2,
+Im Z = D w), solved by weighted least squares per entry.
+"""
+
+from __future__ import annotations
+
+import warnings
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.optimize import least_squares
+
+from .frf import FRF, IdentificationError
+
+__all__ = ["StageFit", "BaseFit", "zoh", "fit_stage", "fit_base", "FitWarning"]
+
+Array = NDArray[np.float64]
+CArray = NDArray[np.complex128]
+
+
+class FitWarning(UserWarning):
+    """A fit that did not converge or fits poorly; the message names the path."""
+
+
+def zoh(f_hz: Array, fs_hz: float) -> CArray:
+    """Frequency response of the DAC's zero-order hold, (1 - exp(-s T)) / (s T)."""
+    s = 2j * np.pi * np.asarray(f_hz, dtype=float) / fs_hz
+    out = np.ones_like(s)
+    nz = s != 0
+    out[nz] = (1 - np.exp(-s[nz])) / s[nz]
+    return out
+
+
+@dataclass
+class StageFit:
+    """Identified stage: equivalent mass, damping, stiffness per unit force constant, and the delay."""
+
+    m_eq: float
+    d_eq: float
+    k_eq: float
+    delay_samples: int
+    std: Array
+    """Standard errors of (m_eq, d_eq, k_eq)."""
+    rel_residual: float
+    """RMS of |H - model| / |H| over the fitted band, coherence-weighted."""
+
+    def model(self, f_hz: Array, fs_hz: float) -> CArray:
+        s = 2j * np.pi * np.asarray(f_hz, dtype=float)
+        return zoh(f_hz, fs_hz) * np.exp(-s * self.delay_samples / fs_hz) / (self.m_eq * s**2 + self.d_eq * s + self.k_eq)
+
+    def physical(self, force_constant: float) -> dict[str, float]:
+        """Mass [kg], damping [N s/m], stiffness [N/m] for a known force constant [N/A]."""
+        return {"mass": self.m_eq * force_constant, "damping": self.d_eq * force_constant,
+                "stiffness": self.k_eq * force_constant}
+
+
+def _band(frf: FRF, f_min: float, f_max: float, i: int = 0, j: int = 0) -> tuple[Array, CArray, Array]:
+    sel = (frf.f_hz >= f_min) & (frf.f_hz <= f_max)
+    if not np.any(sel):
+        raise IdentificationError(f"no frequency of the FRF between {f_min} and {f_max} Hz")
+    return frf.f_hz[sel], frf.H[sel, i, j], frf.coherence[sel, i, j]
+
+
+def fit_stage(frf: FRF, fs_hz: float, f_min_hz: float = 2.0, f_max_hz: float = 300.0, max_delay: int = 6,
+              min_coherence: float = 0.5) -> StageFit:
+    """Fit (3.20) with an integer delay to the stage FRF (current -> encoder), see the module notes.
+
+    Raises
+    ------
+    IdentificationError
+        If too few frequencies have a coherence above ``min_coherence`` (the stage is not
+        excited, or the output does not respond to this input).
+    """
+    f, H, coh = _band(frf, f_min_hz, f_max_hz)
+    good = coh >= min_coherence
+    if good.sum() < 6:
+        raise IdentificationError(f"stage fit: only {int(good.sum())} frequencies between {f_min_hz} and {f_max_hz} Hz "
+                                  f"have coherence >= {min_coherence}: is '{frf.inputs[0] if frf.inputs else 'input'}' "
+                                  "excited and does the output respond?")
+    f, H, coh = f[good], H[good], coh[good]
+    s = 2j * np.pi * f
+    w = np.sqrt(coh)
+    best = None
+    for n in range(max_delay + 1):
+        Hd = H / (zoh(f, fs_hz) * np.exp(-s * n / fs_hz))
+        inv = 1.0 / Hd  # m s^2 + d s + k, weighted relative: divide by |1/H|
+        scale = np.abs(inv)
+        A = np.concatenate([np.stack([(-(2 * np.pi * f) ** 2), np.zeros_like(f), np.ones_like(f)], 1) / scale[:, None],
+                            np.stack([np.zeros_like(f), 2 * np.pi * f, np.zeros_like(f)], 1) / scale[:, None]]) \
+            * np.r_[w, w][:, None]
+        b = np.concatenate([inv.real / scale, inv.imag / scale]) * np.r_[w, w]
+        p, *_ = np.linalg.lstsq(A, b, rcond=None)
+        res = np.linalg.norm(A @ p - b)
+        if best is None or res < best[0]:
+            best = (res, n, p)
+    _, n, p0 = best
+    hf = f > 0.5 * f.max()  # the thesis's start: the high-frequency mass line
+    m_line = float(np.median(1.0 / (np.abs(H[hf]) * (2 * np.pi * f[hf]) ** 2)))
+    if not p0[0] > 0:
+        p0[0] = m_line
+    x0 = np.log(np.abs(p0) + 1e-30)
+
+    def residual(x: Array) -> Array:
+        m, d, k = np.exp(x)
+        model = zoh(f, fs_hz) * np.exp(-s * n / fs_hz) / (m * s**2 + d * s + k)
+        r = (model - H) / np.abs(H) * w
+        return np.concatenate([r.real, r.imag])
+
+    sol = least_squares(residual, x0, method="lm")
+    if not sol.success:
+        warnings.warn(f"stage fit did not converge ({sol.message})", FitWarning, stacklevel=2)
+    m, d, k = np.exp(sol.x)
+    dof = max(2 * f.size - 3, 1)
+    sigma2 = float(np.sum(sol.fun**2) / dof)
+    try:
+        cov = np.linalg.inv(sol.jac.T @ sol.jac) * sigma2
+        std = np.sqrt(np.diag(cov)) * np.array([m, d, k])  # from log-parameters
+    except np.linalg.LinAlgError:
+        std = np.full(3, np.nan)
+    rel = float(np.sqrt(np.mean(sol.fun**2) * 2))
+    if rel > 0.2:
+        warnings.warn(f"stage fit is poor: relative residual {rel:.2f}", FitWarning, stacklevel=2)
+    return StageFit(m_eq=float(m), d_eq=float(d), k_eq=float(k), delay_samples=int(n), std=std, rel_residual=rel)
+
+
+@dataclass
+class BaseFit:
+    """Identified base: G^-1 = M s^2 + D s + K (6x6 each) and the delay, with the actuators of the parameter set."""
+
+    M: Array
+    D: Array
+    K: Array
+    delay_samples: int
+    force_constant: float
+    inductance: float
+    resistance: float
+    rel_residual: Array
+    """Per entry: RMS of |Z - model| / |Z| over the band (coherence-weighted)."""
+
+    def model(self, f_hz: Array, fs_hz: float) -> CArray:
+        """P2,i (F, 6, 6) of the fit."""
+        s = 2j * np.pi * np.asarray(f_hz, dtype=float)
+        out = np.zeros((s.size, 6, 6), dtype=complex)
+        pa = self.force_constant / (self.inductance * s + self.resistance)
+        lag = zoh(f_hz, fs_hz) * np.exp(-s * self.delay_samples / fs_hz)
+        for q, sq in enumerate(s):
+            out[q] = sq**2 * np.linalg.inv(self.M * sq**2 + self.D * sq + self.K) * pa[q] * lag[q]
+        return out
+
+
+def fit_base(frf: FRF, fs_hz: float, force_constant: float, inductance: float, resistance: float,
+             f_min_hz: float = 5.0, f_max_hz: float = 500.0, max_delay: int = 6, min_coherence: float = 0.5) -> BaseFit:
+    """Fit (3.24)-(3.26) to a 6x6 FRF (VCM voltages -> base accelerations), see the module notes.
+
+    Raises
+    ------
+    IdentificationError
+        If the FRF is not 6x6 or a diagonal entry has too few coherent frequencies.
+    """
+    if frf.H.shape[1:] != (6, 6):
+        raise IdentificationError(f"base fit needs a 6x6 FRF, got {frf.H.shape[1:]}")
+    sel = (frf.f_hz >= f_min_hz) & (frf.f_hz <= f_max_hz)
+    f, H, coh = frf.f_hz[sel], frf.H[sel], frf.coherence[sel]
+    for j in range(6):
+        if np.sum(coh[:, j, j] >= min_coherence) < 6:
+            name = frf.inputs[j] if frf.inputs else f"input {j}"
+            raise IdentificationError(f"base fit: diagonal entry {j} ({name}) has too few coherent frequencies "
+                                      f"(coherence >= {min_coherence}); is it excited?")
+    s = 2j * np.pi * f
+    pa = force_constant / (inductance * s + resistance)
+    w_col = np.sqrt(np.stack([coh[:, j, j] for j in range(6)], axis=1))  # per frequency and input column
+    best = None
+    for n in range(max_delay + 1):
+        lag = zoh(f, fs_hz) * np.exp(-s * n / fs_hz)
+        Z = (s**2 * pa * lag)[:, None, None] * np.linalg.inv(H)
+        M, D, K = np.zeros((6, 6)), np.zeros((6, 6)), np.zeros((6, 6))
+        rel = np.zeros((6, 6))
+        om = 2 * np.pi * f
+        for i in range(6):
+            for j in range(6):
+                wt = w_col[:, j] / np.maximum(np.abs(Z[:, j, j]), 1e-300)  # relative to the diagonal's size
+                A = np.concatenate([np.stack([-om**2, np.zeros_like(om), np.ones_like(om)], 1),
+                                    np.stack([np.zeros_like(om), om, np.zeros_like(om)], 1)]) * np.r_[wt, wt][:, None]
+                b = np.concatenate([Z[:, i, j].real, Z[:, i, j].imag]) * np.r_[wt, wt]
+                p, *_ = np.linalg.lstsq(A, b, rcond=None)
+                M[i, j], D[i, j], K[i, j] = p
+                rel[i, j] = np.linalg.norm(A @ p - b) / max(np.linalg.norm(b), 1e-300)
+        cost = float(np.sum(np.diag(rel) ** 2))
+        if best is None or cost < best[0]:
+            best = (cost, n, M, D, K, rel)
+    _, n, M, D, K, rel = best
+    fit = BaseFit(M=M, D=D, K=K, delay_samples=n, force_constant=force_constant, inductance=inductance,
+                  resistance=resistance, rel_residual=rel)
+    worst = int(np.argmax(np.diag(rel)))
+    if rel[worst, worst] > 0.1:
+        name = frf.outputs[worst] if frf.outputs else f"output {worst}"
+        warnings.warn(f"base fit: diagonal entry {worst} ({name}) fits poorly (relative residual "
+                      f"{rel[worst, worst]:.2f}); structure (3.24) may miss a mode there", FitWarning, stacklevel=2)
+    return fit

@@ -1,0 +1,15 @@
+"""Identify the secondary paths of the simulated plant: ``avis identify`` as a script.
+
+Multisine experiments on the stage current and on each base VCM (open loop, sensor
+noise on), exact-bin FRFs, the fits of (3.20) and (3.24)-(3.26), figures like the
+thesis's 5.3 and 5.4, and the identified parameter files the controllers load.
+
+    python scripts/identify.py --out out/identify [--path both] [--plant-param stage.mass=0.2]
+"""
+
+import sys
+
+from avis_mb.cli import main
+
+if __name__ == "__main__":
+    sys.exit(main(["identify", *sys.argv[1:]]))
