@@ -148,10 +148,15 @@ def _cmd_identify(args: argparse.Namespace) -> int:
             err_db = [float(np.max(np.abs(20 * np.log10(np.abs(r))))) for r in ratio]
             err_deg = [float(np.max(np.abs(np.angle(r, deg=True)))) for r in ratio]
             report["base"] = {"delay_samples": base.delay_samples, "max_error_db_5_500": err_db,
-                              "max_error_deg_5_500": err_deg}
+                              "max_error_deg_5_500": err_deg,
+                              "local_modes": {str(j): {"mass": m, "damping": d, "stiffness": k}
+                                              for j, (m, d, k) in (base.resonators or {}).items()}}
             print(f"base: delay {base.delay_samples} samples; fit against the linearised model, 5-500 Hz, diagonal: "
                   + ", ".join(f"{a} {d:.2f} dB/{g:.1f} deg" for a, d, g in
                               zip(("x", "y", "z", "tx", "ty", "tz"), err_db, err_deg)))
+            for j, (m, d, k) in (base.resonators or {}).items():
+                print(f"  local mode on axis {j}: mass {m:.4g} kg, damping {d:.4g} N s/m, stiffness {k:.4g} N/m "
+                      f"({np.sqrt(k / m) / (2 * np.pi):.1f} Hz)")
     for w in caught:
         print(f"warning: {w.message}")
     par, p2 = write_identified(out, params, Identified(stage, base))

@@ -14,7 +14,9 @@ Base (3.24)-(3.26): from VCM voltages [V] to base accelerations,
 ``P2,i = ZOH exp(-s n T) s^2 G P_a`` with the actuators ``P_a = k_f / (L s + R)``
 from the parameter set and ``G^-1 = M s^2 + D s + K`` fitted entry by entry:
 ``Z = s^2 P_a ZOH exp(-s n T) H^-1`` is linear in M, D, K (Re Z = K - M w^2,
-Im Z = D w), solved by weighted least squares per entry.
+Im Z = D w), solved by weighted least squares per entry.  A diagonal entry
+that this structure cannot follow gets a mass attached along its axis (a local
+mode, here the compliant frame on z), fitted by nonlinear least squares.
 """
 
 from __future__ import annotations
@@ -152,6 +154,16 @@ class BaseFit:
     resistance: float
     rel_residual: Array
     """Per entry: RMS of |Z - model| / |Z| over the band (coherence-weighted)."""
+    resonators: dict[int, tuple[float, float, float]] | None = None
+    """Per axis: (m, d, k) of a mass attached to the base along it (a local mode such as the compliant
+    frame's), adding m s^2 (d s + k) / (m s^2 + d s + k) to that diagonal entry of G^-1."""
+
+    def dynamic_stiffness(self, s: complex) -> CArray:
+        """G^-1(s) (6x6)."""
+        z = self.M * s**2 + self.D * s + self.K
+        for j, (m, d, k) in (self.resonators or {}).items():
+            z[j, j] += _resonator(s, m, d, k)
+        return z
 
     def model(self, f_hz: Array, fs_hz: float) -> CArray:
         """P2,i (F, 6, 6) of the fit."""
@@ -160,13 +172,51 @@ class BaseFit:
         pa = self.force_constant / (self.inductance * s + self.resistance)
         lag = zoh(f_hz, fs_hz) * np.exp(-s * self.delay_samples / fs_hz)
         for q, sq in enumerate(s):
-            out[q] = sq**2 * np.linalg.inv(self.M * sq**2 + self.D * sq + self.K) * pa[q] * lag[q]
+            out[q] = sq**2 * np.linalg.inv(self.dynamic_stiffness(sq)) * pa[q] * lag[q]
         return out
 
 
+def _resonator(s, m: float, d: float, k: float):
+    return m * s**2 * (d * s + k) / (m * s**2 + d * s + k)
+
+
+def _fit_resonator(f: Array, z: CArray, w: Array, m0: float, d0: float, k0: float) -> tuple[Array, float]:
+    """Fit z = M s^2 + D s + K + resonator(m, d, k) (six positive parameters) by nonlinear least squares.
+
+    Started from the linear fit (M, D, K) with the resonator's frequency at the worst misfit and a
+    few trial masses; returns the parameters and the relative residual.
+    """
+    s = 2j * np.pi * f
+    lin = m0 * s**2 + d0 * s + k0
+    f_r = f[np.argmax(np.abs(z - lin) / np.abs(z) * w)]
+    scale = np.abs(z)
+
+    def residual(x: Array) -> Array:
+        M, D, K, m, d, k = np.exp(x)
+        r = (M * s**2 + D * s + K + _resonator(s, m, d, k) - z) / scale * w
+        return np.concatenate([r.real, r.imag])
+
+    best = None
+    for frac in (0.003, 0.01, 0.03, 0.1):
+        m = frac * m0
+        k = m * (2 * np.pi * f_r) ** 2
+        x0 = np.log([m0 * (1 - frac), max(d0, 1e-9), max(k0, 1e-9), m, 0.05 * np.sqrt(k * m), k])
+        sol = least_squares(residual, x0, method="lm", max_nfev=2000)
+        cost = float(np.sqrt(np.mean(sol.fun**2) * 2))
+        if best is None or cost < best[1]:
+            best = (np.exp(sol.x), cost)
+    return best
+
+
 def fit_base(frf: FRF, fs_hz: float, force_constant: float, inductance: float, resistance: float,
-             f_min_hz: float = 5.0, f_max_hz: float = 500.0, max_delay: int = 6, min_coherence: float = 0.5) -> BaseFit:
+             f_min_hz: float = 5.0, f_max_hz: float = 500.0, max_delay: int = 6, min_coherence: float = 0.5,
+             local_modes: bool = True) -> BaseFit:
     """Fit (3.24)-(3.26) to a 6x6 FRF (VCM voltages -> base accelerations), see the module notes.
+
+    With ``local_modes``, a diagonal entry that the structure fits poorly (relative residual
+    above 5 %) gets a mass attached along its axis (mass, damping, stiffness fitted by nonlinear
+    least squares), kept when it halves the residual: the thesis's structure extended by the
+    compliant frame mode, which sits inside the band on z.
 
     Raises
     ------
@@ -205,8 +255,19 @@ def fit_base(frf: FRF, fs_hz: float, force_constant: float, inductance: float, r
         if best is None or cost < best[0]:
             best = (cost, n, M, D, K, rel)
     _, n, M, D, K, rel = best
+    resonators = {}
+    if local_modes:  # a diagonal entry that (3.24) fits poorly: try a mass attached along that axis
+        lag = zoh(f, fs_hz) * np.exp(-s * n / fs_hz)
+        Z = (s**2 * pa * lag)[:, None, None] * np.linalg.inv(H)
+        for j in range(6):
+            if rel[j, j] > 0.05:
+                x, res = _fit_resonator(f, Z[:, j, j], w_col[:, j], M[j, j], D[j, j], K[j, j])
+                if res < 0.5 * rel[j, j]:
+                    M[j, j], D[j, j], K[j, j] = x[0], x[1], x[2]
+                    resonators[j] = (float(x[3]), float(x[4]), float(x[5]))
+                    rel[j, j] = res
     fit = BaseFit(M=M, D=D, K=K, delay_samples=n, force_constant=force_constant, inductance=inductance,
-                  resistance=resistance, rel_residual=rel)
+                  resistance=resistance, rel_residual=rel, resonators=resonators or None)
     worst = int(np.argmax(np.diag(rel)))
     if rel[worst, worst] > 0.1:
         name = frf.outputs[worst] if frf.outputs else f"output {worst}"

@@ -88,18 +88,27 @@ def test_coherence_is_low_where_the_output_is_not_driven(stage_id):
 
 
 def test_base_fit_matches_the_linearised_secondary_path(base_id):
-    """Within 1 dB and 5 deg from 5 to 500 Hz on the diagonal, except z: (3.24) has no compliant mode."""
+    """Within 1 dB and 5 deg from 5 to 500 Hz on the diagonal; z needs the compliant mode added to (3.24)."""
     (fit, frf), _ = base_id
+    p = nominal_parameters()
     f = np.arange(5.0, 501.0, 5.0)
-    model, true = fit.model(f, FS), true_base_p2(nominal_parameters(), f)
-    ratio = np.stack([model[:, i, i] / true[:, i, i] for i in range(6)], axis=1)
-    for i in (0, 1, 3, 4, 5):
-        r = ratio[:, i]
-        assert np.max(np.abs(20 * np.log10(np.abs(r)))) < 1.0, i
-        assert np.max(np.abs(np.angle(r, deg=True))) < 5.0, i
+    true = true_base_p2(p, f)
+
+    def errors(model):
+        ratio = np.stack([model[:, i, i] / true[:, i, i] for i in range(6)], axis=1)
+        return np.max(np.abs(20 * np.log10(np.abs(ratio))), axis=0), np.max(np.abs(np.angle(ratio, deg=True)), axis=0)
+
+    db, deg = errors(fit.model(f, FS))
+    assert np.all(db < 1.0) and np.all(deg < 5.0), (db, deg)
     assert fit.delay_samples == 2
-    # z: the 156 Hz compliant mode is in the plant, not in the structure (reported, and it shows)
-    assert np.max(np.abs(20 * np.log10(np.abs(ratio[:, 2])))) > 1.0
+    m_c, _, k_c = fit.resonators[2]  # the local mode it found on z is the compliant frame
+    assert m_c == pytest.approx(p.compliant.body.mass, rel=0.02)
+    assert k_c == pytest.approx(p.compliant.stiffness, rel=0.02)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", FitWarning)
+        plain = fit_base(frf, FS, p.vcm.force_constant, p.vcm.inductance, p.vcm.resistance, local_modes=False)
+    db_plain, _ = errors(plain.model(f, FS))
+    assert db_plain[2] > 1.0 and np.all(db_plain[[0, 1, 3, 4, 5]] < 1.0)  # (3.24) alone misses it on z only
 
 
 def test_identified_files_load_into_the_adaptive_controller(stage_id, base_id, tmp_path):
