@@ -155,6 +155,9 @@ class BaseFit:
     rel_residual: Array
     """Per entry: RMS of |Z - model| / |Z| over the band (coherence-weighted)."""
     resonators: dict[int, tuple[float, float, float]] | None = None
+    std: Array | None = None
+    """Standard errors of M, D, K per entry (3, 6, 6), from the linear least squares (before a local mode
+    replaced an entry's M, D, K)."""
     """Per axis: (m, d, k) of a mass attached to the base along it (a local mode such as the compliant
     frame's), adding m s^2 (d s + k) / (m s^2 + d s + k) to that diagonal entry of G^-1."""
 
@@ -240,6 +243,7 @@ def fit_base(frf: FRF, fs_hz: float, force_constant: float, inductance: float, r
         lag = zoh(f, fs_hz) * np.exp(-s * n / fs_hz)
         Z = (s**2 * pa * lag)[:, None, None] * np.linalg.inv(H)
         M, D, K = np.zeros((6, 6)), np.zeros((6, 6)), np.zeros((6, 6))
+        std = np.zeros((3, 6, 6))
         rel = np.zeros((6, 6))
         om = 2 * np.pi * f
         for i in range(6):
@@ -250,11 +254,14 @@ def fit_base(frf: FRF, fs_hz: float, force_constant: float, inductance: float, r
                 b = np.concatenate([Z[:, i, j].real, Z[:, i, j].imag]) * np.r_[wt, wt]
                 p, *_ = np.linalg.lstsq(A, b, rcond=None)
                 M[i, j], D[i, j], K[i, j] = p
-                rel[i, j] = np.linalg.norm(A @ p - b) / max(np.linalg.norm(b), 1e-300)
+                res = A @ p - b
+                rel[i, j] = np.linalg.norm(res) / max(np.linalg.norm(b), 1e-300)
+                sigma2 = float(res @ res) / max(len(b) - 3, 1)
+                std[:, i, j] = np.sqrt(np.abs(np.diag(np.linalg.pinv(A.T @ A)) * sigma2))
         cost = float(np.sum(np.diag(rel) ** 2))
         if best is None or cost < best[0]:
-            best = (cost, n, M, D, K, rel)
-    _, n, M, D, K, rel = best
+            best = (cost, n, M, D, K, rel, std)
+    _, n, M, D, K, rel, std = best
     resonators = {}
     if local_modes:  # a diagonal entry that (3.24) fits poorly: try a mass attached along that axis
         lag = zoh(f, fs_hz) * np.exp(-s * n / fs_hz)
@@ -267,7 +274,7 @@ def fit_base(frf: FRF, fs_hz: float, force_constant: float, inductance: float, r
                     resonators[j] = (float(x[3]), float(x[4]), float(x[5]))
                     rel[j, j] = res
     fit = BaseFit(M=M, D=D, K=K, delay_samples=n, force_constant=force_constant, inductance=inductance,
-                  resistance=resistance, rel_residual=rel, resonators=resonators or None)
+                  resistance=resistance, rel_residual=rel, resonators=resonators or None, std=std)
     worst = int(np.argmax(np.diag(rel)))
     if rel[worst, worst] > 0.1:
         name = frf.outputs[worst] if frf.outputs else f"output {worst}"

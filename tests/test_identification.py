@@ -101,6 +101,8 @@ def test_base_fit_matches_the_linearised_secondary_path(base_id):
     db, deg = errors(fit.model(f, FS))
     assert np.all(db < 1.0) and np.all(deg < 5.0), (db, deg)
     assert fit.delay_samples == 2
+    diag = np.arange(6)
+    assert np.all(fit.std[:, diag, diag] > 0) and np.all(fit.std[0, diag, diag] < 0.01 * np.abs(fit.M[diag, diag]))
     m_c, _, k_c = fit.resonators[2]  # the local mode it found on z is the compliant frame
     assert m_c == pytest.approx(p.compliant.body.mass, rel=0.02)
     assert k_c == pytest.approx(p.compliant.stiffness, rel=0.02)
