@@ -16,6 +16,7 @@ import numpy as np
 from .model import DEFAULT_URDF, AvisModel
 from .parameters import NOMINAL_PATH, ParameterError, load_parameters
 from .urdf import UrdfError, urdf_from_parameters
+from .viewer import ViewerError
 
 __all__ = ["main"]
 
@@ -165,6 +166,61 @@ def _cmd_identify(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_view(args: argparse.Namespace) -> int:
+    import time
+
+    from .model import AvisModel
+    from .viewer import AvisViewer, LiveView, ViewerServer
+
+    model = AvisModel(load_parameters(args.params))
+    with ViewerServer(host=args.host, port=args.port) as server:
+        if args.host not in ("127.0.0.1", "localhost", "::1"):
+            print(f"warning: the viewer is served on {args.host}: anyone who reaches this address can open it")
+        print(f"open {server.web_url} in a browser (Ctrl-C stops the viewer)", flush=True)
+        viewer = AvisViewer(model, server.zmq_url, magnification=args.magnification or 1.0)
+        if args.log is not None:
+            frames = viewer.replay(args.log, magnification=args.magnification)
+            print(f"replaying {args.log}: {frames} frames, magnification {viewer.magnification:g}x; use the "
+                  "Animations panel (Open Controls) to play, pause, change the speed and scrub the time", flush=True)
+        elif args.live is not None:
+            from .loop import run_loop
+            from .runlog import RunLog
+            from .scenarios import SimulationConfig, build_controller
+            from .plant import Plant
+            from .sim_io import SimulatedIO
+            from .disturbances import FloorSpectrum, floor_motion
+
+            params = model.params
+            fs = params.io.fs_hz
+            n = int(args.duration * fs)
+            config = SimulationConfig(scenario=args.live, duration=args.duration)
+            config.validate()
+            plant = Plant(AvisModel(params), fs)
+            plant.static_equilibrium()
+            io = SimulatedIO(plant, floor_motion(FloorSpectrum(), n, fs, seed=0))
+            controller = build_controller(config, params)
+            viewer.magnification = args.magnification or 1e4
+            viewer.set_label(f"live: {args.live}")
+            live = LiveView(viewer, io)
+            out = Path(args.out)
+            out.mkdir(parents=True, exist_ok=True)
+            with live:
+                res = run_loop(io, controller, controller.reference, n,
+                               RunLog(out / "run.h5", {"scenario": args.live}), on_sample=live)
+            print(f"live run done: {res.samples} samples, real-time factor {res.real_time_factor:.2f}, "
+                  f"{live.frames} frames published; log {out / 'run.h5'}", flush=True)
+        try:
+            if args.exit_after is not None:
+                time.sleep(args.exit_after)
+            else:
+                while True:
+                    time.sleep(3600)
+        except KeyboardInterrupt:
+            pass
+    print("viewer stopped")
+    return 0
+
+
 def _cmd_urdf(args: argparse.Namespace) -> int:
     params = load_parameters(args.params, _changes(args.param))
     text = urdf_from_parameters(params)
@@ -238,6 +294,20 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--tilt", type=float, default=0.5, help="largest random rotation [rad] (default 0.5)")
     p.set_defaults(func=_cmd_check)
 
+    p = sub.add_parser("view", help="show the model, a run log or a live simulation in a browser (meshcat)")
+    p.add_argument("--log", type=Path, default=None, help="run log to replay (run.h5)")
+    p.add_argument("--live", default=None, metavar="SCENARIO", help="run this scenario and show it live")
+    p.add_argument("--duration", type=float, default=10.0, help="--live: simulated time [s] (default 10)")
+    p.add_argument("--out", type=Path, default=Path("out/live"), help="--live: folder of the run's log")
+    p.add_argument("--params", type=Path, default=NOMINAL_PATH, help="parameter file of the model")
+    p.add_argument("--host", default="127.0.0.1",
+                   help="address to serve on (default 127.0.0.1; another address exposes the viewer)")
+    p.add_argument("--port", type=int, default=7000, help="HTTP/websocket port (default 7000)")
+    p.add_argument("--magnification", type=float, default=None,
+                   help="displacement magnification (default: chosen from the log's motion; 1e4 live)")
+    p.add_argument("--exit-after", type=float, default=None, help="stop after this many seconds (default: Ctrl-C)")
+    p.set_defaults(func=_cmd_view)
+
     p = sub.add_parser("urdf", help="write the URDF from a parameter set")
     common(p)
     p.add_argument("--out", default="-", help="output file (default: standard output)")
@@ -247,7 +317,7 @@ def main(argv: list[str] | None = None) -> int:
     np.set_printoptions(precision=4, linewidth=120)
     try:
         return int(args.func(args))
-    except (ParameterError, UrdfError, ValueError) as exc:
+    except (ParameterError, UrdfError, ValueError, ViewerError) as exc:
         print(f"avis: error: {exc}", file=sys.stderr)
         return 2
 

@@ -1,0 +1,82 @@
+"""meshcat's web and websocket server, bound to one address (127.0.0.1 unless asked otherwise).
+
+meshcat 0.3.2's own server calls tornado's ``listen`` without an address, so it
+serves on every interface (0.0.0.0 and ::) although it prints 127.0.0.1.  This
+one binds the HTTP/websocket port to ``--host`` only and the ZeroMQ command
+socket to 127.0.0.1, refuses a port in use instead of moving to the next one,
+prints ``zmq_url=...`` and ``web_url=...`` and stops cleanly on SIGTERM or SIGINT.
+
+    python -m avis_mb.viewer_server --host 127.0.0.1 --port 7000 --zmq-port 6000
+"""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import socket
+import sys
+
+from meshcat.servers.zmqserver import ZMQWebSocketBridge
+
+
+class LoopbackBridge(ZMQWebSocketBridge):
+    """The meshcat bridge with its HTTP/websocket server bound to ``host``."""
+
+    def __init__(self, host: str, port: int, zmq_port: int) -> None:
+        self._bind = host
+        super().__init__(zmq_url=f"tcp://127.0.0.1:{zmq_port}", host=host, port=port)
+
+    def make_app(self):
+        app = super().make_app()
+        listen, bind = app.listen, self._bind
+        app.listen = lambda port, **kw: listen(port, address=bind, **kw)
+        return app
+
+
+def port_free(host: str, port: int) -> bool:
+    """True if ``port`` can be bound on ``host``."""
+    family = socket.AF_INET6 if ":" in host else socket.AF_INET
+    with socket.socket(family, socket.SOCK_STREAM) as s:
+        try:
+            s.bind((host, port))
+        except OSError:
+            return False
+    return True
+
+
+def free_port(host: str = "127.0.0.1") -> int:
+    """A port the OS reports free on ``host`` now."""
+    family = socket.AF_INET6 if ":" in host else socket.AF_INET
+    with socket.socket(family, socket.SOCK_STREAM) as s:
+        s.bind((host, 0))
+        return int(s.getsockname()[1])
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--host", default="127.0.0.1", help="address of the HTTP/websocket port (default 127.0.0.1)")
+    parser.add_argument("--port", type=int, default=7000)
+    parser.add_argument("--zmq-port", type=int, default=None, help="ZeroMQ command port on 127.0.0.1 (default: free)")
+    args = parser.parse_args(argv)
+    if not port_free(args.host, args.port):
+        print(f"error: port {args.port} on {args.host} is in use", file=sys.stderr, flush=True)
+        return 2
+    zmq_port = args.zmq_port if args.zmq_port is not None else free_port()
+    if not port_free("127.0.0.1", zmq_port):
+        print(f"error: ZeroMQ port {zmq_port} on 127.0.0.1 is in use", file=sys.stderr, flush=True)
+        return 2
+    bridge = LoopbackBridge(args.host, args.port, zmq_port)
+    print(f"zmq_url={bridge.zmq_url}", flush=True)
+    print(f"web_url={bridge.web_url}", flush=True)
+
+    def stop(*_: object) -> None:
+        bridge.ioloop.add_callback_from_signal(bridge.ioloop.stop)
+
+    signal.signal(signal.SIGTERM, stop)
+    signal.signal(signal.SIGINT, stop)
+    bridge.run()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,144 @@
+"""The meshcat viewer in a real headless Chromium: the model on screen, a replay, loopback only, bad input."""
+
+import shutil
+import socket
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+import h5py
+import numpy as np
+import pytest
+
+from avis_mb import AvisModel
+from avis_mb.runlog import read_log
+from avis_mb.scenarios import SimulationConfig, simulate
+from avis_mb.viewer import AvisViewer, LiveView, ViewerError, ViewerServer
+
+ROOT = Path(__file__).resolve().parent.parent
+ARTIFACTS = ROOT / "out" / "test-artifacts"
+CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
+
+
+def screenshot(url: str, path: Path) -> np.ndarray:
+    """A headless Chromium screenshot of ``url`` (RGB array); the PNG stays at ``path``."""
+    assert CHROMIUM, "Chromium is needed for the viewer tests: apt-get install chromium (.ci/run installs it)"
+    import matplotlib.image as mpimg
+
+    with tempfile.TemporaryDirectory() as profile:
+        res = subprocess.run([CHROMIUM, "--headless", "--no-sandbox", "--disable-gpu", "--no-first-run",
+                              "--disable-background-networking", "--disable-component-update", "--disable-sync",
+                              "--disable-quic", f"--user-data-dir={profile}", "--window-size=800,600",
+                              "--virtual-time-budget=6000", f"--screenshot={path}", url],
+                             capture_output=True, text=True, timeout=120)
+    assert res.returncode == 0 and path.exists(), res.stderr[-2000:]
+    return mpimg.imread(path)[:, :, :3]
+
+
+@pytest.fixture(scope="module")
+def server():
+    with ViewerServer() as srv:
+        yield srv
+
+
+@pytest.fixture(scope="module")
+def model():
+    return AvisModel.default()
+
+
+def _changed(a: np.ndarray, b: np.ndarray) -> float:
+    return float(np.mean(np.max(np.abs(a - b), axis=2) > 0.1))
+
+
+def test_the_browser_shows_the_model_and_a_replay_moves_it(server, model, tmp_path):
+    ARTIFACTS.mkdir(parents=True, exist_ok=True)
+    viewer = AvisViewer(model, server.zmq_url)
+    viewer.vis[AvisViewer.PREFIX].set_property("visible", False)
+    empty = screenshot(server.web_url, ARTIFACTS / "viewer_empty.png")
+    viewer.vis[AvisViewer.PREFIX].set_property("visible", True)
+    shown = screenshot(server.web_url, ARTIFACTS / "viewer_model.png")
+    assert _changed(shown, empty) > 0.05  # the four bodies, triads and label cover > 5 % of the picture
+    simulate(SimulationConfig(scenario="fb", duration=0.3), tmp_path, progress=False)
+    log = read_log(tmp_path / "run.h5")
+    dev = np.max(np.abs(log["q_i_true"][:, :3] - log["q_i_true"][:, :3].mean(axis=0)), axis=1)
+    frames = viewer.replay(tmp_path / "run.h5", play=False, at_s=float(log["t"][np.argmax(dev)]))
+    assert frames == 9 and viewer.magnification > 1  # chosen so that the motion shows
+    replayed = screenshot(server.web_url, ARTIFACTS / "viewer_replay.png")
+    assert _changed(replayed, shown) > 0.002  # the base is drawn where the magnified motion puts it
+
+
+def _non_loopback_address() -> str | None:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        try:
+            s.connect(("10.255.255.255", 1))  # no packet is sent: this only picks the outgoing interface
+            addr = s.getsockname()[0]
+        except OSError:
+            return None
+    return None if addr.startswith("127.") else addr
+
+
+def test_the_viewer_port_listens_on_loopback_only(server):
+    port = server.port
+    with socket.create_connection(("127.0.0.1", port), timeout=5):
+        pass  # served on loopback
+    addr = _non_loopback_address()
+    if addr is not None:
+        with pytest.raises(ConnectionRefusedError):
+            socket.create_connection((addr, port), timeout=5)
+    # and the kernel's table of listening sockets has it on 127.0.0.1 alone (no 0.0.0.0, no ::)
+    listening = []
+    for table in ("/proc/net/tcp", "/proc/net/tcp6"):
+        for line in Path(table).read_text().splitlines()[1:]:
+            local, state = line.split()[1], line.split()[3]
+            if state == "0A" and int(local.split(":")[-1], 16) == port:
+                listening.append(local.split(":")[0])
+    assert listening == ["0100007F"], listening
+
+
+def test_bad_input_is_named(server, model, tmp_path):
+    viewer = AvisViewer(model, server.zmq_url)
+    with pytest.raises(ViewerError, match="no such run log"):
+        viewer.replay(tmp_path / "missing.h5")
+    simulate(SimulationConfig(scenario="passive", duration=0.05), tmp_path / "ok", progress=False)
+    bad = tmp_path / "other_model.h5"
+    shutil.copy(tmp_path / "ok" / "run.h5", bad)
+    with h5py.File(bad, "a") as f:
+        q = f["q_i_true"][...]
+        del f["q_i_true"]
+        f["q_i_true"] = q[:, :5]
+    with pytest.raises(ViewerError, match="'q_i_true' has 5 base coordinates; this model's base has 6"):
+        viewer.replay(bad)
+    with socket.socket() as busy:
+        busy.bind(("127.0.0.1", 0))
+        busy.listen()
+        port = busy.getsockname()[1]
+        with pytest.raises(ViewerError, match=f"port {port} on 127.0.0.1 is in use"):
+            ViewerServer(port=port).start()
+
+
+def test_live_view_publishes_at_the_display_rate(server, model):
+    from avis_mb.loop import run_loop
+    from avis_mb.plant import Plant
+    from avis_mb.sim_io import SimulatedIO
+    from avis_mb.scenarios import build_controller
+
+    plant = Plant(model)
+    plant.static_equilibrium()
+    io = SimulatedIO(plant)
+    ctrl = build_controller(SimulationConfig(scenario="fb"))
+    with LiveView(AvisViewer(model, server.zmq_url), io, display_hz=30.0) as live:
+        run_loop(io, ctrl, ctrl.reference, 9000, on_sample=live)
+    assert 1 <= live.frames <= 30
+
+
+def test_view_cli_serves_prints_the_url_and_stops(tmp_path):
+    from avis_mb.viewer_server import free_port
+
+    port = free_port()
+    res = subprocess.run([sys.executable, "scripts/view.py", "--port", str(port), "--exit-after", "0.5"],
+                         capture_output=True, text=True, cwd=ROOT, timeout=120)
+    assert res.returncode == 0, res.stderr
+    assert f"http://127.0.0.1:{port}/static/" in res.stdout and "viewer stopped" in res.stdout
+    with pytest.raises(OSError):
+        socket.create_connection(("127.0.0.1", port), timeout=2)  # shut down with the command
