@@ -221,6 +221,15 @@ def _cmd_view(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_plant_server(args: argparse.Namespace) -> int:
+    from .plant_server import main as serve_main
+
+    if args.host not in ("127.0.0.1", "localhost"):
+        print(f"warning: the plant server listens on {args.host}")
+    return serve_main(load_parameters(args.params, _changes(args.plant_param)), args.host, args.port, args.floor,
+                      args.floor_seconds, args.drop, args.spin)
+
+
 def _cmd_urdf(args: argparse.Namespace) -> int:
     params = load_parameters(args.params, _changes(args.param))
     text = urdf_from_parameters(params)
@@ -307,6 +316,17 @@ def main(argv: list[str] | None = None) -> int:
                    help="displacement magnification (default: chosen from the log's motion; 1e4 live)")
     p.add_argument("--exit-after", type=float, default=None, help="stop after this many seconds (default: Ctrl-C)")
     p.set_defaults(func=_cmd_view)
+
+    p = sub.add_parser("plant-server", help="serve the simulated plant over the UDP protocol (a stand-in target)")
+    p.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1)")
+    p.add_argument("--port", type=int, default=7300, help="UDP port (default 7300)")
+    p.add_argument("--params", type=Path, default=NOMINAL_PATH, help="parameter file of the simulated plant")
+    p.add_argument("--plant-param", action="append", default=[], metavar="KEY=VALUE")
+    p.add_argument("--floor", default="VC-D", help="floor criterion VC-A..VC-E, or none (default VC-D)")
+    p.add_argument("--floor-seconds", type=float, default=60.0, help="length of the synthesised floor motion [s]")
+    p.add_argument("--drop", type=float, default=0.0, help="lose this fraction of packets each way (tests)")
+    p.add_argument("--spin", action="store_true", help="busy-poll the socket (lower latency, one busy core)")
+    p.set_defaults(func=_cmd_plant_server)
 
     p = sub.add_parser("urdf", help="write the URDF from a parameter set")
     common(p)

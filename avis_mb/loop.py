@@ -106,7 +106,8 @@ def fill_row(row, t, a_i, a_f, x_m, r, u_base, u_stage, bad, theta, e_filt, trut
 
 def run_loop(io: PlantIO, controller: Controller, reference: Reference, n_samples: int,
              log: RunLog | None = None, progress: Callable[[int], None] | None = None,
-             on_sample: Callable[[int, Measurement], None] | None = None) -> LoopResult:
+             on_sample: Callable[[int, Measurement], None] | None = None,
+             before_sample: Callable[[int], None] | None = None) -> LoopResult:
     """Step controller and plant sample by sample, logging every sample.
 
     Per sample: ``meas = io.read()``, ``r = reference.step()``,
@@ -128,6 +129,8 @@ def run_loop(io: PlantIO, controller: Controller, reference: Reference, n_sample
         Called with the sample count now and then.
     on_sample : callable, optional
         Hook called with (k, meas) after each read (tests use it to inject faults).
+    before_sample : callable, optional
+        Called with k before each read (the paced runner waits there for the sample's time).
     """
     truth = getattr(io, "truth", None)
     no_truth, no_theta = np.zeros(0), np.zeros(0)
@@ -137,6 +140,8 @@ def run_loop(io: PlantIO, controller: Controller, reference: Reference, n_sample
     try:
         with io:
             for k in range(n_samples):
+                if before_sample is not None:
+                    before_sample(k)
                 meas = io.read()
                 if on_sample is not None:
                     on_sample(k, meas)

@@ -89,6 +89,19 @@ def test_felms_converges_to_the_least_squares_solution():
         FeLMS(np.zeros((1, p)), mu=2.5)
 
 
+def _run_kernel(law, phi, e, n):
+    import numba as nb
+
+    from controllers._kernels import fekf_block_update
+
+    @nb.njit
+    def run(n, P, W, phi, e, R, Q, pphi, s, Pd, lo, hi, wb):
+        for _ in range(n):
+            fekf_block_update(P, W, phi, e, R, Q, 1.0, pphi, s, Pd, lo, hi, wb)
+
+    run(n, law.P, law.w, phi, e, law.R, np.zeros((0, 0)), law._pphi, law._s, law.P_d, law._lo, law._hi, law._w_before)
+
+
 def test_zero_excitation_for_a_minute_keeps_p_bounded_and_parameters_put(rng):
     """One minute at 9 kHz without excitation: the anti-windup form keeps P and W put; Q alone
     would wind P up (shown over one second)."""
@@ -97,8 +110,9 @@ def test_zero_excitation_for_a_minute_keeps_p_bounded_and_parameters_put(rng):
     sg = FeKFBlock(w0.copy(), p0, R=1.0, P_d=p0)
     plain = FeKFBlock(w0.copy(), p0, R=1.0, Q=np.eye(P_) * 1e-6)
     zero, e = np.zeros(P_), np.zeros(M)
-    for _ in range(9000 * 60):
+    for _ in range(9000):  # the first second through the law's own update (guards included) ...
         sg.update(zero, e)
+    _run_kernel(sg, zero, e, 9000 * 59)  # ... the other 59 s through the same compiled update, in one call
     for _ in range(9000):
         plain.update(zero, e)
     assert np.allclose(sg.P, p0)  # bounded: unchanged where nothing is excited

@@ -1,8 +1,5 @@
 """Chapter 4 results on the default model, measured from the logs with the analysis code."""
 
-import subprocess
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -11,7 +8,6 @@ from avis_mb.analysis import harmonic_psd, psd
 from avis_mb.runlog import read_log
 from avis_mb.scenarios import SimulationConfig, simulate
 
-ROOT = Path(__file__).resolve().parent.parent
 
 
 @pytest.mark.slow
@@ -35,10 +31,8 @@ def test_scenario_ordering_over_ten_seconds(tmp_path):
     assert err["passive"] > err["fb"] > err["fb+ff-nonlinear"], err
 
 
-def test_reproduce_chapter4_writes_figures_and_table(tmp_path):
-    res = subprocess.run([sys.executable, "scripts/reproduce_chapter4.py", "--out", str(tmp_path), "--duration", "0.5",
-                          "--scenarios", "passive,fb+ff-linear", "--quiet"], capture_output=True, text=True,
-                         cwd=ROOT, timeout=600, env={"MPLBACKEND": "Agg", "PATH": ""})
+def test_reproduce_chapter4_writes_figures_and_table(tmp_path, run_script):
+    res = run_script("scripts/reproduce_chapter4.py", "--out", str(tmp_path), "--duration", "0.5", "--scenarios", "passive,fb+ff-linear", "--quiet")
     assert res.returncode == 0, res.stderr
     for name in ("fig4_4_psd_a_i.png", "fig4_5_psd_a_ix_zoom.png", "fig4_6_cumulative_psd_a_ix.png",
                  "fig4_8_stage_error.png"):

@@ -1,20 +1,14 @@
 """End to end: the linear vs nonlinear feedforward study on a few cases."""
 
 import csv
-import subprocess
-import sys
-from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parent.parent
 
 
-def test_quick_study_runs_and_orders_the_forms(tmp_path):
+def test_quick_study_runs_and_orders_the_forms(tmp_path, run_script):
     out = tmp_path / "cff"
-    res = subprocess.run([sys.executable, "scripts/compare_ff.py", "--quick", "--duration", "0.3", "--settle", "0.16",
-                          "--out", str(out)], capture_output=True, text=True, cwd=ROOT, timeout=600,
-                         env={"MPLBACKEND": "Agg", "PATH": ""})
+    res = run_script("scripts/compare_ff.py", "--quick", "--duration", "0.3", "--settle", "0.16", "--out", str(out))
     assert res.returncode == 0, res.stderr
     assert "Summary:" in res.stdout
     assert (out / "compare_ff.png").stat().st_size > 20000

@@ -120,11 +120,11 @@ def test_identified_files_load_into_the_adaptive_controller(stage_id, base_id, t
     par, p2 = write_identified(tmp_path, nominal_parameters(), Identified(sfit, bfit))
     M, D, K = load_p2_base(p2)
     assert np.allclose(M, bfit.M) and np.allclose(K, bfit.K)
-    res = subprocess.run([sys.executable, "-m", "avis_mb.cli", "simulate", "--scenario", "adaptive", "--duration", "3",
+    res = subprocess.run([sys.executable, "-m", "avis_mb.cli", "simulate", "--scenario", "adaptive", "--duration", "2.5",
                           "--params", str(par), "--p2-base", str(p2), "--out", str(tmp_path / "id"), "--quiet"],
                          capture_output=True, text=True, cwd=ROOT, timeout=600)
     assert res.returncode == 0, res.stderr
-    nominal = simulate(SimulationConfig(scenario="adaptive", duration=3.0), tmp_path / "nom", progress=False)
+    nominal = simulate(SimulationConfig(scenario="adaptive", duration=2.5), tmp_path / "nom", progress=False)
     ident = read_log(tmp_path / "id" / "run.h5")
     nom = read_log(tmp_path / "nom" / "run.h5")
     last = slice(-int(FS), None)
@@ -159,9 +159,8 @@ def test_bad_input_is_named():
         periodic(u, u, 9000, [10, 20], FS)
 
 
-def test_identify_cli_writes_figures_and_files(tmp_path):
-    res = subprocess.run([sys.executable, "scripts/identify.py", "--path", "stage", "--out", str(tmp_path)],
-                         capture_output=True, text=True, cwd=ROOT, timeout=600, env={"MPLBACKEND": "Agg", "PATH": ""})
+def test_identify_cli_writes_figures_and_files(tmp_path, run_script):
+    res = run_script("scripts/identify.py", "--path", "stage", "--out", str(tmp_path))
     assert res.returncode == 0, res.stderr
     assert "stage: m_eq" in res.stdout and "delay 2 samples" in res.stdout
     for name in ("fig5_3_stage_frf.png", "identified.toml", "identification.json", "stage_excitation.h5"):

@@ -97,14 +97,10 @@ def test_plant_follows_the_linearised_transmissibility(tmp_path):
     assert np.max(np.abs(pred)) > 3.0  # the resonance is in the band: a real test of the model
 
 
-def test_frequency_analysis_script_writes_its_figures(tmp_path):
-    import subprocess
-    import sys
+def test_frequency_analysis_script_writes_its_figures(tmp_path, run_script):
     from pathlib import Path
 
-    root = Path(__file__).resolve().parent.parent
-    res = subprocess.run([sys.executable, "scripts/frequency_analysis.py", "--out", str(tmp_path)],
-                         capture_output=True, text=True, cwd=root, timeout=300)
+    res = run_script("scripts/frequency_analysis.py", "--out", str(tmp_path))
     assert res.returncode == 0, res.stderr
     assert "phase margin 31.1 deg" in res.stdout
     for name in ("fig3_4_stage_bode.png", "fig3_5_stage_nichols.png", "fig3_6_transmissibility.png",

@@ -104,11 +104,12 @@ def test_forward_dynamics_rejects_bad_floor_acc(model):
         model.forward_dynamics(np.zeros(14), np.zeros(14), np.zeros(8), np.zeros(3))
 
 
-def test_energy_conserved_in_free_vibration(model):
-    """10 s undamped, unforced, floor fixed; RK4 at dt = 1/18000 s (two steps per 9 kHz sample)."""
+@pytest.mark.parametrize("duration", [pytest.param(10.0, marks=pytest.mark.slow), 2.0])
+def test_energy_conserved_in_free_vibration(model, duration):
+    """Undamped, unforced, floor fixed; RK4 at dt = 1/18000 s on Pinocchio's dynamics (10 s in the slow set)."""
     rng = np.random.default_rng(7)
     q0, v0 = random_state(model, rng, tilt=0.1)
-    t, e = free_vibration_energy(model, q0, v0, duration=10.0, dt=1 / 18000)
-    assert t[-1] == pytest.approx(10.0)
+    t, e = free_vibration_energy(model, q0, v0, duration=duration, dt=1 / 18000)
+    assert t[-1] == pytest.approx(duration)
     assert e[0] > 1.0  # a real vibration, not a state at rest
     assert np.max(np.abs(e - e[0])) / abs(e[0]) < 1e-6

@@ -37,15 +37,9 @@ def test_stage_converges_within_two_percent_in_ten_seconds(tmp_path, mass_scale)
     assert np.all(np.abs(ratio - 1) < 0.02), ratio
 
 
-def test_reproduce_adaptation_script_writes_figures_and_table(tmp_path):
-    import subprocess
-    import sys
-    from pathlib import Path
+def test_reproduce_adaptation_script_writes_figures_and_table(tmp_path, run_script):
 
-    root = Path(__file__).resolve().parent.parent
-    res = subprocess.run([sys.executable, "scripts/reproduce_adaptation.py", "--out", str(tmp_path), "--duration", "1.5",
-                          "--start", "0.6", "--quiet"], capture_output=True, text=True, cwd=root, timeout=600,
-                         env={"MPLBACKEND": "Agg", "PATH": ""})
+    res = run_script("scripts/reproduce_adaptation.py", "--out", str(tmp_path), "--duration", "1.5", "--start", "0.6", "--quiet")
     assert res.returncode == 0, res.stderr
     assert "| m_eq |" in res.stdout and "stage error max" in res.stdout and "filtered error power, x" in res.stdout
     for name in ("fig4_7_stage_parameters.png", "fig4_8_stage_error_adaptation.png", "fig4_9_filtered_error_psd.png",

@@ -1,0 +1,166 @@
+"""``avis plant-server``: the simulated plant behind the UDP protocol, a stand-in for the real-time target.
+
+Lock-step: a *start* packet (re)builds the plant at rest with the floor
+motion and sensor noise of the given seed, exactly as ``avis simulate`` does,
+and answers with the measurement of sample 0; a command for sample k advances
+the plant one sample and answers with the measurement of sample k + 1; a
+repeated command (the client did not get the answer) is answered again without
+stepping.  Anything else is rejected and counted.  ``--drop P`` loses a
+fraction P of the packets in each direction on purpose (counted), to test the
+client.  Binds to 127.0.0.1 unless ``--host`` says otherwise; on SIGTERM or
+SIGINT it prints its counters as JSON and exits.
+"""
+
+from __future__ import annotations
+
+import json
+import signal
+import socket
+import sys
+import time
+from collections import Counter
+
+import numpy as np
+
+from . import protocol as proto
+from .disturbances import FloorSpectrum, floor_motion
+from .interface import Command
+from .model import AvisModel
+from .parameters import AvisParameters
+from .plant import Plant
+from .sim_io import SimulatedIO
+
+__all__ = ["PlantServer", "serve"]
+
+
+class PlantServer:
+    """The state machine of the server (sockets aside, so tests can drive it directly)."""
+
+    def __init__(self, params: AvisParameters, floor_level: str = "VC-D", floor_seconds: float = 60.0,
+                 drop: float = 0.0, drop_seed: int = 12345) -> None:
+        self.params = params
+        self.floor_level, self.floor_seconds = floor_level, floor_seconds
+        self.drop = drop
+        self._rng = np.random.default_rng(drop_seed)
+        self.io: SimulatedIO | None = None
+        self.expected = -1
+        self.last_reply = b""
+        self.counters = Counter()
+        self._cmd = Command()
+        self._seed = None
+
+    def _start(self, seed: int) -> bytes:
+        p = self.params
+        fs = p.io.fs_hz
+        plant = Plant(AvisModel(p), fs)
+        plant.static_equilibrium()
+        floor = None
+        if self.floor_level != "none":
+            floor = floor_motion(FloorSpectrum(level=self.floor_level), int(self.floor_seconds * fs), fs, seed=seed)
+        self.io = SimulatedIO(plant, floor, seed=seed + 1)
+        self.io.activate()
+        self.expected = 0
+        return self._measurement(0)
+
+    def _measurement(self, seq: int) -> bytes:
+        m = self.io.read()
+        payload = np.concatenate([m.floor_acc, m.base_acc, [m.stage_position, m.time]])
+        self.last_reply = proto.encode(proto.MEASUREMENT, seq, time.perf_counter(), payload)
+        return self.last_reply
+
+    def handle(self, data: bytes) -> bytes | None:
+        """One received datagram -> the reply to send (or None)."""
+        c = self.counters
+        if self.drop and self._rng.random() < self.drop:
+            c["dropped_in"] += 1
+            return None
+        try:
+            pkt = proto.decode(data)
+        except proto.PacketError as exc:
+            c[f"rejected_{exc.reason}"] += 1
+            return None
+        if pkt.type == proto.START:
+            seed = int(pkt.payload[0])
+            if self.io is not None and self.expected == 0 and seed == self._seed:
+                c["repeats"] += 1  # the client did not get the first measurement yet: the same again
+                reply = self.last_reply
+            else:
+                c["starts"] += 1
+                self._seed = seed
+                reply = self._start(seed)
+        elif pkt.type == proto.STATS:
+            return proto.encode(proto.STATS, 0, time.perf_counter(), np.array([float(v) for v in self._stat_values()]))
+        elif pkt.type != proto.COMMAND or self.io is None:
+            c["rejected_type"] += 1
+            return None
+        elif pkt.sequence == self.expected:
+            cmd = self._cmd
+            cmd.base_voltage[:] = pkt.payload[:6]
+            cmd.stage_current = float(pkt.payload[6])
+            self.io.write(cmd)
+            self.expected += 1
+            c["steps"] += 1
+            reply = self._measurement(self.expected)
+        elif pkt.sequence == self.expected - 1:
+            c["repeats"] += 1
+            reply = self.last_reply
+        else:
+            c["rejected_sequence"] += 1
+            return None
+        if self.drop and self._rng.random() < self.drop:
+            c["dropped_out"] += 1
+            return None
+        return reply
+
+    STAT_KEYS = ("steps", "repeats", "starts", "dropped_in", "dropped_out", "rejected_magic", "rejected_version",
+                 "rejected_length", "rejected_checksum", "rejected_type", "rejected_sequence")
+
+    def _stat_values(self) -> list[int]:
+        return [self.counters[k] for k in self.STAT_KEYS]
+
+
+def serve(params: AvisParameters, host: str = "127.0.0.1", port: int = 7300, floor_level: str = "VC-D",
+          floor_seconds: float = 60.0, drop: float = 0.0, ready=None, spin: bool = False) -> dict:
+    """Run the server until SIGTERM/SIGINT; returns (and the CLI prints) its counters."""
+    server = PlantServer(params, floor_level, floor_seconds, drop)
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        sock.bind((host, port))
+    except OSError as exc:
+        raise ValueError(f"plant server: cannot bind {host}:{port} ({exc.strerror})") from None
+    sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 22)
+    sock.settimeout(0.2)
+    stop = []
+    signal.signal(signal.SIGTERM, lambda *_: stop.append(1))
+    signal.signal(signal.SIGINT, lambda *_: stop.append(1))
+    if ready is not None:
+        ready(sock.getsockname())
+    flags = socket.MSG_DONTWAIT if spin else 0
+    while not stop:
+        try:
+            data, src = sock.recvfrom(4096, flags)
+        except (socket.timeout, BlockingIOError):
+            continue
+        except OSError:
+            continue
+        reply = server.handle(data)
+        if reply is not None:
+            sock.sendto(reply, src)
+    sock.close()
+    return dict(server.counters)
+
+
+def main(params: AvisParameters, host: str, port: int, floor_level: str, floor_seconds: float, drop: float,
+         spin: bool = False) -> int:
+    def ready(addr) -> None:
+        print(f"plant server on udp://{addr[0]}:{addr[1]} (protocol version {proto.VERSION})", flush=True)
+
+    counters = serve(params, host, port, floor_level, floor_seconds, drop, ready, spin)
+    print(json.dumps({k: counters.get(k, 0) for k in PlantServer.STAT_KEYS}), flush=True)
+    return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    from .parameters import nominal_parameters
+
+    sys.exit(main(nominal_parameters(), "127.0.0.1", 7300, "VC-D", 60.0, 0.0))

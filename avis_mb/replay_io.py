@@ -1,0 +1,53 @@
+"""Replay of a logged run behind the read/write interface: check a controller offline against recorded data.
+
+``read`` hands out the measurements of the log, sample by sample, exactly as the
+controller saw them then (``a_f_meas``, ``a_i_meas``, ``x_m_meas``, ``t``);
+``write`` records the commands, which :attr:`ReplayIO.commands` holds for
+comparison with the log's ``u_base`` and ``u_stage``.  Works on simulator and
+hardware logs alike.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from .interface import Command, Measurement, PlantIO
+from .runlog import LogError, read_log
+
+__all__ = ["ReplayIO"]
+
+
+class ReplayIO(PlantIO):
+    """The measurements of a run log, one per ``read``; the commands of ``write`` kept in ``commands`` (N, 7)."""
+
+    def __init__(self, log_path: str | Path) -> None:
+        self.path = Path(log_path)
+        log = read_log(self.path)
+        self.log = log
+        self.fs_hz = float(log["attrs"].get("fs_hz", 9000.0))
+        self.n = len(log["t"])
+        self.commands = np.full((self.n, 7), np.nan)
+        self.k = 0
+        self._meas = Measurement()
+
+    def activate(self) -> None:
+        self.k = 0
+        super().activate()
+
+    def read(self) -> Measurement:
+        k = self.k
+        if k >= self.n:
+            raise LogError(f"{self.path}: replay ran past the log's {self.n} samples")
+        m, log = self._meas, self.log
+        m.floor_acc[:] = log["a_f_meas"][k]
+        m.base_acc[:] = log["a_i_meas"][k]
+        m.stage_position = float(log["x_m_meas"][k])
+        m.time, m.sample = float(log["t"][k]), k
+        return m
+
+    def write(self, command: Command) -> None:
+        self.commands[self.k, :6] = command.base_voltage
+        self.commands[self.k, 6] = command.stage_current
+        self.k += 1

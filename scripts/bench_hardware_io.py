@@ -1,0 +1,69 @@
+"""The paced runner against ``avis plant-server`` over loopback at 9 kHz: achieved rate, jitter, round trip.
+
+The controller (fb+ff-linear) runs in this process through NetworkIO, paced at
+fs by :func:`avis_mb.paced.run_paced`; the simulated plant runs in a second
+process behind the UDP protocol.  Printed: achieved sample rate, start jitter
+(p50, p99, max), overruns, retries, and the UDP round trip (command sent to
+measurement received, including the server's plant step).
+
+    python scripts/bench_hardware_io.py [--seconds 10]
+"""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from avis_mb.net_io import NetworkIO
+from avis_mb.paced import run_paced
+from avis_mb.runlog import RunLog
+from avis_mb.scenarios import SimulationConfig, build_controller
+from controllers.reference import JerkSquareWave
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--seconds", type=float, default=10.0)
+    parser.add_argument("--fs", type=float, default=9000.0)
+    parser.add_argument("--spin", action=argparse.BooleanOptionalAction, default=True,
+                        help="busy-poll on both sides (default; one core each on this 2-core machine)")
+    args = parser.parse_args()
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    server = subprocess.Popen([sys.executable, "-m", "avis_mb.cli", "plant-server", "--port", str(port),
+                               "--floor-seconds", str(args.seconds + 1), *(["--spin"] if args.spin else [])],
+                              stdout=subprocess.PIPE, text=True)
+    server.stdout.readline()
+    n = int(args.seconds * args.fs)
+    try:
+        io = NetworkIO(port=port, fs_hz=args.fs, seed=0, spin=args.spin)
+        ctrl = build_controller(SimulationConfig(scenario="fb+ff-linear"))
+        with tempfile.TemporaryDirectory() as tmp:
+            res = run_paced(io, ctrl, JerkSquareWave(2e-3, ramp_s=0.32), n, RunLog(Path(tmp) / "run.h5", {"fs_hz": args.fs}))
+        rtt = io.round_trips()[1:] * 1e6
+    finally:
+        server.send_signal(signal.SIGTERM)
+        server.communicate(timeout=20)
+    j = res.jitter_us
+    print(f"Paced runner, {args.seconds:g} s at {args.fs:g} Hz, controller fb+ff-linear over UDP on 127.0.0.1"
+          f"{', busy-polling' if args.spin else ''}\n")
+    print("| figure | value |")
+    print("| --- | --- |")
+    print(f"| achieved rate | {res.rate_hz:.1f} Hz ({100 * res.rate_hz / args.fs:.2f} % of fs) |")
+    print(f"| start jitter p50 / p99 / max | {j['p50']:.1f} / {j['p99']:.1f} / {j['max']:.1f} us |")
+    print(f"| overruns (a sample started more than a period late) | {res.overruns} of {res.loop.samples} |")
+    print(f"| retries (measurement not within 2 ms) | {io.counters.retries} |")
+    print(f"| UDP round trip p50 / p99 / max | {np.percentile(rtt, 50):.1f} / {np.percentile(rtt, 99):.1f} / "
+          f"{np.max(rtt):.1f} us |")
+
+
+if __name__ == "__main__":
+    main()

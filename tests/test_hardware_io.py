@@ -1,0 +1,234 @@
+"""Hardware I/O: the controller over UDP against avis plant-server, faults, malformed packets, replay, pacing."""
+
+import json
+import os
+import signal
+import socket
+import struct
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from avis_mb import AvisModel, protocol as proto
+from avis_mb.disturbances import FloorSpectrum, floor_motion
+from avis_mb.interface import Command
+from avis_mb.loop import run_loop
+from avis_mb.net_io import FaultError, NetworkIO, WatchdogTrip
+from avis_mb.paced import run_paced
+from avis_mb.parameters import nominal_parameters
+from avis_mb.plant import Plant
+from avis_mb.replay_io import ReplayIO
+from avis_mb.runlog import RunLog, read_log
+from avis_mb.scenarios import SimulationConfig, build_controller, simulate
+from avis_mb.sim_io import SimulatedIO
+from controllers.reference import JerkSquareWave
+
+ROOT = Path(__file__).resolve().parent.parent
+FS = 9000.0
+FLOOR_S = 3.0
+
+
+def _free_udp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+class Server:
+    """``avis plant-server`` in a second process."""
+
+    def __init__(self, *extra: str) -> None:
+        self.port = _free_udp_port()
+        self.proc = subprocess.Popen([sys.executable, "-m", "avis_mb.cli", "plant-server", "--port", str(self.port),
+                                      "--floor-seconds", str(FLOOR_S), *extra], stdout=subprocess.PIPE, text=True,
+                                     cwd=ROOT)
+        assert "plant server on udp://127.0.0.1" in self.proc.stdout.readline()
+
+    def stop(self) -> dict:
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGTERM)
+        out = self.proc.communicate(timeout=20)[0].strip().splitlines()
+        return json.loads(out[-1]) if out and out[-1].startswith("{") else {}
+
+    def __enter__(self) -> "Server":
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        if self.proc.poll() is None:
+            self.proc.kill()
+            self.proc.wait()
+
+
+def _controller():
+    return build_controller(SimulationConfig(scenario="fb+ff-linear")), JerkSquareWave(2e-3, ramp_s=0.32)
+
+
+def _in_process(n: int, seed: int, path: Path) -> dict:
+    p = nominal_parameters()
+    plant = Plant(AvisModel(p), FS)
+    plant.static_equilibrium()
+    io = SimulatedIO(plant, floor_motion(FloorSpectrum(level="VC-D"), int(FLOOR_S * FS), FS, seed=seed), seed=seed + 1)
+    ctrl, ref = _controller()
+    run_loop(io, ctrl, ref, n, RunLog(path, {"fs_hz": FS}))
+    return read_log(path)
+
+
+def test_closed_loop_over_udp_equals_the_in_process_run(tmp_path):
+    """20 000 samples lock-step: the protocol carries float64, so the logs agree bit for bit."""
+    n = 20000
+    with Server() as server:
+        io = NetworkIO(port=server.port, seed=3)
+        ctrl, ref = _controller()
+        res = run_loop(io, ctrl, ref, n, RunLog(tmp_path / "net.h5", {"fs_hz": FS}))
+        counters = server.stop()
+    io.close()
+    assert res.samples == n and not io.fault
+    net, local = read_log(tmp_path / "net.h5"), _in_process(n, 3, tmp_path / "local.h5")
+    assert np.array_equal(net["a_i_meas"], local["a_i_meas"])
+    assert np.array_equal(net["u_base"], local["u_base"]) and np.array_equal(net["u_stage"], local["u_stage"])
+    assert counters["steps"] >= n and sum(v for k, v in counters.items() if k.startswith("rejected")) == 0
+
+
+def test_packet_loss_is_survived_and_every_gap_counted(tmp_path):
+    """1 % loss each way: every lost packet costs one retry of the client, and the data stay exact."""
+    n = 5000
+    with Server("--drop", "0.01") as server:
+        io = NetworkIO(port=server.port, seed=5)
+        ctrl, ref = _controller()
+        res = run_loop(io, ctrl, ref, n, RunLog(tmp_path / "lossy.h5", {"fs_hz": FS}))
+        counters = server.stop()
+    io.close()
+    lost = counters["dropped_in"] + counters["dropped_out"]
+    assert res.samples == n and not io.fault
+    assert 0.01 * 2 * n * 0.5 < lost < 0.01 * 2 * n * 1.5
+    assert io.counters.retries >= lost  # every gap seen (more only if a reply was merely slow)
+    assert np.array_equal(read_log(tmp_path / "lossy.h5")["a_i_meas"], _in_process(n, 5, tmp_path / "l.h5")["a_i_meas"])
+
+
+def test_watchdog_trips_when_the_target_dies_and_the_log_survives(tmp_path):
+    server = Server()
+    io = NetworkIO(port=server.port, seed=1, watchdog_s=0.05)
+    ctrl, ref = _controller()
+    killed = {}
+
+    def kill(k, meas):
+        if k == 3000:
+            server.proc.kill()
+            server.proc.wait()
+            killed["t"] = time.perf_counter()
+
+    with pytest.raises(WatchdogTrip, match="no measurement of sample 3001"):
+        run_loop(io, ctrl, ref, 9000, RunLog(tmp_path / "run.h5", {"fs_hz": FS}), on_sample=kill)
+    tripped = time.perf_counter()
+    assert tripped - killed["t"] < 0.05 + 0.05  # within the deadline (plus this test's own bookkeeping)
+    assert np.all(io._last_cmd == 0.0) and io.fault and "watchdog" in io.events[-1].what
+    log = read_log(tmp_path / "run.h5")
+    assert log["attrs"]["n_samples"] == 3001 and not log["attrs"]["complete"] and "watchdog" in log["attrs"]["error"]
+    assert np.isfinite(log["a_i_meas"]).all()
+    with pytest.raises(FaultError, match="call reset"):
+        io.read()
+    cmd = Command(base_voltage=np.full(6, 3.0), stage_current=0.5)
+    io.active = True
+    io.write(cmd)  # while faulted the outputs stay zero
+    assert np.all(io._last_cmd == 0.0)
+    io.close()
+    server.stop()
+
+
+def _malformed(rng, n: int, valid: bytes, old: bytes) -> list[bytes]:
+    out = []
+    for i in range(n):
+        kind = i % 6
+        if kind == 0:
+            out.append(b"XXXX" + valid[4:])  # magic
+        elif kind == 1:
+            out.append(valid[:4] + struct.pack("<H", 9) + valid[6:])  # version
+        elif kind == 2:
+            out.append(valid[:-3])  # length
+        elif kind == 3:
+            bad = bytearray(valid)
+            bad[30] ^= 0xFF
+            out.append(bytes(bad))  # checksum
+        elif kind == 4:
+            out.append(rng.bytes(int(rng.integers(1, 200))))  # random bytes
+        else:
+            out.append(old)  # a replayed (old) sequence number
+    return out
+
+
+def test_malformed_packets_are_rejected_and_counted_on_both_sides(tmp_path):
+    rng = np.random.default_rng(0)
+    n_bad = 10000
+    # the server: garbage from anywhere, while a client keeps working
+    with Server() as server:
+        io = NetworkIO(port=server.port, seed=2)
+        ctrl, ref = _controller()
+        run_loop(io, ctrl, ref, 200)
+        old_cmd = proto.encode(proto.COMMAND, 5, 0.0, np.zeros(7))
+        valid = proto.encode(proto.COMMAND, 10**6, 0.0, np.zeros(7))
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+            for i, pkt in enumerate(_malformed(rng, n_bad, valid, old_cmd)):
+                s.sendto(pkt, ("127.0.0.1", server.port))
+                if i % 200 == 199:
+                    time.sleep(0.005)  # let the server keep up (its socket buffer is finite)
+        time.sleep(0.3)
+        res = run_loop(io, ctrl, ref, 200)  # still serving
+        counters = server.stop()
+    io.close()
+    assert res.samples == 200
+    rejected = {k: v for k, v in counters.items() if k.startswith("rejected")}
+    assert sum(rejected.values()) == n_bad, rejected
+    assert all(rejected[f"rejected_{r}"] > 0 for r in ("magic", "version", "length", "checksum", "sequence"))
+    # the client: a fake target that sends garbage before each valid measurement
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as target:
+        target.bind(("127.0.0.1", 0))
+        port = target.getsockname()[1]
+        io = NetworkIO(port=port, seed=0, watchdog_s=2.0, timeout_s=1.0)
+        io.configure()
+        meas = np.zeros(14)
+        first = proto.encode(proto.MEASUREMENT, 0, 0.0, meas)
+        io._send(proto.START, 0, np.zeros(1))
+        _, client = target.recvfrom(4096)
+        stale = proto.encode(proto.MEASUREMENT, 0, 0.0, meas)
+        bad = _malformed(rng, n_bad, proto.encode(proto.MEASUREMENT, 1, 0.0, meas), stale)
+        target.sendto(first, client)
+        io._await(resend=lambda: None)  # sample 0 arrives
+        io.k = 1
+        for chunk in range(0, n_bad, 500):
+            for pkt in bad[chunk:chunk + 500]:
+                target.sendto(pkt, client)
+            io.poll(0.05)  # what the client does while it waits: check and count each
+        target.sendto(proto.encode(proto.MEASUREMENT, 1, 0.0, meas + 1.0), client)
+        io._await(resend=lambda: None)
+        assert io._meas.base_acc[0] == 1.0  # the valid one got through
+        assert sum(io.counters.rejected.values()) == n_bad, dict(io.counters.rejected)
+        io.close()
+
+
+def test_replay_reproduces_the_controller_outputs_exactly(tmp_path):
+    simulate(SimulationConfig(scenario="fb+ff-linear", duration=0.5), tmp_path, progress=False)
+    log = read_log(tmp_path / "run.h5")
+    replay = ReplayIO(tmp_path / "run.h5")
+    ctrl = build_controller(SimulationConfig(scenario="fb+ff-linear"))
+    ref = JerkSquareWave(2e-3, ramp_s=0.32)
+    run_loop(replay, ctrl, ref, replay.n)
+    assert np.array_equal(replay.commands[:, :6], log["u_base"])
+    assert np.array_equal(replay.commands[:, 6], log["u_stage"])
+    with pytest.raises(Exception, match="ran past the log's 4500 samples"):
+        replay.read()
+
+
+def test_paced_runner_reports_rate_jitter_and_overruns(tmp_path):
+    plant = Plant(AvisModel.default(), FS)
+    plant.static_equilibrium()
+    io = SimulatedIO(plant)
+    ctrl, ref = _controller()
+    res = run_paced(io, ctrl, ref, 1800, RunLog(tmp_path / "paced.h5", {"fs_hz": FS}))
+    assert res.loop.samples == 1800 and read_log(tmp_path / "paced.h5")["attrs"]["n_samples"] == 1800
+    assert 0.5 * FS < res.rate_hz < 1.01 * FS  # paced, never faster than asked
+    assert res.jitter_us["p50"] <= res.jitter_us["p99"] <= res.jitter_us["max"]
+    assert "achieved" in res.summary()
