@@ -106,26 +106,7 @@ class BaseAdaptation:
     def __init__(self, model: AvisModel, W0: Array, sigma0: Array, r_noise: float = 1e-6,
                  q_resistance: float = 0.0, q_other: float = 0.0, f_low_hz: float = 5.0, f_high_hz: float = 500.0,
                  guards: Safeguards | None = None, p2: tuple[Array, Array, Array] | None = None) -> None:
-        p = model.params
-        fs, vcm = p.io.fs_hz, p.vcm
-        self.delay = p.io.adc_delay_samples + p.io.dac_delay_samples
-        self.M, self.D, self.K = base_secondary_path(model) if p2 is None else (np.array(m, dtype=float) for m in p2)
-        num_n, den_n = noise_shaping_tf(f_low_hz, f_high_hz, low_order=2)
-        # N P2_hat^-1 per input axis j as three outputs: N (Ls+R)/k_f s^k / s^2 for k = 0, 1, 2
-        num_pa = np.array([vcm.inductance, vcm.resistance]) / vcm.force_constant
-        base = np.polymul(num_n, num_pa)  # N (Ls + R) / k_f; N carries s^2 in its numerator
-        nums = np.zeros((3, len(den_n)))
-        for k in range(3):  # divide by s^(2 - k): drop that many trailing zeros of N's numerator
-            coef = base[:len(base) - (2 - k)] if k < 2 else base
-            nums[k, len(den_n) - len(coef):] = coef
-        self.error_filter = _filter(nums, den_n, fs, 6)
-        self.fb_filter = _filter(num_n, den_n, fs, 6)
-        self.regressor_filter = _filter(num_n, den_n, fs, 22)
-        self._bank = FilterBank([(self.error_filter, 0), (self.fb_filter, 6), (self.regressor_filter, 12)], 34)
-        y = self._bank.y
-        self._y0, self._y1, self._y2 = y[0:6], y[6:12], y[12:18]  # N P2^-1 pieces: K, D, M terms
-        self._nfb = y[18:24]
-        self._phi = y[24:46]
+        self._build_filters(model, 22, f_low_hz, f_high_hz, p2)
         # the law runs on gains scaled per column (theta = W / scale, phi' = scale * phi): the columns of W
         # span some 20 orders of magnitude, too many for the covariance update in double precision
         sigma0 = np.array(np.broadcast_to(np.asarray(sigma0, dtype=float), (6, 22)))
@@ -146,12 +127,57 @@ class BaseAdaptation:
         self.law = FeKFBlock(W0 / scale, P0, R=r_noise, Q=Q if np.any(Q) else None, guards=guards)
         self._W = W0.copy()
         self._phi_scaled = np.zeros(22)
+
+    def _build_filters(self, model: AvisModel, n_regressor: int, f_low_hz: float, f_high_hz: float,
+                       p2: tuple[Array, Array, Array] | None) -> None:
+        """N P2_hat^-1 on a_i, N on the delayed V_fb and on the delayed regressor (n entries), in one bank."""
+        p = model.params
+        fs, vcm = p.io.fs_hz, p.vcm
+        self.delay = p.io.adc_delay_samples + p.io.dac_delay_samples
+        self.M, self.D, self.K = base_secondary_path(model) if p2 is None else (np.array(m, dtype=float) for m in p2)
+        num_n, den_n = noise_shaping_tf(f_low_hz, f_high_hz, low_order=2)
+        # N P2_hat^-1 per input axis j as three outputs: N (Ls+R)/k_f s^k / s^2 for k = 0, 1, 2
+        num_pa = np.array([vcm.inductance, vcm.resistance]) / vcm.force_constant
+        base = np.polymul(num_n, num_pa)  # N (Ls + R) / k_f; N carries s^2 in its numerator
+        nums = np.zeros((3, len(den_n)))
+        for k in range(3):  # divide by s^(2 - k): drop that many trailing zeros of N's numerator
+            coef = base[:len(base) - (2 - k)] if k < 2 else base
+            nums[k, len(den_n) - len(coef):] = coef
+        self.error_filter = _filter(nums, den_n, fs, 6)
+        self.fb_filter = _filter(num_n, den_n, fs, 6)
+        self.regressor_filter = _filter(num_n, den_n, fs, n_regressor)
+        self._bank = FilterBank([(self.error_filter, 0), (self.fb_filter, 6), (self.regressor_filter, 12)],
+                                12 + n_regressor)
+        y = self._bank.y
+        self._y0, self._y1, self._y2 = y[0:6], y[6:12], y[12:18]  # N P2^-1 pieces: K, D, M terms
+        self._nfb = y[18:24]
+        self._phi = y[24:24 + n_regressor]
         self._fb_ring = np.zeros((self.delay + 2, 6))
-        self._psi_ring = np.zeros((self.delay + 2, 22))
+        self._psi_ring = np.zeros((self.delay + 2, n_regressor))
         self._k = 0
         self._ef = np.zeros(6)
         self.last_error = self._ef
         """The filtered error of the last sample [V] (6)."""
+
+    def _filtered(self, base_acc: Array, v_fb: Array, regressor: Array) -> tuple[Array, Array]:
+        """This sample's filtered error e_f (6) and filtered, delayed regressor (buffers reused every call)."""
+        n = self._fb_ring.shape[0]
+        self._fb_ring[self._k % n] = v_fb
+        self._psi_ring[self._k % n] = regressor
+        self._k += 1
+        # the commands of adc + dac and adc + dac + 1 samples ago, averaged: the measurement reflects
+        # them through the DAC's zero-order hold, half a sample later than the sampled P2_hat says
+        old, older = (self._k + 1) % n, self._k % n
+        bank = self._bank
+        u = bank.u
+        u[0:6] = base_acc
+        np.add(self._fb_ring[old], self._fb_ring[older], out=u[6:12])
+        np.add(self._psi_ring[old], self._psi_ring[older], out=u[12:])
+        u[6:] *= 0.5
+        filter_bank_step(bank.P, bank.T, bank.X, bank.wk, u, bank.y)
+        ef = self._ef
+        np.subtract(self._nfb, self.K @ self._y0 + self.D @ self._y1 + self.M @ self._y2, out=ef)
+        return ef, self._phi
 
     @property
     def W(self) -> Array:
@@ -172,22 +198,7 @@ class BaseAdaptation:
         adapt : bool
             Update the gains (the filters always run).
         """
-        n = self._fb_ring.shape[0]
-        self._fb_ring[self._k % n] = v_fb
-        self._psi_ring[self._k % n] = psi
-        self._k += 1
-        # the commands of adc + dac and adc + dac + 1 samples ago, averaged: the measurement reflects
-        # them through the DAC's zero-order hold, half a sample later than the sampled P2_hat says
-        old, older = (self._k + 1) % n, self._k % n
-        bank = self._bank
-        u = bank.u
-        u[0:6] = base_acc
-        np.add(self._fb_ring[old], self._fb_ring[older], out=u[6:12])
-        np.add(self._psi_ring[old], self._psi_ring[older], out=u[12:34])
-        u[6:34] *= 0.5
-        filter_bank_step(bank.P, bank.T, bank.X, bank.wk, u, bank.y)
-        ef = self._ef
-        np.subtract(self._nfb, self.K @ self._y0 + self.D @ self._y1 + self.M @ self._y2, out=ef)
+        ef, _ = self._filtered(base_acc, v_fb, psi)
         if adapt and math.isfinite(ef.sum()) and not self.law.frozen:
             np.multiply(self._phi, self.scale, out=self._phi_scaled)
             np.multiply(self.law.update(self._phi_scaled, ef), self.scale, out=self._W)
