@@ -78,7 +78,7 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
                               stroke=args.stroke, noise=not args.no_noise, base_force_rms=args.base_force,
                               adapt_fraction=args.adapt_fraction, adapt_start_s=args.adapt_start,
                               adapt_base=not args.no_base_adapt, resistance_drift=args.resistance_drift,
-                              p2_base=None if args.p2_base is None else str(args.p2_base))
+                              p2_base=None if args.p2_base is None else str(args.p2_base), adapt_form=args.adapt_form)
     summary = simulate(config, args.out, plant_params, controller_params, progress=not args.quiet)
     print(f"scenario {summary['scenario']}: {summary['samples']} samples "
           f"({summary['duration_s']:g} s at {base.io.fs_hz:g} Hz){' - INTERRUPTED' if summary['interrupted'] else ''}")
@@ -97,6 +97,9 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
         print("  stage feedforward / plant's true values [m_eq, d, k]: "
               + ", ".join(f"{v:.4f}" for v in summary["stage_theta_over_true"])
               + (f" (adaptation frozen: {summary['adaptation_frozen']})" if summary["adaptation_frozen"] else ""))
+    if "base_theta_over_true" in summary:
+        print("  extended feedforward parameters / plant's true values: "
+              + ", ".join(f"{k} {v:.3f}" for k, v in summary["base_theta_over_true"].items()))
     if "base_w_over_true" in summary:
         w = summary["base_w_over_true"]
         print(f"  base W / plant's true W (non-zero gains): min {w['min']:.3f}, median {w['median']:.3f}, "
@@ -275,6 +278,8 @@ def main(argv: list[str] | None = None) -> int:
                    help="adaptive: feedforward parameters start at this fraction of nominal (default 0.1)")
     p.add_argument("--adapt-start", type=float, default=1.0, help="adaptive: adaptation on from this time [s]")
     p.add_argument("--no-base-adapt", action="store_true", help="adaptive: adapt the stage feedforward only")
+    p.add_argument("--adapt-form", choices=("linear", "extended"), default="linear",
+                   help="adaptive: adapt the linear W (default) or the extended form's physical parameters")
     p.add_argument("--resistance-drift", type=float, default=0.0,
                    help="plant's VCM resistance change per minute from --adapt-start, e.g. 0.2 (+20 %%/min)")
     p.add_argument("--p2-base", type=Path, default=None,

@@ -91,6 +91,9 @@ class SimulationConfig:
     base_q_resistance : float
         Drift per sample of the gains that contain the VCM resistance, relative to their
         initial uncertainty (Q of those columns); 0: none.
+    adapt_form : str
+        ``adaptive`` scenario: the base feedforward adapted, "linear" (the thesis's W, 132 gains)
+        or "extended" (its 22 physical parameters through its regressor).
     p2_base : str, optional
         File of an identified base P2_hat (``avis identify``) for the base adaptation.
     resistance_drift : float
@@ -116,6 +119,7 @@ class SimulationConfig:
     base_q_resistance: float = 0.0
     resistance_drift: float = 0.0
     p2_base: str | None = None
+    adapt_form: str = "linear"
     extra: dict[str, Any] = field(default_factory=dict)
 
     def validate(self) -> None:
@@ -152,7 +156,9 @@ def build_controller(config: SimulationConfig, controller_params: AvisParameters
         guards = Safeguards(lower=np.zeros((1, 3)), upper=10 * theta_nom[None, :])  # clipped
         adaptation = StageAdaptation(controller_params, config.adapt_fraction * theta_nom, sigma0=theta_nom,
                                      r_noise=config.adapt_r, q_drift=theta_nom * 1e-7, guards=guards)
-        if config.adapt_base:
+        if config.adapt_form not in ("linear", "extended"):
+            raise ScenarioError(f"adapt_form must be 'linear' or 'extended', got '{config.adapt_form}'")
+        if config.adapt_base and config.adapt_form == "linear":
             from controllers.base_adaptation import BaseAdaptation
             from controllers.feedforward import thesis_W
 
@@ -169,6 +175,23 @@ def build_controller(config: SimulationConfig, controller_params: AvisParameters
                 guards=Safeguards(lower=-10 * scale, upper=10 * scale), p2=p2)
     reference = JerkSquareWave(stroke=config.stroke, frequency_hz=config.frequency_hz, fs_hz=fs,
                                ramp_s=2.0 / config.frequency_hz)
+    if config.scenario == "adaptive" and config.adapt_base and config.adapt_form == "extended":
+        from controllers.base_adaptation import FormAdaptation
+
+        model = AvisModel(controller_params)
+        ctrl = AvisController(model, skyhook=skyhook, base_ff="extended", reference=reference,
+                              stage_adaptation=adaptation, adapt_from_s=config.adapt_start_s)
+        theta_nom = ctrl.base_ff.theta.copy()
+        scale = np.abs(theta_nom)
+        p2 = None
+        if config.p2_base:
+            from identification.experiment import load_p2_base
+
+            p2 = load_p2_base(Path(config.p2_base))
+        ctrl.attach_form_adaptation(FormAdaptation(
+            model, ctrl.base_ff, config.adapt_fraction * theta_nom, sigma0=np.where(scale > 0, scale, 1e-3),
+            r_noise=config.base_adapt_r, guards=Safeguards(lower=-10 * scale - 1e-3, upper=10 * scale + 1e-3), p2=p2))
+        return ctrl
     return AvisController(AvisModel(controller_params), skyhook=skyhook, base_ff=form, reference=reference,
                           stage_adaptation=adaptation, adapt_from_s=config.adapt_start_s,
                           base_adaptation=base_adaptation)
@@ -241,7 +264,19 @@ def simulate(config: SimulationConfig, out_dir: str | Path, plant_params: AvisPa
         summary["stage_theta"] = adaptation.theta.tolist()
         summary["stage_theta_over_true"] = (adaptation.theta / true).tolist()
         summary["adaptation_frozen"] = adaptation.law.freeze_reason or False
-    if controller.base_adaptation is not None:
+    if controller.base_adaptation is not None and config.adapt_form == "extended":
+        from controllers.feedforward import ExtendedFeedforward
+
+        law = controller.base_adaptation.law
+        from controllers.feedforward import INERTIAL_NAMES
+
+        true = ExtendedFeedforward(AvisModel(plant_params)).theta
+        names = [f"stage {n}" for n in INERTIAL_NAMES] + [f"k_s,{a}" for a in AXES] + [f"d_s,{a}" for a in AXES]
+        theta = controller.base_adaptation.theta
+        summary["base_theta_over_true"] = {n: float(v / t) for n, v, t in zip(names, theta, true) if t != 0}
+        summary["base_adaptation_frozen"] = law.freeze_reason or False
+        summary["base_adaptation_skipped"] = law.skipped
+    elif controller.base_adaptation is not None:
         from controllers.feedforward import thesis_W
 
         law, w = controller.base_adaptation.law, controller.base_adaptation.W

@@ -118,6 +118,8 @@ class AvisController:
         self._theta = self.stage_ff.theta if self.stage_ff is not None else np.zeros(3)
         self._out = np.zeros(36)
         self._vfb = np.zeros(6)
+        self._form_adaptation = False
+        self._d, self._dd = np.zeros(21), np.zeros(21)
         self.command = Command(base_voltage=self._out[:6])
         self.bad_samples = 0
         self.last_bad = False
@@ -158,6 +160,8 @@ class AvisController:
             rr[1] = r
         bank, out = self.bank, self._out
         if self.base_ff_form == "extended":  # at the estimate of the previous sample
+            if self._form_adaptation:  # adapted parameters enter at the re-linearisations
+                self.base_ff.theta[:] = self.base_adaptation.theta
             self.base_ff.maybe_relinearize(self._est[1], self._est[0])
         if not controller_core_step(bank.P, bank.T, bank.X, bank.wk, bank.u, bank.y, meas.floor_acc, meas.base_acc,
                                     meas.stage_position, rr, self._W, self._gain_v, self._theta, self._mode, out,
@@ -167,7 +171,7 @@ class AvisController:
             if self.stage_adaptation is not None:  # keep its delay line aligned; no update
                 self.stage_adaptation.step(bank.u[0], out[7], rr[1], adapt=False)
             if self.base_adaptation is not None:  # the last finite base acceleration
-                self.base_adaptation.step(bank.u[1:7], self._vfb, out[8:30], adapt=False)
+                self._adapt_base(bank.u[1:7], rr, adapt=False)
             return self.command
         self.last_bad = False
         cmd = self.command
@@ -178,5 +182,24 @@ class AvisController:
         cmd.stage_current = out[6]
         if self.base_adaptation is not None:
             np.multiply(self._gain_v, bank.y[1:7], out=self._vfb)  # the skyhook part of this sample's voltage
-            self.base_adaptation.step(meas.base_acc, self._vfb, out[8:30], adapt=meas.time >= self.adapt_from_s)
+            self._adapt_base(meas.base_acc, rr, adapt=meas.time >= self.adapt_from_s, floor_acc=meas.floor_acc)
         return cmd
+
+    def _adapt_base(self, base_acc: Array, rr: Array, adapt: bool, floor_acc: Array | None = None) -> None:
+        if not self._form_adaptation:
+            self.base_adaptation.step(base_acc, self._vfb, self._out[8:30], adapt=adapt)
+            return
+        fl, d, dd = self._fl, self._d, self._dd  # d and dd as the feedforward used them
+        if floor_acc is not None:
+            d[12:18] = floor_acc
+            dd[6:12] = floor_acc
+        d[0:6], d[6:12], d[18:21] = fl[1], fl[0], rr[0, :3]
+        dd[0:6], dd[18:21] = fl[0], rr[0, 1:4]
+        self.base_adaptation.step(base_acc, self._vfb, d, dd, adapt=adapt)
+
+    def attach_form_adaptation(self, adaptation) -> None:
+        """Adapt the extended base feedforward with a :class:`controllers.base_adaptation.FormAdaptation`."""
+        if self.base_ff_form != "extended":
+            raise ValueError(f"form adaptation adapts the extended base feedforward, not '{self.base_ff_form}'")
+        self.base_adaptation = adaptation
+        self._form_adaptation = True

@@ -203,3 +203,78 @@ class BaseAdaptation:
             np.multiply(self._phi, self.scale, out=self._phi_scaled)
             np.multiply(self.law.update(self._phi_scaled, ef), self.scale, out=self._W)
         return self._W
+
+
+class FormAdaptation(BaseAdaptation):
+    """Filtered-error Kalman adaptation of the extended base feedforward through its regressor.
+
+    The extended form is linear in theta = [pi_stage (10), k_s (6), d_s (6)] (the stage's
+    inertial parameters and the suspension): ``V = Phi_V theta`` with the voltage regressor
+    ``Phi_V = (R Phi(d) + L Phi(dd)) / k_f`` (6x22) of
+    :meth:`controllers.feedforward.ExtendedFeedforward.regressor`.  The filtered error is the
+    base's (see :class:`BaseAdaptation`); the regressor, a full 6x22 matrix (not one row shared
+    by all axes), is delayed and filtered by N entry by entry and drives the full-covariance
+    filtered-error Kalman update (3.47)-(3.52) over the 22 parameters, scaled by ``sigma0``.
+    The feedforward takes the new theta at each of its re-linearisations.
+
+    Parameters
+    ----------
+    model : AvisModel
+        The controller's model.
+    form : ExtendedFeedforward
+        The feedforward to adapt (the controller's).
+    theta0, sigma0 : ndarray, shape (22,)
+        Initial parameters and their standard deviations.
+    r_noise : float
+        Variance R of each filtered error [V^2].
+    q_rel : float
+        Drift per sample relative to sigma0 (Q); 0: none.
+    """
+
+    def __init__(self, model: AvisModel, form, theta0: Array, sigma0: Array, r_noise: float = 10.0,
+                 q_rel: float = 0.0, f_low_hz: float = 5.0, f_high_hz: float = 500.0,
+                 guards: Safeguards | None = None, p2: tuple[Array, Array, Array] | None = None) -> None:
+        from .adaptation import FeKF
+
+        if not hasattr(form, "force_regressor"):
+            raise ValueError("FormAdaptation adapts the extended feedforward (its regressor is linear in theta)")
+        self._build_filters(model, 132, f_low_hz, f_high_hz, p2)
+        self.form = form
+        vcm = model.params.vcm
+        self._r, self._l = vcm.resistance / vcm.force_constant, vcm.inductance / vcm.force_constant
+        scale = np.abs(np.asarray(sigma0, dtype=float))
+        scale[scale == 0] = 1.0
+        self.scale = scale
+        rel = np.asarray(sigma0, dtype=float) / scale
+        q = np.diag((q_rel * rel) ** 2) if q_rel else None
+        self.law = FeKF(np.asarray(theta0, dtype=float) / scale, np.diag(rel**2), R=np.eye(6) * r_noise, Q=q,
+                        guards=guards)
+        self._theta = np.array(theta0, dtype=float)
+        self._phi_v = np.zeros((6, 22))
+        form.theta[:] = self._theta
+        form._update_J()
+
+    @property
+    def theta(self) -> Array:
+        """Current parameters [pi_stage, k_s, d_s] (22)."""
+        return self._theta
+
+    def voltage_regressor(self, d: Array, dd: Array) -> Array:
+        """Phi_V (6x22) of this sample, V = Phi_V theta (an internal buffer)."""
+        phi = self.form.regressor(d, dd)  # [Phi(d), Phi(dd)]
+        np.multiply(phi[:, :22], self._r, out=self._phi_v)
+        self._phi_v += self._l * phi[:, 22:]
+        return self._phi_v
+
+    def step(self, base_acc: Array, v_fb: Array, d: Array, dd: Array, adapt: bool = True) -> Array:
+        """One sample (see :meth:`BaseAdaptation.step`); d and dd as the feedforward used them."""
+        ef, phi = self._filtered(base_acc, v_fb, self.voltage_regressor(d, dd).ravel())
+        if adapt and math.isfinite(ef.sum()) and not self.law.frozen:
+            w = self.law.update(phi.reshape(6, 22) * self.scale, ef)
+            np.multiply(w, self.scale, out=self._theta)
+        return self._theta
+
+    def push(self) -> None:
+        """Hand the current theta to the feedforward (its J and W_psi follow)."""
+        self.form.theta[:] = self._theta
+        self.form._update_J()

@@ -109,3 +109,15 @@ def test_adaptation_follows_a_resistance_drift_the_fixed_feedforward_does_not(tm
     adapted, fixed = growth(tmp_path / "a"), growth(tmp_path / "f")
     assert np.all(adapted < 2.0), adapted
     assert np.all(fixed[:3] > 1.5) and np.all(fixed[:3] > 1.5 * adapted[:3]), (fixed, adapted)
+
+
+def test_extended_form_adapts_its_physical_parameters_through_its_regressor(tmp_path):
+    """From 10 %: the stage mass and the translational suspension stiffnesses move most of the way to the truth."""
+    summary = simulate(SimulationConfig(scenario="adaptive", duration=3.0, adapt_form="extended"), tmp_path,
+                       progress=False)
+    ratio = summary["base_theta_over_true"]
+    assert not summary["base_adaptation_frozen"]
+    assert 0.7 < ratio["stage m"] < 1.3
+    assert all(0.7 < ratio[f"k_s,{a}"] < 1.3 for a in ("x", "y", "z"))
+    ef = read_log(tmp_path / "run.h5")["e_filt_base"][:, 0]
+    assert np.mean(ef[-int(FS):] ** 2) < 0.2 * np.mean(ef[int(0.6 * FS):int(FS)] ** 2)
