@@ -278,7 +278,7 @@ def main(argv: list[str] | None = None) -> int:
                    help="adaptive: feedforward parameters start at this fraction of nominal (default 0.1)")
     p.add_argument("--adapt-start", type=float, default=1.0, help="adaptive: adaptation on from this time [s]")
     p.add_argument("--no-base-adapt", action="store_true", help="adaptive: adapt the stage feedforward only")
-    p.add_argument("--adapt-form", choices=("linear", "extended"), default="linear",
+    p.add_argument("--adapt-form", choices=("linear", "extended", "nonlinear"), default="linear",
                    help="adaptive: adapt the linear W (default) or the extended form's physical parameters")
     p.add_argument("--resistance-drift", type=float, default=0.0,
                    help="plant's VCM resistance change per minute from --adapt-start, e.g. 0.2 (+20 %%/min)")

@@ -93,7 +93,7 @@ class SimulationConfig:
         initial uncertainty (Q of those columns); 0: none.
     adapt_form : str
         ``adaptive`` scenario: the base feedforward adapted, "linear" (the thesis's W, 132 gains)
-        or "extended" (its 22 physical parameters through its regressor).
+        "extended" or "nonlinear" (their 22 physical parameters through their regressors).
     p2_base : str, optional
         File of an identified base P2_hat (``avis identify``) for the base adaptation.
     resistance_drift : float
@@ -156,8 +156,8 @@ def build_controller(config: SimulationConfig, controller_params: AvisParameters
         guards = Safeguards(lower=np.zeros((1, 3)), upper=10 * theta_nom[None, :])  # clipped
         adaptation = StageAdaptation(controller_params, config.adapt_fraction * theta_nom, sigma0=theta_nom,
                                      r_noise=config.adapt_r, q_drift=theta_nom * 1e-7, guards=guards)
-        if config.adapt_form not in ("linear", "extended"):
-            raise ScenarioError(f"adapt_form must be 'linear' or 'extended', got '{config.adapt_form}'")
+        if config.adapt_form not in ("linear", "extended", "nonlinear"):
+            raise ScenarioError(f"adapt_form must be 'linear', 'extended' or 'nonlinear', got '{config.adapt_form}'")
         if config.adapt_base and config.adapt_form == "linear":
             from controllers.base_adaptation import BaseAdaptation
             from controllers.feedforward import thesis_W
@@ -175,11 +175,11 @@ def build_controller(config: SimulationConfig, controller_params: AvisParameters
                 guards=Safeguards(lower=-10 * scale, upper=10 * scale), p2=p2)
     reference = JerkSquareWave(stroke=config.stroke, frequency_hz=config.frequency_hz, fs_hz=fs,
                                ramp_s=2.0 / config.frequency_hz)
-    if config.scenario == "adaptive" and config.adapt_base and config.adapt_form == "extended":
+    if config.scenario == "adaptive" and config.adapt_base and config.adapt_form != "linear":
         from controllers.base_adaptation import FormAdaptation
 
         model = AvisModel(controller_params)
-        ctrl = AvisController(model, skyhook=skyhook, base_ff="extended", reference=reference,
+        ctrl = AvisController(model, skyhook=skyhook, base_ff=config.adapt_form, reference=reference,
                               stage_adaptation=adaptation, adapt_from_s=config.adapt_start_s)
         theta_nom = ctrl.base_ff.theta.copy()
         scale = np.abs(theta_nom)
@@ -264,7 +264,7 @@ def simulate(config: SimulationConfig, out_dir: str | Path, plant_params: AvisPa
         summary["stage_theta"] = adaptation.theta.tolist()
         summary["stage_theta_over_true"] = (adaptation.theta / true).tolist()
         summary["adaptation_frozen"] = adaptation.law.freeze_reason or False
-    if controller.base_adaptation is not None and config.adapt_form == "extended":
+    if controller.base_adaptation is not None and config.adapt_form != "linear":
         from controllers.feedforward import ExtendedFeedforward
 
         law = controller.base_adaptation.law

@@ -189,17 +189,33 @@ class AvisController:
         if not self._form_adaptation:
             self.base_adaptation.step(base_acc, self._vfb, self._out[8:30], adapt=adapt)
             return
-        fl, d, dd = self._fl, self._d, self._dd  # d and dd as the feedforward used them
+        fl, d, dd, est = self._fl, self._d, self._dd, self._est  # d and dd as the feedforward used them
         if floor_acc is not None:
             d[12:18] = floor_acc
             dd[6:12] = floor_acc
         d[0:6], d[6:12], d[18:21] = fl[1], fl[0], rr[0, :3]
         dd[0:6], dd[18:21] = fl[0], rr[0, 1:4]
+        if self.base_ff_form == "nonlinear":
+            if floor_acc is not None:  # the feedforward itself, on the current (adapted) parameters
+                self._out[0:6] += self.base_ff.voltage(d, dd, est[1], est[0], base_acc)
+            self.base_adaptation.step(base_acc, self._vfb, d, dd, adapt=adapt, q_b=est[1], v_b=est[0])
+            self._nl_count += 1
+            if self._nl_count % 90 == 0:  # the adapted parameters enter every 90 samples
+                self.base_adaptation.push()
+            return
         self.base_adaptation.step(base_acc, self._vfb, d, dd, adapt=adapt)
 
     def attach_form_adaptation(self, adaptation) -> None:
-        """Adapt the extended base feedforward with a :class:`controllers.base_adaptation.FormAdaptation`."""
-        if self.base_ff_form != "extended":
-            raise ValueError(f"form adaptation adapts the extended base feedforward, not '{self.base_ff_form}'")
+        """Adapt the extended or nonlinear base feedforward with a :class:`controllers.base_adaptation.FormAdaptation`.
+
+        With the nonlinear form the feedforward then runs in Python on its (adapted) parameters,
+        not in the compiled core.
+        """
+        if self.base_ff_form not in ("extended", "nonlinear"):
+            raise ValueError(f"form adaptation adapts the extended or nonlinear base feedforward, "
+                             f"not '{self.base_ff_form}'")
         self.base_adaptation = adaptation
         self._form_adaptation = True
+        if self.base_ff_form == "nonlinear":
+            self._mode &= ~8
+            self._nl_count = 0

@@ -206,12 +206,15 @@ class BaseAdaptation:
 
 
 class FormAdaptation(BaseAdaptation):
-    """Filtered-error Kalman adaptation of the extended base feedforward through its regressor.
+    """Filtered-error Kalman adaptation of the extended or nonlinear base feedforward through its regressor.
 
-    The extended form is linear in theta = [pi_stage (10), k_s (6), d_s (6)] (the stage's
-    inertial parameters and the suspension): ``V = Phi_V theta`` with the voltage regressor
-    ``Phi_V = (R Phi(d) + L Phi(dd)) / k_f`` (6x22) of
-    :meth:`controllers.feedforward.ExtendedFeedforward.regressor`.  The filtered error is the
+    Both forms are linear in theta = [pi_stage (10), k_s (6), d_s (6)] (the stage's inertial
+    parameters and the suspension): ``V = Phi_V theta`` with the voltage regressor
+    ``Phi_V = (R Phi + L dPhi/dt) / k_f`` (6x22).  For the extended form Phi = Phi(d) and
+    dPhi/dt = Phi(dd) exactly (:meth:`controllers.feedforward.ExtendedFeedforward.regressor`);
+    for the nonlinear form Phi is Pinocchio's joint-torque regressor at the base estimate
+    (:meth:`controllers.feedforward.NonlinearFeedforward.regressor`) and dPhi/dt its backward
+    difference over one sample.  The filtered error is the
     base's (see :class:`BaseAdaptation`); the regressor, a full 6x22 matrix (not one row shared
     by all axes), is delayed and filtered by N entry by entry and drives the full-covariance
     filtered-error Kalman update (3.47)-(3.52) over the 22 parameters, scaled by ``sigma0``.
@@ -236,10 +239,13 @@ class FormAdaptation(BaseAdaptation):
                  guards: Safeguards | None = None, p2: tuple[Array, Array, Array] | None = None) -> None:
         from .adaptation import FeKF
 
-        if not hasattr(form, "force_regressor"):
-            raise ValueError("FormAdaptation adapts the extended feedforward (its regressor is linear in theta)")
+        self.nonlinear = not hasattr(form, "force_regressor")
+        if self.nonlinear and not hasattr(form, "set_theta"):
+            raise ValueError("FormAdaptation adapts the extended or the nonlinear feedforward")
         self._build_filters(model, 132, f_low_hz, f_high_hz, p2)
         self.form = form
+        self._fs = model.params.io.fs_hz
+        self._phi_prev = None
         vcm = model.params.vcm
         self._r, self._l = vcm.resistance / vcm.force_constant, vcm.inductance / vcm.force_constant
         scale = np.abs(np.asarray(sigma0, dtype=float))
@@ -251,30 +257,40 @@ class FormAdaptation(BaseAdaptation):
                         guards=guards)
         self._theta = np.array(theta0, dtype=float)
         self._phi_v = np.zeros((6, 22))
-        form.theta[:] = self._theta
-        form._update_J()
+        self.push()
 
     @property
     def theta(self) -> Array:
         """Current parameters [pi_stage, k_s, d_s] (22)."""
         return self._theta
 
-    def voltage_regressor(self, d: Array, dd: Array) -> Array:
+    def voltage_regressor(self, d: Array, dd: Array, q_b: Array | None = None, v_b: Array | None = None) -> Array:
         """Phi_V (6x22) of this sample, V = Phi_V theta (an internal buffer)."""
+        if self.nonlinear:
+            phi = self.form.regressor(d, q_b, v_b)
+            prev = phi if self._phi_prev is None else self._phi_prev
+            np.multiply(phi, self._r, out=self._phi_v)
+            self._phi_v += (self._l * self._fs) * (phi - prev)
+            self._phi_prev = phi.copy()
+            return self._phi_v
         phi = self.form.regressor(d, dd)  # [Phi(d), Phi(dd)]
         np.multiply(phi[:, :22], self._r, out=self._phi_v)
         self._phi_v += self._l * phi[:, 22:]
         return self._phi_v
 
-    def step(self, base_acc: Array, v_fb: Array, d: Array, dd: Array, adapt: bool = True) -> Array:
-        """One sample (see :meth:`BaseAdaptation.step`); d and dd as the feedforward used them."""
-        ef, phi = self._filtered(base_acc, v_fb, self.voltage_regressor(d, dd).ravel())
+    def step(self, base_acc: Array, v_fb: Array, d: Array, dd: Array, adapt: bool = True,
+             q_b: Array | None = None, v_b: Array | None = None) -> Array:
+        """One sample (see :meth:`BaseAdaptation.step`); d, dd (and the base estimate) as the feedforward used them."""
+        ef, phi = self._filtered(base_acc, v_fb, self.voltage_regressor(d, dd, q_b, v_b).ravel())
         if adapt and math.isfinite(ef.sum()) and not self.law.frozen:
             w = self.law.update(phi.reshape(6, 22) * self.scale, ef)
             np.multiply(w, self.scale, out=self._theta)
         return self._theta
 
     def push(self) -> None:
-        """Hand the current theta to the feedforward (its J and W_psi follow)."""
+        """Hand the current theta to the feedforward."""
+        if self.nonlinear:
+            self.form.set_theta(self._theta)
+            return
         self.form.theta[:] = self._theta
         self.form._update_J()

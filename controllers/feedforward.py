@@ -384,6 +384,29 @@ class NonlinearFeedforward(_Guard):
         self._held[:] = out
         return self._held
 
+    def set_theta(self, theta: Array) -> None:
+        """Use the parameters theta = [pi_stage (10), k_s (6), d_s (6)] (e.g. adapted ones).
+
+        The suspension's enter both backends; stage inertial parameters other than the model's
+        are evaluated by Pinocchio (the subtree's stage inertia is replaced, and the form runs
+        on the "pinocchio" backend from then on, since the compiled one assumes the stage's
+        centre of mass on its joint axis).
+        """
+        theta = np.asarray(theta, dtype=float)
+        pi = theta[:10]
+        if not np.array_equal(pi, self.theta[:10]):
+            joint = self._sub.model.getJointId("dx_m")
+            for sub in (self._sub, self._sub0):
+                sub.model.inertias[joint] = pin.Inertia.FromDynamicParameters(pi)
+                sub.data = sub.model.createData()
+            self.backend = "pinocchio"
+        self.theta[:] = theta
+        self._k[:], self._c[:] = theta[10:16], theta[16:22]
+        self._g_q[:] = self._r_kf * self._k
+        self._g_v[:] = self._r_kf * self._c + self._l_kf * self._k
+        self._g_a[:] = self._l_kf * self._c
+        self._gains[2:8], self._gains[8:14] = self._k, self._c
+
     @property
     def kernel_args(self) -> tuple[Array, Array, Array, Array]:
         """(P, gains, complex work, real work) of :func:`controllers._ff_kernel.nonlinear_voltage`."""

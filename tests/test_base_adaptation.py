@@ -121,3 +121,14 @@ def test_extended_form_adapts_its_physical_parameters_through_its_regressor(tmp_
     assert all(0.7 < ratio[f"k_s,{a}"] < 1.3 for a in ("x", "y", "z"))
     ef = read_log(tmp_path / "run.h5")["e_filt_base"][:, 0]
     assert np.mean(ef[-int(FS):] ** 2) < 0.2 * np.mean(ef[int(0.6 * FS):int(FS)] ** 2)
+
+
+def test_nonlinear_form_adapts_its_inertial_parameters_through_pinocchios_regressor(tmp_path):
+    """From 10 %: Pinocchio's joint-torque regressor drives the stage mass and the suspension towards the truth."""
+    summary = simulate(SimulationConfig(scenario="adaptive", duration=3.0, adapt_form="nonlinear"), tmp_path,
+                       progress=False)
+    ratio = summary["base_theta_over_true"]
+    assert not summary["base_adaptation_frozen"]
+    assert 0.5 < ratio["stage m"] < 1.5 and all(0.6 < ratio[f"k_s,{a}"] < 1.4 for a in ("x", "y", "z"))
+    ef = read_log(tmp_path / "run.h5")["e_filt_base"][:, 0]
+    assert np.mean(ef[-int(FS):] ** 2) < 0.2 * np.mean(ef[int(0.6 * FS):int(FS)] ** 2)
