@@ -128,12 +128,14 @@ def run_loop(io: PlantIO, controller: Controller, reference: Reference, n_sample
     progress : callable, optional
         Called with the sample count now and then.
     on_sample : callable, optional
-        Hook called with (k, meas) after each read (tests use it to inject faults).
+        Hook called with (k, meas) after each read (tests use it to inject faults); if it has an
+        attribute ``every``, only every ``every``-th sample (a display hook costs nothing in between).
     before_sample : callable, optional
         Called with k before each read (the paced runner waits there for the sample's time).
     """
     truth = getattr(io, "truth", None)
     no_truth, no_theta = np.zeros(0), np.zeros(0)
+    hook_every = int(getattr(on_sample, "every", 1)) if on_sample is not None else 1
     t0 = time.perf_counter()
     done = 0  # samples stepped through the plant and committed to the log
     interrupted = failed = False
@@ -143,7 +145,7 @@ def run_loop(io: PlantIO, controller: Controller, reference: Reference, n_sample
                 if before_sample is not None:
                     before_sample(k)
                 meas = io.read()
-                if on_sample is not None:
+                if on_sample is not None and k % hook_every == 0:
                     on_sample(k, meas)
                 r = reference.step()
                 cmd = controller.step(meas, r)

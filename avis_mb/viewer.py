@@ -320,7 +320,7 @@ class LiveView:
         self._q = self._buf[4:18]
 
     def __call__(self, k: int, meas: Any) -> None:
-        if k % self.every:
+        if k % self.every:  # run_loop calls only every ``every`` samples; other callers may not
             return
         plant, q = self.io.plant, self._q
         q[FLOOR] = plant.floor_state[0]
@@ -353,6 +353,10 @@ def _publish(shm_name: str, params: Any, zmq_url: str, magnification: float, sta
              period_s: float) -> None:  # pragma: no cover - runs in the publisher process
     from multiprocessing import shared_memory
 
+    import os
+
+    if hasattr(os, "sched_setaffinity") and (os.cpu_count() or 1) > 1:
+        os.sched_setaffinity(0, {os.cpu_count() - 1})  # keep off the core the loop is likely on
     shm = shared_memory.SharedMemory(name=shm_name)
     buf = np.ndarray((18,), dtype=np.float64, buffer=shm.buf)
     viewer = AvisViewer(AvisModel(params), zmq_url, magnification, stage_magnification, draw_scene=False)

@@ -65,6 +65,10 @@ def main(argv: list[str] | None = None) -> int:
     if not port_free("127.0.0.1", zmq_port):
         print(f"error: ZeroMQ port {zmq_port} on 127.0.0.1 is in use", file=sys.stderr, flush=True)
         return 2
+    import os
+
+    if hasattr(os, "sched_setaffinity") and (os.cpu_count() or 1) > 1:
+        os.sched_setaffinity(0, {os.cpu_count() - 1})  # the viewer is not real-time: leave core 0 to the loop
     bridge = LoopbackBridge(args.host, args.port, zmq_port)
     print(f"zmq_url={bridge.zmq_url}", flush=True)
     print(f"web_url={bridge.web_url}", flush=True)

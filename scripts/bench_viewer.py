@@ -11,6 +11,8 @@ from __future__ import annotations
 
 import argparse
 
+import numpy as np
+
 from avis_mb import AvisModel
 from avis_mb.loop import run_loop
 from avis_mb.plant import Plant
@@ -35,7 +37,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--scenario", default="fb+ff-linear")
     parser.add_argument("--duration", type=float, default=3.0)
-    parser.add_argument("--repeat", type=int, default=3)
+    parser.add_argument("--repeat", type=int, default=5)
     args = parser.parse_args()
     model = AvisModel.default()
     n = int(args.duration * 9000)
@@ -49,12 +51,15 @@ def main() -> None:
             on.append(rtf)
     best_off, best_on = max(off), max(on)
     slow = 100 * (best_off / best_on - 1)
+    paired = 100 * (np.median(np.array(off) / np.array(on)) - 1)
     print(f"{args.scenario}, {args.duration:g} s at 9 kHz, best of {args.repeat}\n")
     print("| viewer | real-time factor |")
     print("| --- | --- |")
     print(f"| not attached | {best_off:.2f} |")
     print(f"| live, 30 Hz ({frames} frames) | {best_on:.2f} |")
-    print(f"\nslow-down {slow:.1f} % (target < 5 %: {'met' if slow < 5 else 'NOT met'})")
+    print(f"\nslow-down {slow:.1f} % best against best, {paired:.1f} % median of the {args.repeat} alternating pairs "
+          f"(target < 5 %: {'met' if max(slow, paired) < 5 else 'NOT met'}); runs on this machine vary by several "
+          "percent on their own")
 
 
 if __name__ == "__main__":
