@@ -1,9 +1,6 @@
 """System identification of the secondary paths: excitation, FRF estimates, fits, files, bad input."""
 
-import subprocess
-import sys
 import warnings
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -19,7 +16,6 @@ from identification.fit import FitWarning, fit_base, fit_stage
 from identification.frf import FRF, IdentificationError, h1, periodic, signals_from_log
 
 FS = 9000.0
-ROOT = Path(__file__).resolve().parent.parent
 
 
 @pytest.fixture(scope="module")
@@ -120,10 +116,10 @@ def test_identified_files_load_into_the_adaptive_controller(stage_id, base_id, t
     par, p2 = write_identified(tmp_path, nominal_parameters(), Identified(sfit, bfit))
     M, D, K = load_p2_base(p2)
     assert np.allclose(M, bfit.M) and np.allclose(K, bfit.K)
-    res = subprocess.run([sys.executable, "-m", "avis_mb.cli", "simulate", "--scenario", "adaptive", "--duration", "2.5",
-                          "--params", str(par), "--p2-base", str(p2), "--out", str(tmp_path / "id"), "--quiet"],
-                         capture_output=True, text=True, cwd=ROOT, timeout=600)
-    assert res.returncode == 0, res.stderr
+    from avis_mb.cli import main
+
+    assert main(["simulate", "--scenario", "adaptive", "--duration", "2.5", "--params", str(par), "--p2-base", str(p2),
+                 "--out", str(tmp_path / "id"), "--quiet"]) == 0
     nominal = simulate(SimulationConfig(scenario="adaptive", duration=2.5), tmp_path / "nom", progress=False)
     ident = read_log(tmp_path / "id" / "run.h5")
     nom = read_log(tmp_path / "nom" / "run.h5")
