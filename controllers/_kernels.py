@@ -11,7 +11,7 @@ import numpy as np
 
 from ._ff_kernel import nonlinear_voltage
 
-__all__ = ["fekf_block_update", "state_space_step", "filter_bank_step", "controller_core_step"]
+__all__ = ["fekf_block_update", "fekf_block_run", "state_space_step", "filter_bank_step", "controller_core_step"]
 
 
 @nb.njit(cache=True, fastmath={"nsz", "arcp", "contract", "reassoc"}, error_model="numpy")
@@ -196,3 +196,12 @@ def controller_core_step(P, T, X, wk, u, y, floor_acc, base_acc, encoder, rr, W,
     if mode & 4:
         out[6] += theta[0] * rr[0, 2] + theta[1] * rr[0, 1] + theta[2] * rr[0, 0]
     return True
+
+
+@nb.njit(cache=True)
+def fekf_block_run(n, P, W, phi, e, R, Q, forgetting, pphi, s, Pd, lo, hi, W_before):  # pragma: no cover - compiled
+    """``n`` calls of :func:`fekf_block_update` with the same phi and e (long zero-excitation studies, benchmarks)."""
+    worst, clipped = 0.0, 0
+    for _ in range(n):
+        worst, clipped = fekf_block_update(P, W, phi, e, R, Q, forgetting, pphi, s, Pd, lo, hi, W_before)
+    return worst, clipped

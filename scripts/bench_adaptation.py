@@ -55,20 +55,13 @@ def main() -> None:
 def _compiled_block_us(law: FeKFBlock, phi: np.ndarray, e: np.ndarray, n: int = 20000) -> float:
     import time
 
-    import numba as nb
+    from controllers._kernels import fekf_block_run
 
-    from controllers._kernels import fekf_block_update
-
-    @nb.njit
-    def run(n, P, W, phi, e, R, Q, pphi, s, Pd, lo, hi, wb):
-        for _ in range(n):
-            fekf_block_update(P, W, phi, e, R, Q, 1.0, pphi, s, Pd, lo, hi, wb)
-
-    args = (law.P, law.w, phi, e, law.R, law._q_kernel, law._pphi, law._s, np.zeros((0, 0, 0)), law._lo, law._hi,
+    args = (law.P, law.w, phi, e, law.R, law._q_kernel, 1.0, law._pphi, law._s, np.zeros((0, 0, 0)), law._lo, law._hi,
             law._w_before)
-    run(1, *args)
+    fekf_block_run(1, *args)
     t0 = time.perf_counter()
-    run(n, *args)
+    fekf_block_run(n, *args)
     return (time.perf_counter() - t0) / n * 1e6
 
 

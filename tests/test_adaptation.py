@@ -90,16 +90,10 @@ def test_felms_converges_to_the_least_squares_solution():
 
 
 def _run_kernel(law, phi, e, n):
-    import numba as nb
+    from controllers._kernels import fekf_block_run
 
-    from controllers._kernels import fekf_block_update
-
-    @nb.njit
-    def run(n, P, W, phi, e, R, Q, pphi, s, Pd, lo, hi, wb):
-        for _ in range(n):
-            fekf_block_update(P, W, phi, e, R, Q, 1.0, pphi, s, Pd, lo, hi, wb)
-
-    run(n, law.P, law.w, phi, e, law.R, np.zeros((0, 0)), law._pphi, law._s, law.P_d, law._lo, law._hi, law._w_before)
+    fekf_block_run(n, law.P, law.w, phi, e, law.R, np.zeros((0, 0)), 1.0, law._pphi, law._s, law.P_d, law._lo, law._hi,
+                   law._w_before)
 
 
 def test_zero_excitation_for_a_minute_keeps_p_bounded_and_parameters_put(rng):
