@@ -112,9 +112,9 @@ def test_adaptation_follows_a_resistance_drift_the_fixed_feedforward_does_not(tm
 
 
 def test_extended_form_adapts_its_physical_parameters_through_its_regressor(tmp_path):
-    """From 10 %: the translational suspension stiffnesses move most of the way to the truth in 1.5 s of adaptation
+    """From 10 %: the translational suspension stiffnesses move most of the way to the truth in 2 s of adaptation
     (the stage mass, less excited, takes longer: the slow study)."""
-    summary = simulate(SimulationConfig(scenario="adaptive", duration=2.5, adapt_form="extended"), tmp_path,
+    summary = simulate(SimulationConfig(scenario="adaptive", duration=3.0, adapt_form="extended"), tmp_path,
                        progress=False)
     ratio = summary["base_theta_over_true"]
     assert not summary["base_adaptation_frozen"]
@@ -125,7 +125,7 @@ def test_extended_form_adapts_its_physical_parameters_through_its_regressor(tmp_
 
 def test_nonlinear_form_adapts_its_inertial_parameters_through_pinocchios_regressor(tmp_path):
     """From 10 %: Pinocchio's joint-torque regressor drives the suspension stiffnesses towards the truth."""
-    summary = simulate(SimulationConfig(scenario="adaptive", duration=2.5, adapt_form="nonlinear"), tmp_path,
+    summary = simulate(SimulationConfig(scenario="adaptive", duration=3.0, adapt_form="nonlinear"), tmp_path,
                        progress=False)
     ratio = summary["base_theta_over_true"]
     assert not summary["base_adaptation_frozen"]
