@@ -10,8 +10,8 @@ dt = 1/9000 s) that see these currents at their stage times.  Fixed step
 (repeatable, real-time-like cost), fourth order, and with the fastest pole, the
 VCM's R / (2 pi L) = 318 Hz, taken exactly, the fastest dynamics RK4 sees is the
 156 Hz compliant mode (omega dt = 0.11, far inside RK4's stability region).
-Against 32 substeps, one step per sample is within 4e-8 (positions) and 3e-6
-(velocities) relative under white-noise voltages (``scripts/bench_sim.py``
+Against 32 substeps, one step per sample is within 2e-7 (positions) and 5e-7
+(velocities) relative over 0.2 s of white-noise voltages (``scripts/bench_sim.py``
 prints the comparison; the tests bound it).  By default a sample is one
 compiled call (``backend``).
 

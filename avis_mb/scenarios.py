@@ -6,10 +6,10 @@ feedforward):
 - ``passive``: base uncontrolled;
 - ``fb``: skyhook;
 - ``fb+ff-linear``, ``fb+ff-nonlinear``, ``fb+ff-extended``: skyhook plus that base feedforward;
-- ``adaptive``: skyhook, linear base feedforward, and the stage feedforward starting at
-  ``adapt_fraction`` of nominal and adapted online (filtered-error Kalman) from
-  ``adapt_start_s`` on.  The base feedforward is not adapted yet: it keeps the
-  controller's parameters.
+- ``adaptive``: skyhook and base feedforward, the stage feedforward and the base
+  feedforward (the linear W, or with ``adapt_form`` the extended or nonlinear form's
+  physical parameters) starting at ``adapt_fraction`` of nominal and adapted online
+  (filtered-error Kalman) from ``adapt_start_s`` on.
 
 This module is where the plant side (``avis_mb``) and the controller side
 (``controllers``) are put together; neither imports the other.
