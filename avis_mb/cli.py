@@ -78,7 +78,8 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
                               stroke=args.stroke, noise=not args.no_noise, base_force_rms=args.base_force,
                               adapt_fraction=args.adapt_fraction, adapt_start_s=args.adapt_start,
                               adapt_base=not args.no_base_adapt, resistance_drift=args.resistance_drift,
-                              p2_base=None if args.p2_base is None else str(args.p2_base), adapt_form=args.adapt_form)
+                              p2_base=None if args.p2_base is None else str(args.p2_base), adapt_form=args.adapt_form,
+                              base_band_hz=_band(args.base_band))
     summary = simulate(config, args.out, plant_params, controller_params, progress=not args.quiet)
     print(f"scenario {summary['scenario']}: {summary['samples']} samples "
           f"({summary['duration_s']:g} s at {base.io.fs_hz:g} Hz){' - INTERRUPTED' if summary['interrupted'] else ''}")
@@ -107,6 +108,16 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
                                        if summary["base_adaptation_frozen"] else ""))
     print(f"log {summary['log']} and {Path(args.out) / 'summary.json'}")
     return 0
+
+
+def _band(text: str) -> tuple[float, float]:
+    try:
+        low, high = (float(v) for v in text.split(","))
+    except ValueError:
+        raise ValueError(f"--base-band must be LOW,HIGH in Hz, got '{text}'") from None
+    if not 0 < low < high:
+        raise ValueError(f"--base-band must satisfy 0 < LOW < HIGH, got '{text}'")
+    return low, high
 
 
 def _cmd_identify(args: argparse.Namespace) -> int:
@@ -278,6 +289,8 @@ def main(argv: list[str] | None = None) -> int:
                    help="adaptive: feedforward parameters start at this fraction of nominal (default 0.1)")
     p.add_argument("--adapt-start", type=float, default=1.0, help="adaptive: adaptation on from this time [s]")
     p.add_argument("--no-base-adapt", action="store_true", help="adaptive: adapt the stage feedforward only")
+    p.add_argument("--base-band", default="5,500", metavar="LOW,HIGH",
+                   help="adaptive: pass band of the base's noise-shaping filter N [Hz] (default 5,500)")
     p.add_argument("--adapt-form", choices=("linear", "extended", "nonlinear"), default="linear",
                    help="adaptive: adapt the linear W (default) or the extended form's physical parameters")
     p.add_argument("--resistance-drift", type=float, default=0.0,

@@ -88,6 +88,8 @@ class SimulationConfig:
         ``adaptive`` scenario: adapt the base feedforward W too (from ``adapt_fraction``).
     base_adapt_r : float
         R of the base adaptation [V^2].
+    base_band_hz : (float, float)
+        Pass band of the base adaptation's noise-shaping filter N [Hz] (thesis: 5-500 Hz).
     base_q_resistance : float
         Drift per sample of the gains that contain the VCM resistance, relative to their
         initial uncertainty (Q of those columns); 0: none.
@@ -117,6 +119,7 @@ class SimulationConfig:
     adapt_base: bool = True
     base_adapt_r: float = 10.0
     base_q_resistance: float = 0.0
+    base_band_hz: tuple[float, float] = (5.0, 500.0)
     resistance_drift: float = 0.0
     p2_base: str | None = None
     adapt_form: str = "linear"
@@ -171,8 +174,8 @@ def build_controller(config: SimulationConfig, controller_params: AvisParameters
             scale = np.abs(w_nom)
             base_adaptation = BaseAdaptation(
                 AvisModel(controller_params), config.adapt_fraction * w_nom, sigma0=scale, r_noise=config.base_adapt_r,
-                q_resistance=config.base_q_resistance,
-                guards=Safeguards(lower=-10 * scale, upper=10 * scale), p2=p2)
+                q_resistance=config.base_q_resistance, f_low_hz=config.base_band_hz[0],
+                f_high_hz=config.base_band_hz[1], guards=Safeguards(lower=-10 * scale, upper=10 * scale), p2=p2)
     reference = JerkSquareWave(stroke=config.stroke, frequency_hz=config.frequency_hz, fs_hz=fs,
                                ramp_s=2.0 / config.frequency_hz)
     if config.scenario == "adaptive" and config.adapt_base and config.adapt_form != "linear":
@@ -190,7 +193,8 @@ def build_controller(config: SimulationConfig, controller_params: AvisParameters
             p2 = load_p2_base(Path(config.p2_base))
         ctrl.attach_form_adaptation(FormAdaptation(
             model, ctrl.base_ff, config.adapt_fraction * theta_nom, sigma0=np.where(scale > 0, scale, 1e-3),
-            r_noise=config.base_adapt_r, guards=Safeguards(lower=-10 * scale - 1e-3, upper=10 * scale + 1e-3), p2=p2))
+            r_noise=config.base_adapt_r, f_low_hz=config.base_band_hz[0], f_high_hz=config.base_band_hz[1],
+            guards=Safeguards(lower=-10 * scale - 1e-3, upper=10 * scale + 1e-3), p2=p2))
         return ctrl
     return AvisController(AvisModel(controller_params), skyhook=skyhook, base_ff=form, reference=reference,
                           stage_adaptation=adaptation, adapt_from_s=config.adapt_start_s,
