@@ -218,9 +218,14 @@ def _cmd_view(args: argparse.Namespace) -> int:
             live = LiveView(viewer, io)
             out = Path(args.out)
             out.mkdir(parents=True, exist_ok=True)
+            log = RunLog(out / "run.h5", {"scenario": args.live, "fs_hz": fs})
             with live:
-                res = run_loop(io, controller, controller.reference, n,
-                               RunLog(out / "run.h5", {"scenario": args.live}), on_sample=live)
+                if args.fast:
+                    res = run_loop(io, controller, controller.reference, n, log, on_sample=live)
+                else:  # at the pace of real time, so what the browser shows moves at its true speed
+                    from .paced import run_paced
+
+                    res = run_paced(io, controller, controller.reference, n, log, fs_hz=fs, on_sample=live).loop
             print(f"live run done: {res.samples} samples, real-time factor {res.real_time_factor:.2f}, "
                   f"{live.frames} frames published; log {out / 'run.h5'}", flush=True)
         try:
@@ -325,6 +330,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--log", type=Path, default=None, help="run log to replay (run.h5)")
     p.add_argument("--live", default=None, metavar="SCENARIO", help="run this scenario and show it live")
     p.add_argument("--duration", type=float, default=10.0, help="--live: simulated time [s] (default 10)")
+    p.add_argument("--fast", action="store_true", help="--live: run as fast as possible, not at real time")
     p.add_argument("--out", type=Path, default=Path("out/live"), help="--live: folder of the run's log")
     p.add_argument("--params", type=Path, default=NOMINAL_PATH, help="parameter file of the model")
     p.add_argument("--host", default="127.0.0.1",

@@ -142,3 +142,14 @@ def test_view_cli_serves_prints_the_url_and_stops(tmp_path):
     assert f"http://127.0.0.1:{port}/static/" in res.stdout and "viewer stopped" in res.stdout
     with pytest.raises(OSError):
         socket.create_connection(("127.0.0.1", port), timeout=2)  # shut down with the command
+
+
+def test_view_cli_live_runs_a_scenario_at_real_time_and_logs_it(tmp_path, capsys):
+    from avis_mb.cli import main
+    from avis_mb.viewer_server import free_port
+
+    assert main(["view", "--live", "fb", "--duration", "0.3", "--exit-after", "0", "--port", str(free_port()),
+                 "--out", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    assert "live run done: 2700 samples" in out and "viewer stopped" in out
+    assert read_log(tmp_path / "run.h5")["attrs"]["n_samples"] == 2700
