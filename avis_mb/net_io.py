@@ -177,27 +177,11 @@ class NetworkIO(PlantIO):
             now = time.perf_counter()
             if now >= deadline:
                 self._trip(now - start)
-            if self.spin:  # busy-poll: no scheduler wake-up latency, at the price of a busy core
-                try:
-                    data, src = sock.recvfrom(4096, socket.MSG_DONTWAIT)
-                except BlockingIOError:
-                    if time.perf_counter() >= next_try and time.perf_counter() < deadline:
-                        c.retries += 1
-                        resend()
-                        next_try = time.perf_counter() + retry
-                    continue
-                except ConnectionRefusedError:
-                    continue
-                if self._accept(data, src):
-                    if self._n_rtt < self.rtt_s.size:
-                        self.rtt_s[self._n_rtt] = time.perf_counter() - self._sent_at
-                        self._n_rtt += 1
-                    return
-                continue
-            sock.settimeout(max(min(next_try, deadline) - now, 1e-5))
+            # spin: a non-blocking socket polled in a loop (no scheduler wake-up latency, one busy core)
+            sock.settimeout(0.0 if self.spin else max(min(next_try, deadline) - now, 1e-5))
             try:
                 data, src = sock.recvfrom(4096)
-            except socket.timeout:
+            except (socket.timeout, BlockingIOError):
                 if time.perf_counter() >= next_try and time.perf_counter() < deadline:
                     c.retries += 1
                     resend()

@@ -129,16 +129,15 @@ def serve(params: AvisParameters, host: str = "127.0.0.1", port: int = 7300, flo
     except OSError as exc:
         raise ValueError(f"plant server: cannot bind {host}:{port} ({exc.strerror})") from None
     sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 22)
-    sock.settimeout(0.2)
+    sock.settimeout(0.0 if spin else 0.2)  # spin: non-blocking, polled in a loop
     stop = []
     signal.signal(signal.SIGTERM, lambda *_: stop.append(1))
     signal.signal(signal.SIGINT, lambda *_: stop.append(1))
     if ready is not None:
         ready(sock.getsockname())
-    flags = socket.MSG_DONTWAIT if spin else 0
     while not stop:
         try:
-            data, src = sock.recvfrom(4096, flags)
+            data, src = sock.recvfrom(4096)
         except (socket.timeout, BlockingIOError):
             continue
         except OSError:

@@ -31,10 +31,8 @@ parameter group, larger for the columns of W that contain the VCM resistance
 from __future__ import annotations
 
 import math
-import warnings
 
 import numpy as np
-import scipy.signal as sig
 from numpy.typing import NDArray
 
 from avis_mb.coordinates import DYNAMIC
@@ -42,7 +40,7 @@ from avis_mb.model import AvisModel
 
 from ._kernels import filter_bank_step
 from .adaptation import FeKFBlock, Safeguards
-from .filters import ChannelFilter, FilterBank
+from .filters import FilterBank, tf_filter
 from .stage_adaptation import noise_shaping_tf
 
 __all__ = ["RESISTANCE_COLUMNS", "base_secondary_path", "BaseAdaptation"]
@@ -63,14 +61,6 @@ def base_secondary_path(model: AvisModel) -> tuple[Array, Array, Array]:
     m8 = model.mass_matrix(q0)[np.ix_(DYNAMIC, DYNAMIC)]
     k8, d8 = -m8 @ lin.A[8:, :8], -m8 @ lin.A[8:, 8:]
     return m8[:6, :6].copy(), d8[:6, :6].copy(), k8[:6, :6].copy()
-
-
-def _filter(num: Array, den: Array, fs_hz: float, channels: int) -> ChannelFilter:
-    with warnings.catch_warnings():  # leading zeros of the lower-order numerators are intended
-        warnings.simplefilter("ignore", sig.BadCoefficients)
-        a, b, c, d = sig.tf2ss(num, den)
-    ad, bd, cd, dd, _ = sig.cont2discrete((a, b, c, d), 1.0 / fs_hz, method="bilinear")
-    return ChannelFilter(ad, bd.ravel(), cd, np.ravel(dd), channels=channels, dt=1.0 / fs_hz)
 
 
 class BaseAdaptation:
@@ -143,9 +133,9 @@ class BaseAdaptation:
         for k in range(3):  # divide by s^(2 - k): drop that many trailing zeros of N's numerator
             coef = base[:len(base) - (2 - k)] if k < 2 else base
             nums[k, len(den_n) - len(coef):] = coef
-        self.error_filter = _filter(nums, den_n, fs, 6)
-        self.fb_filter = _filter(num_n, den_n, fs, 6)
-        self.regressor_filter = _filter(num_n, den_n, fs, n_regressor)
+        self.error_filter = tf_filter(nums, den_n, fs, 6)
+        self.fb_filter = tf_filter(num_n, den_n, fs, 6)
+        self.regressor_filter = tf_filter(num_n, den_n, fs, n_regressor)
         self._bank = FilterBank([(self.error_filter, 0), (self.fb_filter, 6), (self.regressor_filter, 12)],
                                 12 + n_regressor)
         y = self._bank.y

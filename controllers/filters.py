@@ -15,7 +15,7 @@ from numpy.typing import NDArray
 
 from ._kernels import filter_bank_step, state_space_step
 
-__all__ = ["ChannelFilter", "FilterBank", "weak_integrator_tf", "weak_integrator"]
+__all__ = ["ChannelFilter", "FilterBank", "tf_filter", "weak_integrator_tf", "weak_integrator"]
 
 Array = NDArray[np.float64]
 
@@ -149,6 +149,21 @@ class FilterBank:
         self.u[:] = u
         filter_bank_step(self.P, self.T, self.X, self.wk, self.u, self.y)
         return self.y
+
+
+def tf_filter(num: Array, den: Array, fs_hz: float, channels: int = 1, method: str = "bilinear") -> ChannelFilter:
+    """A continuous transfer function (numerator rows share ``den``) discretised into a :class:`ChannelFilter`.
+
+    Several numerator rows give a SIMO block (one output per row); leading zeros of the
+    lower-order rows are intended, so scipy's warning about them is silenced.
+    """
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", sig.BadCoefficients)
+        a, b, c, d = sig.tf2ss(num, den)
+    ad, bd, cd, dd, _ = sig.cont2discrete((a, b, c, d), 1.0 / fs_hz, method=method)
+    return ChannelFilter(ad, bd.ravel(), cd, np.ravel(dd), channels=channels, dt=1.0 / fs_hz)
 
 
 def weak_integrator_tf(order: int, cutoff_rad_s: float) -> tuple[Array, Array]:

@@ -3,9 +3,8 @@
 from __future__ import annotations
 
 import numpy as np
-import scipy.signal as sig
 
-from .filters import ChannelFilter
+from .filters import ChannelFilter, tf_filter
 
 __all__ = ["pid_plus_tf", "pid_plus"]
 
@@ -41,6 +40,4 @@ def pid_plus(m_eq: float, fs_hz: float = 9000.0, **design: float) -> ChannelFilt
     ``design`` is passed to :func:`pid_plus_tf` (crossover_hz, alpha, zeta_n, zeta_d).
     """
     num, den = pid_plus_tf(m_eq, **design)
-    a, b, c, d = sig.tf2ss(num, den)
-    ad, bd, cd, dd, _ = sig.cont2discrete((a, b, c, d), 1.0 / fs_hz, method="bilinear")
-    return ChannelFilter(ad, bd.ravel(), cd, dd.ravel(), channels=1, dt=1.0 / fs_hz)
+    return tf_filter(num, den, fs_hz, channels=1)

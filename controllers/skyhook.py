@@ -16,7 +16,7 @@ from numpy.typing import NDArray
 from avis_mb.coordinates import BASE, DYNAMIC
 from avis_mb.model import AvisModel
 
-from .filters import ChannelFilter, weak_integrator_tf
+from .filters import tf_filter, weak_integrator_tf
 
 __all__ = ["skyhook_gains", "closed_loop_damping", "Skyhook"]
 
@@ -71,12 +71,8 @@ class Skyhook:
 
     def __init__(self, gains: Array, force_constant: float, resistance: float, fs_hz: float,
                  cutoff_rad_s: float = 1.0) -> None:
-        import scipy.signal as sig
-
         num, den = weak_integrator_tf(1, cutoff_rad_s)
-        a, b, c, d = sig.tf2ss(num, den)
-        ad, bd, cd, dd, _ = sig.cont2discrete((a, b, c, d), 1.0 / fs_hz, method="bilinear")
-        self.velocity = ChannelFilter(ad, bd.ravel(), cd, dd.ravel(), channels=6, dt=1.0 / fs_hz)
+        self.velocity = tf_filter(num, den, fs_hz, channels=6)
         self.gain_v = -np.asarray(gains, dtype=float) * resistance / force_constant  # V per (m/s)
         self._out = np.zeros(6)
 

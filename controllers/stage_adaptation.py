@@ -20,14 +20,13 @@ from __future__ import annotations
 import math
 
 import numpy as np
-import scipy.signal as sig
 from numpy.typing import NDArray
 
 from avis_mb.parameters import AvisParameters
 
 from .adaptation import FeKFBlock, Safeguards
 from ._kernels import filter_bank_step
-from .filters import ChannelFilter, FilterBank
+from .filters import FilterBank, tf_filter
 
 __all__ = ["noise_shaping_tf", "StageAdaptation"]
 
@@ -47,12 +46,6 @@ def noise_shaping_tf(f_low_hz: float = 5.0, f_high_hz: float = 500.0, high_order
     num = np.r_[wh**high_order, np.zeros(low_order)]
     den = np.polymul(np.poly(-wl * np.ones(low_order)), np.poly(-wh * np.ones(high_order)))
     return num, den
-
-
-def _block(num: Array, den: Array, fs_hz: float, channels: int) -> ChannelFilter:
-    a, b, c, d = sig.tf2ss(num, den)
-    ad, bd, cd, dd, _ = sig.cont2discrete((a, b, c, d), 1.0 / fs_hz, method="bilinear")
-    return ChannelFilter(ad, bd.ravel(), cd, dd.ravel(), channels=channels, dt=1.0 / fs_hz)
 
 
 class StageAdaptation:
@@ -82,9 +75,9 @@ class StageAdaptation:
         self.delay = io.adc_delay_samples + io.dac_delay_samples
         num_n, den_n = noise_shaping_tf(f_low_hz, f_high_hz)
         inv_p2 = np.array([st.body.mass, st.damping, st.stiffness]) / st.force_constant
-        self.error_filter = _block(np.polymul(num_n, inv_p2), den_n, fs, 1)  # N P2_hat^-1
-        self.fb_filter = _block(num_n, den_n, fs, 1)  # N on I_fb
-        self.regressor_filter = _block(num_n, den_n, fs, 3)  # N on psi
+        self.error_filter = tf_filter(np.polymul(num_n, inv_p2), den_n, fs, 1)  # N P2_hat^-1
+        self.fb_filter = tf_filter(num_n, den_n, fs, 1)  # N on I_fb
+        self.regressor_filter = tf_filter(num_n, den_n, fs, 3)  # N on psi
         q = None if q_drift is None else np.diag(np.asarray(q_drift, dtype=float) ** 2)
         self.law = FeKFBlock(np.asarray(theta0, dtype=float)[None, :], np.diag(np.asarray(sigma0) ** 2),
                              R=r_noise, Q=q, guards=guards)
