@@ -33,10 +33,11 @@ __all__ = ["mass_bias_into", "dynamics_into", "rk4_sample_into", "plant_sample",
 P_SIZE = 266
 P_RESISTANCE = 258  # where R sits in P (the constants start at 257)
 # State S: x (22), floor (3, 6), wrench (6), held voltages (6), held forces (8), floor forces (3, 8),
-# then work: RK4 (5, 22), acc (8), M (8, 8), h (8), w (64), tau (8).
-S_X, S_FLOOR, S_WRENCH, S_VCMD, S_GEN, S_F, S_WORK, S_ACC, S_M, S_H, S_W, S_TAU = (
-    0, 22, 40, 46, 52, 60, 84, 194, 202, 266, 274, 338)
-S_SIZE = 346
+# then work: RK4 (5, 22), acc (8), M (8, 8), h (8), w (64), tau (8); then the base velocities at the start
+# of the last sample (6) and a flag (1: they are valid, 0: no sample since the state was set).
+S_X, S_FLOOR, S_WRENCH, S_VCMD, S_GEN, S_F, S_WORK, S_ACC, S_M, S_H, S_W, S_TAU, S_VPREV, S_HAVE_PREV = (
+    0, 22, 40, 46, 52, 60, 84, 194, 202, 266, 274, 338, 346, 352)
+S_SIZE = 353
 
 
 def pack_parameters(model, fs_hz: float = 9000.0, substeps: int = 1) -> np.ndarray:
@@ -309,6 +310,9 @@ def plant_sample(S, P, volts, current):  # pragma: no cover - compiled
         gen[i] = wrench[i]
     gen[6], gen[7] = c[3] * i_cmd, 0.0
     floor_forces_into(floor, Kdf, Ddf, f)
+    for j in range(6):
+        S[S_VPREV + j] = x[8 + j]
+    S[S_HAVE_PREV] = 1.0
     rk4_sample_into(x, gen, f[0], f[1], f[2], v_cmd, c[0], c[1], c[2], c[6], int(c[7]), masses, inertias, offsets,
                     K, D, S[S_WORK:S_WORK + 110].reshape((5, 22)), S[S_ACC:S_ACC + 8],
                     S[S_M:S_M + 64].reshape((8, 8)), S[S_H:S_H + 8], S[S_W:S_W + 64], S[S_TAU:S_TAU + 8])
@@ -344,6 +348,13 @@ def sense_sample(S, P, floor_rows, k, adc, noise, resolution, truth, out):  # pr
     [floor acc + noise, base acc + noise, quantised dx_m] and ``out`` (13) the row of sample
     k - n + 1 (``noise`` (12) added as given, ``resolution`` 0: no quantisation); ``truth`` (19)
     = [a_i, a_f, q_i, dx_m] of this sample.
+
+    The base accelerometers report the mean acceleration over the sample just ended,
+    (v_k - v_k-1) / T (an integrate-and-dump anti-aliasing filter).  A point sample would alias
+    the sawtooth at the sample rate that the held stage current and the smoothly varying base
+    currents leave in the base acceleration: about (T / 2) (m_m / m_i) r''' of spurious base
+    acceleration, 3e-5 m/s^2 at the fundamental of the thesis's profile, while the base does not
+    move.  Before the first sample after the state was set, the instantaneous acceleration.
     """
     n_floor = floor_rows.shape[0]
     if n_floor > 0:
@@ -356,6 +367,10 @@ def sense_sample(S, P, floor_rows, k, adc, noise, resolution, truth, out):  # pr
                 S[S_FLOOR + 6 + j] = 0.0
                 S[S_FLOOR + 12 + j] = 0.0
     acc = acceleration(S, P)
+    if S[S_HAVE_PREV] != 0.0:
+        ts = P[265]  # the sample time 1/fs
+        for i in range(6):
+            acc[i] = (S[S_X + 8 + i] - S[S_VPREV + i]) / ts
     n = adc.shape[0]
     slot = adc[k % n]
     for i in range(6):

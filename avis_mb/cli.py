@@ -79,7 +79,7 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
                               adapt_fraction=args.adapt_fraction, adapt_start_s=args.adapt_start,
                               adapt_base=not args.no_base_adapt, resistance_drift=args.resistance_drift,
                               p2_base=None if args.p2_base is None else str(args.p2_base), adapt_form=args.adapt_form,
-                              base_band_hz=_band(args.base_band))
+                              base_band_hz=_band(args.base_band), floor_prediction=not args.no_floor_prediction)
     summary = simulate(config, args.out, plant_params, controller_params, progress=not args.quiet)
     print(f"scenario {summary['scenario']}: {summary['samples']} samples "
           f"({summary['duration_s']:g} s at {base.io.fs_hz:g} Hz){' - INTERRUPTED' if summary['interrupted'] else ''}")
@@ -294,6 +294,9 @@ def main(argv: list[str] | None = None) -> int:
                    help="adaptive: feedforward parameters start at this fraction of nominal (default 0.1)")
     p.add_argument("--adapt-start", type=float, default=1.0, help="adaptive: adaptation on from this time [s]")
     p.add_argument("--no-base-adapt", action="store_true", help="adaptive: adapt the stage feedforward only")
+    p.add_argument("--no-floor-prediction", action="store_true",
+                   help="base feedforward on the floor state as estimated (the thesis's psi), not predicted "
+                        "over the I/O delay")
     p.add_argument("--base-band", default="5,500", metavar="LOW,HIGH",
                    help="adaptive: pass band of the base's noise-shaping filter N [Hz] (default 5,500)")
     p.add_argument("--adapt-form", choices=("linear", "extended", "nonlinear"), default="linear",

@@ -153,6 +153,7 @@ class Plant:
         self.x[:8] = q_d
         self.x[8:16] = 0.0 if v_d is None else v_d
         self.x[16:] = 0.0 if currents is None else currents
+        self._S[kernel.S_HAVE_PREV] = 0.0
 
     def static_equilibrium(self, voltages: Array | None = None, stage_current: float = 0.0,
                            iterations: int = 20) -> Array:
@@ -164,6 +165,7 @@ class Plant:
         v_cmd = np.zeros(6) if voltages is None else np.asarray(voltages, dtype=float)
         self.x[8:16] = 0.0
         self.x[16:] = v_cmd / self._R
+        self._S[kernel.S_HAVE_PREV] = 0.0
         self._hold(v_cmd, stage_current)
         acc = np.zeros(8)
         for _ in range(iterations):
@@ -239,6 +241,8 @@ class Plant:
             return
         self._hold(voltages, stage_current)
         self._prepare_floor()
+        self._S[kernel.S_VPREV:kernel.S_VPREV + 6] = self.x[8:14]
+        self._S[kernel.S_HAVE_PREV] = 1.0
         x, h = self.x[:16].copy(), self.dt
         i_ss = self._v_cmd / self._R
         e_half, e_full = np.exp(-0.5 * h * self._R / self._L), np.exp(-h * self._R / self._L)

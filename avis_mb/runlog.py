@@ -13,7 +13,7 @@ dataset        shape   content
 ============== ======= ========================================================
 t              (N,)    time of the sample [s]
 a_i_meas       (N, 6)  base accelerometers as the controller saw them [m/s^2, rad/s^2]
-a_i_true       (N, 6)  true base acceleration (x y z theta_x theta_y theta_z)
+a_i_true       (N, 6)  true base acceleration, mean over the sample (x y z theta_x theta_y theta_z)
 a_f_meas       (N, 6)  floor accelerometers as the controller saw them
 a_f_true       (N, 6)  true floor acceleration
 q_i_true       (N, 6)  true base pose [m, rad]
@@ -59,7 +59,7 @@ CHANNELS: dict[str, tuple[tuple[int, ...], str, str]] = {
     "bad_sample": ((), "1", "1: NaN/Inf measurement, command held"),
     "stage_theta": ((3,), "A s^2/m, A s/m, A/m", "stage feedforward parameters [m_eq, m_eq d/m, m_eq k/m]"),
     "e_filt_base": ((6,), "V", "filtered error of the base adaptation (3.46), NaN without it"),
-    "a_i_true": ((6,), "m/s^2, rad/s^2", "true base acceleration"),
+    "a_i_true": ((6,), "m/s^2, rad/s^2", "true base acceleration, mean over the sample"),
     "a_f_true": ((6,), "m/s^2, rad/s^2", "true floor acceleration"),
     "q_i_true": ((6,), "m, rad", "true base pose"),
     "x_m_true": ((), "m", "true stage displacement"),

@@ -82,12 +82,14 @@ class SimulationConfig:
         controller's nominal values (thesis: 10 %) and adapts from this time on [s].
     adapt_r : float
         R of the stage adaptation [A^2]: the filtered-error variance it trusts; smaller
-        adapts faster (1e-2 converges in seconds; 1e-4 is unstable on this loop and
+        adapts faster (1e-2 converges in seconds; 1e-6 is unstable on this loop and
         trips the divergence guard).
     adapt_base : bool
         ``adaptive`` scenario: adapt the base feedforward W too (from ``adapt_fraction``).
-    base_adapt_r : float
-        R of the base adaptation [V^2].
+    base_adapt_r : float or six floats, optional
+        R of the base adaptation per axis [V^2]; default 100 times the variance the
+        accelerometer noise leaves in the filtered error
+        (:meth:`controllers.base_adaptation.BaseAdaptation.sensor_noise_variance`).
     base_band_hz : (float, float)
         Pass band of the base adaptation's noise-shaping filter N [Hz] (thesis: 5-500 Hz).
     base_q_resistance : float
@@ -101,6 +103,9 @@ class SimulationConfig:
     resistance_drift : float
         Relative change of the plant's VCM resistance per minute (e.g. 0.2: +20 % over a
         minute, from ``adapt_start_s`` on); the controller's model keeps its value.
+    floor_prediction : bool
+        The base feedforward acts on the floor state predicted over the I/O delay (default);
+        False: the thesis's psi of (3.17), whose floor forces arrive 2.5 samples late.
     """
 
     scenario: str = "fb+ff-linear"
@@ -117,12 +122,13 @@ class SimulationConfig:
     adapt_start_s: float = 1.0
     adapt_r: float = 1e-2
     adapt_base: bool = True
-    base_adapt_r: float = 10.0
+    base_adapt_r: float | tuple[float, ...] | None = None
     base_q_resistance: float = 0.0
     base_band_hz: tuple[float, float] = (5.0, 500.0)
     resistance_drift: float = 0.0
     p2_base: str | None = None
     adapt_form: str = "linear"
+    floor_prediction: bool = True
     extra: dict[str, Any] = field(default_factory=dict)
 
     def validate(self) -> None:
@@ -178,12 +184,13 @@ def build_controller(config: SimulationConfig, controller_params: AvisParameters
                 f_high_hz=config.base_band_hz[1], guards=Safeguards(lower=-10 * scale, upper=10 * scale), p2=p2)
     reference = JerkSquareWave(stroke=config.stroke, frequency_hz=config.frequency_hz, fs_hz=fs,
                                ramp_s=2.0 / config.frequency_hz)
+    lead = None if config.floor_prediction else 0.0  # None: the controller's I/O delay
     if config.scenario == "adaptive" and config.adapt_base and config.adapt_form != "linear":
         from controllers.base_adaptation import FormAdaptation
 
         model = AvisModel(controller_params)
         ctrl = AvisController(model, skyhook=skyhook, base_ff=config.adapt_form, reference=reference,
-                              stage_adaptation=adaptation, adapt_from_s=config.adapt_start_s)
+                              stage_adaptation=adaptation, adapt_from_s=config.adapt_start_s, floor_lead_s=lead)
         theta_nom = ctrl.base_ff.theta.copy()
         scale = np.abs(theta_nom)
         p2 = None
@@ -198,7 +205,7 @@ def build_controller(config: SimulationConfig, controller_params: AvisParameters
         return ctrl
     return AvisController(AvisModel(controller_params), skyhook=skyhook, base_ff=form, reference=reference,
                           stage_adaptation=adaptation, adapt_from_s=config.adapt_start_s,
-                          base_adaptation=base_adaptation)
+                          base_adaptation=base_adaptation, floor_lead_s=lead)
 
 
 def simulate(config: SimulationConfig, out_dir: str | Path, plant_params: AvisParameters | None = None,

@@ -46,7 +46,8 @@ class SimulatedIO(PlantIO):
     samples ago; ``write()`` queues the command, which reaches the actuators
     ``dac_delay_samples`` samples later, and advances the plant one sample.
     Accelerometers measure the generalised accelerations of floor and base
-    axes plus white noise of the stated density; the encoder measures dx_m
+    axes plus white noise of the stated density, the base's as their mean over
+    the sample just ended (see :func:`avis_mb._plant_kernel.sense_sample`); the encoder measures dx_m
     rounded to its resolution.  The true signals of each sample are kept in
     ``truth`` for the log (layout :data:`TRUTH_LAYOUT`).  A sample is one
     compiled call each for ``read`` and ``write`` (sensing uses the closed-form

@@ -145,7 +145,7 @@ def filter_bank_step(P, T, X, wk, u, y):  # pragma: no cover - compiled
 
 
 @nb.njit(cache=True, fastmath=False)
-def controller_core_step(P, T, X, wk, u, y, floor_acc, base_acc, encoder, rr, W, gain_v, theta, mode,
+def controller_core_step(P, T, X, wk, u, y, floor_acc, base_acc, encoder, rr, W, gain_v, theta, mode, lead,
                          out, P_ff, g_ff, cw, rw):  # pragma: no cover - compiled
     """The linear per-sample part of the AVIS controller in one call; False (nothing touched) on a bad sample.
 
@@ -155,7 +155,9 @@ def controller_core_step(P, T, X, wk, u, y, floor_acc, base_acc, encoder, rr, W,
     feedforward V = W psi, 4 stage feedforward theta . [r'', r', r], 8 nonlinear base
     feedforward (:func:`controllers._ff_kernel.nonlinear_voltage` with P_ff, g_ff, cw, rw, at the
     base estimate of the bank).  ``out``: voltages (6), stage current, PID+ current, psi (22),
-    nonlinear feedforward voltages (6).  The bank's outputs are, in order: PID+ (1), skyhook
+    nonlinear feedforward voltages (6).  Both base feedforwards act on the floor state predicted
+    ``lead`` seconds ahead (the I/O delay), v_f + lead a_f and q_f + lead v_f + lead^2 a_f / 2,
+    which psi holds.  The bank's outputs are, in order: PID+ (1), skyhook
     velocity (6), floor [H a_f, H^2 a_f] (12), base [H a_b, H^2 a_b] (12, if present).
     """
     s = encoder
@@ -174,13 +176,15 @@ def controller_core_step(P, T, X, wk, u, y, floor_acc, base_acc, encoder, rr, W,
     out[7] = i_fb
     for i in range(6):
         out[i] = gain_v[i] * y[1 + i] if mode & 1 else 0.0
+    psi = out[8:30]
+    half = 0.5 * lead * lead
+    for i in range(6):
+        a, v = floor_acc[i], y[7 + i]
+        psi[i] = a
+        psi[6 + i] = v + lead * a
+        psi[12 + i] = y[13 + i] + lead * v + half * a
+    psi[18], psi[19], psi[20], psi[21] = rr[0, 3], rr[0, 2], rr[0, 1], rr[0, 0]
     if mode & 2:
-        psi = out[8:30]
-        for i in range(6):
-            psi[i] = floor_acc[i]
-            psi[6 + i] = y[7 + i]
-            psi[12 + i] = y[13 + i]
-        psi[18], psi[19], psi[20], psi[21] = rr[0, 3], rr[0, 2], rr[0, 1], rr[0, 0]
         for i in range(6):
             t = 0.0
             for k in range(22):
@@ -188,7 +192,7 @@ def controller_core_step(P, T, X, wk, u, y, floor_acc, base_acc, encoder, rr, W,
             out[i] += t
     if mode & 8:
         ff = out[30:36]
-        if nonlinear_voltage(P_ff, g_ff, y[13:19], y[7:13], floor_acc, rr[0], y[25:31], y[19:25], base_acc, cw,
+        if nonlinear_voltage(P_ff, g_ff, psi[12:18], psi[6:12], floor_acc, rr[0], y[25:31], y[19:25], base_acc, cw,
                              rw, ff):
             for i in range(6):
                 out[i] += ff[i]

@@ -17,6 +17,8 @@ counted in ``bad_samples`` (and reported by ``last_bad``).
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numpy.typing import NDArray
 
@@ -65,17 +67,28 @@ class AvisController:
         t + (dac_delay + 1/2) / fs, and the PID+ compares the encoder with
         the reference at the time the encoder was read, t - adc_delay / fs.
         Without it, the ``r`` passed to :meth:`step` is used for both.
+    floor_lead_s : float, optional
+        The base feedforward acts on the floor state predicted this far ahead,
+        v_f + tau a_f and q_f + tau v_f + tau^2 a_f / 2 from the weak-integrator
+        estimates and the measured a_f.  Default: the I/O delay the floor terms
+        see, (adc_delay + dac_delay + 1/2) / fs; 0 is the thesis's (3.17), which
+        leaves the floor forces late by that delay.
     """
 
     def __init__(self, model: AvisModel, skyhook: bool = True, base_ff: str | None = "linear",
                  skyhook_zeta: float = 0.7, weak_integrator_hz: float = 1.0, reference=None,
                  stage_ff: bool = True, stage_adaptation=None, adapt_from_s: float = 0.0,
-                 base_adaptation=None) -> None:
+                 base_adaptation=None, floor_lead_s: float | None = None) -> None:
         if base_ff is not None and base_ff not in BASE_FF_FORMS:
             raise ValueError(f"unknown base feedforward '{base_ff}'; choose one of {', '.join(BASE_FF_FORMS)}")
         p = model.params
         fs = p.io.fs_hz
         self.fs_hz = fs
+        if floor_lead_s is None:
+            floor_lead_s = (p.io.adc_delay_samples + p.io.dac_delay_samples + 0.5) / fs
+        if not (math.isfinite(floor_lead_s) and floor_lead_s >= 0):
+            raise ValueError(f"floor_lead_s must be a finite time >= 0 [s], got {floor_lead_s}")
+        self.floor_lead_s = float(floor_lead_s)
         st = p.stage
         self.stage_ff = StageFeedforward(p) if stage_ff else None
         if base_adaptation is not None and base_ff != "linear":
@@ -105,7 +118,6 @@ class AvisController:
             blocks.append((self.base_integrator, 1))
         self.bank = FilterBank(blocks, 13)
         y = self.bank.y
-        self._fl = y[7:19].reshape(2, 6)  # H a_f, H^2 a_f
         self._est = y[19:31].reshape(2, 6) if len(blocks) == 4 else None  # H a_b, H^2 a_b
         self._mode = ((1 if skyhook else 0) | (2 if base_ff in ("linear", "extended") else 0)
                       | (4 if stage_ff and stage_adaptation is None else 0) | (8 if base_ff == "nonlinear" else 0))
@@ -117,7 +129,6 @@ class AvisController:
         self._gain_v = self.skyhook.gain_v if skyhook else np.zeros(6)
         self._theta = self.stage_ff.theta if self.stage_ff is not None else np.zeros(3)
         self._out = np.zeros(36)
-        self._vfb = np.zeros(6)
         self._form_adaptation = False
         self._d, self._dd = np.zeros(21), np.zeros(21)
         self.command = Command(base_voltage=self._out[:6])
@@ -164,8 +175,8 @@ class AvisController:
                 self.base_ff.theta[:] = self.base_adaptation.theta
             self.base_ff.maybe_relinearize(self._est[1], self._est[0])
         if not controller_core_step(bank.P, bank.T, bank.X, bank.wk, bank.u, bank.y, meas.floor_acc, meas.base_acc,
-                                    meas.stage_position, rr, self._W, self._gain_v, self._theta, self._mode, out,
-                                    *self._nl_args):
+                                    meas.stage_position, rr, self._W, self._gain_v, self._theta, self._mode,
+                                    self.floor_lead_s, out, *self._nl_args):
             self.bad_samples += 1
             self.last_bad = True
             if self.stage_adaptation is not None:  # keep its delay line aligned; no update
@@ -181,29 +192,29 @@ class AvisController:
             out[6] += theta[0] * rr[0, 2] + theta[1] * rr[0, 1] + theta[2] * rr[0, 0]
         cmd.stage_current = out[6]
         if self.base_adaptation is not None:
-            np.multiply(self._gain_v, bank.y[1:7], out=self._vfb)  # the skyhook part of this sample's voltage
             self._adapt_base(meas.base_acc, rr, adapt=meas.time >= self.adapt_from_s, floor_acc=meas.floor_acc)
         return cmd
 
     def _adapt_base(self, base_acc: Array, rr: Array, adapt: bool, floor_acc: Array | None = None) -> None:
         if not self._form_adaptation:
-            self.base_adaptation.step(base_acc, self._vfb, self._out[8:30], adapt=adapt)
+            self.base_adaptation.step(base_acc, self._out[:6], self._out[8:30], adapt=adapt)
             return
-        fl, d, dd, est = self._fl, self._d, self._dd, self._est  # d and dd as the feedforward used them
+        d, dd, est = self._d, self._dd, self._est  # d and dd as the feedforward used them
+        psi = self._out[8:30]  # the predicted floor state: [a_f, v_f, q_f] in psi
         if floor_acc is not None:
             d[12:18] = floor_acc
             dd[6:12] = floor_acc
-        d[0:6], d[6:12], d[18:21] = fl[1], fl[0], rr[0, :3]
-        dd[0:6], dd[18:21] = fl[0], rr[0, 1:4]
+        d[0:6], d[6:12], d[18:21] = psi[12:18], psi[6:12], rr[0, :3]
+        dd[0:6], dd[18:21] = psi[6:12], rr[0, 1:4]
         if self.base_ff_form == "nonlinear":
             if floor_acc is not None:  # the feedforward itself, on the current (adapted) parameters
                 self._out[0:6] += self.base_ff.voltage(d, dd, est[1], est[0], base_acc)
-            self.base_adaptation.step(base_acc, self._vfb, d, dd, adapt=adapt, q_b=est[1], v_b=est[0])
+            self.base_adaptation.step(base_acc, self._out[:6], d, dd, adapt=adapt, q_b=est[1], v_b=est[0])
             self._nl_count += 1
             if self._nl_count % 90 == 0:  # the adapted parameters enter every 90 samples
                 self.base_adaptation.push()
             return
-        self.base_adaptation.step(base_acc, self._vfb, d, dd, adapt=adapt)
+        self.base_adaptation.step(base_acc, self._out[:6], d, dd, adapt=adapt)
 
     def attach_form_adaptation(self, adaptation) -> None:
         """Adapt the extended or nonlinear base feedforward with a :class:`controllers.base_adaptation.FormAdaptation`.

@@ -1,31 +1,42 @@
 """Online adaptation of the base feedforward W (6x22, 132 parameters) with the filtered-error Kalman update.
 
-V_FF = W psi (3.38), psi = [a_f, H a_f, H^2 a_f, r''', r'', r', r].  The error
-is the measured base acceleration (3.44), brought back to the feedforward's
-voltage by the controller's secondary path of (3.24)-(3.26),
+V_FF = W psi (3.38), psi = [a_f, H a_f, H^2 a_f, r''', r'', r', r] (the floor
+state predicted over the I/O delay, see :class:`controllers.avis_controller.AvisController`).
+The error is the measured base acceleration (3.44), brought back to the
+feedforward's voltage by the controller's secondary path of (3.24)-(3.26),
 
     P2_hat^-1(s) = P_a^-1 G^-1 / s^2 = (L s + R) / k_f (M s^2 + D s + K) / s^2,
 
 with M, D, K the base block of the controller's model linearised at rest.  The
-noise-shaping band-pass N (5-500 Hz) has two zeros at s = 0 (they cancel the
-double integrator) and two poles at its upper corner, so N P2_hat^-1 is
-proper.  As for the stage, the feedback voltage (skyhook) supplies what the
-feedforward misses, so the filtered error uses the feedforward error it
-implies,
+noise-shaping band-pass N (5-500 Hz) has four zeros at s = 0 and two poles at
+each corner: two zeros cancel the double integrator, the other two keep the
+high-pass, so that N P2_hat^-1 is itself a 5-500 Hz band-pass and proper.
+(With only two zeros the stiffness term K / s^2 would pass everything below
+5 Hz: weak-integrator drift and floor motion there would dominate the error.)
 
-    e_f = N [ V_fb - P2_hat^-1 a_i ] = N Psi (w_true - w_hat)         (cf. 3.46)
+The voltage the base needed is what was applied minus what the measured
+acceleration says was too much, V_needed = V - P2_hat^-1 a_i, V the whole
+command (feedback and feedforward).  Filtered by N it is linear in the gains,
+N V_needed = (N psi)^T w_true, and the innovation the law uses is
 
-with V_fb and psi delayed by the ADC + DAC samples plus the half sample of the
-DAC's zero-order hold (the delay of P2_hat, which cannot be inverted causally,
-moves to the other side); with the feedback off it is (3.46) up to its sign
-convention.  The update is the block-diagonal
+    e_f = N [ V - P2_hat^-1 a_i ] - (N psi)^T w_hat            (cf. 3.46)
+
+the filtered error (3.46) written with the current gains rather than those of
+the samples the measurement reflects (the "modified" filtered-error scheme):
+the two agree while the gains move slowly, and the modified one keeps the
+Kalman update stable when they move fast, because the loop's delay and N's
+memory no longer sit between a gain change and the error it is judged by.
+V and psi are delayed by the ADC + DAC samples plus one: half a sample for the
+DAC's zero-order hold and half for the accelerometers, which report the mean
+acceleration over a sample (the delay of P2_hat, which cannot be inverted
+causally, moves to the other side).  The update is the block-diagonal
 filtered-error Kalman form (3.53): one shared filtered regressor N psi, six
 22x22 covariances, scalar innovations.
 
 Tuning that means something: the initial covariance from the stated relative
-uncertainty of each parameter, R the filtered-error variance [V^2], and Q per
-parameter group, larger for the columns of W that contain the VCM resistance
-(it drifts with temperature, 3.52) than for the purely inductive ones.
+uncertainty of each parameter, R the filtered-error variance per axis [V^2],
+and Q per parameter group, larger for the columns of W that contain the VCM
+resistance (it drifts with temperature, 3.52) than for the purely inductive ones.
 """
 
 from __future__ import annotations
@@ -33,6 +44,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import scipy.linalg as sla
 from numpy.typing import NDArray
 
 from avis_mb.coordinates import DYNAMIC
@@ -75,8 +87,11 @@ class BaseAdaptation:
     sigma0 : ndarray, shape (6, 22)
         Initial standard deviation of each gain (P0 = diag(sigma0^2) per row); a zero
         keeps that gain fixed (the structural zeros of W).
-    r_noise : float
-        Variance R of the filtered error [V^2].
+    r_noise : float or ndarray, shape (6,), optional
+        Variance R of the filtered error per axis [V^2].  Default: 100 times what the
+        accelerometer noise alone leaves in it (:meth:`sensor_noise_variance`); the
+        disturbances the feedforward cannot model (the stage's servo noise, the floor
+        below the band) make up most of the factor.
     q_resistance, q_other : float
         Standard deviation of the drift per sample of a gain, relative to its sigma0, for
         the columns containing R (:data:`RESISTANCE_COLUMNS`) and for the others.
@@ -93,7 +108,7 @@ class BaseAdaptation:
     The law's ``W`` and ``P`` are in scaled units (``theta = W / scale``).
     """
 
-    def __init__(self, model: AvisModel, W0: Array, sigma0: Array, r_noise: float = 1e-6,
+    def __init__(self, model: AvisModel, W0: Array, sigma0: Array, r_noise: float | Array | None = None,
                  q_resistance: float = 0.0, q_other: float = 0.0, f_low_hz: float = 5.0, f_high_hz: float = 500.0,
                  guards: Safeguards | None = None, p2: tuple[Array, Array, Array] | None = None) -> None:
         self._build_filters(model, 22, f_low_hz, f_high_hz, p2)
@@ -114,7 +129,7 @@ class BaseAdaptation:
                                 upper=None if guards.upper is None else guards.upper / scale,
                                 divergence_ratio=guards.divergence_ratio, divergence_samples=guards.divergence_samples,
                                 freeze_outside_bounds=guards.freeze_outside_bounds)
-        self.law = FeKFBlock(W0 / scale, P0, R=r_noise, Q=Q if np.any(Q) else None, guards=guards)
+        self.law = FeKFBlock(W0 / scale, P0, R=self._r_noise(r_noise), Q=Q if np.any(Q) else None, guards=guards)
         self._W = W0.copy()
         self._phi_scaled = np.zeros(22)
 
@@ -123,9 +138,10 @@ class BaseAdaptation:
         """N P2_hat^-1 on a_i, N on the delayed V_fb and on the delayed regressor (n entries), in one bank."""
         p = model.params
         fs, vcm = p.io.fs_hz, p.vcm
-        self.delay = p.io.adc_delay_samples + p.io.dac_delay_samples
+        self._noise_sigma = p.io.accelerometer_noise_density * math.sqrt(fs / 2)
+        self.delay = p.io.adc_delay_samples + p.io.dac_delay_samples + 1
         self.M, self.D, self.K = base_secondary_path(model) if p2 is None else (np.array(m, dtype=float) for m in p2)
-        num_n, den_n = noise_shaping_tf(f_low_hz, f_high_hz, low_order=2)
+        num_n, den_n = noise_shaping_tf(f_low_hz, f_high_hz, low_order=4)
         # N P2_hat^-1 per input axis j as three outputs: N (Ls+R)/k_f s^k / s^2 for k = 0, 1, 2
         num_pa = np.array([vcm.inductance, vcm.resistance]) / vcm.force_constant
         base = np.polymul(num_n, num_pa)  # N (Ls + R) / k_f; N carries s^2 in its numerator
@@ -140,30 +156,53 @@ class BaseAdaptation:
                                 12 + n_regressor)
         y = self._bank.y
         self._y0, self._y1, self._y2 = y[0:6], y[6:12], y[12:18]  # N P2^-1 pieces: K, D, M terms
-        self._nfb = y[18:24]
+        self._nfb = y[18:24]  # N V
         self._phi = y[24:24 + n_regressor]
-        self._fb_ring = np.zeros((self.delay + 2, 6))
-        self._psi_ring = np.zeros((self.delay + 2, n_regressor))
+        self._fb_ring = np.zeros((self.delay + 1, 6))
+        self._psi_ring = np.zeros((self.delay + 1, n_regressor))
         self._k = 0
         self._ef = np.zeros(6)
         self.last_error = self._ef
-        """The filtered error of the last sample [V] (6)."""
+        """The filtered error (innovation) of the last sample [V] (6)."""
+        self._pred = np.zeros(6)
 
-    def _filtered(self, base_acc: Array, v_fb: Array, regressor: Array) -> tuple[Array, Array]:
-        """This sample's filtered error e_f (6) and filtered, delayed regressor (buffers reused every call)."""
+    def sensor_noise_variance(self) -> Array:
+        """Variance per axis [V^2] the accelerometers' white noise leaves in the filtered error.
+
+        From the discrete N P2_hat^-1 (its controllability Gramian) and the noise density of
+        the controller's parameter set, sigma^2 = density^2 fs / 2 per axis.
+        """
+        f = self.error_filter
+        gram = sla.solve_discrete_lyapunov(f.A, f.B @ f.B.T)
+        cov = f.C @ gram @ f.C.T + f.D @ f.D.T  # (3, 3): the K, D and M pieces of one input axis
+        out = np.zeros(6)
+        for i in range(6):
+            for j in range(6):
+                x = np.array([self.K[i, j], self.D[i, j], self.M[i, j]])
+                out[i] += x @ cov @ x
+        return out * self._noise_sigma**2
+
+    def _r_noise(self, r_noise: float | Array | None) -> Array:
+        r = 100.0 * self.sensor_noise_variance() if r_noise is None else np.asarray(r_noise, dtype=float)
+        r = np.array(np.broadcast_to(r, (6,)), dtype=float)
+        if not np.all(np.isfinite(r) & (r > 0)):
+            raise ValueError(f"r_noise must be positive and finite [V^2] (one value or six), got {r_noise}")
+        return r
+
+    def _filtered(self, base_acc: Array, v_base: Array, regressor: Array) -> tuple[Array, Array]:
+        """N [V - P2_hat^-1 a_i] (6) and the filtered, delayed regressor of this sample (buffers reused)."""
         n = self._fb_ring.shape[0]
-        self._fb_ring[self._k % n] = v_fb
+        self._fb_ring[self._k % n] = v_base
         self._psi_ring[self._k % n] = regressor
         self._k += 1
-        # the commands of adc + dac and adc + dac + 1 samples ago, averaged: the measurement reflects
-        # them through the DAC's zero-order hold, half a sample later than the sampled P2_hat says
-        old, older = (self._k + 1) % n, self._k % n
+        # the commands of adc + dac + 1 samples ago: the measurement reflects them through the DAC's
+        # zero-order hold and the accelerometers' mean over a sample, half a sample each
+        slot = self._k % n
         bank = self._bank
         u = bank.u
         u[0:6] = base_acc
-        np.add(self._fb_ring[old], self._fb_ring[older], out=u[6:12])
-        np.add(self._psi_ring[old], self._psi_ring[older], out=u[12:])
-        u[6:] *= 0.5
+        u[6:12] = self._fb_ring[slot]
+        u[12:] = self._psi_ring[slot]
         filter_bank_step(bank.P, bank.T, bank.X, bank.wk, u, bank.y)
         ef = self._ef
         np.subtract(self._nfb, self.K @ self._y0 + self.D @ self._y1 + self.M @ self._y2, out=ef)
@@ -174,21 +213,22 @@ class BaseAdaptation:
         """Current gains (6, 22) [V per unit of each psi entry]; updated in place every adapted sample."""
         return self._W
 
-    def step(self, base_acc: Array, v_fb: Array, psi: Array, adapt: bool = True) -> Array:
+    def step(self, base_acc: Array, v_base: Array, psi: Array, adapt: bool = True) -> Array:
         """One sample.
 
         Parameters
         ----------
         base_acc : ndarray, shape (6,)
             Measured base acceleration of this sample [m/s^2, rad/s^2].
-        v_fb : ndarray, shape (6,)
-            Feedback (skyhook) voltages the controller outputs this sample [V].
+        v_base : ndarray, shape (6,)
+            Base voltages the controller outputs this sample, feedback and feedforward [V].
         psi : ndarray, shape (22,)
             The regressor the feedforward used this sample.
         adapt : bool
             Update the gains (the filters always run).
         """
-        ef, _ = self._filtered(base_acc, v_fb, psi)
+        ef, phi = self._filtered(base_acc, v_base, psi)
+        ef -= np.dot(self._W, phi, out=self._pred)
         if adapt and math.isfinite(ef.sum()) and not self.law.frozen:
             np.multiply(self._phi, self.scale, out=self._phi_scaled)
             np.multiply(self.law.update(self._phi_scaled, ef), self.scale, out=self._W)
@@ -218,13 +258,13 @@ class FormAdaptation(BaseAdaptation):
         The feedforward to adapt (the controller's).
     theta0, sigma0 : ndarray, shape (22,)
         Initial parameters and their standard deviations.
-    r_noise : float
-        Variance R of each filtered error [V^2].
+    r_noise : float or ndarray, shape (6,), optional
+        Variance R of each filtered error [V^2] (default as for :class:`BaseAdaptation`).
     q_rel : float
         Drift per sample relative to sigma0 (Q); 0: none.
     """
 
-    def __init__(self, model: AvisModel, form, theta0: Array, sigma0: Array, r_noise: float = 10.0,
+    def __init__(self, model: AvisModel, form, theta0: Array, sigma0: Array, r_noise: float | Array | None = None,
                  q_rel: float = 0.0, f_low_hz: float = 5.0, f_high_hz: float = 500.0,
                  guards: Safeguards | None = None, p2: tuple[Array, Array, Array] | None = None) -> None:
         from .adaptation import FeKF
@@ -243,7 +283,7 @@ class FormAdaptation(BaseAdaptation):
         self.scale = scale
         rel = np.asarray(sigma0, dtype=float) / scale
         q = np.diag((q_rel * rel) ** 2) if q_rel else None
-        self.law = FeKF(np.asarray(theta0, dtype=float) / scale, np.diag(rel**2), R=np.eye(6) * r_noise, Q=q,
+        self.law = FeKF(np.asarray(theta0, dtype=float) / scale, np.diag(rel**2), R=np.diag(self._r_noise(r_noise)), Q=q,
                         guards=guards)
         self._theta = np.array(theta0, dtype=float)
         self._phi_v = np.zeros((6, 22))
@@ -268,10 +308,11 @@ class FormAdaptation(BaseAdaptation):
         self._phi_v += self._l * phi[:, 22:]
         return self._phi_v
 
-    def step(self, base_acc: Array, v_fb: Array, d: Array, dd: Array, adapt: bool = True,
+    def step(self, base_acc: Array, v_base: Array, d: Array, dd: Array, adapt: bool = True,
              q_b: Array | None = None, v_b: Array | None = None) -> Array:
         """One sample (see :meth:`BaseAdaptation.step`); d, dd (and the base estimate) as the feedforward used them."""
-        ef, phi = self._filtered(base_acc, v_fb, self.voltage_regressor(d, dd, q_b, v_b).ravel())
+        ef, phi = self._filtered(base_acc, v_base, self.voltage_regressor(d, dd, q_b, v_b).ravel())
+        ef -= np.dot(phi.reshape(6, 22), self._theta, out=self._pred)
         if adapt and math.isfinite(ef.sum()) and not self.law.frozen:
             w = self.law.update(phi.reshape(6, 22) * self.scale, ef)
             np.multiply(w, self.scale, out=self._theta)

@@ -10,6 +10,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import scipy.linalg as sla
 import scipy.signal as sig
 from numpy.typing import NDArray
 
@@ -162,6 +163,11 @@ def tf_filter(num: Array, den: Array, fs_hz: float, channels: int = 1, method: s
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", sig.BadCoefficients)
         a, b, c, d = sig.tf2ss(num, den)
+    # balance the companion form first (a diagonal similarity): with poles decades apart its
+    # entries span many orders of magnitude and the discretisation would be ill-conditioned
+    a, t = sla.matrix_balance(a, permute=False)
+    scale = np.diag(t)
+    b, c = b / scale[:, None], c * scale[None, :]
     ad, bd, cd, dd, _ = sig.cont2discrete((a, b, c, d), 1.0 / fs_hz, method=method)
     return ChannelFilter(ad, bd.ravel(), cd, np.ravel(dd), channels=channels, dt=1.0 / fs_hz)
 

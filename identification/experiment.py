@@ -23,7 +23,7 @@ from avis_mb.runlog import RunLog, git_revision, read_log
 from avis_mb.sim_io import SimulatedIO
 
 from .excitation import ExcitationController, Multisine, multisine
-from .fit import BaseFit, StageFit, fit_base, fit_stage, zoh
+from .fit import BaseFit, StageFit, base_sampling, fit_base, fit_stage
 from .frf import FRF, periodic, signals_from_log
 
 __all__ = ["run_excitation", "identify_stage", "identify_base", "true_base_p2", "write_identified", "load_p2_base",
@@ -97,14 +97,15 @@ def identify_base(params: AvisParameters, out_dir: Path, amplitude: float = 1.0,
 
 
 def true_base_p2(params: AvisParameters, f_hz: Array) -> Array:
-    """P2,i (F, 6, 6) of the linearised model at rest with stage and compliant mode free, the I/O delays and the ZOH."""
+    """P2,i (F, 6, 6) of the linearised model at rest with stage and compliant mode free, the I/O delays, the
+    DAC's hold and the accelerometers' mean over a sample."""
     model = AvisModel(params)
     q0 = np.zeros(14)
     lin = model.linearize(q0, q0, model.bias_forces(q0, q0)[DYNAMIC])
     fs, vcm = params.io.fs_hz, params.vcm
     delay = params.io.adc_delay_samples + params.io.dac_delay_samples
     out = np.zeros((len(f_hz), 6, 6), dtype=complex)
-    lag = zoh(f_hz, fs)
+    lag = base_sampling(f_hz, fs)
     for q, f in enumerate(f_hz):
         s = 2j * np.pi * f
         x = np.linalg.solve(s * np.eye(16) - lin.A, lin.B[:, :6])  # generalised forces on the base -> state

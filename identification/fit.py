@@ -11,9 +11,10 @@ complex FRF (scipy.optimize.least_squares, weighted by the coherence and
 relative to |H|) refines them, with standard errors from its Jacobian.
 
 Base (3.24)-(3.26): from VCM voltages [V] to base accelerations,
-``P2,i = ZOH exp(-s n T) s^2 G P_a`` with the actuators ``P_a = k_f / (L s + R)``
+``P2,i = ZOH^2 exp(-s n T) s^2 G P_a`` (the DAC's hold and the accelerometers'
+mean over a sample, :func:`base_sampling`) with the actuators ``P_a = k_f / (L s + R)``
 from the parameter set and ``G^-1 = M s^2 + D s + K`` fitted entry by entry:
-``Z = s^2 P_a ZOH exp(-s n T) H^-1`` is linear in M, D, K (Re Z = K - M w^2,
+``Z = s^2 P_a ZOH^2 exp(-s n T) H^-1`` is linear in M, D, K (Re Z = K - M w^2,
 Im Z = D w), solved by weighted least squares per entry.  A diagonal entry
 that this structure cannot follow gets a mass attached along its axis (a local
 mode, here the compliant frame on z), fitted by nonlinear least squares.
@@ -30,7 +31,7 @@ from scipy.optimize import least_squares
 
 from .frf import FRF, IdentificationError
 
-__all__ = ["StageFit", "BaseFit", "zoh", "fit_stage", "fit_base", "FitWarning"]
+__all__ = ["StageFit", "BaseFit", "zoh", "base_sampling", "fit_stage", "fit_base", "FitWarning"]
 
 Array = NDArray[np.float64]
 CArray = NDArray[np.complex128]
@@ -47,6 +48,11 @@ def zoh(f_hz: Array, fs_hz: float) -> CArray:
     nz = s != 0
     out[nz] = (1 - np.exp(-s[nz])) / s[nz]
     return out
+
+
+def base_sampling(f_hz: Array, fs_hz: float) -> CArray:
+    """The DAC's hold times the accelerometers' mean over a sample (the same boxcar): ZOH^2."""
+    return zoh(f_hz, fs_hz) ** 2
 
 
 @dataclass
@@ -173,7 +179,7 @@ class BaseFit:
         s = 2j * np.pi * np.asarray(f_hz, dtype=float)
         out = np.zeros((s.size, 6, 6), dtype=complex)
         pa = self.force_constant / (self.inductance * s + self.resistance)
-        lag = zoh(f_hz, fs_hz) * np.exp(-s * self.delay_samples / fs_hz)
+        lag = base_sampling(f_hz, fs_hz) * np.exp(-s * self.delay_samples / fs_hz)
         for q, sq in enumerate(s):
             out[q] = sq**2 * np.linalg.inv(self.dynamic_stiffness(sq)) * pa[q] * lag[q]
         return out
@@ -240,7 +246,7 @@ def fit_base(frf: FRF, fs_hz: float, force_constant: float, inductance: float, r
     w_col = np.sqrt(np.stack([coh[:, j, j] for j in range(6)], axis=1))  # per frequency and input column
     best = None
     for n in range(max_delay + 1):
-        lag = zoh(f, fs_hz) * np.exp(-s * n / fs_hz)
+        lag = base_sampling(f, fs_hz) * np.exp(-s * n / fs_hz)
         Z = (s**2 * pa * lag)[:, None, None] * np.linalg.inv(H)
         M, D, K = np.zeros((6, 6)), np.zeros((6, 6)), np.zeros((6, 6))
         std = np.zeros((3, 6, 6))
@@ -264,7 +270,7 @@ def fit_base(frf: FRF, fs_hz: float, force_constant: float, inductance: float, r
     _, n, M, D, K, rel, std = best
     resonators = {}
     if local_modes:  # a diagonal entry that (3.24) fits poorly: try a mass attached along that axis
-        lag = zoh(f, fs_hz) * np.exp(-s * n / fs_hz)
+        lag = base_sampling(f, fs_hz) * np.exp(-s * n / fs_hz)
         Z = (s**2 * pa * lag)[:, None, None] * np.linalg.inv(H)
         for j in range(6):
             if rel[j, j] > 0.05:

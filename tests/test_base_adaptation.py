@@ -41,7 +41,7 @@ def test_filtered_error_model_matches_the_simulated_plant(model, rng):
         io.write(cmd)
     s = slice(n // 4, n)
     err = np.linalg.norm(n_fb[s] - p2_inv[s], axis=0) / np.linalg.norm(n_fb[s], axis=0)
-    assert np.all(err[[0, 1, 3, 4, 5]] < 0.05), err
+    assert np.all(err[[1, 3, 4, 5]] < 0.01) and err[0] < 0.05, err  # x: the stage's own loop couples in
     assert err[2] > 0.1  # the compliant mode really is outside the model (so the check can fail)
 
 
@@ -51,25 +51,43 @@ def _x_harmonics(log, seconds):
 
 
 def test_base_adaptation_from_ten_percent_reduces_the_stage_harmonics(tmp_path):
-    """Four seconds: W adapted from 10 % of nominal against the exact W (the stage adapts in both)."""
-    common = dict(scenario="adaptive", duration=4.0, adapt_start_s=1.0)
+    """Six seconds: W adapted from 10 % of nominal against the exact W (the stage adapts in both)."""
+    common = dict(scenario="adaptive", duration=6.0, adapt_start_s=1.0)
     simulate(SimulationConfig(**common), tmp_path / "adapted", progress=False)
     simulate(SimulationConfig(**common, adapt_base=False, adapt_fraction=1.0), tmp_path / "exact", progress=False)
     log = read_log(tmp_path / "adapted" / "run.h5")
     ef = log["e_filt_base"]
     assert np.isfinite(ef[int(FS):]).all()
-    h_adapted = _x_harmonics(log, 1.5)
-    h_exact = _x_harmonics(read_log(tmp_path / "exact" / "run.h5"), 1.5)
-    assert h_adapted[1] < 5 * h_exact[1]
+    h_adapted = _x_harmonics(log, 3.0)
+    h_exact = _x_harmonics(read_log(tmp_path / "exact" / "run.h5"), 3.0)
+    assert h_adapted[1] < 3 * h_exact[1]
     # the filtered error (band-limited to 5-500 Hz by N) drops as the gains converge: its power in
-    # the last second against the 0.4 s before the adaptation starts, on the axes the stage drives
+    # the last second against the 0.4 s before the adaptation starts, on every axis
     before, last = ef[int(0.6 * FS):int(1.0 * FS)], ef[-int(FS):]
-    assert np.all(np.mean(last[:, :2] ** 2, axis=0) < 0.2 * np.mean(before[:, :2] ** 2, axis=0))
+    assert np.all(np.mean(last**2, axis=0) < 0.01 * np.mean(before**2, axis=0))
+
+
+def test_the_default_tuning_follows_the_sensor_noise(model):
+    """R's default: the accelerometer noise through N P2_hat^-1, from the Gramian and from a simulation."""
+    W = thesis_W(model.params)
+    ba = BaseAdaptation(model, W, np.abs(W))
+    expected = ba.sensor_noise_variance()
+    rng = np.random.default_rng(3)
+    sigma = model.params.io.accelerometer_noise_density * np.sqrt(FS / 2)
+    n = int(30 * FS)  # the rotations' error is narrow-band (near 5 Hz): it takes this long to average
+    acc = rng.normal(size=(n, 6)) * sigma
+    ef = np.zeros((n, 6))
+    for k in range(n):
+        ba.step(acc[k], np.zeros(6), np.zeros(22), adapt=False)
+        ef[k] = ba.last_error
+    measured = np.var(ef[int(FS):], axis=0)
+    assert np.all(np.abs(measured / expected - 1) < 0.12), measured / expected
+    assert np.allclose(ba.law.R, 100 * expected)
 
 
 def test_an_unstable_tuning_trips_the_guards_and_the_loop_stays_stable(tmp_path):
     """R far too small for stage and base: both divergence guards freeze their law, the loop stays bounded."""
-    cfg = SimulationConfig(scenario="adaptive", duration=4.0, adapt_r=1e-5, base_adapt_r=1e-4)
+    cfg = SimulationConfig(scenario="adaptive", duration=4.0, adapt_r=1e-6, base_adapt_r=1e-14)
     summary = simulate(cfg, tmp_path, progress=False)
     assert "normalised innovation" in summary["adaptation_frozen"]
     assert "normalised innovation" in summary["base_adaptation_frozen"]
@@ -82,23 +100,28 @@ def test_an_unstable_tuning_trips_the_guards_and_the_loop_stays_stable(tmp_path)
 
 
 @pytest.mark.slow
-def test_base_adaptation_converges_to_the_exact_feedforward_fundamental(tmp_path):
-    """30 s: from 10 % of nominal, the a_i,x PSD at the fundamental ends within 2x of the exact-W run."""
+def test_base_adaptation_converges_to_the_exact_feedforward_harmonics(tmp_path):
+    """30 s from 10 % of nominal: the a_i,x PSD at the fundamental ends within 2x of the exact-W run with
+    the thesis's band of N (5-500 Hz); with N from 10 Hz, the fundamental and the 3rd harmonic do."""
     simulate(SimulationConfig(scenario="adaptive", duration=30.0), tmp_path / "adapted", progress=False)
+    simulate(SimulationConfig(scenario="adaptive", duration=30.0, base_band_hz=(10.0, 500.0)), tmp_path / "band10",
+             progress=False)
     simulate(SimulationConfig(scenario="fb+ff-linear", duration=30.0), tmp_path / "exact", progress=False)
     adapted, exact = read_log(tmp_path / "adapted" / "run.h5"), read_log(tmp_path / "exact" / "run.h5")
     h_a, h_e = _x_harmonics(adapted, 10.0), _x_harmonics(exact, 10.0)
+    h_b = _x_harmonics(read_log(tmp_path / "band10" / "run.h5"), 10.0)
     assert h_a[1] < 2 * h_e[1]
+    assert h_b[1] < 2 * h_e[1] and h_b[3] < 2 * h_e[3], (h_b, h_e)
     ef = adapted["e_filt_base"][:, 0]  # x, the axis the stage drives
     before, last = ef[int(0.6 * FS):int(1.0 * FS)], ef[-int(5 * FS):]
-    assert np.mean(last**2) < 0.1 * np.mean(before**2)
+    assert np.mean(last**2) < 0.01 * np.mean(before**2)
 
 
 @pytest.mark.slow
 def test_adaptation_follows_a_resistance_drift_the_fixed_feedforward_does_not(tmp_path):
     """The plant's VCM resistance rises 20 % over a minute; Q on the gains that contain R lets W follow."""
     common = dict(duration=65.0, adapt_start_s=5.0, adapt_fraction=1.0, resistance_drift=0.2)
-    simulate(SimulationConfig(scenario="adaptive", base_q_resistance=1e-3, **common), tmp_path / "a", progress=False)
+    simulate(SimulationConfig(scenario="adaptive", base_q_resistance=1e-5, **common), tmp_path / "a", progress=False)
     simulate(SimulationConfig(scenario="fb+ff-linear", **common), tmp_path / "f", progress=False)
 
     def growth(path):
@@ -108,7 +131,7 @@ def test_adaptation_follows_a_resistance_drift_the_fixed_feedforward_does_not(tm
 
     adapted, fixed = growth(tmp_path / "a"), growth(tmp_path / "f")
     assert np.all(adapted < 2.0), adapted
-    assert np.all(fixed[:3] > 1.5) and np.all(fixed[:3] > 1.5 * adapted[:3]), (fixed, adapted)
+    assert np.all(fixed > 3.0) and np.all(fixed > 2.0 * adapted), (fixed, adapted)
 
 
 def test_extended_form_adapts_its_physical_parameters_through_its_regressor(tmp_path):

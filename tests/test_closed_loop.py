@@ -124,3 +124,20 @@ def test_a_crash_mid_run_leaves_an_incomplete_log(tmp_path):
     log = read_log(tmp_path / "run.h5")
     assert not log["attrs"]["complete"] and log["attrs"]["n_samples"] == 50
     assert "sensor driver died" in log["attrs"]["error"]
+
+
+def test_predicting_the_floor_over_the_io_delay_cancels_the_floor_forces_in_time(tmp_path):
+    """The floor forces of (3.17) reach the base 2.5 samples late; predicted over that delay they cancel
+    the floor's transmission far better in the band where the suspension transmits it (10-200 Hz)."""
+    import scipy.signal as sig
+
+    def band_power(**kw):
+        simulate(SimulationConfig(scenario="fb+ff-linear", duration=3.0, stroke=1e-9, **kw), tmp_path / str(kw),
+                 progress=False)
+        a = read_log(tmp_path / str(kw) / "run.h5")["a_i_true"][9000:]
+        f, p = sig.welch(a, 9000.0, nperseg=4500, axis=0)
+        band = (f >= 10) & (f <= 200)
+        return p[band].sum(axis=0)
+
+    late, predicted = band_power(floor_prediction=False), band_power()
+    assert np.all(predicted < 0.1 * late), predicted / late

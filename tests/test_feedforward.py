@@ -222,11 +222,11 @@ def test_stage_feedforward_inverts_the_nominal_stage(params):
 
 
 def test_controller_fast_path_equals_the_general_linear_form(model, rng):
-    """The controller assembles psi itself for the linear form; it must equal voltage(d, dd)."""
+    """The controller assembles psi itself for the linear form; it must equal voltage(d, dd) (thesis psi: no lead)."""
     from avis_mb.interface import Measurement
     from controllers.avis_controller import AvisController
 
-    a = AvisController(model, skyhook=False, base_ff="linear")
+    a = AvisController(model, skyhook=False, base_ff="linear", floor_lead_s=0.0)
     ff = LinearFeedforward(model.params)
     from controllers.filters import weak_integrator
     wi = weak_integrator()
