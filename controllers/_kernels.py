@@ -11,24 +11,51 @@ import numpy as np
 
 from ._ff_kernel import nonlinear_voltage
 
-__all__ = ["fekf_block_update", "fekf_block_run", "state_space_step", "filter_bank_step", "controller_core_step"]
+__all__ = ["fekf_block_layout", "fekf_block_update", "fekf_block_run", "state_space_step", "filter_bank_step", "controller_core_step"]
+
+
+def fekf_block_layout(m: int, p: int) -> dict[str, tuple[int, tuple[int, ...]]]:
+    """Where each array of the block law sits in its state buffer: name -> (offset, shape).
+
+    One buffer, so that the per-sample call passes five arguments (numba's dispatch costs
+    about 0.1 us per argument, a third of the update's arithmetic here).
+    """
+    shapes = {"P": (m, p, p), "W": (m, p), "W_before": (m, p), "lo": (m, p), "hi": (m, p), "Q": (m, p),
+              "pphi": (m, p), "R": (m,), "s": (m,)}
+    out, offset = {}, 0
+    for name, shape in shapes.items():
+        out[name] = (offset, shape)
+        offset += int(np.prod(shape))
+    out["size"] = (offset, ())
+    return out
 
 
 @nb.njit(cache=True, fastmath={"nsz", "arcp", "contract", "reassoc"}, error_model="numpy")
-def fekf_block_update(P, W, phi, e, R, Q, forgetting, pphi, s, Pd, lo, hi, W_before):  # pragma: no cover - compiled
-    """Block-diagonal filtered-error Kalman update (3.47)-(3.53), in place.
+def fekf_block_update(S, phi, e, forgetting, Pd):  # pragma: no cover - compiled
+    """Block-diagonal filtered-error Kalman update (3.47)-(3.53), in place on the state buffer S.
 
-    P (m, p, p), W (m, p), phi (p,), e (m,), R (m,), Q the diagonals (m, p) or empty (0, 0);
-    work arrays pphi (m, p), s (m,).  Pd (m, p, p) or empty: the Stenlund-Gustafsson
+    S holds (layout :func:`fekf_block_layout`, m = e.size rows, p = phi.size parameters):
+    P (m, p, p), W (m, p), W_before (m, p), the bounds lo, hi (m, p), the diagonal of Q (m, p),
+    work pphi (m, p), R (m,) and work s (m,).  Pd (m, p, p) or empty: the Stenlund-Gustafsson
     anti-windup target, whose information in the excited direction is added back,
-    P += P_d phi phi^T P_d / (phi^T P_d phi + R) (then Q and forgetting should be off).
-    W is copied to W_before first and clipped to [lo, hi] (m, p) after the update.
+    P += P_d phi phi^T P_d / (phi^T P_d phi + R), instead of Q (pass forgetting 1 with it).
+    W is copied to W_before first and clipped to [lo, hi] after the update.
 
     Returns (max_i e_i^2 / s_i, number of parameters clipped); (NaN, 0) with nothing touched
     when phi or e is not finite, and (ratio, -1) when W became non-finite.  Compiled with
     reassociation allowed (vectorised sums) but NaN/Inf semantics kept, so the checks hold.
     """
-    m, p = W.shape
+    m, p = e.size, phi.size
+    mp, o = m * p, m * p * p
+    P = S[0:o].reshape((m, p, p))
+    W = S[o:o + mp].reshape((m, p))
+    W_before = S[o + mp:o + 2 * mp].reshape((m, p))
+    lo = S[o + 2 * mp:o + 3 * mp].reshape((m, p))
+    hi = S[o + 3 * mp:o + 4 * mp].reshape((m, p))
+    Q = S[o + 4 * mp:o + 5 * mp].reshape((m, p))
+    pphi = S[o + 5 * mp:o + 6 * mp].reshape((m, p))
+    R = S[o + 6 * mp:o + 6 * mp + m]
+    s = S[o + 6 * mp + m:o + 6 * mp + 2 * m]
     total = 0.0
     for a in range(p):
         total += phi[a]
@@ -40,6 +67,7 @@ def fekf_block_update(P, W, phi, e, R, Q, forgetting, pphi, s, Pd, lo, hi, W_bef
         for a in range(p):
             W_before[i, a] = W[i, a]
     worst = 0.0
+    anti_windup = Pd.shape[0] > 0
     for i in range(m):
         acc = 0.0
         for a in range(p):
@@ -52,16 +80,20 @@ def fekf_block_update(P, W, phi, e, R, Q, forgetting, pphi, s, Pd, lo, hi, W_bef
         inv = 1.0 / s[i]
         for a in range(p):
             W[i, a] += pphi[i, a] * inv * e[i]
-        inv_f = 1.0 / forgetting
-        for a in range(p):
-            ka = pphi[i, a] * inv
-            row = P[i, a]
-            for b in range(p):
-                row[b] = (row[b] - ka * pphi[i, b]) * inv_f
-        if Q.shape[0] > 0:
+        if forgetting == 1.0:
             for a in range(p):
-                P[i, a, a] += Q[i, a]
-        if Pd.shape[0] > 0:  # P_d phi into pphi (no longer needed), then the rank-one term
+                ka = pphi[i, a] * inv
+                row = P[i, a]
+                for b in range(p):
+                    row[b] -= ka * pphi[i, b]
+        else:
+            inv_f = 1.0 / forgetting
+            for a in range(p):
+                ka = pphi[i, a] * inv
+                row = P[i, a]
+                for b in range(p):
+                    row[b] = (row[b] - ka * pphi[i, b]) * inv_f
+        if anti_windup:  # P_d phi into pphi (no longer needed), then the rank-one term
             sd = R[i]
             for a in range(p):
                 t = 0.0
@@ -73,6 +105,9 @@ def fekf_block_update(P, W, phi, e, R, Q, forgetting, pphi, s, Pd, lo, hi, W_bef
                 ka = pphi[i, a] / sd
                 for b in range(p):
                     P[i, a, b] += ka * pphi[i, b]
+        else:
+            for a in range(p):
+                P[i, a, a] += Q[i, a]
         r = e[i] * e[i] * inv
         if r > worst:
             worst = r
@@ -203,9 +238,9 @@ def controller_core_step(P, T, X, wk, u, y, floor_acc, base_acc, encoder, rr, W,
 
 
 @nb.njit(cache=True)
-def fekf_block_run(n, P, W, phi, e, R, Q, forgetting, pphi, s, Pd, lo, hi, W_before):  # pragma: no cover - compiled
+def fekf_block_run(n, S, phi, e, forgetting, Pd):  # pragma: no cover - compiled
     """``n`` calls of :func:`fekf_block_update` with the same phi and e (long zero-excitation studies, benchmarks)."""
     worst, clipped = 0.0, 0
     for _ in range(n):
-        worst, clipped = fekf_block_update(P, W, phi, e, R, Q, forgetting, pphi, s, Pd, lo, hi, W_before)
+        worst, clipped = fekf_block_update(S, phi, e, forgetting, Pd)
     return worst, clipped

@@ -36,13 +36,12 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from ._kernels import fekf_block_update
+from ._kernels import fekf_block_layout, fekf_block_update
 
 __all__ = ["Safeguards", "FeKF", "FeKFBlock", "FeRLS", "FeLMS"]
 
 Array = NDArray[np.float64]
-_NO_Q = np.zeros((0, 0, 0))
-_NO_Q2 = np.zeros((0, 0))
+_NO_PD = np.zeros((0, 0, 0))
 
 
 @dataclass(frozen=True)
@@ -215,27 +214,43 @@ class FeKFBlock(_Law):
                  P_d: Array | None = None, guards: Safeguards | None = None) -> None:
         super().__init__(W0, guards)
         m, p = self.w.shape
-        self.P = np.array(np.broadcast_to(P0, (m, p, p)), dtype=float)
-        self.R = np.array(np.broadcast_to(R, (m,)), dtype=float)
+        # the law's arrays are views into one buffer, handed to the compiled update as one argument
+        layout = fekf_block_layout(m, p)
+        self._S = np.zeros(layout["size"][0])
+        for name, (offset, shape) in layout.items():
+            if name != "size":
+                setattr(self, "_" + name, self._S[offset:offset + int(np.prod(shape))].reshape(shape))
+        self._W[...] = self.w
+        self._W_before[...] = self.w
+        self.w = self._W  # the parameters live in the buffer from here on
+        self.P = self._P
+        self.P[...] = np.broadcast_to(np.asarray(P0, dtype=float), (m, p, p))
+        self.R = self._R
+        self.R[...] = np.broadcast_to(np.asarray(R, dtype=float), (m,))
         self.Q = np.zeros((m, p, p)) if Q is None else np.array(np.broadcast_to(Q, (m, p, p)), dtype=float)
-        self.forgetting = forgetting
-        self.P_d = None if P_d is None else np.array(np.broadcast_to(P_d, (m, p, p)), dtype=float)
-        self._pphi = np.zeros((m, p))
-        self._s = np.zeros(m)
         if Q is not None:
             diag = np.stack([np.diag(np.diag(qi)) for qi in self.Q])
             if not np.array_equal(diag, self.Q):
                 raise ValueError("FeKFBlock takes a diagonal Q per row (the drift of each parameter); "
                                  "use FeKF for a full one")
-        self._q_kernel = np.stack([np.diag(qi) for qi in self.Q]) if Q is not None else _NO_Q2
+            self._Q[...] = np.stack([np.diag(qi) for qi in self.Q])
+        self.forgetting = forgetting
+        self.P_d = None if P_d is None else np.array(np.broadcast_to(P_d, (m, p, p)), dtype=float)
         g = self.guards
-        self._lo = np.array(np.broadcast_to(-np.inf if g.lower is None else g.lower, (m, p)), dtype=float)
-        self._hi = np.array(np.broadcast_to(np.inf if g.upper is None else g.upper, (m, p)), dtype=float)
+        self._lo[...] = np.broadcast_to(-np.inf if g.lower is None else g.lower, (m, p))
+        self._hi[...] = np.broadcast_to(np.inf if g.upper is None else g.upper, (m, p))
+        self._w_before = self._W_before
+        self._ratio = g.divergence_ratio
+        self._forget, self._pd = (forgetting, _NO_PD) if self.P_d is None else (1.0, self.P_d)
 
     @property
     def W(self) -> Array:
         """The parameters, one row per output."""
         return self.w
+
+    def kernel_args(self, phi: Array, e: Array) -> tuple:
+        """The arguments of :func:`controllers._kernels.fekf_block_update` for this law (its state buffer)."""
+        return self._S, phi, e, self._forget, self._pd
 
     def update(self, phi: Array, e: Array) -> Array:
         """One sample: shared filtered regressor phi (p) and filtered errors e_f (m). Returns W.
@@ -245,14 +260,13 @@ class FeKFBlock(_Law):
         """
         if self.frozen:
             return self.w
-        q, forgetting, pd = (self._q_kernel, self.forgetting, _NO_Q) if self.P_d is None else (_NO_Q2, 1.0, self.P_d)
-        worst, clipped = fekf_block_update(self.P, self.w, phi, e, self.R, q, forgetting, self._pphi, self._s, pd,
-                                           self._lo, self._hi, self._w_before)
+        worst, clipped = fekf_block_update(self._S, phi, e, self._forget, self._pd)
         if worst != worst:  # NaN: a non-finite input, skipped
             self.skipped += 1
             return self.w
         self.updates += 1
-        self._guard(worst, clipped)
+        if worst > self._ratio or clipped or self._strikes:
+            self._guard(worst, clipped)
         return self.w
 
 

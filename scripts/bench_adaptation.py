@@ -57,8 +57,7 @@ def _compiled_block_us(law: FeKFBlock, phi: np.ndarray, e: np.ndarray, n: int = 
 
     from controllers._kernels import fekf_block_run
 
-    args = (law.P, law.w, phi, e, law.R, law._q_kernel, 1.0, law._pphi, law._s, np.zeros((0, 0, 0)), law._lo, law._hi,
-            law._w_before)
+    args = law.kernel_args(phi, e)
     fekf_block_run(1, *args)
     t0 = time.perf_counter()
     fekf_block_run(n, *args)

@@ -92,8 +92,7 @@ def test_felms_converges_to_the_least_squares_solution():
 def _run_kernel(law, phi, e, n):
     from controllers._kernels import fekf_block_run
 
-    fekf_block_run(n, law.P, law.w, phi, e, law.R, np.zeros((0, 0)), 1.0, law._pphi, law._s, law.P_d, law._lo, law._hi,
-                   law._w_before)
+    fekf_block_run(n, *law.kernel_args(phi, e))
 
 
 def test_zero_excitation_for_a_minute_keeps_p_bounded_and_parameters_put(rng):

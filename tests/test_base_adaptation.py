@@ -5,6 +5,7 @@ import pytest
 import scipy.signal as sig
 
 from avis_mb.analysis import harmonic_psd
+from avis_mb.disturbances import AXES
 from avis_mb.interface import Command
 from avis_mb.plant import Plant
 from avis_mb.runlog import read_log
@@ -51,10 +52,10 @@ def _x_harmonics(log, seconds):
 
 
 def test_base_adaptation_from_ten_percent_reduces_the_stage_harmonics(tmp_path):
-    """Six seconds: W adapted from 10 % of nominal against the exact W (the stage adapts in both)."""
+    """Six seconds: W adapted from 10 % of nominal against the exact W."""
     common = dict(scenario="adaptive", duration=6.0, adapt_start_s=1.0)
     simulate(SimulationConfig(**common), tmp_path / "adapted", progress=False)
-    simulate(SimulationConfig(**common, adapt_base=False, adapt_fraction=1.0), tmp_path / "exact", progress=False)
+    simulate(SimulationConfig(scenario="fb+ff-linear", duration=6.0), tmp_path / "exact", progress=False)
     log = read_log(tmp_path / "adapted" / "run.h5")
     ef = log["e_filt_base"]
     assert np.isfinite(ef[int(FS):]).all()
@@ -68,21 +69,21 @@ def test_base_adaptation_from_ten_percent_reduces_the_stage_harmonics(tmp_path):
 
 
 def test_the_default_tuning_follows_the_sensor_noise(model):
-    """R's default: the accelerometer noise through N P2_hat^-1, from the Gramian and from a simulation."""
+    """R's default: the accelerometer noise through N P2_hat^-1, from the Gramian and from the impulse
+    responses of the adaptation's own filters, stepped sample by sample."""
     W = thesis_W(model.params)
-    ba = BaseAdaptation(model, W, np.abs(W))
-    expected = ba.sensor_noise_variance()
-    rng = np.random.default_rng(3)
+    expected = BaseAdaptation(model, W, np.abs(W)).sensor_noise_variance()
     sigma = model.params.io.accelerometer_noise_density * np.sqrt(FS / 2)
-    n = int(30 * FS)  # the rotations' error is narrow-band (near 5 Hz): it takes this long to average
-    acc = rng.normal(size=(n, 6)) * sigma
-    ef = np.zeros((n, 6))
-    for k in range(n):
-        ba.step(acc[k], np.zeros(6), np.zeros(22), adapt=False)
-        ef[k] = ba.last_error
-    measured = np.var(ef[int(FS):], axis=0)
-    assert np.all(np.abs(measured / expected - 1) < 0.12), measured / expected
-    assert np.allclose(ba.law.R, 100 * expected)
+    energy = np.zeros(6)
+    for j in range(6):  # white noise on every axis: the sum of the squared impulse responses
+        ba = BaseAdaptation(model, W, np.abs(W))
+        acc = np.zeros(6)
+        for k in range(int(1.5 * FS)):  # N's slowest poles (5 Hz) have decayed by e^-40
+            acc[j] = 1.0 if k == 0 else 0.0
+            ba.step(acc, np.zeros(6), np.zeros(22), adapt=False)
+            energy += ba.last_error**2
+    assert np.allclose(sigma**2 * energy, expected, rtol=1e-6), sigma**2 * energy / expected
+    assert np.allclose(BaseAdaptation(model, W, np.abs(W)).law.R, 100 * expected)
 
 
 def test_an_unstable_tuning_trips_the_guards_and_the_loop_stays_stable(tmp_path):
@@ -134,24 +135,21 @@ def test_adaptation_follows_a_resistance_drift_the_fixed_feedforward_does_not(tm
     assert np.all(fixed > 3.0) and np.all(fixed > 2.0 * adapted), (fixed, adapted)
 
 
-def test_extended_form_adapts_its_physical_parameters_through_its_regressor(tmp_path):
-    """From 10 %: the translational suspension stiffnesses move most of the way to the truth in 2 s of adaptation
-    (the stage mass, less excited, takes longer: the slow study)."""
-    summary = simulate(SimulationConfig(scenario="adaptive", duration=3.0, adapt_form="extended"), tmp_path,
-                       progress=False)
+def _form_adapted(tmp_path, form):
+    """One second of adaptation from 10 %: the stage mass and the six suspension stiffnesses reach the truth."""
+    summary = simulate(SimulationConfig(scenario="adaptive", duration=2.0, adapt_form=form), tmp_path, progress=False)
     ratio = summary["base_theta_over_true"]
     assert not summary["base_adaptation_frozen"]
-    assert all(0.7 < ratio[f"k_s,{a}"] < 1.3 for a in ("x", "y", "z")), ratio
+    assert abs(ratio["stage m"] - 1) < 0.03, ratio
+    assert all(abs(ratio[f"k_s,{a}"] - 1) < 0.03 for a in AXES), ratio
     ef = read_log(tmp_path / "run.h5")["e_filt_base"][:, 0]
-    assert np.mean(ef[-int(FS):] ** 2) < 0.2 * np.mean(ef[int(0.6 * FS):int(FS)] ** 2)
+    assert np.mean(ef[-int(FS / 2):] ** 2) < 0.01 * np.mean(ef[int(0.6 * FS):int(FS)] ** 2)
+
+
+def test_extended_form_adapts_its_physical_parameters_through_its_regressor(tmp_path):
+    _form_adapted(tmp_path, "extended")
 
 
 def test_nonlinear_form_adapts_its_inertial_parameters_through_pinocchios_regressor(tmp_path):
-    """From 10 %: Pinocchio's joint-torque regressor drives the suspension stiffnesses towards the truth."""
-    summary = simulate(SimulationConfig(scenario="adaptive", duration=3.0, adapt_form="nonlinear"), tmp_path,
-                       progress=False)
-    ratio = summary["base_theta_over_true"]
-    assert not summary["base_adaptation_frozen"]
-    assert all(0.6 < ratio[f"k_s,{a}"] < 1.4 for a in ("x", "y", "z")), ratio
-    ef = read_log(tmp_path / "run.h5")["e_filt_base"][:, 0]
-    assert np.mean(ef[-int(FS):] ** 2) < 0.2 * np.mean(ef[int(0.6 * FS):int(FS)] ** 2)
+    """Pinocchio's joint-torque regressor (its backward difference for the inductance) drives the law."""
+    _form_adapted(tmp_path, "nonlinear")
