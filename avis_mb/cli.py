@@ -79,7 +79,8 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
                               adapt_fraction=args.adapt_fraction, adapt_start_s=args.adapt_start,
                               adapt_base=not args.no_base_adapt, resistance_drift=args.resistance_drift,
                               p2_base=None if args.p2_base is None else str(args.p2_base), adapt_form=args.adapt_form,
-                              base_band_hz=_band(args.base_band), floor_prediction=not args.no_floor_prediction)
+                              base_band_hz=_band(args.base_band), floor_prediction=not args.no_floor_prediction,
+                              adapt_law=args.law)
     summary = simulate(config, args.out, plant_params, controller_params, progress=not args.quiet)
     print(f"scenario {summary['scenario']}: {summary['samples']} samples "
           f"({summary['duration_s']:g} s at {base.io.fs_hz:g} Hz){' - INTERRUPTED' if summary['interrupted'] else ''}")
@@ -299,6 +300,9 @@ def main(argv: list[str] | None = None) -> int:
                         "over the I/O delay")
     p.add_argument("--base-band", default="5,500", metavar="LOW,HIGH",
                    help="adaptive: pass band of the base's noise-shaping filter N [Hz] (default 5,500)")
+    p.add_argument("--law", choices=("fekf", "ferls", "felms"), default="fekf",
+                   help="adaptive: the law for the stage and the linear W: filtered-error Kalman (default), "
+                        "or the baselines RLS (forgetting 0.99999) and normalised LMS (step 0.01)")
     p.add_argument("--adapt-form", choices=("linear", "extended", "nonlinear"), default="linear",
                    help="adaptive: adapt the linear W (default) or the extended form's physical parameters")
     p.add_argument("--resistance-drift", type=float, default=0.0,

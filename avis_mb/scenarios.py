@@ -106,6 +106,11 @@ class SimulationConfig:
     floor_prediction : bool
         The base feedforward acts on the floor state predicted over the I/O delay (default);
         False: the thesis's psi of (3.17), whose floor forces arrive 2.5 samples late.
+    adapt_law : str
+        ``adaptive`` scenario, stage and linear base: "fekf" (filtered-error Kalman), or the
+        baselines "ferls" (Q = 0 with ``rls_forgetting``) and "felms" (normalised step ``lms_step``).
+    rls_forgetting, lms_step : float
+        The baselines' forgetting factor and normalised step size.
     """
 
     scenario: str = "fb+ff-linear"
@@ -129,6 +134,9 @@ class SimulationConfig:
     p2_base: str | None = None
     adapt_form: str = "linear"
     floor_prediction: bool = True
+    adapt_law: str = "fekf"
+    rls_forgetting: float = 0.99999
+    lms_step: float = 0.01
     extra: dict[str, Any] = field(default_factory=dict)
 
     def validate(self) -> None:
@@ -157,14 +165,17 @@ def build_controller(config: SimulationConfig, controller_params: AvisParameters
     skyhook, form = SCENARIOS[config.scenario]
     adaptation = base_adaptation = None
     if config.scenario == "adaptive":
-        from controllers.adaptation import Safeguards
+        from controllers.adaptation import LAWS, Safeguards
         from controllers.feedforward import StageFeedforward
         from controllers.stage_adaptation import StageAdaptation
 
         theta_nom = StageFeedforward(controller_params).theta
         guards = Safeguards(lower=np.zeros((1, 3)), upper=10 * theta_nom[None, :])  # clipped
+        if config.adapt_law not in LAWS:
+            raise ScenarioError(f"adapt_law must be one of {', '.join(LAWS)}, got '{config.adapt_law}'")
+        law = dict(law=config.adapt_law, forgetting=config.rls_forgetting, mu=config.lms_step)
         adaptation = StageAdaptation(controller_params, config.adapt_fraction * theta_nom, sigma0=theta_nom,
-                                     r_noise=config.adapt_r, q_drift=theta_nom * 1e-7, guards=guards)
+                                     r_noise=config.adapt_r, q_drift=theta_nom * 1e-7, guards=guards, **law)
         if config.adapt_form not in ("linear", "extended", "nonlinear"):
             raise ScenarioError(f"adapt_form must be 'linear', 'extended' or 'nonlinear', got '{config.adapt_form}'")
         if config.adapt_base and config.adapt_form == "linear":
@@ -181,7 +192,8 @@ def build_controller(config: SimulationConfig, controller_params: AvisParameters
             base_adaptation = BaseAdaptation(
                 AvisModel(controller_params), config.adapt_fraction * w_nom, sigma0=scale, r_noise=config.base_adapt_r,
                 q_resistance=config.base_q_resistance, f_low_hz=config.base_band_hz[0],
-                f_high_hz=config.base_band_hz[1], guards=Safeguards(lower=-10 * scale, upper=10 * scale), p2=p2)
+                f_high_hz=config.base_band_hz[1], guards=Safeguards(lower=-10 * scale, upper=10 * scale), p2=p2,
+                **law)
     reference = JerkSquareWave(stroke=config.stroke, frequency_hz=config.frequency_hz, fs_hz=fs,
                                ramp_s=2.0 / config.frequency_hz)
     lead = None if config.floor_prediction else 0.0  # None: the controller's I/O delay

@@ -38,7 +38,7 @@ from numpy.typing import NDArray
 
 from ._kernels import fekf_block_layout, fekf_block_update
 
-__all__ = ["Safeguards", "FeKF", "FeKFBlock", "FeRLS", "FeLMS"]
+__all__ = ["Safeguards", "FeKF", "FeKFBlock", "FeRLS", "FeLMS", "LAWS", "block_law"]
 
 Array = NDArray[np.float64]
 _NO_PD = np.zeros((0, 0, 0))
@@ -283,17 +283,26 @@ class FeRLS(FeKFBlock):
     forgetting : float
         lambda in (0, 1].
     guards : Safeguards, optional
+    R : ndarray, shape (m,) or float, optional
+        The error variance the information is weighted by (default lambda, the textbook
+        normalisation); with R the law is the Kalman form with Q = 0 and forgetting.
     """
 
-    def __init__(self, W0: Array, P0: Array, forgetting: float = 1.0, guards: Safeguards | None = None) -> None:
-        super().__init__(W0, P0, R=forgetting, Q=None, forgetting=forgetting, guards=guards)
+    def __init__(self, W0: Array, P0: Array, forgetting: float = 1.0, guards: Safeguards | None = None,
+                 R: Array | float | None = None) -> None:
+        if not 0 < forgetting <= 1:
+            raise ValueError(f"FeRLS forgetting factor must be in (0, 1], got {forgetting}")
+        super().__init__(W0, P0, R=forgetting if R is None else R, Q=None, forgetting=forgetting, guards=guards)
 
 
 class FeLMS(_Law):
-    """Filtered-error normalised LMS, block form: W_i <- W_i + mu e_i phi / (eps + phi^T phi).
+    """Filtered-error normalised LMS, block form: W_i <- W_i + mu e_i g_i / (eps + phi^T g_i), g_i = s_i^2 phi.
 
-    The divergence guard's innovation test does not apply (LMS has no
-    innovation variance); bounds and finiteness are checked.
+    With the per-parameter scales s (default 1) the step is taken in the coordinates W / s, in
+    which the parameters are equally uncertain: plain NLMS on a regressor whose entries span
+    orders of magnitude moves the well-excited parameters first and the others hardly at all.
+    The divergence guard's innovation test does not apply (LMS has no innovation variance);
+    bounds and finiteness are checked.
 
     Parameters
     ----------
@@ -303,13 +312,20 @@ class FeLMS(_Law):
     eps : float
         Regularisation of the normalisation [regressor units squared].
     guards : Safeguards, optional
+    scale : ndarray, shape (p,) or (m, p), optional
+        Parameter scales s (e.g. their initial standard deviations).
     """
 
-    def __init__(self, W0: Array, mu: float = 0.1, eps: float = 1e-12, guards: Safeguards | None = None) -> None:
+    def __init__(self, W0: Array, mu: float = 0.1, eps: float = 1e-12, guards: Safeguards | None = None,
+                 scale: Array | None = None) -> None:
         if not 0 < mu < 2:
             raise ValueError(f"FeLMS step size mu must be in (0, 2), got {mu}")
         super().__init__(W0, guards)
         self.mu, self.eps = mu, eps
+        self._s2 = np.array(np.broadcast_to(1.0 if scale is None else np.asarray(scale, dtype=float) ** 2,
+                                            self.w.shape), dtype=float)
+        self._g = np.zeros_like(self.w)
+        self._n = np.zeros(self.w.shape[0])
 
     @property
     def W(self) -> Array:
@@ -320,8 +336,37 @@ class FeLMS(_Law):
         if not self._usable(phi, e):
             return self.w
         self._w_before[...] = self.w
-        norm = self.eps + float(phi @ phi)
-        self.w += (self.mu / norm) * np.outer(e, phi)
+        g, n = self._g, self._n
+        np.multiply(self._s2, phi, out=g)
+        np.dot(g, phi, out=n)
+        n += self.eps
+        np.divide(e, n, out=n)
+        n *= self.mu
+        g *= n[:, None]
+        self.w += g
         self.updates += 1
         self._check(0.0)  # no innovation variance in LMS: bounds and finiteness only
         return self.w
+
+
+LAWS = ("fekf", "ferls", "felms")
+"""The block laws the adaptations can run: filtered-error Kalman, RLS and normalised LMS."""
+
+
+def block_law(kind: str, W0: Array, P0: Array, R: Array | float, Q: Array | None = None,
+              guards: Safeguards | None = None, forgetting: float = 1.0, mu: float = 0.05) -> _Law:
+    """A block law of the given ``kind`` (one of :data:`LAWS`) with the Kalman form's tuning.
+
+    "fekf": :class:`FeKFBlock` (W0, P0, R, Q).  "ferls": :class:`FeRLS`, the Kalman form with
+    Q = 0 and the forgetting factor, on the same P0 and R.  "felms": :class:`FeLMS` with the
+    normalised step ``mu``, scaled by the standard deviations of P0.
+    """
+    if kind == "fekf":
+        return FeKFBlock(W0, P0, R=R, Q=Q, guards=guards)
+    if kind == "ferls":
+        return FeRLS(W0, P0, forgetting=forgetting, guards=guards, R=R)
+    if kind == "felms":  # the step in the coordinates the Kalman form's P0 makes equally uncertain
+        m, p = np.shape(W0)
+        P = np.broadcast_to(np.asarray(P0, dtype=float), (m, p, p))
+        return FeLMS(W0, mu=mu, guards=guards, scale=np.sqrt(np.stack([np.diag(P[i]) for i in range(m)])))
+    raise ValueError(f"unknown adaptation law '{kind}'; choose one of {', '.join(LAWS)}")

@@ -8,11 +8,15 @@ feedforward's voltage by the controller's secondary path of (3.24)-(3.26),
     P2_hat^-1(s) = P_a^-1 G^-1 / s^2 = (L s + R) / k_f (M s^2 + D s + K) / s^2,
 
 with M, D, K the base block of the controller's model linearised at rest.  The
-noise-shaping band-pass N (5-500 Hz) has four zeros at s = 0 and two poles at
-each corner: two zeros cancel the double integrator, the other two keep the
-high-pass, so that N P2_hat^-1 is itself a 5-500 Hz band-pass and proper.
-(With only two zeros the stiffness term K / s^2 would pass everything below
-5 Hz: weak-integrator drift and floor motion there would dominate the error.)
+noise-shaping band-pass N (5-500 Hz) has six zeros at s = 0, six poles at its
+lower and two at its upper corner: two zeros cancel the double integrator, the
+other four leave N P2_hat^-1 a fourth-order high-pass at 5 Hz, and it is proper.
+The stiffness term K / s^2 dominates P2_hat^-1 below the suspension modes: with
+only two zeros it would pass everything below 5 Hz (weak-integrator drift and
+floor motion there dominated the error 200-fold), and with a second-order
+high-pass the band just above 5 Hz, where the weak integrators still distort the
+floor estimates, biased the floor gains by 2 % (the a_i,x PSD at the 3rd
+harmonic then ends 2.5x above the exact gains' instead of 1.1x).
 
 The voltage the base needed is what was applied minus what the measured
 acceleration says was too much, V_needed = V - P2_hat^-1 a_i, V the whole
@@ -51,7 +55,7 @@ from avis_mb.coordinates import DYNAMIC
 from avis_mb.model import AvisModel
 
 from ._kernels import filter_bank_step
-from .adaptation import FeKFBlock, Safeguards
+from .adaptation import Safeguards, block_law
 from .filters import FilterBank, tf_filter
 from .stage_adaptation import noise_shaping_tf
 
@@ -102,6 +106,9 @@ class BaseAdaptation:
     p2 : (M, D, K), optional
         An identified P2_hat (e.g. :func:`identification.experiment.load_p2_base`) instead of
         the model's linearisation.
+    law : str
+        "fekf" (the Kalman form), or the baselines "ferls" (Q = 0, ``forgetting``) and "felms"
+        (normalised step ``mu``), all on the same filtered error and regressor.
 
     Notes
     -----
@@ -110,7 +117,8 @@ class BaseAdaptation:
 
     def __init__(self, model: AvisModel, W0: Array, sigma0: Array, r_noise: float | Array | None = None,
                  q_resistance: float = 0.0, q_other: float = 0.0, f_low_hz: float = 5.0, f_high_hz: float = 500.0,
-                 guards: Safeguards | None = None, p2: tuple[Array, Array, Array] | None = None) -> None:
+                 guards: Safeguards | None = None, p2: tuple[Array, Array, Array] | None = None,
+                 law: str = "fekf", forgetting: float = 1.0, mu: float = 0.05) -> None:
         self._build_filters(model, 22, f_low_hz, f_high_hz, p2)
         # the law runs on gains scaled per column (theta = W / scale, phi' = scale * phi): the columns of W
         # span some 20 orders of magnitude, too many for the covariance update in double precision
@@ -129,7 +137,8 @@ class BaseAdaptation:
                                 upper=None if guards.upper is None else guards.upper / scale,
                                 divergence_ratio=guards.divergence_ratio, divergence_samples=guards.divergence_samples,
                                 freeze_outside_bounds=guards.freeze_outside_bounds)
-        self.law = FeKFBlock(W0 / scale, P0, R=self._r_noise(r_noise), Q=Q if np.any(Q) else None, guards=guards)
+        self.law = block_law(law, W0 / scale, P0, R=self._r_noise(r_noise), Q=Q if np.any(Q) else None,
+                             guards=guards, forgetting=forgetting, mu=mu)
         self._W = W0.copy()
         self._phi_scaled = np.zeros(22)
 
@@ -141,7 +150,7 @@ class BaseAdaptation:
         self._noise_sigma = p.io.accelerometer_noise_density * math.sqrt(fs / 2)
         self.delay = p.io.adc_delay_samples + p.io.dac_delay_samples + 1
         self.M, self.D, self.K = base_secondary_path(model) if p2 is None else (np.array(m, dtype=float) for m in p2)
-        num_n, den_n = noise_shaping_tf(f_low_hz, f_high_hz, low_order=4)
+        num_n, den_n = noise_shaping_tf(f_low_hz, f_high_hz, low_order=6)
         # N P2_hat^-1 per input axis j as three outputs: N (Ls+R)/k_f s^k / s^2 for k = 0, 1, 2
         num_pa = np.array([vcm.inductance, vcm.resistance]) / vcm.force_constant
         base = np.polymul(num_n, num_pa)  # N (Ls + R) / k_f; N carries s^2 in its numerator

@@ -24,7 +24,7 @@ from numpy.typing import NDArray
 
 from avis_mb.parameters import AvisParameters
 
-from .adaptation import FeKFBlock, Safeguards
+from .adaptation import Safeguards, block_law
 from ._kernels import filter_bank_step
 from .filters import FilterBank, tf_filter
 
@@ -65,11 +65,16 @@ class StageAdaptation:
         Standard deviation of the parameter drift per sample (Q = diag(q^2)).
     f_low_hz, f_high_hz : float
         Pass band of N.
+    guards : Safeguards, optional
+    law : str
+        "fekf" (the Kalman form), or the baselines "ferls" (Q = 0, ``forgetting``) and "felms"
+        (normalised step ``mu``), all on the same filtered error and regressor.
     """
 
     def __init__(self, params: AvisParameters, theta0: Array, sigma0: Array, r_noise: float = 1e-8,
                  q_drift: Array | None = None, f_low_hz: float = 5.0, f_high_hz: float = 500.0,
-                 guards: Safeguards | None = None) -> None:
+                 guards: Safeguards | None = None, law: str = "fekf", forgetting: float = 1.0,
+                 mu: float = 0.05) -> None:
         st, io = params.stage, params.io
         fs = io.fs_hz
         self.delay = io.adc_delay_samples + io.dac_delay_samples
@@ -79,8 +84,8 @@ class StageAdaptation:
         self.fb_filter = tf_filter(num_n, den_n, fs, 1)  # N on I_fb
         self.regressor_filter = tf_filter(num_n, den_n, fs, 3)  # N on psi
         q = None if q_drift is None else np.diag(np.asarray(q_drift, dtype=float) ** 2)
-        self.law = FeKFBlock(np.asarray(theta0, dtype=float)[None, :], np.diag(np.asarray(sigma0) ** 2),
-                             R=r_noise, Q=q, guards=guards)
+        self.law = block_law(law, np.asarray(theta0, dtype=float)[None, :], np.diag(np.asarray(sigma0) ** 2),
+                             R=r_noise, Q=q, guards=guards, forgetting=forgetting, mu=mu)
         self._fb = np.zeros(self.delay + 1)
         self._k = 0
         # the three filters in one bank on u = [e, I_fb delayed, r'', r', r]

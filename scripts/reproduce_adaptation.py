@@ -8,8 +8,11 @@ with the adaptation start marked), ``fig4_9_filtered_error_psd.png`` and
 ``fig4_10_unfiltered_error_psd.png`` (PSD of the base's filtered error and of
 the measured base acceleration, per axis, in the second before the adaptation
 starts and in the last ``--window`` seconds), ``final_errors.md`` and the run's log.
+With ``--laws`` it also runs the baselines FeRLS and FeLMS in the same loop and writes
+``laws_stage_parameters.png`` (the three stage parameters over time, one line per law)
+and ``laws.md`` (final stage errors and the base's filtered-error power per law).
 
-    python scripts/reproduce_adaptation.py --out out/adaptation [--duration 20] [--plant-param stage.mass=0.22]
+    python scripts/reproduce_adaptation.py --out out/adaptation [--duration 20] [--plant-param stage.mass=0.22] [--laws]
 """
 
 from __future__ import annotations
@@ -42,6 +45,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--window", type=float, default=5.0, help="seconds at the end for the 'after' PSDs")
     parser.add_argument("--no-base", action="store_true", help="adapt the stage feedforward only")
     parser.add_argument("--plant-param", action="append", default=[], metavar="KEY=VALUE")
+    parser.add_argument("--laws", action="store_true", help="also run FeRLS and FeLMS and compare the laws")
     parser.add_argument("--quiet", action="store_true")
     args = parser.parse_args(argv)
     plant = nominal_parameters().with_values(_changes(args.plant_param)) if args.plant_param else nominal_parameters()
@@ -94,7 +98,45 @@ def main(argv: list[str] | None = None) -> int:
             text += f"\nbase adaptation frozen: {summary['base_adaptation_frozen']}\n"
     (args.out / "final_errors.md").write_text(text)
     print(text)
+    if args.laws:
+        print(_compare_laws(cfg, plant, args, {"fekf": log}, true, before))
     return 0
+
+
+def _compare_laws(cfg: SimulationConfig, plant, args, logs: dict, true: np.ndarray, before: slice) -> str:
+    """The baselines in the same loop: laws_stage_parameters.png and laws.md; returns the markdown."""
+    from dataclasses import replace
+
+    for law in ("ferls", "felms"):
+        simulate(replace(cfg, adapt_law=law), args.out / law, plant_params=plant, progress=not args.quiet)
+        logs[law] = read_log(args.out / law / "run.h5")
+    fig, axs = plt.subplots(3, 1, figsize=(9, 8), sharex=True)
+    labels = {"fekf": "FeKF (Kalman)", "ferls": "FeRLS (Q = 0, forgetting 0.99999)", "felms": "FeLMS (scaled NLMS, step 0.01)"}
+    styles = {"fekf": "-", "ferls": "--", "felms": "-"}
+    for law, log in logs.items():
+        for i, ax in enumerate(axs):
+            ax.plot(log["t"], log["stage_theta"][:, i] / true[i], styles[law], label=labels[law])
+    for i, ax in enumerate(axs):
+        ax.axvline(args.start, color="grey", ls=":")
+        ax.axhline(1.0, color="k", lw=0.5)
+        ax.set_ylabel(f"{NAMES[i]} / true")
+        ax.grid(True, alpha=0.3)
+    axs[0].legend(fontsize=8)
+    axs[-1].set_xlabel("time [s]")
+    fig.suptitle("Stage parameters by adaptation law (same loop, errors and regressors)")
+    fig.tight_layout()
+    fig.savefig(args.out / "laws_stage_parameters.png", dpi=110)
+    plt.close(fig)
+    lines = ["| law | " + " | ".join(f"{n} error" for n in NAMES) + " | base filtered error power x, last s / before |",
+             "| --- |" + " --- |" * (len(NAMES) + 1)]
+    for law, log in logs.items():
+        err = " | ".join(f"{100 * (log['stage_theta'][-1, i] / true[i] - 1):+.2f} %" for i in range(len(NAMES)))
+        ef = log["e_filt_base"][:, 0]
+        drop = np.nanmean(ef[-9000:] ** 2) / np.nanmean(ef[before] ** 2) if np.isfinite(ef).any() else float("nan")
+        lines.append(f"| {law} | {err} | {drop:.3g} |")
+    text = "\n".join(lines) + "\n"
+    (args.out / "laws.md").write_text(text)
+    return text
 
 
 def _base_figures(log: dict, plant, out: Path, before: slice, after: slice, fs: float) -> str:

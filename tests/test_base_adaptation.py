@@ -9,7 +9,7 @@ from avis_mb.disturbances import AXES
 from avis_mb.interface import Command
 from avis_mb.plant import Plant
 from avis_mb.runlog import read_log
-from avis_mb.scenarios import SimulationConfig, simulate
+from avis_mb.scenarios import ScenarioError, SimulationConfig, simulate
 from avis_mb.sim_io import SimulatedIO
 from controllers.base_adaptation import BaseAdaptation
 from controllers.feedforward import thesis_W
@@ -102,17 +102,13 @@ def test_an_unstable_tuning_trips_the_guards_and_the_loop_stays_stable(tmp_path)
 
 @pytest.mark.slow
 def test_base_adaptation_converges_to_the_exact_feedforward_harmonics(tmp_path):
-    """30 s from 10 % of nominal: the a_i,x PSD at the fundamental ends within 2x of the exact-W run with
-    the thesis's band of N (5-500 Hz); with N from 10 Hz, the fundamental and the 3rd harmonic do."""
+    """30 s from 10 % of nominal: the a_i,x PSD at the fundamental and the 3rd harmonic ends within 2x of
+    the run with the exact W, and the x filtered error falls 100-fold."""
     simulate(SimulationConfig(scenario="adaptive", duration=30.0), tmp_path / "adapted", progress=False)
-    simulate(SimulationConfig(scenario="adaptive", duration=30.0, base_band_hz=(10.0, 500.0)), tmp_path / "band10",
-             progress=False)
     simulate(SimulationConfig(scenario="fb+ff-linear", duration=30.0), tmp_path / "exact", progress=False)
     adapted, exact = read_log(tmp_path / "adapted" / "run.h5"), read_log(tmp_path / "exact" / "run.h5")
     h_a, h_e = _x_harmonics(adapted, 10.0), _x_harmonics(exact, 10.0)
-    h_b = _x_harmonics(read_log(tmp_path / "band10" / "run.h5"), 10.0)
-    assert h_a[1] < 2 * h_e[1]
-    assert h_b[1] < 2 * h_e[1] and h_b[3] < 2 * h_e[3], (h_b, h_e)
+    assert h_a[1] < 2 * h_e[1] and h_a[3] < 2 * h_e[3], (h_a, h_e)
     ef = adapted["e_filt_base"][:, 0]  # x, the axis the stage drives
     before, last = ef[int(0.6 * FS):int(1.0 * FS)], ef[-int(5 * FS):]
     assert np.mean(last**2) < 0.01 * np.mean(before**2)
@@ -153,3 +149,21 @@ def test_extended_form_adapts_its_physical_parameters_through_its_regressor(tmp_
 def test_nonlinear_form_adapts_its_inertial_parameters_through_pinocchios_regressor(tmp_path):
     """Pinocchio's joint-torque regressor (its backward difference for the inductance) drives the law."""
     _form_adapted(tmp_path, "nonlinear")
+
+
+def test_the_baselines_run_in_the_same_loop(tmp_path):
+    """FeRLS and FeLMS in place of the Kalman form, stage and base, on the same errors and regressors:
+    RLS (Q = 0) converges as the Kalman form does; LMS moves the stage more slowly (r'' and r are
+    nearly collinear at the fundamental) but cuts the base's filtered error as well."""
+    out = {}
+    for law in ("ferls", "felms"):
+        summary = simulate(SimulationConfig(scenario="adaptive", duration=2.5, adapt_law=law), tmp_path / law,
+                           progress=False)
+        assert not summary["adaptation_frozen"] and not summary["base_adaptation_frozen"]
+        ef = read_log(tmp_path / law / "run.h5")["e_filt_base"][:, 0]
+        assert np.mean(ef[-int(FS / 2):] ** 2) < 0.01 * np.mean(ef[int(0.6 * FS):int(FS)] ** 2), law
+        out[law] = np.array(summary["stage_theta_over_true"])
+    assert np.all(np.abs(out["ferls"] - 1) < 0.15), out
+    assert np.all(out["felms"][1:] > 0.5) and np.all(np.abs(out["felms"] - 1) > np.abs(out["ferls"] - 1)), out
+    with pytest.raises(ScenarioError, match="adapt_law"):
+        simulate(SimulationConfig(scenario="adaptive", duration=0.1, adapt_law="sgd"), tmp_path / "bad", progress=False)

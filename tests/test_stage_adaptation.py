@@ -45,3 +45,15 @@ def test_reproduce_adaptation_script_writes_figures_and_table(tmp_path, run_scri
     for name in ("fig4_7_stage_parameters.png", "fig4_8_stage_error_adaptation.png", "fig4_9_filtered_error_psd.png",
                  "fig4_10_unfiltered_error_psd.png", "final_errors.md", "run.h5"):
         assert (tmp_path / name).stat().st_size > 100, name
+
+
+@pytest.mark.slow
+def test_reproduce_adaptation_compares_the_laws(tmp_path, run_script):
+    """--laws: FeKF and FeRLS bring the stage within 2 % in 10 s; FeLMS is still far off."""
+    res = run_script("scripts/reproduce_adaptation.py", "--out", str(tmp_path), "--duration", "12", "--laws", "--quiet")
+    assert res.returncode == 0, res.stderr
+    assert (tmp_path / "laws_stage_parameters.png").stat().st_size > 20000
+    rows = {line.split("|")[1].strip(): [float(c.strip().rstrip(" %")) for c in line.split("|")[2:5]]
+            for line in (tmp_path / "laws.md").read_text().splitlines()[2:]}
+    assert max(abs(v) for v in rows["fekf"]) < 2 and max(abs(v) for v in rows["ferls"]) < 2, rows
+    assert max(abs(v) for v in rows["felms"]) > 5, rows
