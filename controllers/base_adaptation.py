@@ -92,10 +92,11 @@ class BaseAdaptation:
         Initial standard deviation of each gain (P0 = diag(sigma0^2) per row); a zero
         keeps that gain fixed (the structural zeros of W).
     r_noise : float or ndarray, shape (6,), optional
-        Variance R of the filtered error per axis [V^2].  Default: 100 times what the
-        accelerometer noise alone leaves in it (:meth:`sensor_noise_variance`); the
-        disturbances the feedforward cannot model (the stage's servo noise, the floor
-        below the band) make up most of the factor.
+        Variance R of the filtered error per axis [V^2].  Default: 1000 times what the
+        accelerometer noise alone leaves in it (:meth:`sensor_noise_variance`); with the exact
+        gains the filtered error's variance is some 25 times that (the stage's servo noise and
+        the floor below the band, which the feedforward does not model), and the extra factor
+        keeps the first gain changes gentle enough not to excite what P2_hat lacks.
     q_resistance, q_other : float
         Standard deviation of the drift per sample of a gain, relative to its sigma0, for
         the columns containing R (:data:`RESISTANCE_COLUMNS`) and for the others.
@@ -192,7 +193,7 @@ class BaseAdaptation:
         return out * self._noise_sigma**2
 
     def _r_noise(self, r_noise: float | Array | None) -> Array:
-        r = 100.0 * self.sensor_noise_variance() if r_noise is None else np.asarray(r_noise, dtype=float)
+        r = 1000.0 * self.sensor_noise_variance() if r_noise is None else np.asarray(r_noise, dtype=float)
         r = np.array(np.broadcast_to(r, (6,)), dtype=float)
         if not np.all(np.isfinite(r) & (r > 0)):
             raise ValueError(f"r_noise must be positive and finite [V^2] (one value or six), got {r_noise}")

@@ -156,6 +156,10 @@ def write_identified(out_dir: Path, params: AvisParameters, ident: Identified) -
 def load_p2_base(path: Path) -> tuple[Array, Array, Array]:
     """M, D, K of an identified base P2_hat (written by :func:`write_identified`).
 
+    A local mode the fit attached (``[base.resonator.<axis>]``) moves with the base below its
+    resonance, so its mass is added to that diagonal entry of M: the rigid P2_hat of (3.24)
+    the adaptation's filtered error uses is then right below the mode, as the model's is.
+
     Raises
     ------
     IdentificationError
@@ -179,4 +183,13 @@ def load_p2_base(path: Path) -> tuple[Array, Array, Array]:
         if a.shape != (6, 6) or not np.isfinite(a).all():
             raise IdentificationError(f"{path}: 'base.{key}' must be a finite 6x6 matrix, got shape {a.shape}")
         out.append(a)
+    for axis, res in tree["base"].get("resonator", {}).items():
+        try:
+            j, mass = AXES.index(axis), float(res["mass"])
+        except (ValueError, KeyError, TypeError):
+            raise IdentificationError(f"{path}: malformed 'base.resonator.{axis}' (an axis of {AXES} with a mass)") \
+                from None
+        if not (np.isfinite(mass) and mass >= 0):
+            raise IdentificationError(f"{path}: 'base.resonator.{axis}.mass' must be finite and >= 0, got {mass}")
+        out[0][j, j] += mass
     return out[0], out[1], out[2]

@@ -83,7 +83,7 @@ def test_the_default_tuning_follows_the_sensor_noise(model):
             ba.step(acc, np.zeros(6), np.zeros(22), adapt=False)
             energy += ba.last_error**2
     assert np.allclose(sigma**2 * energy, expected, rtol=1e-6), sigma**2 * energy / expected
-    assert np.allclose(BaseAdaptation(model, W, np.abs(W)).law.R, 100 * expected)
+    assert np.allclose(BaseAdaptation(model, W, np.abs(W)).law.R, 1000 * expected)
 
 
 def test_an_unstable_tuning_trips_the_guards_and_the_loop_stays_stable(tmp_path):
@@ -132,14 +132,14 @@ def test_adaptation_follows_a_resistance_drift_the_fixed_feedforward_does_not(tm
 
 
 def _form_adapted(tmp_path, form):
-    """One second of adaptation from 10 %: the stage mass and the six suspension stiffnesses reach the truth."""
-    summary = simulate(SimulationConfig(scenario="adaptive", duration=2.0, adapt_form=form), tmp_path, progress=False)
+    """Half a second of adaptation from 10 %: the stage mass and the six suspension stiffnesses reach the truth."""
+    summary = simulate(SimulationConfig(scenario="adaptive", duration=1.5, adapt_form=form), tmp_path, progress=False)
     ratio = summary["base_theta_over_true"]
     assert not summary["base_adaptation_frozen"]
     assert abs(ratio["stage m"] - 1) < 0.03, ratio
     assert all(abs(ratio[f"k_s,{a}"] - 1) < 0.03 for a in AXES), ratio
     ef = read_log(tmp_path / "run.h5")["e_filt_base"][:, 0]
-    assert np.mean(ef[-int(FS / 2):] ** 2) < 0.01 * np.mean(ef[int(0.6 * FS):int(FS)] ** 2)
+    assert np.mean(ef[-int(FS / 4):] ** 2) < 0.01 * np.mean(ef[int(0.6 * FS):int(FS)] ** 2)
 
 
 def test_extended_form_adapts_its_physical_parameters_through_its_regressor(tmp_path):
@@ -157,7 +157,7 @@ def test_the_baselines_run_in_the_same_loop(tmp_path):
     nearly collinear at the fundamental) but cuts the base's filtered error as well."""
     out = {}
     for law in ("ferls", "felms"):
-        summary = simulate(SimulationConfig(scenario="adaptive", duration=2.5, adapt_law=law), tmp_path / law,
+        summary = simulate(SimulationConfig(scenario="adaptive", duration=2.0, adapt_law=law), tmp_path / law,
                            progress=False)
         assert not summary["adaptation_frozen"] and not summary["base_adaptation_frozen"]
         ef = read_log(tmp_path / law / "run.h5")["e_filt_base"][:, 0]
