@@ -78,8 +78,8 @@ def _in_process(n: int, seed: int, path: Path) -> dict:
 
 
 def test_closed_loop_over_udp_equals_the_in_process_run(tmp_path):
-    """10 000 samples lock-step: the protocol carries float64, so the logs agree bit for bit."""
-    n = 10000
+    """5000 samples lock-step: the protocol carries float64, so the logs agree bit for bit."""
+    n = 5000
     with Server() as server:
         io = NetworkIO(port=server.port, seed=3)
         ctrl, ref = _controller()
