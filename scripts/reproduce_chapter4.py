@@ -29,12 +29,15 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--scenarios", default=",".join(SCENARIOS), help="comma-separated scenario names")
     parser.add_argument("--floor", default="VC-D", help="floor criterion, or none")
+    parser.add_argument("--no-floor-prediction", action="store_true",
+                        help="the thesis's psi (3.17): floor feedforward on the estimated, not the predicted, floor state")
     parser.add_argument("--quiet", action="store_true")
     args = parser.parse_args(argv)
     names = [s.strip() for s in args.scenarios.split(",") if s.strip()]
     logs = {}
     for name in names:
-        cfg = SimulationConfig(scenario=name, duration=args.duration, seed=args.seed, floor_level=args.floor)
+        cfg = SimulationConfig(scenario=name, duration=args.duration, seed=args.seed, floor_level=args.floor,
+                               floor_prediction=not args.no_floor_prediction)
         simulate(cfg, args.out / name, progress=not args.quiet)
         logs[name] = read_log(args.out / name / "run.h5")
     text, rows = harmonic_table(logs)
