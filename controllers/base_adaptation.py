@@ -165,7 +165,10 @@ class BaseAdaptation:
         self._bank = FilterBank([(self.error_filter, 0), (self.fb_filter, 6), (self.regressor_filter, 12)],
                                 12 + n_regressor)
         y = self._bank.y
-        self._y0, self._y1, self._y2 = y[0:6], y[6:12], y[12:18]  # N P2^-1 pieces: K, D, M terms
+        # N P2^-1 a = [K D M] [y0; y1; y2], the pieces N (Ls+R)/k_f s^k / s^2 a for k = 0, 1, 2
+        self._kdm = np.hstack([self.K, self.D, self.M])
+        self._y012 = y[0:18]
+        self._p2a = np.zeros(6)
         self._nfb = y[18:24]  # N V
         self._phi = y[24:24 + n_regressor]
         self._fb_ring = np.zeros((self.delay + 1, 6))
@@ -215,7 +218,7 @@ class BaseAdaptation:
         u[12:] = self._psi_ring[slot]
         filter_bank_step(bank.P, bank.T, bank.X, bank.wk, u, bank.y)
         ef = self._ef
-        np.subtract(self._nfb, self.K @ self._y0 + self.D @ self._y1 + self.M @ self._y2, out=ef)
+        np.subtract(self._nfb, np.dot(self._kdm, self._y012, out=self._p2a), out=ef)
         return ef, self._phi
 
     @property
