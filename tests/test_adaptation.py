@@ -74,17 +74,21 @@ def test_rls_reference_implementation_matches(rng):
     assert np.max(np.abs(rls.W[0] - w)) < 1e-9 * np.max(np.abs(w))
 
 
-def test_felms_converges_to_the_least_squares_solution():
+@pytest.mark.parametrize("scaled", [False, True])
+def test_felms_converges_to_the_least_squares_solution(scaled):
+    """Plain NLMS on a well-conditioned regressor; scaled NLMS on one whose entries span three decades
+    (with the parameters' scales the step is as well-conditioned as the plain one was)."""
     rng = np.random.default_rng(3)
     n, p = 40000, 3
-    phi = rng.standard_normal((n, p))
-    theta = np.array([0.5, -1.0, 2.0])
+    size = np.array([1.0, 1e-2, 10.0]) if scaled else np.ones(3)
+    phi = rng.standard_normal((n, p)) * size
+    theta = np.array([0.5, -1.0, 2.0]) / size
     y = phi @ theta + 0.01 * rng.standard_normal(n)
     ls = np.linalg.lstsq(phi, y, rcond=None)[0]
-    lms = FeLMS(np.zeros((1, p)), mu=0.02)
+    lms = FeLMS(np.zeros((1, p)), mu=0.02, scale=1 / size if scaled else None)
     for k in range(n):
         lms.update(phi[k], np.array([y[k] - lms.W[0] @ phi[k]]))
-    assert np.max(np.abs(lms.W[0] - ls)) < 5e-3
+    assert np.max(np.abs((lms.W[0] - ls) * size)) < 5e-3
     with pytest.raises(ValueError, match="mu must be in"):
         FeLMS(np.zeros((1, p)), mu=2.5)
 
