@@ -58,7 +58,8 @@ CHANNELS: dict[str, tuple[tuple[int, ...], str, str]] = {
     "u_stage": ((), "A", "stage current (controller output)"),
     "bad_sample": ((), "1", "1: NaN/Inf measurement, command held"),
     "stage_theta": ((3,), "A s^2/m, A s/m, A/m", "stage feedforward parameters [m_eq, m_eq d/m, m_eq k/m]"),
-    "e_filt_base": ((6,), "V", "filtered error of the base adaptation (3.46), NaN without it"),
+    "e_filt_base": ((6,), "V", "filtered error of the base adaptation, N[V - P2^-1 a_i] - (N psi)^T w_hat "
+                                "((3.46) on the current gains), NaN without it"),
     "a_i_true": ((6,), "m/s^2, rad/s^2", "true base acceleration, mean over the sample"),
     "a_f_true": ((6,), "m/s^2, rad/s^2", "true floor acceleration"),
     "q_i_true": ((6,), "m, rad", "true base pose"),

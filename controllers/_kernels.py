@@ -42,11 +42,14 @@ def fekf_block_update(S, phi, e, forgetting, Pd):  # pragma: no cover - compiled
     W is copied to W_before first and clipped to [lo, hi] after the update.
 
     Returns (max_i e_i^2 / s_i, number of parameters clipped); (NaN, 0) with nothing touched
-    when phi or e is not finite, and (ratio, -1) when W became non-finite.  Compiled with
+    when phi or e is not finite, (ratio, -1) when W became non-finite, and (NaN, -2) with
+    nothing touched when the sizes of phi and e do not fit the buffer.  Compiled with
     reassociation allowed (vectorised sums) but NaN/Inf semantics kept, so the checks hold.
     """
     m, p = e.size, phi.size
     mp, o = m * p, m * p * p
+    if S.size != o + 6 * mp + 2 * m:
+        return np.nan, -2
     P = S[0:o].reshape((m, p, p))
     W = S[o:o + mp].reshape((m, p))
     W_before = S[o + mp:o + 2 * mp].reshape((m, p))

@@ -208,6 +208,12 @@ class FeKFBlock(_Law):
         Stenlund-Gustafsson anti-windup target (replaces Q).
     guards : Safeguards, optional
         Bounds in the shape of W.
+
+    Notes
+    -----
+    ``P``, ``W`` and ``R`` are views into the law's state buffer and may be changed in place;
+    Q, the forgetting factor, P_d and the guards are copied into it at construction (make a
+    new law to change them).
     """
 
     def __init__(self, W0: Array, P0: Array, R: Array | float, Q: Array | None = None, forgetting: float = 1.0,
@@ -261,6 +267,10 @@ class FeKFBlock(_Law):
         if self.frozen:
             return self.w
         worst, clipped = fekf_block_update(self._S, phi, e, self._forget, self._pd)
+        if clipped == -2:
+            m, p = self.w.shape
+            raise ValueError(f"FeKFBlock with {m} rows of {p} parameters got phi of {np.size(phi)} and "
+                             f"e of {np.size(e)} entries")
         if worst != worst:  # NaN: a non-finite input, skipped
             self.skipped += 1
             return self.w

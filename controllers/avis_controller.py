@@ -7,9 +7,10 @@ voltages and the stage current.  Nothing else of the plant is seen.
 - stage: inversion feedforward (3.21) plus PID+ (3.22) on r - encoder;
 - base feedback: skyhook (3.19), optional;
 - base feedforward: linear (3.17), extended or nonlinear, optional, fed by the
-  floor accelerometers through 3rd-order 1 Hz weak integrators (3.15)-(3.16)
-  and, for the extended and nonlinear forms, by the base state estimated the
-  same way from the base accelerometers.
+  floor accelerometers through 3rd-order 1 Hz weak integrators (3.15)-(3.16),
+  the floor state predicted over the I/O delay, and, for the extended and
+  nonlinear forms, by the base state estimated the same way from the base
+  accelerometers (not predicted: the base barely moves).
 
 A sample with a NaN or Inf measurement holds the previous command and is
 counted in ``bad_samples`` (and reported by ``last_bad``).
@@ -72,7 +73,8 @@ class AvisController:
         v_f + tau a_f and q_f + tau v_f + tau^2 a_f / 2 from the weak-integrator
         estimates and the measured a_f.  Default: the I/O delay the floor terms
         see, (adc_delay + dac_delay + 1/2) / fs; 0 is the thesis's (3.17), which
-        leaves the floor forces late by that delay.
+        leaves the floor forces late by that delay.  The nonlinear form combines the
+        predicted floor state with the current base estimate.
     """
 
     def __init__(self, model: AvisModel, skyhook: bool = True, base_ff: str | None = "linear",

@@ -145,10 +145,11 @@ class BaseAdaptation:
 
     def _build_filters(self, model: AvisModel, n_regressor: int, f_low_hz: float, f_high_hz: float,
                        p2: tuple[Array, Array, Array] | None) -> None:
-        """N P2_hat^-1 on a_i, N on the delayed V_fb and on the delayed regressor (n entries), in one bank."""
+        """N P2_hat^-1 on a_i, N on the delayed base voltages and on the delayed regressor (n entries), in one bank."""
         p = model.params
         fs, vcm = p.io.fs_hz, p.vcm
-        self._noise_sigma = p.io.accelerometer_noise_density * math.sqrt(fs / 2)
+        self._noise_density = p.io.accelerometer_noise_density
+        self._noise_sigma = self._noise_density * math.sqrt(fs / 2)
         self.delay = p.io.adc_delay_samples + p.io.dac_delay_samples + 1
         self.M, self.D, self.K = base_secondary_path(model) if p2 is None else (np.array(m, dtype=float) for m in p2)
         num_n, den_n = noise_shaping_tf(f_low_hz, f_high_hz, low_order=6)
@@ -196,6 +197,9 @@ class BaseAdaptation:
         return out * self._noise_sigma**2
 
     def _r_noise(self, r_noise: float | Array | None) -> Array:
+        if r_noise is None and not self._noise_sigma > 0:
+            raise ValueError("the default r_noise follows io.accelerometer_noise_density, which is "
+                             f"{self._noise_density:g} in the controller's parameters: give r_noise [V^2] explicitly")
         r = 1000.0 * self.sensor_noise_variance() if r_noise is None else np.asarray(r_noise, dtype=float)
         r = np.array(np.broadcast_to(r, (6,)), dtype=float)
         if not np.all(np.isfinite(r) & (r > 0)):
@@ -234,7 +238,8 @@ class BaseAdaptation:
         base_acc : ndarray, shape (6,)
             Measured base acceleration of this sample [m/s^2, rad/s^2].
         v_base : ndarray, shape (6,)
-            Base voltages the controller outputs this sample, feedback and feedforward [V].
+            Base voltages the controller outputs this sample, feedback and feedforward [V] (as
+            commanded: a sample the amplifiers clip biases the error; the run reports them).
         psi : ndarray, shape (22,)
             The regressor the feedforward used this sample.
         adapt : bool

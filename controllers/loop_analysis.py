@@ -109,7 +109,7 @@ class BaseResponses:
 def base_responses(model: AvisModel, f_hz: NDArray[np.float64], skyhook: bool = False, feedforward: bool = False,
                    controller_params: AvisParameters | None = None, weak_integrators: bool = True,
                    delay_samples: float | None = None, skyhook_zeta: float = 0.7,
-                   stage_control: bool = True) -> BaseResponses:
+                   stage_control: bool = True, floor_lead_s: float | None = None) -> BaseResponses:
     """Transmissibility and reference compliance of the linearised base with the chosen controllers.
 
     Parameters
@@ -129,6 +129,10 @@ def base_responses(model: AvisModel, f_hz: NDArray[np.float64], skyhook: bool = 
     stage_control : bool
         The stage runs its PID+ and inversion feedforward (3.21) (default); off:
         the stage hangs on its flexure (all controllers off).
+    floor_lead_s : float, optional
+        The floor feedforward's prediction tau, psi_f = [a_f, (H + tau) a_f, (H^2 + tau H + tau^2 / 2) a_f],
+        as :class:`controllers.avis_controller.AvisController` (default its I/O delay, adc + dac + 1/2
+        samples; 0: the thesis's psi); the floor feedforward's path then has the DAC's hold too.
 
     Notes
     -----
@@ -145,6 +149,9 @@ def base_responses(model: AvisModel, f_hz: NDArray[np.float64], skyhook: bool = 
     kf, L, R = p.vcm.force_constant, p.vcm.inductance, p.vcm.resistance
     gains = skyhook_gains(AvisModel(cp), skyhook_zeta) * cp.vcm.resistance / cp.vcm.force_constant  # V/(m/s)
     W = thesis_W(cp)
+    if floor_lead_s is None:
+        floor_lead_s = (cp.io.adc_delay_samples + cp.io.dac_delay_samples + 0.5) / cp.io.fs_hz
+    lead = float(floor_lead_s)
     hn, hd = weak_integrator_tf(3, 2 * np.pi)
     sn, sd = weak_integrator_tf(1, 1.0)
     P, K, _ = stage_loop(p)
@@ -155,6 +162,7 @@ def base_responses(model: AvisModel, f_hz: NDArray[np.float64], skyhook: bool = 
     for i, f in enumerate(f_hz):
         s = 2j * np.pi * f
         delay = np.exp(-s * td)
+        hold = np.exp(-s * 0.5 / p.io.fs_hz)  # the DAC's zero-order hold, half a sample
         vcm = kf / (L * s + R)
         H = np.polyval(hn, s) / np.polyval(hd, s) if weak_integrators else 1.0 / s
         Hs = np.polyval(sn, s) / np.polyval(sd, s)
@@ -171,8 +179,9 @@ def base_responses(model: AvisModel, f_hz: NDArray[np.float64], skyhook: bool = 
         w_per_af = np.vstack([np.eye(6) / s**2, np.eye(6) / s])
         u_ff = np.zeros((8, 6), dtype=complex)
         if feedforward:
-            psi_f = np.vstack([np.eye(6), H * np.eye(6), H * H * np.eye(6)])  # a_f, H a_f, H^2 a_f
-            u_ff[:6] = vcm * delay * (W[:, :18] @ psi_f)
+            # a_f, v_f + tau a_f, q_f + tau v_f + tau^2 a_f / 2 with v_f = H a_f, q_f = H^2 a_f
+            psi_f = np.vstack([np.eye(6), (H + lead) * np.eye(6), (H * H + lead * H + lead**2 / 2) * np.eye(6)])
+            u_ff[:6] = vcm * delay * hold * (W[:, :18] @ psi_f)
         x = np.linalg.solve(M, E @ w_per_af + B @ u_ff)
         T[i] = s * x[8:14]
         # compliance: reference r = r'' / s^2

@@ -37,8 +37,9 @@ def noise_shaping_tf(f_low_hz: float = 5.0, f_high_hz: float = 500.0, high_order
                      low_order: int = 1) -> tuple[Array, Array]:
     """N(s) = (s / (s + w_l))^l (w_h / (s + w_h))^n: the band-pass of (3.46), unit gain in band.
 
-    ``low_order`` zeros at s = 0 (2 for the base, whose P2^-1 has 1/s^2), ``high_order``
-    poles at the upper corner (enough to make N P2^-1 proper).
+    ``low_order`` zeros at s = 0 (6 for the base, whose P2^-1 has 1/s^2: two cancel it and
+    four leave a fourth-order high-pass), ``high_order`` poles at the upper corner (enough to
+    make N P2^-1 proper).
     """
     if not 0 < f_low_hz < f_high_hz:
         raise ValueError(f"noise-shaping band must satisfy 0 < f_low < f_high, got {f_low_hz} and {f_high_hz} Hz")

@@ -145,7 +145,7 @@ def write_identified(out_dir: Path, params: AvisParameters, ident: Identified) -
 
         p2 = out_dir / "p2_base.toml"
         p2.write_text("\n".join([
-            "# base secondary path P2 = ZOH exp(-s n T) s^2 (M s^2 + D s + K)^-1 k_f / (L s + R), identified",
+            "# base secondary path P2 = ZOH^2 exp(-s n T) s^2 (M s^2 + D s + K)^-1 k_f / (L s + R), identified",
             "[base]", f"delay_samples = {b.delay_samples}", f"M = {mat(b.M)}", f"D = {mat(b.D)}", f"K = {mat(b.K)}",
             f"rel_residual_diagonal = [{', '.join(f'{v:.4g}' for v in np.diag(b.rel_residual))}]", ""]
             + [f"[base.resonator.{AXES[j]}]\nmass = {m:.8g}\ndamping = {d:.8g}\nstiffness = {k:.8g}\n"

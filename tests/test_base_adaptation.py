@@ -18,7 +18,7 @@ FS = 9000.0
 
 
 def test_filtered_error_model_matches_the_simulated_plant(model, rng):
-    """N V(k - 2.5) = N P2_hat^-1 a_i on the nonlinear plant with its VCMs, ZOH and I/O delays.
+    """N V(k - 3) = N P2_hat^-1 a_i on the nonlinear plant with its VCMs, ZOH, averaging accelerometers and I/O delays.
 
     P2_hat is the thesis's base-only (3.24); the z axis is left out: the 156 Hz compliant mode,
     which P2_hat does not have, sits inside the 5-500 Hz band there.

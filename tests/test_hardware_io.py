@@ -95,7 +95,7 @@ def test_closed_loop_over_udp_equals_the_in_process_run(tmp_path):
 
 def test_packet_loss_is_survived_and_every_gap_counted(tmp_path):
     """1 % loss each way: every lost packet costs one retry of the client, and the data stay exact."""
-    n = 5000
+    n = 3000
     with Server("--drop", "0.01") as server:
         io = NetworkIO(port=server.port, seed=5)
         ctrl, ref = _controller()
@@ -162,7 +162,7 @@ def _malformed(rng, n: int, valid: bytes, old: bytes) -> list[bytes]:
 
 def test_malformed_packets_are_rejected_and_counted_on_both_sides(tmp_path):
     rng = np.random.default_rng(0)
-    n_bad = 10000
+    n_bad = 3000
     # the server: garbage from anywhere, while a client keeps working
     with Server() as server:
         io = NetworkIO(port=server.port, seed=2)

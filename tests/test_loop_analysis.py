@@ -97,6 +97,28 @@ def test_plant_follows_the_linearised_transmissibility(tmp_path):
     assert np.max(np.abs(pred)) > 3.0  # the resonance is in the band: a real test of the model
 
 
+@pytest.mark.parametrize("lead, tol_db", [(None, 2.0), pytest.param(0.0, 1.0, marks=pytest.mark.slow)])
+def test_the_closed_loop_follows_the_linearised_transmissibility_with_feedforward(tmp_path, lead, tol_db):
+    """Skyhook and floor feedforward on, floor in z: the simulated a_i,z / a_f,z against base_responses,
+    with the floor predicted over the I/O delay (|T| down to 3e-5) and with the thesis's psi."""
+    model = AvisModel.default()
+    plant = Plant(model, FS)
+    plant.static_equilibrium()
+    n_per = int(1.5 * FS)
+    one = floor_motion(FloorSpectrum(level="VC-D", axes=("z",), f_high=200.0), n_per, FS, seed=11)
+    floor = FloorMotion(q=np.tile(one.q, (3, 1)), v=np.tile(one.v, (3, 1)), a=np.tile(one.a, (3, 1)), fs_hz=FS)
+    ctrl = AvisController(model, skyhook=True, base_ff="linear", floor_lead_s=lead)
+    run_loop(SimulatedIO(plant, floor, noise=False), ctrl, _Still(), 3 * n_per, RunLog(tmp_path / "t.h5", {"fs_hz": FS}))
+    data = read_log(tmp_path / "t.h5")
+    a_f, a_i = data["a_f_true"][-n_per:, 2], data["a_i_true"][-n_per:, 2]
+    f = np.fft.rfftfreq(n_per, 1 / FS)
+    band = (f >= 5) & (f <= 100)
+    h = (np.fft.rfft(a_i) / np.fft.rfft(a_f))[band]
+    pred = base_responses(model, f[band], skyhook=True, feedforward=True, floor_lead_s=lead).transmissibility[:, 2, 2]
+    err_db = 20 * np.log10(np.abs(h) / np.abs(pred))
+    assert np.max(np.abs(err_db)) < tol_db, err_db
+
+
 def test_frequency_analysis_script_writes_its_figures(tmp_path, run_script):
     from pathlib import Path
 

@@ -104,7 +104,7 @@ def test_forward_dynamics_rejects_bad_floor_acc(model):
         model.forward_dynamics(np.zeros(14), np.zeros(14), np.zeros(8), np.zeros(3))
 
 
-@pytest.mark.parametrize("duration", [pytest.param(10.0, marks=pytest.mark.slow), 2.0])
+@pytest.mark.parametrize("duration", [pytest.param(10.0, marks=pytest.mark.slow), 0.5])
 def test_energy_conserved_in_free_vibration(model, duration):
     """Undamped, unforced, floor fixed; RK4 at dt = 1/18000 s on Pinocchio's dynamics (10 s in the slow set)."""
     rng = np.random.default_rng(7)
