@@ -71,28 +71,33 @@ class _Still:
         return np.zeros(4)
 
 
-def test_plant_follows_the_linearised_transmissibility(tmp_path):
-    """Floor driven in z only, every controller off: a_i,z / a_f,z within 1 dB of the linearised
-    model from 5 to 100 Hz.
+def _z_floor_response(tmp_path, model, controller):
+    """a_i,z / a_f,z of the simulated loop at the excited bins from 5 to 100 Hz: (f, H).
 
     The floor motion is periodic (random-phase multisine over 1.5 s, repeated three times); the
     last period, after the transient, gives the response exactly at each excited bin.
     """
-    model = AvisModel.default()
     plant = Plant(model, FS)
     plant.static_equilibrium()
     n_per = int(1.5 * FS)
     one = floor_motion(FloorSpectrum(level="VC-D", axes=("z",), f_high=200.0), n_per, FS, seed=11)
     floor = FloorMotion(q=np.tile(one.q, (3, 1)), v=np.tile(one.v, (3, 1)), a=np.tile(one.a, (3, 1)), fs_hz=FS)
-    log = RunLog(tmp_path / "t.h5", {"fs_hz": FS})
-    run_loop(SimulatedIO(plant, floor, noise=False), _Off(), _Still(), 3 * n_per, log)
+    run_loop(SimulatedIO(plant, floor, noise=False), controller, _Still(), 3 * n_per,
+             RunLog(tmp_path / "t.h5", {"fs_hz": FS}))
     data = read_log(tmp_path / "t.h5")
     a_f, a_i = data["a_f_true"][-n_per:, 2], data["a_i_true"][-n_per:, 2]
     f = np.fft.rfftfreq(n_per, 1 / FS)
-    h = np.fft.rfft(a_i) / np.fft.rfft(a_f)
     band = (f >= 5) & (f <= 100)
-    pred = base_responses(model, f[band], stage_control=False).transmissibility[:, 2, 2]
-    err_db = 20 * np.log10(np.abs(h[band]) / np.abs(pred))
+    return f[band], (np.fft.rfft(a_i) / np.fft.rfft(a_f))[band]
+
+
+def test_plant_follows_the_linearised_transmissibility(tmp_path):
+    """Floor driven in z only, every controller off: a_i,z / a_f,z within 1 dB of the linearised
+    model from 5 to 100 Hz."""
+    model = AvisModel.default()
+    f, h = _z_floor_response(tmp_path, model, _Off())
+    pred = base_responses(model, f, stage_control=False).transmissibility[:, 2, 2]
+    err_db = 20 * np.log10(np.abs(h) / np.abs(pred))
     assert np.max(np.abs(err_db)) < 1.0, err_db
     assert np.max(np.abs(pred)) > 3.0  # the resonance is in the band: a real test of the model
 
@@ -102,19 +107,8 @@ def test_the_closed_loop_follows_the_linearised_transmissibility_with_feedforwar
     """Skyhook and floor feedforward on, floor in z: the simulated a_i,z / a_f,z against base_responses,
     with the floor predicted over the I/O delay (|T| down to 3e-5) and with the thesis's psi."""
     model = AvisModel.default()
-    plant = Plant(model, FS)
-    plant.static_equilibrium()
-    n_per = int(1.5 * FS)
-    one = floor_motion(FloorSpectrum(level="VC-D", axes=("z",), f_high=200.0), n_per, FS, seed=11)
-    floor = FloorMotion(q=np.tile(one.q, (3, 1)), v=np.tile(one.v, (3, 1)), a=np.tile(one.a, (3, 1)), fs_hz=FS)
-    ctrl = AvisController(model, skyhook=True, base_ff="linear", floor_lead_s=lead)
-    run_loop(SimulatedIO(plant, floor, noise=False), ctrl, _Still(), 3 * n_per, RunLog(tmp_path / "t.h5", {"fs_hz": FS}))
-    data = read_log(tmp_path / "t.h5")
-    a_f, a_i = data["a_f_true"][-n_per:, 2], data["a_i_true"][-n_per:, 2]
-    f = np.fft.rfftfreq(n_per, 1 / FS)
-    band = (f >= 5) & (f <= 100)
-    h = (np.fft.rfft(a_i) / np.fft.rfft(a_f))[band]
-    pred = base_responses(model, f[band], skyhook=True, feedforward=True, floor_lead_s=lead).transmissibility[:, 2, 2]
+    f, h = _z_floor_response(tmp_path, model, AvisController(model, skyhook=True, base_ff="linear", floor_lead_s=lead))
+    pred = base_responses(model, f, skyhook=True, feedforward=True, floor_lead_s=lead).transmissibility[:, 2, 2]
     err_db = 20 * np.log10(np.abs(h) / np.abs(pred))
     assert np.max(np.abs(err_db)) < tol_db, err_db
 
