@@ -150,9 +150,15 @@ def _base_figures(log: dict, plant, out: Path, before: slice, after: slice, fs: 
                                      "4_10")):
         fig, axs = plt.subplots(2, 3, figsize=(13, 7), sharex=True)
         for i, ax in enumerate(axs.ravel()):
+            shown = []
             for sl, label, color in ((before, "before adaptation", "tab:blue"), (after, "after adaptation", "tab:red")):
                 f, p = psd(log[key][sl, i], fs, resolution_hz=2.0)
                 ax.loglog(f[1:], p[1:], color=color, lw=0.8, label=label)
+                shown.append(p[(f >= 1) & (f <= 2000)])
+            shown = np.concatenate(shown)
+            shown = shown[shown > 0]
+            if shown.size:
+                ax.set_ylim(shown.min() / 3, shown.max() * 3)  # the decades the curves span in view
             ax.axvspan(5, 500, color="0.9", zorder=0)
             ax.set_title(axes[i])
             ax.set_xlim(1, 2000)
