@@ -302,7 +302,7 @@ def main(argv: list[str] | None = None) -> int:
                    help="adaptive: pass band of the base's noise-shaping filter N [Hz] (default 5,500)")
     p.add_argument("--law", choices=("fekf", "ferls", "felms"), default="fekf",
                    help="adaptive: the law for the stage and the linear W: filtered-error Kalman (default), "
-                        "or the baselines RLS (forgetting 0.99999) and normalised LMS (step 0.01)")
+                        "or the baselines RLS (forgetting 0.99999) and normalised LMS (step 0.001)")
     p.add_argument("--adapt-form", choices=("linear", "extended", "nonlinear"), default="linear",
                    help="adaptive: adapt the linear W (default) or the extended form's physical parameters")
     p.add_argument("--resistance-drift", type=float, default=0.0,

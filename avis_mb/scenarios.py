@@ -136,7 +136,7 @@ class SimulationConfig:
     floor_prediction: bool = True
     adapt_law: str = "fekf"
     rls_forgetting: float = 0.99999
-    lms_step: float = 0.01
+    lms_step: float = 1e-3
     extra: dict[str, Any] = field(default_factory=dict)
 
     def validate(self) -> None:
@@ -192,7 +192,8 @@ def build_controller(config: SimulationConfig, controller_params: AvisParameters
             base_adaptation = BaseAdaptation(
                 AvisModel(controller_params), config.adapt_fraction * w_nom, sigma0=scale, r_noise=config.base_adapt_r,
                 q_resistance=config.base_q_resistance, f_low_hz=config.base_band_hz[0],
-                f_high_hz=config.base_band_hz[1], guards=_base_guards(-10 * scale, 10 * scale, fs), p2=p2, **law)
+                f_high_hz=config.base_band_hz[1], guards=Safeguards(lower=-10 * scale, upper=10 * scale), p2=p2,
+                **law)
     reference = JerkSquareWave(stroke=config.stroke, frequency_hz=config.frequency_hz, fs_hz=fs,
                                ramp_s=2.0 / config.frequency_hz)
     lead = None if config.floor_prediction else 0.0  # None: the controller's I/O delay
@@ -212,21 +213,11 @@ def build_controller(config: SimulationConfig, controller_params: AvisParameters
         ctrl.attach_form_adaptation(FormAdaptation(
             model, ctrl.base_ff, config.adapt_fraction * theta_nom, sigma0=np.where(scale > 0, scale, 1e-3),
             r_noise=config.base_adapt_r, f_low_hz=config.base_band_hz[0], f_high_hz=config.base_band_hz[1],
-            guards=_base_guards(-10 * scale - 1e-3, 10 * scale + 1e-3, fs), p2=p2))
+            guards=Safeguards(lower=-10 * scale - 1e-3, upper=10 * scale + 1e-3), p2=p2))
         return ctrl
     return AvisController(AvisModel(controller_params), skyhook=skyhook, base_ff=form, reference=reference,
                           stage_adaptation=adaptation, adapt_from_s=config.adapt_start_s,
                           base_adaptation=base_adaptation, floor_lead_s=lead)
-
-
-def _base_guards(lower: np.ndarray, upper: np.ndarray, fs_hz: float):
-    """Bounds and divergence guard of the base adaptation: it trips when the normalised innovation stays
-    above 1e4 for 0.2 s.  In the first 0.1 s after the adaptation starts the gains leave their initial
-    values fast and excite what P2_hat does not model (the compliant mode, the stage's loop), and the
-    innovation is that large for up to some 90 samples on some floor records; a diverging law stays there."""
-    from controllers.adaptation import Safeguards
-
-    return Safeguards(lower=lower, upper=upper, divergence_samples=int(0.2 * fs_hz))
 
 
 def simulate(config: SimulationConfig, out_dir: str | Path, plant_params: AvisParameters | None = None,

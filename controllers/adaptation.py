@@ -53,10 +53,13 @@ class Safeguards:
     lower, upper : ndarray or None
         Parameter bounds (shape of w); None: unbounded.
     divergence_ratio : float
-        The guard trips when e_f^2 / S exceeds this for ``divergence_samples``
-        samples in a row (a consistent filter gives e_f^2 / S ~ 1).  On a trip
-        the parameters go back to their value at the last plausible sample.
+        The guard trips when e_f^2 / S exceeds this in most of the last
+        ``divergence_samples`` samples (a running share above one half; a consistent
+        filter gives e_f^2 / S ~ 1).  A share, not a run of samples in a row, so that an
+        oscillating divergence, whose error crosses zero, trips it too.  On a trip the
+        parameters go back to their value before the alarm began.
     divergence_samples : int
+        The guard's memory [samples].
     freeze_outside_bounds : bool
         Trip the guard (instead of clipping silently) when an update leaves the bounds.
     """
@@ -78,7 +81,8 @@ class _Law:
         self.updates = 0
         self.frozen = False
         self.freeze_reason = ""
-        self._strikes = 0
+        self._alarm = 0.0  # running share of recent samples with an implausible innovation
+        self._strikes = 0  # 1 while an alarm episode lasts (the parameters before it are kept)
         self._w_good = self.w.copy()
         self._w_before = self.w.copy()
 
@@ -94,15 +98,16 @@ class _Law:
         """The divergence guard on the normalised innovation; ``clipped`` parameters were put back in
         their bounds (-1: the parameters became non-finite)."""
         g = self.guards
-        if ratio > g.divergence_ratio:
-            if self._strikes == 0:
-                self._w_good[...] = self._w_before
-            self._strikes += 1
-            if self._strikes >= g.divergence_samples:
-                self.freeze(f"normalised innovation e^2/S > {g.divergence_ratio:g} for {self._strikes} samples",
-                            revert=True)
-        else:
-            self._strikes = 0
+        above = ratio > g.divergence_ratio
+        self._alarm += ((1.0 if above else 0.0) - self._alarm) / g.divergence_samples
+        if above and not self._strikes:
+            self._w_good[...] = self._w_before
+            self._strikes = 1
+        if self._alarm > 0.5:
+            self.freeze(f"normalised innovation e^2/S > {g.divergence_ratio:g} in most of the last "
+                        f"{g.divergence_samples} samples", revert=True)
+        elif self._alarm < 1e-3 and not above:
+            self._alarm, self._strikes = 0.0, 0
         if clipped > 0 and g.freeze_outside_bounds:
             self.freeze(f"{clipped} parameter(s) left their bounds", revert=True)
         elif clipped < 0:
@@ -275,7 +280,7 @@ class FeKFBlock(_Law):
             self.skipped += 1
             return self.w
         self.updates += 1
-        if worst > self._ratio or clipped or self._strikes:
+        if worst > self._ratio or clipped or self._strikes:  # the guard only has work after an alarm
             self._guard(worst, clipped)
         return self.w
 
@@ -311,8 +316,9 @@ class FeLMS(_Law):
     With the per-parameter scales s (default 1) the step is taken in the coordinates W / s, in
     which the parameters are equally uncertain: plain NLMS on a regressor whose entries span
     orders of magnitude moves the well-excited parameters first and the others hardly at all.
-    The divergence guard's innovation test does not apply (LMS has no innovation variance);
-    bounds and finiteness are checked.
+    LMS has no innovation variance: with ``R`` the divergence guard tests e_i^2 / R_i (the
+    error against the noise it should come down to) instead of e^2 / S; bounds and finiteness
+    are checked.
 
     Parameters
     ----------
@@ -324,10 +330,12 @@ class FeLMS(_Law):
     guards : Safeguards, optional
     scale : ndarray, shape (p,) or (m, p), optional
         Parameter scales s (e.g. their initial standard deviations).
+    R : ndarray, shape (m,) or float, optional
+        Error variance per row for the divergence guard; None: the guard only checks bounds.
     """
 
     def __init__(self, W0: Array, mu: float = 0.1, eps: float = 1e-12, guards: Safeguards | None = None,
-                 scale: Array | None = None) -> None:
+                 scale: Array | None = None, R: Array | float | None = None) -> None:
         if not 0 < mu < 2:
             raise ValueError(f"FeLMS step size mu must be in (0, 2), got {mu}")
         super().__init__(W0, guards)
@@ -336,6 +344,7 @@ class FeLMS(_Law):
                                             self.w.shape), dtype=float)
         self._g = np.zeros_like(self.w)
         self._n = np.zeros(self.w.shape[0])
+        self._inv_r = None if R is None else 1.0 / np.broadcast_to(np.asarray(R, dtype=float), self._n.shape)
 
     @property
     def W(self) -> Array:
@@ -355,7 +364,7 @@ class FeLMS(_Law):
         g *= n[:, None]
         self.w += g
         self.updates += 1
-        self._check(0.0)  # no innovation variance in LMS: bounds and finiteness only
+        self._check(0.0 if self._inv_r is None else float(np.max(e * e * self._inv_r)))
         return self.w
 
 
@@ -369,7 +378,7 @@ def block_law(kind: str, W0: Array, P0: Array, R: Array | float, Q: Array | None
 
     "fekf": :class:`FeKFBlock` (W0, P0, R, Q).  "ferls": :class:`FeRLS`, the Kalman form with
     Q = 0 and the forgetting factor, on the same P0 and R.  "felms": :class:`FeLMS` with the
-    normalised step ``mu``, scaled by the standard deviations of P0.
+    normalised step ``mu``, scaled by the standard deviations of P0, its guard on e^2 / R.
     """
     if kind == "fekf":
         return FeKFBlock(W0, P0, R=R, Q=Q, guards=guards)
@@ -378,5 +387,5 @@ def block_law(kind: str, W0: Array, P0: Array, R: Array | float, Q: Array | None
     if kind == "felms":  # the step in the coordinates the Kalman form's P0 makes equally uncertain
         m, p = np.shape(W0)
         P = np.broadcast_to(np.asarray(P0, dtype=float), (m, p, p))
-        return FeLMS(W0, mu=mu, guards=guards, scale=np.sqrt(np.stack([np.diag(P[i]) for i in range(m)])))
+        return FeLMS(W0, mu=mu, guards=guards, scale=np.sqrt(np.stack([np.diag(P[i]) for i in range(m)])), R=R)
     raise ValueError(f"unknown adaptation law '{kind}'; choose one of {', '.join(LAWS)}")

@@ -7,7 +7,10 @@ feedforward's voltage by the controller's secondary path of (3.24)-(3.26),
 
     P2_hat^-1(s) = P_a^-1 G^-1 / s^2 = (L s + R) / k_f (M s^2 + D s + K) / s^2,
 
-with M, D, K the base block of the controller's model linearised at rest.  The
+with M, D, K the base block of the controller's model linearised at rest and
+its compliant frame mode kept as a local mode on z (:func:`local_modes`; as a
+rigid mass P2_hat misses the 156 Hz mode inside N's band, and the z gains'
+adaptation then excited it).  The
 noise-shaping band-pass N (5-500 Hz) has six zeros at s = 0, six poles at its
 lower and two at its upper corner: two zeros cancel the double integrator, the
 other four leave N P2_hat^-1 a fourth-order high-pass at 5 Hz, and it is proper.
@@ -59,7 +62,7 @@ from .adaptation import Safeguards, block_law
 from .filters import FilterBank, tf_filter
 from .stage_adaptation import noise_shaping_tf
 
-__all__ = ["RESISTANCE_COLUMNS", "base_secondary_path", "BaseAdaptation"]
+__all__ = ["RESISTANCE_COLUMNS", "base_secondary_path", "local_modes", "BaseAdaptation"]
 
 Array = NDArray[np.float64]
 
@@ -79,6 +82,17 @@ def base_secondary_path(model: AvisModel) -> tuple[Array, Array, Array]:
     return m8[:6, :6].copy(), d8[:6, :6].copy(), k8[:6, :6].copy()
 
 
+def local_modes(model: AvisModel) -> dict[int, tuple[float, float, float]]:
+    """The compliant frame mode as a mass on a spring along the base's z: {2: (m, d, k)}.
+
+    Eliminating its coordinate from the linearised model gives the base's dynamic stiffness
+    G^-1_zz(s) = (M_zz - m) s^2 + D_zz s + K_zz + m s^2 (d s + k) / (m s^2 + d s + k), where
+    M_zz of :func:`base_secondary_path` carries m rigidly; the mode couples to no other axis.
+    """
+    c = model.params.compliant
+    return {2: (c.body.mass, c.damping, c.stiffness)}
+
+
 class BaseAdaptation:
     """Filtered-error Kalman adaptation of the base feedforward gains W.
 
@@ -96,7 +110,7 @@ class BaseAdaptation:
         accelerometer noise alone leaves in it (:meth:`sensor_noise_variance`); with the exact
         gains the filtered error's variance is some 25 times that (the stage's servo noise and
         the floor below the band, which the feedforward does not model), and the extra factor
-        keeps the first gain changes gentle enough not to excite what P2_hat lacks.
+        keeps the first gain changes gentle (the stage's own loop, on x, is not in P2_hat).
     q_resistance, q_other : float
         Standard deviation of the drift per sample of a gain, relative to its sigma0, for
         the columns containing R (:data:`RESISTANCE_COLUMNS`) and for the others.
@@ -104,9 +118,11 @@ class BaseAdaptation:
         Pass band of N.
     guards : Safeguards, optional
         Bounds in the units of W.
-    p2 : (M, D, K), optional
+    p2 : (M, D, K) or (M, D, K, modes), optional
         An identified P2_hat (e.g. :func:`identification.experiment.load_p2_base`) instead of
-        the model's linearisation.
+        the model's linearisation; ``modes`` {axis: (m, d, k)} are local modes added to G^-1
+        as m s^2 (d s + k) / (m s^2 + d s + k) (default: the model's compliant mode, see
+        :func:`local_modes`).
     law : str
         "fekf" (the Kalman form), or the baselines "ferls" (Q = 0, ``forgetting``) and "felms"
         (normalised step ``mu``), all on the same filtered error and regressor.
@@ -144,14 +160,21 @@ class BaseAdaptation:
         self._phi_scaled = np.zeros(22)
 
     def _build_filters(self, model: AvisModel, n_regressor: int, f_low_hz: float, f_high_hz: float,
-                       p2: tuple[Array, Array, Array] | None) -> None:
+                       p2: tuple | None) -> None:
         """N P2_hat^-1 on a_i, N on the delayed base voltages and on the delayed regressor (n entries), in one bank."""
         p = model.params
         fs, vcm = p.io.fs_hz, p.vcm
         self._noise_density = p.io.accelerometer_noise_density
         self._noise_sigma = self._noise_density * math.sqrt(fs / 2)
         self.delay = p.io.adc_delay_samples + p.io.dac_delay_samples + 1
-        self.M, self.D, self.K = base_secondary_path(model) if p2 is None else (np.array(m, dtype=float) for m in p2)
+        if p2 is None:  # the model's base block, its compliant mode as a local mode (not a rigid mass)
+            self.M, self.D, self.K = base_secondary_path(model)
+            self.modes = local_modes(model)
+            for j, (m, _, _) in self.modes.items():
+                self.M[j, j] -= m
+        else:
+            self.M, self.D, self.K = (np.array(m, dtype=float) for m in p2[:3])
+            self.modes = dict(p2[3]) if len(p2) > 3 else {}
         num_n, den_n = noise_shaping_tf(f_low_hz, f_high_hz, low_order=6)
         # N P2_hat^-1 per input axis j as three outputs: N (Ls+R)/k_f s^k / s^2 for k = 0, 1, 2
         num_pa = np.array([vcm.inductance, vcm.resistance]) / vcm.force_constant
@@ -163,8 +186,11 @@ class BaseAdaptation:
         self.error_filter = tf_filter(nums, den_n, fs, 6)
         self.fb_filter = tf_filter(num_n, den_n, fs, 6)
         self.regressor_filter = tf_filter(num_n, den_n, fs, n_regressor)
-        self._bank = FilterBank([(self.error_filter, 0), (self.fb_filter, 6), (self.regressor_filter, 12)],
-                                12 + n_regressor)
+        # each local mode: N (Ls+R)/k_f m (d s + k) / (m s^2 + d s + k) on its axis's acceleration
+        self.mode_filters = {j: tf_filter(np.polymul(base, m * np.array([d, k])), np.polymul(den_n, [m, d, k]), fs, 1)
+                             for j, (m, d, k) in self.modes.items()}
+        self._bank = FilterBank([(self.error_filter, 0), (self.fb_filter, 6), (self.regressor_filter, 12)]
+                                + [(f, j) for j, f in self.mode_filters.items()], 12 + n_regressor)
         y = self._bank.y
         # N P2^-1 a = [K D M] [y0; y1; y2], the pieces N (Ls+R)/k_f s^k / s^2 a for k = 0, 1, 2
         self._kdm = np.hstack([self.K, self.D, self.M])
@@ -172,6 +198,8 @@ class BaseAdaptation:
         self._p2a = np.zeros(6)
         self._nfb = y[18:24]  # N V
         self._phi = y[24:24 + n_regressor]
+        self._y_modes = y[24 + n_regressor:24 + n_regressor + len(self.modes)]
+        self._mode_axes = list(self.modes)
         self._fb_ring = np.zeros((self.delay + 1, 6))
         self._psi_ring = np.zeros((self.delay + 1, n_regressor))
         self._k = 0
@@ -186,13 +214,19 @@ class BaseAdaptation:
         From the discrete N P2_hat^-1 (its controllability Gramian) and the noise density of
         the controller's parameter set, sigma^2 = density^2 fs / 2 per axis.
         """
-        f = self.error_filter
-        gram = sla.solve_discrete_lyapunov(f.A, f.B @ f.B.T)
-        cov = f.C @ gram @ f.C.T + f.D @ f.D.T  # (3, 3): the K, D and M pieces of one input axis
         out = np.zeros(6)
-        for i in range(6):
-            for j in range(6):
-                x = np.array([self.K[i, j], self.D[i, j], self.M[i, j]])
+        for j in range(6):  # the outputs one input axis drives: the K, D, M pieces and its local mode
+            filters = [self.error_filter] + ([self.mode_filters[j]] if j in self.mode_filters else [])
+            A = sla.block_diag(*[f.A for f in filters])
+            B = np.vstack([f.B for f in filters])
+            C = sla.block_diag(*[f.C for f in filters])
+            D = np.vstack([f.D for f in filters])
+            gram = sla.solve_discrete_lyapunov(A, B @ B.T)
+            cov = C @ gram @ C.T + D @ D.T
+            for i in range(6):
+                x = np.r_[self.K[i, j], self.D[i, j], self.M[i, j], [1.0] * (len(filters) - 1)]
+                if i != j:
+                    x[3:] = 0.0
                 out[i] += x @ cov @ x
         return out * self._noise_sigma**2
 
@@ -223,6 +257,8 @@ class BaseAdaptation:
         filter_bank_step(bank.P, bank.T, bank.X, bank.wk, u, bank.y)
         ef = self._ef
         np.subtract(self._nfb, np.dot(self._kdm, self._y012, out=self._p2a), out=ef)
+        for i, j in enumerate(self._mode_axes):
+            ef[j] -= self._y_modes[i]
         return ef, self._phi
 
     @property

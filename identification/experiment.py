@@ -153,12 +153,12 @@ def write_identified(out_dir: Path, params: AvisParameters, ident: Identified) -
     return par, p2
 
 
-def load_p2_base(path: Path) -> tuple[Array, Array, Array]:
-    """M, D, K of an identified base P2_hat (written by :func:`write_identified`).
+def load_p2_base(path: Path) -> tuple[Array, Array, Array, dict[int, tuple[float, float, float]]]:
+    """M, D, K and the local modes {axis: (m, d, k)} of an identified base P2_hat (:func:`write_identified`).
 
-    A local mode the fit attached (``[base.resonator.<axis>]``) moves with the base below its
-    resonance, so its mass is added to that diagonal entry of M: the rigid P2_hat of (3.24)
-    the adaptation's filtered error uses is then right below the mode, as the model's is.
+    The local modes are the masses the fit attached (``[base.resonator.<axis>]``); the base
+    adaptation adds them to G^-1 as the model's compliant mode is
+    (:class:`controllers.base_adaptation.BaseAdaptation`).
 
     Raises
     ------
@@ -183,13 +183,16 @@ def load_p2_base(path: Path) -> tuple[Array, Array, Array]:
         if a.shape != (6, 6) or not np.isfinite(a).all():
             raise IdentificationError(f"{path}: 'base.{key}' must be a finite 6x6 matrix, got shape {a.shape}")
         out.append(a)
+    modes = {}
     for axis, res in tree["base"].get("resonator", {}).items():
         try:
-            j, mass = AXES.index(axis), float(res["mass"])
+            j = AXES.index(axis)
+            mdk = tuple(float(res[key]) for key in ("mass", "damping", "stiffness"))
         except (ValueError, KeyError, TypeError):
-            raise IdentificationError(f"{path}: malformed 'base.resonator.{axis}' (an axis of {AXES} with a mass)") \
-                from None
-        if not (np.isfinite(mass) and mass >= 0):
-            raise IdentificationError(f"{path}: 'base.resonator.{axis}.mass' must be finite and >= 0, got {mass}")
-        out[0][j, j] += mass
-    return out[0], out[1], out[2]
+            raise IdentificationError(f"{path}: malformed 'base.resonator.{axis}' (an axis of {AXES} with mass, "
+                                      "damping and stiffness)") from None
+        if not all(np.isfinite(v) and v >= 0 for v in mdk) or mdk[0] == 0:
+            raise IdentificationError(f"{path}: 'base.resonator.{axis}' needs a positive mass and finite, "
+                                      f"non-negative damping and stiffness, got {mdk}")
+        modes[j] = mdk
+    return out[0], out[1], out[2], modes

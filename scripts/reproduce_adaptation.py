@@ -111,7 +111,7 @@ def _compare_laws(cfg: SimulationConfig, plant, args, logs: dict, true: np.ndarr
         simulate(replace(cfg, adapt_law=law), args.out / law, plant_params=plant, progress=not args.quiet)
         logs[law] = read_log(args.out / law / "run.h5")
     fig, axs = plt.subplots(3, 1, figsize=(9, 8), sharex=True)
-    labels = {"fekf": "FeKF (Kalman)", "ferls": "FeRLS (Q = 0, forgetting 0.99999)", "felms": "FeLMS (scaled NLMS, step 0.01)"}
+    labels = {"fekf": "FeKF (Kalman)", "ferls": "FeRLS (Q = 0, forgetting 0.99999)", "felms": "FeLMS (scaled NLMS, step 0.001)"}
     styles = {"fekf": "-", "ferls": "--", "felms": "-"}
     for law, log in logs.items():
         for i, ax in enumerate(axs):

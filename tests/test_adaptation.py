@@ -150,3 +150,28 @@ def test_divergence_guard_freezes_an_unstable_tuning(rng):
     law.update(phi[0], np.ones(M))
     assert np.array_equal(law.W, frozen_w)
     assert np.all(np.abs(frozen_w) <= 1e9)
+
+
+def test_the_guard_trips_on_an_oscillating_divergence_but_not_on_a_short_transient():
+    """An error that keeps crossing zero (an oscillating loop) is implausible in most samples but never
+    for long in a row: the guard, a running share of implausible samples, trips on it; a short burst
+    such as a start-up transient does not trip it."""
+    guards = Safeguards(divergence_ratio=1e4, divergence_samples=900)
+    phi = np.array([1e-3, 2e-3])
+
+    def run(errors):
+        law = FeKFBlock(np.zeros((1, 2)), np.eye(2) * 1e-6, R=1e-8, guards=guards)
+        for k, e in enumerate(errors):
+            law.update(phi, np.array([e]))
+            if law.frozen:
+                return k
+        return None
+
+    k = np.arange(20000)
+    oscillating = 0.05 * np.sin(2 * np.pi * k / 7.3)  # e^2 / S ~ 1e4-2.5e5, below 1e4 near each crossing
+    below = oscillating**2 / 1e-8 < 1e4
+    assert 0.05 < np.mean(below) < 0.3 and np.max(np.diff(np.flatnonzero(below))) <= 12  # no long run above
+    tripped = run(oscillating)
+    assert tripped is not None and 500 < tripped < 3000, tripped
+    burst = np.where(k < 100, 0.05, 1e-4) * np.cos(k)  # 100 implausible samples, then consistent ones
+    assert run(burst) is None

@@ -114,11 +114,10 @@ def test_identified_files_load_into_the_adaptive_controller(stage_id, base_id, t
     (sfit, _), _ = stage_id
     (bfit, _), _ = base_id
     par, p2 = write_identified(tmp_path, nominal_parameters(), Identified(sfit, bfit))
-    M, D, K = load_p2_base(p2)
-    m_res = np.zeros(6)
-    for j, (m, _, _) in (bfit.resonators or {}).items():
-        m_res[j] = m
-    assert np.allclose(M, bfit.M + np.diag(m_res)) and np.allclose(K, bfit.K)
+    M, D, K, modes = load_p2_base(p2)
+    assert np.allclose(M, bfit.M) and np.allclose(K, bfit.K)
+    assert modes.keys() == (bfit.resonators or {}).keys() and all(
+        np.allclose(modes[j], bfit.resonators[j]) for j in modes)
     from avis_mb.cli import main
 
     assert main(["simulate", "--scenario", "adaptive", "--duration", "2.5", "--params", str(par), "--p2-base", str(p2),
