@@ -11,7 +11,7 @@ import numpy as np
 
 from ._ff_kernel import nonlinear_voltage
 
-__all__ = ["fekf_block_layout", "fekf_block_update", "fekf_block_run", "state_space_step", "filter_bank_step", "controller_core_step"]
+__all__ = ["fekf_block_layout", "fekf_block_update", "fekf_block_run", "base_error_step", "state_space_step", "filter_bank_step", "controller_core_step"]
 
 
 def fekf_block_layout(m: int, p: int) -> dict[str, tuple[int, tuple[int, ...]]]:
@@ -238,6 +238,41 @@ def controller_core_step(P, T, X, wk, u, y, floor_acc, base_acc, encoder, rr, W,
     if mode & 4:
         out[6] += theta[0] * rr[0, 2] + theta[1] * rr[0, 1] + theta[2] * rr[0, 0]
     return True
+
+
+@nb.njit(cache=True, fastmath=False)
+def base_error_step(P, T, X, wk, u, y, ring, k, base_acc, v_base, regressor, kdm, mode_axes, ef):  # pragma: no cover
+    """The base adaptation's filters for one sample (:class:`controllers.base_adaptation.BaseAdaptation`).
+
+    Queues [v_base, regressor] in row k of ``ring`` (delay + 1 rows), feeds the bank u = [base_acc,
+    the row of k - delay], steps it, and writes ef = N V - [K D M] y[0:18] - (local modes) into ``ef``:
+    the bank's outputs are the K, D, M pieces (18), N V (6), the regressor (n) and one output per local
+    mode, on the axes ``mode_axes``.  Returns False (after stepping) if ef is not finite.
+    """
+    n = ring.shape[0]
+    row = ring[k % n]
+    for i in range(6):
+        row[i] = v_base[i]
+    nr = regressor.size
+    for i in range(nr):
+        row[6 + i] = regressor[i]
+    old = ring[(k + 1) % n]
+    for i in range(6):
+        u[i] = base_acc[i]
+    for i in range(6 + nr):
+        u[6 + i] = old[i]
+    filter_bank_step(P, T, X, wk, u, y)
+    total = 0.0
+    for i in range(6):
+        t = y[18 + i]
+        for j in range(18):
+            t -= kdm[i, j] * y[j]
+        ef[i] = t
+    for m in range(mode_axes.size):
+        ef[mode_axes[m]] -= y[24 + nr + m]
+    for i in range(6):
+        total += ef[i]
+    return np.isfinite(total)
 
 
 @nb.njit(cache=True)

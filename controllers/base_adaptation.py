@@ -57,7 +57,7 @@ from numpy.typing import NDArray
 from avis_mb.coordinates import DYNAMIC
 from avis_mb.model import AvisModel
 
-from ._kernels import filter_bank_step
+from ._kernels import base_error_step
 from .adaptation import Safeguards, block_law
 from .filters import FilterBank, tf_filter
 from .stage_adaptation import noise_shaping_tf
@@ -194,14 +194,11 @@ class BaseAdaptation:
         y = self._bank.y
         # N P2^-1 a = [K D M] [y0; y1; y2], the pieces N (Ls+R)/k_f s^k / s^2 a for k = 0, 1, 2
         self._kdm = np.hstack([self.K, self.D, self.M])
-        self._y012 = y[0:18]
-        self._p2a = np.zeros(6)
         self._nfb = y[18:24]  # N V
         self._phi = y[24:24 + n_regressor]
-        self._y_modes = y[24 + n_regressor:24 + n_regressor + len(self.modes)]
         self._mode_axes = list(self.modes)
-        self._fb_ring = np.zeros((self.delay + 1, 6))
-        self._psi_ring = np.zeros((self.delay + 1, n_regressor))
+        self._ring = np.zeros((self.delay + 1, 6 + n_regressor))  # [V, regressor] of the last delay + 1 samples
+        self._mode_axes_k = np.array(self._mode_axes, dtype=np.int64)
         self._k = 0
         self._ef = np.zeros(6)
         self.last_error = self._ef
@@ -242,24 +239,13 @@ class BaseAdaptation:
 
     def _filtered(self, base_acc: Array, v_base: Array, regressor: Array) -> tuple[Array, Array]:
         """N [V - P2_hat^-1 a_i] (6) and the filtered, delayed regressor of this sample (buffers reused)."""
-        n = self._fb_ring.shape[0]
-        self._fb_ring[self._k % n] = v_base
-        self._psi_ring[self._k % n] = regressor
-        self._k += 1
         # the commands of adc + dac + 1 samples ago: the measurement reflects them through the DAC's
         # zero-order hold and the accelerometers' mean over a sample, half a sample each
-        slot = self._k % n
         bank = self._bank
-        u = bank.u
-        u[0:6] = base_acc
-        u[6:12] = self._fb_ring[slot]
-        u[12:] = self._psi_ring[slot]
-        filter_bank_step(bank.P, bank.T, bank.X, bank.wk, u, bank.y)
-        ef = self._ef
-        np.subtract(self._nfb, np.dot(self._kdm, self._y012, out=self._p2a), out=ef)
-        for i, j in enumerate(self._mode_axes):
-            ef[j] -= self._y_modes[i]
-        return ef, self._phi
+        self._finite = base_error_step(bank.P, bank.T, bank.X, bank.wk, bank.u, bank.y, self._ring, self._k, base_acc,
+                                       v_base, regressor, self._kdm, self._mode_axes_k, self._ef)
+        self._k += 1
+        return self._ef, self._phi
 
     @property
     def W(self) -> Array:
@@ -283,7 +269,7 @@ class BaseAdaptation:
         """
         ef, phi = self._filtered(base_acc, v_base, psi)
         ef -= np.dot(self._W, phi, out=self._pred)
-        if adapt and math.isfinite(ef.sum()) and not self.law.frozen:
+        if adapt and self._finite and not self.law.frozen:
             np.multiply(self._phi, self.scale, out=self._phi_scaled)
             np.multiply(self.law.update(self._phi_scaled, ef), self.scale, out=self._W)
         return self._W
@@ -367,7 +353,7 @@ class FormAdaptation(BaseAdaptation):
         """One sample (see :meth:`BaseAdaptation.step`); d, dd (and the base estimate) as the feedforward used them."""
         ef, phi = self._filtered(base_acc, v_base, self.voltage_regressor(d, dd, q_b, v_b).ravel())
         ef -= np.dot(phi.reshape(6, 22), self._theta, out=self._pred)
-        if adapt and math.isfinite(ef.sum()) and not self.law.frozen:
+        if adapt and self._finite and not self.law.frozen:
             w = self.law.update(phi.reshape(6, 22) * self.scale, ef)
             np.multiply(w, self.scale, out=self._theta)
         return self._theta
