@@ -83,19 +83,12 @@ def fekf_block_update(S, phi, e, forgetting, Pd):  # pragma: no cover - compiled
         inv = 1.0 / s[i]
         for a in range(p):
             W[i, a] += pphi[i, a] * inv * e[i]
-        if forgetting == 1.0:
-            for a in range(p):
-                ka = pphi[i, a] * inv
-                row = P[i, a]
-                for b in range(p):
-                    row[b] -= ka * pphi[i, b]
-        else:
-            inv_f = 1.0 / forgetting
-            for a in range(p):
-                ka = pphi[i, a] * inv
-                row = P[i, a]
-                for b in range(p):
-                    row[b] = (row[b] - ka * pphi[i, b]) * inv_f
+        inv_f = 1.0 / forgetting
+        for a in range(p):
+            ka = pphi[i, a] * inv
+            row = P[i, a]
+            for b in range(p):
+                row[b] = (row[b] - ka * pphi[i, b]) * inv_f
         if anti_windup:  # P_d phi into pphi (no longer needed), then the rank-one term
             sd = R[i]
             for a in range(p):
@@ -214,7 +207,7 @@ def controller_core_step(P, T, X, wk, u, y, floor_acc, base_acc, encoder, rr, W,
     out[7] = i_fb
     for i in range(6):
         out[i] = gain_v[i] * y[1 + i] if mode & 1 else 0.0
-    psi = out[8:30]
+    psi = out[8:30]  # every sample: the adapted extended and nonlinear forms read the predicted floor here
     half = 0.5 * lead * lead
     for i in range(6):
         a, v = floor_acc[i], y[7 + i]

@@ -238,13 +238,12 @@ class FeKFBlock(_Law):
         self.P[...] = np.broadcast_to(np.asarray(P0, dtype=float), (m, p, p))
         self.R = self._R
         self.R[...] = np.broadcast_to(np.asarray(R, dtype=float), (m,))
-        self.Q = np.zeros((m, p, p)) if Q is None else np.array(np.broadcast_to(Q, (m, p, p)), dtype=float)
         if Q is not None:
-            diag = np.stack([np.diag(np.diag(qi)) for qi in self.Q])
-            if not np.array_equal(diag, self.Q):
+            q = np.array(np.broadcast_to(Q, (m, p, p)), dtype=float)
+            self._Q[...] = np.diagonal(q, axis1=1, axis2=2)
+            if not np.array_equal(q, np.stack([np.diag(d) for d in self._Q])):
                 raise ValueError("FeKFBlock takes a diagonal Q per row (the drift of each parameter); "
                                  "use FeKF for a full one")
-            self._Q[...] = np.stack([np.diag(qi) for qi in self.Q])
         self.forgetting = forgetting
         self.P_d = None if P_d is None else np.array(np.broadcast_to(P_d, (m, p, p)), dtype=float)
         g = self.guards

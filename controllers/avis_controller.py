@@ -25,6 +25,7 @@ from numpy.typing import NDArray
 
 from avis_mb.interface import Command, Measurement
 from avis_mb.model import AvisModel
+from avis_mb.parameters import AvisParameters
 
 from .feedforward import ExtendedFeedforward, LinearFeedforward, NonlinearFeedforward, StageFeedforward
 from ._kernels import controller_core_step
@@ -32,10 +33,16 @@ from .filters import FilterBank, weak_integrator
 from .pid_plus import pid_plus
 from .skyhook import Skyhook, skyhook_gains
 
-__all__ = ["AvisController", "BASE_FF_FORMS"]
+__all__ = ["AvisController", "BASE_FF_FORMS", "io_delay_s"]
 
 Array = NDArray[np.float64]
 BASE_FF_FORMS = ("linear", "extended", "nonlinear")
+
+
+def io_delay_s(params: AvisParameters) -> float:
+    """The delay a measured floor signal has when its feedforward force acts: ADC + DAC + the DAC's half-sample hold [s]."""
+    io = params.io
+    return (io.adc_delay_samples + io.dac_delay_samples + 0.5) / io.fs_hz
 
 
 class AvisController:
@@ -87,7 +94,7 @@ class AvisController:
         fs = p.io.fs_hz
         self.fs_hz = fs
         if floor_lead_s is None:
-            floor_lead_s = (p.io.adc_delay_samples + p.io.dac_delay_samples + 0.5) / fs
+            floor_lead_s = io_delay_s(p)
         if not (math.isfinite(floor_lead_s) and floor_lead_s >= 0):
             raise ValueError(f"floor_lead_s must be a finite time >= 0 [s], got {floor_lead_s}")
         self.floor_lead_s = float(floor_lead_s)

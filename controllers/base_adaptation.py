@@ -196,9 +196,8 @@ class BaseAdaptation:
         self._kdm = np.hstack([self.K, self.D, self.M])
         self._nfb = y[18:24]  # N V
         self._phi = y[24:24 + n_regressor]
-        self._mode_axes = list(self.modes)
         self._ring = np.zeros((self.delay + 1, 6 + n_regressor))  # [V, regressor] of the last delay + 1 samples
-        self._mode_axes_k = np.array(self._mode_axes, dtype=np.int64)
+        self._mode_axes = np.array(list(self.modes), dtype=np.int64)
         self._k = 0
         self._ef = np.zeros(6)
         self.last_error = self._ef
@@ -243,7 +242,7 @@ class BaseAdaptation:
         # zero-order hold and the accelerometers' mean over a sample, half a sample each
         bank = self._bank
         self._finite = base_error_step(bank.P, bank.T, bank.X, bank.wk, bank.u, bank.y, self._ring, self._k, base_acc,
-                                       v_base, regressor, self._kdm, self._mode_axes_k, self._ef)
+                                       v_base, regressor, self._kdm, self._mode_axes, self._ef)
         self._k += 1
         return self._ef, self._phi
 

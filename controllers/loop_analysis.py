@@ -25,6 +25,7 @@ from avis_mb.coordinates import DYNAMIC
 from avis_mb.model import AvisModel
 from avis_mb.parameters import AvisParameters
 
+from .avis_controller import io_delay_s
 from .feedforward import thesis_W
 from .filters import weak_integrator_tf
 from .pid_plus import pid_plus_tf
@@ -149,9 +150,7 @@ def base_responses(model: AvisModel, f_hz: NDArray[np.float64], skyhook: bool = 
     kf, L, R = p.vcm.force_constant, p.vcm.inductance, p.vcm.resistance
     gains = skyhook_gains(AvisModel(cp), skyhook_zeta) * cp.vcm.resistance / cp.vcm.force_constant  # V/(m/s)
     W = thesis_W(cp)
-    if floor_lead_s is None:
-        floor_lead_s = (cp.io.adc_delay_samples + cp.io.dac_delay_samples + 0.5) / cp.io.fs_hz
-    lead = float(floor_lead_s)
+    lead = io_delay_s(cp) if floor_lead_s is None else float(floor_lead_s)
     hn, hd = weak_integrator_tf(3, 2 * np.pi)
     sn, sd = weak_integrator_tf(1, 1.0)
     P, K, _ = stage_loop(p)
