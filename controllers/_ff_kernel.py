@@ -3,7 +3,7 @@
 They evaluate the base rows of the base subtree's inverse dynamics,
 ``tau_b = M_bs r'' + h_b(q, v)`` with the base's own acceleration zero and
 the compliant mode at rest, from the closed-form equations of motion of
-:mod:`avis_mb._plant_kernel` (the same ones the plant integrates, checked
+:mod:`avis_mb.model.kernel` (the same ones the plant integrates, checked
 against Pinocchio there).  Time derivatives along the motion and the
 Jacobian columns come from complex-step differentiation: with
 ``q + i eps q'``, ``v + i eps v'``, ``a + i eps a'`` one evaluation gives
@@ -18,7 +18,7 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 
-from avis_mb._plant_kernel import mass_bias_into
+from avis_mb.model.kernel import mass_bias_into
 
 __all__ = ["CW_SIZE", "subtree_tau_rate", "nonlinear_voltage", "stage_jacobian"]
 
@@ -41,7 +41,7 @@ def subtree_tau_rate(P, q_b, v_b, a_b, r0, r1, r2, r3, tau, rate, cw):  # pragma
 
     q = [q_b, r0, 0], v = [v_b, r1, 0], a = [0, r2, 0] (base acceleration zero: the feedforward
     condition); the motion's rates are q' = v, v' = [a_b, r2, 0], a' = [0, r3, 0].  P is the
-    parameter buffer of :func:`avis_mb._plant_kernel.pack_parameters`, cw complex work (CW_SIZE).
+    parameter buffer of :func:`avis_mb.model.kernel.pack_parameters`, cw complex work (CW_SIZE).
     """
     q, v, a = cw[0:8], cw[8:16], cw[16:24]
     for i in range(6):

@@ -23,9 +23,9 @@ import math
 import numpy as np
 from numpy.typing import NDArray
 
-from avis_mb.interface import Command, Measurement
-from avis_mb.model import AvisModel
-from avis_mb.parameters import AvisParameters
+from avis_mb.io.interface import Command, Measurement
+from avis_mb.model.multibody import AvisModel
+from avis_mb.model.parameters import AvisParameters
 
 from .feedforward import ExtendedFeedforward, LinearFeedforward, NonlinearFeedforward, StageFeedforward
 from ._kernels import controller_core_step

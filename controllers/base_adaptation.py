@@ -54,8 +54,8 @@ import numpy as np
 import scipy.linalg as sla
 from numpy.typing import NDArray
 
-from avis_mb.coordinates import DYNAMIC
-from avis_mb.model import AvisModel
+from avis_mb.model.coordinates import DYNAMIC
+from avis_mb.model.multibody import AvisModel
 
 from ._kernels import base_error_step
 from .adaptation import Safeguards, block_law

@@ -31,9 +31,9 @@ import numpy as np
 import pinocchio as pin
 from numpy.typing import NDArray
 
-from avis_mb._plant_kernel import pack_parameters
-from avis_mb.model import AvisModel
-from avis_mb.parameters import AvisParameters
+from avis_mb.model.kernel import pack_parameters
+from avis_mb.model.multibody import AvisModel
+from avis_mb.model.parameters import AvisParameters
 
 from . import _ff_kernel as _ffk
 

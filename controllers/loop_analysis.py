@@ -21,9 +21,9 @@ import control as ct
 import numpy as np
 from numpy.typing import NDArray
 
-from avis_mb.coordinates import DYNAMIC
-from avis_mb.model import AvisModel
-from avis_mb.parameters import AvisParameters
+from avis_mb.model.coordinates import DYNAMIC
+from avis_mb.model.multibody import AvisModel
+from avis_mb.model.parameters import AvisParameters
 
 from .avis_controller import io_delay_s
 from .feedforward import thesis_W

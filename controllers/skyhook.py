@@ -13,8 +13,8 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from avis_mb.coordinates import BASE, DYNAMIC
-from avis_mb.model import AvisModel
+from avis_mb.model.coordinates import BASE, DYNAMIC
+from avis_mb.model.multibody import AvisModel
 
 from .filters import tf_filter, weak_integrator_tf
 

@@ -22,7 +22,7 @@ import math
 import numpy as np
 from numpy.typing import NDArray
 
-from avis_mb.parameters import AvisParameters
+from avis_mb.model.parameters import AvisParameters
 
 from .adaptation import Safeguards, block_law
 from ._kernels import filter_bank_step

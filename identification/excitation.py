@@ -18,7 +18,7 @@ import numpy as np
 import scipy.signal as sig
 from numpy.typing import NDArray
 
-from avis_mb.interface import Command, Measurement
+from avis_mb.io.interface import Command, Measurement
 
 __all__ = ["Multisine", "multisine", "crest_factor", "band_noise", "ExcitationController"]
 

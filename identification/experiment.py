@@ -14,13 +14,13 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from avis_mb.coordinates import DYNAMIC
-from avis_mb.loop import run_loop
-from avis_mb.model import AvisModel
-from avis_mb.parameters import AvisParameters
-from avis_mb.plant import Plant
-from avis_mb.runlog import RunLog, git_revision, read_log
-from avis_mb.sim_io import SimulatedIO
+from avis_mb.model.coordinates import DYNAMIC
+from avis_mb.io.loop import run_loop
+from avis_mb.model.multibody import AvisModel
+from avis_mb.model.parameters import AvisParameters
+from avis_mb.sim.plant import Plant
+from avis_mb.io.runlog import RunLog, git_revision, read_log
+from avis_mb.io.sim_io import SimulatedIO
 
 from .excitation import ExcitationController, Multisine, multisine
 from .fit import BaseFit, StageFit, base_sampling, fit_base, fit_stage

@@ -1,6 +1,6 @@
 """Frequency-response estimates from logged runs: H1 with Welch averaging, and the exact-bin periodic estimate.
 
-Any run log (:mod:`avis_mb.runlog`, simulated or recorded on hardware) is
+Any run log (:mod:`avis_mb.io.runlog`, simulated or recorded on hardware) is
 input: name the input and output channels.  For a MIMO path excited one input
 at a time, pass one log per experiment: the H1 estimate stacks the spectra of
 all experiments, ``H = S_yu S_uu^-1`` per frequency, and the coherence of entry
@@ -16,7 +16,7 @@ import numpy as np
 import scipy.signal as sig
 from numpy.typing import NDArray
 
-from avis_mb.runlog import CHANNELS
+from avis_mb.io.runlog import CHANNELS
 
 __all__ = ["FRF", "IdentificationError", "h1", "periodic", "signals_from_log"]
 

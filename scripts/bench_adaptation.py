@@ -14,7 +14,7 @@ import argparse
 import numpy as np
 import scipy.linalg as sla
 
-from avis_mb.timing import median_us
+from avis_mb.app.timing import median_us
 from controllers.adaptation import FeKF, FeKFBlock, FeLMS, FeRLS
 
 

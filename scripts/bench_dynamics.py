@@ -2,7 +2,7 @@
 
 Prints the median over many calls (after a warm-up) of mass_matrix,
 forward_dynamics, inverse_dynamics and linearize of ``AvisModel``, next to the
-same quantity computed by the augmented-form derivation (``avis_mb.augmented``)
+same quantity computed by the augmented-form derivation (``avis_mb.derivation.augmented``)
 and by Pinocchio's constraint solver on free bodies, and the ratio.  A 9 kHz
 sample leaves 111 us.
 
@@ -16,11 +16,11 @@ import argparse
 import numpy as np
 
 from avis_mb import AvisModel
-from avis_mb import augmented as aug
-from avis_mb.check import linearize_fd, random_state
-from avis_mb.constrained import ConstrainedAvis
-from avis_mb.coordinates import DYNAMIC
-from avis_mb.timing import median_us
+from avis_mb.derivation import augmented as aug
+from avis_mb.derivation.check import linearize_fd, random_state
+from avis_mb.derivation.constrained import ConstrainedAvis
+from avis_mb.model.coordinates import DYNAMIC
+from avis_mb.app.timing import median_us
 
 
 def main() -> None:

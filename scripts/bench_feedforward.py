@@ -19,7 +19,7 @@ import argparse
 import numpy as np
 
 from avis_mb import AvisModel
-from avis_mb.timing import mean_us, median_us
+from avis_mb.app.timing import mean_us, median_us
 from controllers.feedforward import ExtendedFeedforward, LinearFeedforward, NonlinearFeedforward, disturbance
 
 BUDGET_US = 1e6 / 9000.0

@@ -1,7 +1,7 @@
 """The paced runner against ``avis plant-server`` over loopback at 9 kHz: achieved rate, jitter, round trip.
 
 The controller (fb+ff-linear) runs in this process through NetworkIO, paced at
-fs by :func:`avis_mb.paced.run_paced`; the simulated plant runs in a second
+fs by :func:`avis_mb.io.paced.run_paced`; the simulated plant runs in a second
 process behind the UDP protocol.  Printed: achieved sample rate, start jitter
 (p50, p99, max), overruns, retries, and the UDP round trip (command sent to
 measurement received, including the server's plant step).
@@ -21,10 +21,10 @@ from pathlib import Path
 
 import numpy as np
 
-from avis_mb.net_io import NetworkIO
-from avis_mb.paced import run_paced
-from avis_mb.runlog import RunLog
-from avis_mb.scenarios import SimulationConfig, build_controller
+from avis_mb.io.net_io import NetworkIO
+from avis_mb.io.paced import run_paced
+from avis_mb.io.runlog import RunLog
+from avis_mb.app.scenarios import SimulationConfig, build_controller
 from controllers.reference import JerkSquareWave
 
 
@@ -38,7 +38,7 @@ def main() -> None:
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
-    server = subprocess.Popen([sys.executable, "-m", "avis_mb.cli", "plant-server", "--port", str(port),
+    server = subprocess.Popen([sys.executable, "-m", "avis_mb.app.cli", "plant-server", "--port", str(port),
                                "--floor-seconds", str(args.seconds + 1), *(["--spin"] if args.spin else [])],
                               stdout=subprocess.PIPE, text=True)
     server.stdout.readline()

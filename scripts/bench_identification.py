@@ -17,8 +17,8 @@ from pathlib import Path
 
 import numpy as np
 
-from avis_mb.parameters import nominal_parameters
-from avis_mb.runlog import read_log
+from avis_mb.model.parameters import nominal_parameters
+from avis_mb.io.runlog import read_log
 from identification.excitation import band_noise
 from identification.experiment import AXES, run_excitation, true_base_p2
 from identification.fit import FitWarning, fit_base

@@ -16,9 +16,9 @@ from pathlib import Path
 
 import numpy as np
 
-from avis_mb.interface import Measurement
-from avis_mb.scenarios import SCENARIOS, SimulationConfig, build_controller, simulate
-from avis_mb.timing import median_us
+from avis_mb.io.interface import Measurement
+from avis_mb.app.scenarios import SCENARIOS, SimulationConfig, build_controller, simulate
+from avis_mb.app.timing import median_us
 
 
 def main() -> None:
@@ -58,7 +58,7 @@ def main() -> None:
 
 def _plant_costs() -> list[tuple[int, float, float, float]]:
     from avis_mb import AvisModel
-    from avis_mb.plant import Plant
+    from avis_mb.sim.plant import Plant
 
     model = AvisModel.default()
     fine = Plant(model, substeps=32)

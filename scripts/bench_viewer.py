@@ -14,11 +14,11 @@ import argparse
 import numpy as np
 
 from avis_mb import AvisModel
-from avis_mb.loop import run_loop
-from avis_mb.plant import Plant
-from avis_mb.scenarios import SimulationConfig, build_controller
-from avis_mb.sim_io import SimulatedIO
-from avis_mb.viewer import AvisViewer, LiveView, ViewerServer
+from avis_mb.io.loop import run_loop
+from avis_mb.sim.plant import Plant
+from avis_mb.app.scenarios import SimulationConfig, build_controller
+from avis_mb.io.sim_io import SimulatedIO
+from avis_mb.viewer.view import AvisViewer, LiveView, ViewerServer
 
 
 def run(model: AvisModel, scenario: str, n: int, viewer: AvisViewer | None) -> tuple[float, int]:

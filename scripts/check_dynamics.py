@@ -5,7 +5,7 @@ Same as ``avis check``; run ``python scripts/check_dynamics.py --help`` for opti
 
 import sys
 
-from avis_mb.cli import main
+from avis_mb.app.cli import main
 
 if __name__ == "__main__":
     sys.exit(main(["check", *sys.argv[1:]]))

@@ -37,7 +37,7 @@ from pathlib import Path
 import numpy as np
 
 from avis_mb import AvisModel, nominal_parameters
-from avis_mb.plant import Plant
+from avis_mb.sim.plant import Plant
 from controllers.feedforward import ExtendedFeedforward, LinearFeedforward, NonlinearFeedforward, StageFeedforward, disturbance
 from controllers.pid_plus import pid_plus
 from controllers.reference import JerkSquareWave, check_stage_reference

@@ -9,7 +9,7 @@ thesis's 5.3 and 5.4, and the identified parameter files the controllers load.
 
 import sys
 
-from avis_mb.cli import main
+from avis_mb.app.cli import main
 
 if __name__ == "__main__":
     sys.exit(main(["identify", *sys.argv[1:]]))

@@ -27,10 +27,10 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from avis_mb.cli import _changes  # noqa: E402
-from avis_mb.parameters import nominal_parameters  # noqa: E402
-from avis_mb.runlog import read_log  # noqa: E402
-from avis_mb.scenarios import SimulationConfig, simulate  # noqa: E402
+from avis_mb.app.cli import _changes  # noqa: E402
+from avis_mb.model.parameters import nominal_parameters  # noqa: E402
+from avis_mb.io.runlog import read_log  # noqa: E402
+from avis_mb.app.scenarios import SimulationConfig, simulate  # noqa: E402
 from controllers.feedforward import StageFeedforward  # noqa: E402
 
 NAMES = ("m_eq", "m_eq d/m", "m_eq k/m")
@@ -141,7 +141,7 @@ def _compare_laws(cfg: SimulationConfig, plant, args, logs: dict, true: np.ndarr
 
 def _base_figures(log: dict, plant, out: Path, before: slice, after: slice, fs: float) -> str:
     """Figures 4.9 and 4.10 and the base part of the table; returns its markdown."""
-    from avis_mb.analysis import psd, harmonic_psd
+    from avis_mb.app.analysis import psd, harmonic_psd
     from controllers.feedforward import thesis_W
 
     axes = ("x", "y", "z", "theta_x", "theta_y", "theta_z")

@@ -17,9 +17,9 @@ import csv
 import sys
 from pathlib import Path
 
-from avis_mb.analysis import HARMONICS, harmonic_table, plot_chapter4
-from avis_mb.runlog import read_log
-from avis_mb.scenarios import SCENARIOS, SimulationConfig, simulate
+from avis_mb.app.analysis import HARMONICS, harmonic_table, plot_chapter4
+from avis_mb.io.runlog import read_log
+from avis_mb.app.scenarios import SCENARIOS, SimulationConfig, simulate
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -7,7 +7,7 @@
 
 import sys
 
-from avis_mb.cli import main
+from avis_mb.app.cli import main
 
 if __name__ == "__main__":
     sys.exit(main(["view", *sys.argv[1:]]))

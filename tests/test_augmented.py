@@ -3,9 +3,9 @@
 import numpy as np
 import pytest
 
-from avis_mb import augmented as aug
-from avis_mb.check import random_state, rel_err
-from avis_mb.coordinates import BASE, FLOOR
+from avis_mb.derivation import augmented as aug
+from avis_mb.derivation.check import random_state, rel_err
+from avis_mb.model.coordinates import BASE, FLOOR
 
 
 def _central(f, x, h=1e-7):

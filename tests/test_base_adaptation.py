@@ -4,13 +4,13 @@ import numpy as np
 import pytest
 import scipy.signal as sig
 
-from avis_mb.analysis import harmonic_psd
-from avis_mb.disturbances import AXES
-from avis_mb.interface import Command
-from avis_mb.plant import Plant
-from avis_mb.runlog import read_log
-from avis_mb.scenarios import ScenarioError, SimulationConfig, simulate
-from avis_mb.sim_io import SimulatedIO
+from avis_mb.app.analysis import harmonic_psd
+from avis_mb.sim.disturbances import AXES
+from avis_mb.io.interface import Command
+from avis_mb.sim.plant import Plant
+from avis_mb.io.runlog import read_log
+from avis_mb.app.scenarios import ScenarioError, SimulationConfig, simulate
+from avis_mb.io.sim_io import SimulatedIO
 from controllers.base_adaptation import BaseAdaptation, base_secondary_path
 from controllers.feedforward import thesis_W
 

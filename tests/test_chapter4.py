@@ -4,9 +4,9 @@
 import numpy as np
 import pytest
 
-from avis_mb.analysis import harmonic_psd, psd
-from avis_mb.runlog import read_log
-from avis_mb.scenarios import SimulationConfig, simulate
+from avis_mb.app.analysis import harmonic_psd, psd
+from avis_mb.io.runlog import read_log
+from avis_mb.app.scenarios import SimulationConfig, simulate
 
 
 

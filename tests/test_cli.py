@@ -8,7 +8,7 @@ ROOT = Path(__file__).resolve().parent.parent
 
 
 def _run(*args):
-    return subprocess.run([sys.executable, "-m", "avis_mb.cli", *args], capture_output=True, text=True,
+    return subprocess.run([sys.executable, "-m", "avis_mb.app.cli", *args], capture_output=True, text=True,
                           cwd=ROOT, timeout=300)
 
 

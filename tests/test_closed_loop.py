@@ -8,8 +8,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from avis_mb.runlog import CHANNELS, LogError, read_log
-from avis_mb.scenarios import SCENARIOS, ScenarioError, SimulationConfig, simulate
+from avis_mb.io.runlog import CHANNELS, LogError, read_log
+from avis_mb.app.scenarios import SCENARIOS, ScenarioError, SimulationConfig, simulate
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -90,7 +90,7 @@ def test_bad_requests_are_refused(tmp_path):
 
 
 def test_cli_simulate_with_a_plant_mismatch(tmp_path):
-    res = subprocess.run([sys.executable, "-m", "avis_mb.cli", "simulate", "--duration", "0.1", "--quiet",
+    res = subprocess.run([sys.executable, "-m", "avis_mb.app.cli", "simulate", "--duration", "0.1", "--quiet",
                           "--out", str(tmp_path), "--plant-param", "stage.mass=0.2"],
                          capture_output=True, text=True, cwd=ROOT, timeout=300)
     assert res.returncode == 0, res.stderr
@@ -98,7 +98,7 @@ def test_cli_simulate_with_a_plant_mismatch(tmp_path):
     log = read_log(tmp_path / "run.h5")
     assert log["attrs"]["parameters"]["stage"]["mass"] == 0.2
     assert log["attrs"]["controller_parameters"]["stage"]["mass"] == 0.1689
-    res = subprocess.run([sys.executable, "-m", "avis_mb.cli", "simulate", "--plant-param", "stage.mas=1"],
+    res = subprocess.run([sys.executable, "-m", "avis_mb.app.cli", "simulate", "--plant-param", "stage.mas=1"],
                          capture_output=True, text=True, cwd=ROOT, timeout=300)
     assert res.returncode == 2 and "unknown parameter key 'stage.mas'" in res.stderr
 

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from avis_mb.interface import Measurement
+from avis_mb.io.interface import Measurement
 from controllers.avis_controller import AvisController
 from controllers.feedforward import LinearFeedforward, StageFeedforward
 from controllers.filters import FilterBank, weak_integrator

@@ -3,9 +3,9 @@
 import numpy as np
 import pytest
 
-from avis_mb import augmented as aug
-from avis_mb.check import rel_err
-from avis_mb.coordinates import BASE, FLOOR
+from avis_mb.derivation import augmented as aug
+from avis_mb.derivation.check import rel_err
+from avis_mb.model.coordinates import BASE, FLOOR
 from controllers.feedforward import (ExtendedFeedforward, LinearFeedforward, NonlinearFeedforward,
                                      StageFeedforward, disturbance, psi, thesis_W)
 
@@ -223,7 +223,7 @@ def test_stage_feedforward_inverts_the_nominal_stage(params):
 
 def test_controller_fast_path_equals_the_general_linear_form(model, rng):
     """The controller assembles psi itself for the linear form; it must equal voltage(d, dd) (thesis psi: no lead)."""
-    from avis_mb.interface import Measurement
+    from avis_mb.io.interface import Measurement
     from controllers.avis_controller import AvisController
 
     a = AvisController(model, skyhook=False, base_ff="linear", floor_lead_s=0.0)

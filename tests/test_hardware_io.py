@@ -13,18 +13,19 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from avis_mb import AvisModel, protocol as proto
-from avis_mb.disturbances import FloorSpectrum, floor_motion
-from avis_mb.interface import Command
-from avis_mb.loop import run_loop
-from avis_mb.net_io import FaultError, NetworkIO, WatchdogTrip
-from avis_mb.paced import run_paced
-from avis_mb.parameters import nominal_parameters
-from avis_mb.plant import Plant
-from avis_mb.replay_io import ReplayIO
-from avis_mb.runlog import RunLog, read_log
-from avis_mb.scenarios import SimulationConfig, build_controller, simulate
-from avis_mb.sim_io import SimulatedIO
+from avis_mb import AvisModel
+from avis_mb.io import protocol as proto
+from avis_mb.sim.disturbances import FloorSpectrum, floor_motion
+from avis_mb.io.interface import Command
+from avis_mb.io.loop import run_loop
+from avis_mb.io.net_io import FaultError, NetworkIO, WatchdogTrip
+from avis_mb.io.paced import run_paced
+from avis_mb.model.parameters import nominal_parameters
+from avis_mb.sim.plant import Plant
+from avis_mb.io.replay_io import ReplayIO
+from avis_mb.io.runlog import RunLog, read_log
+from avis_mb.app.scenarios import SimulationConfig, build_controller, simulate
+from avis_mb.io.sim_io import SimulatedIO
 from controllers.reference import JerkSquareWave
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -43,7 +44,7 @@ class Server:
 
     def __init__(self, *extra: str) -> None:
         self.port = _free_udp_port()
-        self.proc = subprocess.Popen([sys.executable, "-m", "avis_mb.cli", "plant-server", "--port", str(self.port),
+        self.proc = subprocess.Popen([sys.executable, "-m", "avis_mb.app.cli", "plant-server", "--port", str(self.port),
                                       "--floor-seconds", str(FLOOR_S), *extra], stdout=subprocess.PIPE, text=True,
                                      cwd=ROOT)
         assert "plant server on udp://127.0.0.1" in self.proc.stdout.readline()

@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 import scipy.signal as sig
 
-from avis_mb.parameters import nominal_parameters
-from avis_mb.runlog import read_log
-from avis_mb.scenarios import SimulationConfig, simulate
+from avis_mb.model.parameters import nominal_parameters
+from avis_mb.io.runlog import read_log
+from avis_mb.app.scenarios import SimulationConfig, simulate
 from identification.excitation import band_noise, crest_factor, multisine
 from identification.experiment import (Identified, identify_base, identify_stage, load_p2_base, true_base_p2,
                                        write_identified)
@@ -118,7 +118,7 @@ def test_identified_files_load_into_the_adaptive_controller(stage_id, base_id, t
     assert np.allclose(M, bfit.M) and np.allclose(K, bfit.K)
     assert modes.keys() == (bfit.resonators or {}).keys() and all(
         np.allclose(modes[j], bfit.resonators[j]) for j in modes)
-    from avis_mb.cli import main
+    from avis_mb.app.cli import main
 
     assert main(["simulate", "--scenario", "adaptive", "--duration", "2.5", "--params", str(par), "--p2-base", str(p2),
                  "--out", str(tmp_path / "id"), "--quiet"]) == 0

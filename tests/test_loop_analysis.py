@@ -4,12 +4,12 @@ import numpy as np
 import pytest
 
 from avis_mb import AvisModel
-from avis_mb.disturbances import FloorMotion, FloorSpectrum, floor_motion
-from avis_mb.interface import Command
-from avis_mb.loop import run_loop
-from avis_mb.plant import Plant
-from avis_mb.runlog import RunLog, read_log
-from avis_mb.sim_io import SimulatedIO
+from avis_mb.sim.disturbances import FloorMotion, FloorSpectrum, floor_motion
+from avis_mb.io.interface import Command
+from avis_mb.io.loop import run_loop
+from avis_mb.sim.plant import Plant
+from avis_mb.io.runlog import RunLog, read_log
+from avis_mb.io.sim_io import SimulatedIO
 from controllers.avis_controller import AvisController
 from controllers.loop_analysis import base_responses, stage_loop, stage_margins
 from controllers.reference import Sinusoid

@@ -3,10 +3,10 @@
 import numpy as np
 import pytest
 
-from avis_mb import augmented as aug
-from avis_mb.check import free_vibration_energy, linearize_fd, random_state, rel_err
-from avis_mb.constrained import ConstrainedAvis
-from avis_mb.coordinates import DYNAMIC, FLOOR
+from avis_mb.derivation import augmented as aug
+from avis_mb.derivation.check import free_vibration_energy, linearize_fd, random_state, rel_err
+from avis_mb.derivation.constrained import ConstrainedAvis
+from avis_mb.model.coordinates import DYNAMIC, FLOOR
 
 D = DYNAMIC
 N_CONFIGS = 25

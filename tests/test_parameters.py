@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from avis_mb import ParameterError, load_parameters, nominal_parameters
-from avis_mb.parameters import NOMINAL_PATH
+from avis_mb.model.parameters import NOMINAL_PATH
 
 
 def test_nominal_has_thesis_stage_values(params):

@@ -5,7 +5,7 @@ import pytest
 import scipy.linalg as sla
 
 from avis_mb import AvisModel
-from avis_mb.plant import Plant
+from avis_mb.sim.plant import Plant
 
 FS = 9000.0
 
@@ -92,8 +92,8 @@ def test_commands_are_clipped_at_the_limits(plant, params):
 
 def test_compiled_kernel_dynamics_equal_pinocchio(model, rng):
     """The closed-form kernel is a third derivation of the equations of motion (floor at rest)."""
-    from avis_mb._plant_kernel import dynamics_into, pack_parameters, parameter_views
-    from avis_mb.check import random_state, rel_err
+    from avis_mb.model.kernel import dynamics_into, pack_parameters, parameter_views
+    from avis_mb.derivation.check import random_state, rel_err
 
     kp = parameter_views(pack_parameters(model))[:5]
     out, M, h, w = np.zeros(8), np.zeros((8, 8)), np.zeros(8), np.zeros(64)

@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 
 from avis_mb import nominal_parameters
-from avis_mb.runlog import read_log
-from avis_mb.scenarios import SimulationConfig, simulate
+from avis_mb.io.runlog import read_log
+from avis_mb.app.scenarios import SimulationConfig, simulate
 from controllers.feedforward import StageFeedforward
 
 

@@ -7,7 +7,7 @@ import pinocchio as pin
 import pytest
 
 from avis_mb import DEFAULT_URDF, AvisModel, Q_NAMES, UrdfError, urdf_from_parameters
-from avis_mb.check import random_state, rel_err
+from avis_mb.derivation.check import random_state, rel_err
 
 
 def test_shipped_urdf_is_written_from_the_nominal_parameters(params):

@@ -12,9 +12,9 @@ import numpy as np
 import pytest
 
 from avis_mb import AvisModel
-from avis_mb.runlog import read_log
-from avis_mb.scenarios import SimulationConfig, simulate
-from avis_mb.viewer import AvisViewer, LiveView, ViewerError, ViewerServer
+from avis_mb.io.runlog import read_log
+from avis_mb.app.scenarios import SimulationConfig, simulate
+from avis_mb.viewer.view import AvisViewer, LiveView, ViewerError, ViewerServer
 
 ROOT = Path(__file__).resolve().parent.parent
 ARTIFACTS = ROOT / "out" / "test-artifacts"
@@ -118,10 +118,10 @@ def test_bad_input_is_named(server, model, tmp_path):
 
 
 def test_live_view_publishes_at_the_display_rate(server, model):
-    from avis_mb.loop import run_loop
-    from avis_mb.plant import Plant
-    from avis_mb.sim_io import SimulatedIO
-    from avis_mb.scenarios import build_controller
+    from avis_mb.io.loop import run_loop
+    from avis_mb.sim.plant import Plant
+    from avis_mb.io.sim_io import SimulatedIO
+    from avis_mb.app.scenarios import build_controller
 
     plant = Plant(model)
     plant.static_equilibrium()
@@ -133,7 +133,7 @@ def test_live_view_publishes_at_the_display_rate(server, model):
 
 
 def test_view_cli_serves_prints_the_url_and_stops(tmp_path):
-    from avis_mb.viewer_server import free_port
+    from avis_mb.viewer.server import free_port
 
     port = free_port()
     res = subprocess.run([sys.executable, "scripts/view.py", "--port", str(port), "--exit-after", "0.5"],
@@ -145,8 +145,8 @@ def test_view_cli_serves_prints_the_url_and_stops(tmp_path):
 
 
 def test_view_cli_live_runs_a_scenario_at_real_time_and_logs_it(tmp_path, capsys):
-    from avis_mb.cli import main
-    from avis_mb.viewer_server import free_port
+    from avis_mb.app.cli import main
+    from avis_mb.viewer.server import free_port
 
     assert main(["view", "--live", "fb", "--duration", "0.3", "--exit-after", "0", "--port", str(free_port()),
                  "--out", str(tmp_path)]) == 0

@@ -22,13 +22,13 @@ from collections import Counter
 
 import numpy as np
 
-from . import protocol as proto
-from .disturbances import FloorSpectrum, floor_motion
-from .interface import Command
-from .model import AvisModel
-from .parameters import AvisParameters
-from .plant import Plant
-from .sim_io import SimulatedIO
+from avis_mb.io import protocol as proto
+from avis_mb.sim.disturbances import FloorSpectrum, floor_motion
+from avis_mb.io.interface import Command
+from avis_mb.model.multibody import AvisModel
+from avis_mb.model.parameters import AvisParameters
+from avis_mb.sim.plant import Plant
+from avis_mb.io.sim_io import SimulatedIO
 
 __all__ = ["PlantServer", "serve"]
 
@@ -160,6 +160,6 @@ def main(params: AvisParameters, host: str, port: int, floor_level: str, floor_s
 
 
 if __name__ == "__main__":  # pragma: no cover
-    from .parameters import nominal_parameters
+    from avis_mb.model.parameters import nominal_parameters
 
     sys.exit(main(nominal_parameters(), "127.0.0.1", 7300, "VC-D", 60.0, 0.0))

@@ -13,8 +13,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .interface import Command, Measurement, PlantIO
-from .runlog import LogError, read_log
+from avis_mb.io.interface import Command, Measurement, PlantIO
+from avis_mb.io.runlog import LogError, read_log
 
 __all__ = ["ReplayIO"]
 

@@ -13,10 +13,10 @@ from pathlib import Path
 
 import numpy as np
 
-from .model import DEFAULT_URDF, AvisModel
-from .parameters import NOMINAL_PATH, ParameterError, load_parameters
-from .urdf import UrdfError, urdf_from_parameters
-from .viewer import ViewerError
+from avis_mb.model.multibody import DEFAULT_URDF, AvisModel
+from avis_mb.model.parameters import NOMINAL_PATH, ParameterError, load_parameters
+from avis_mb.model.urdf import UrdfError, urdf_from_parameters
+from avis_mb.viewer.view import ViewerError
 
 __all__ = ["main"]
 
@@ -49,7 +49,7 @@ def _model(args: argparse.Namespace) -> AvisModel:
 
 
 def _cmd_check(args: argparse.Namespace) -> int:
-    from .check import cross_check, feedforward_equations, format_table
+    from avis_mb.derivation.check import cross_check, feedforward_equations, format_table
 
     model = _model(args)
     print(f"avis model: URDF {model.urdf_source}, parameters {model.params.source}")
@@ -68,7 +68,7 @@ def _cmd_check(args: argparse.Namespace) -> int:
 
 
 def _cmd_simulate(args: argparse.Namespace) -> int:
-    from .scenarios import SimulationConfig, simulate
+    from avis_mb.app.scenarios import SimulationConfig, simulate
 
     base = load_parameters(args.params)
     controller_params = base.with_values(_changes(args.param)) if args.param else base
@@ -184,8 +184,8 @@ def _cmd_identify(args: argparse.Namespace) -> int:
 def _cmd_view(args: argparse.Namespace) -> int:
     import time
 
-    from .model import AvisModel
-    from .viewer import AvisViewer, LiveView, ViewerServer
+    from avis_mb.model.multibody import AvisModel
+    from avis_mb.viewer.view import AvisViewer, LiveView, ViewerServer
 
     model = AvisModel(load_parameters(args.params))
     with ViewerServer(host=args.host, port=args.port) as server:
@@ -198,12 +198,12 @@ def _cmd_view(args: argparse.Namespace) -> int:
             print(f"replaying {args.log}: {frames} frames, magnification {viewer.magnification:g}x; use the "
                   "Animations panel (Open Controls) to play, pause, change the speed and scrub the time", flush=True)
         elif args.live is not None:
-            from .loop import run_loop
-            from .runlog import RunLog
-            from .scenarios import SimulationConfig, build_controller
-            from .plant import Plant
-            from .sim_io import SimulatedIO
-            from .disturbances import FloorSpectrum, floor_motion
+            from avis_mb.io.loop import run_loop
+            from avis_mb.io.runlog import RunLog
+            from avis_mb.app.scenarios import SimulationConfig, build_controller
+            from avis_mb.sim.plant import Plant
+            from avis_mb.io.sim_io import SimulatedIO
+            from avis_mb.sim.disturbances import FloorSpectrum, floor_motion
 
             params = model.params
             fs = params.io.fs_hz
@@ -224,7 +224,7 @@ def _cmd_view(args: argparse.Namespace) -> int:
                 if args.fast:
                     res = run_loop(io, controller, controller.reference, n, log, on_sample=live)
                 else:  # at the pace of real time, so what the browser shows moves at its true speed
-                    from .paced import run_paced
+                    from avis_mb.io.paced import run_paced
 
                     res = run_paced(io, controller, controller.reference, n, log, fs_hz=fs, on_sample=live).loop
             print(f"live run done: {res.samples} samples, real-time factor {res.real_time_factor:.2f}, "
@@ -242,7 +242,7 @@ def _cmd_view(args: argparse.Namespace) -> int:
 
 
 def _cmd_plant_server(args: argparse.Namespace) -> int:
-    from .plant_server import main as serve_main
+    from avis_mb.io.plant_server import main as serve_main
 
     if args.host not in ("127.0.0.1", "localhost"):
         print(f"warning: the plant server listens on {args.host}")
@@ -272,7 +272,7 @@ def main(argv: list[str] | None = None) -> int:
         p.add_argument("--param", action="append", default=[], metavar="KEY=VALUE",
                        help="change one parameter, e.g. stage.mass=0.2 (repeatable)")
 
-    from .scenarios import SCENARIOS
+    from avis_mb.app.scenarios import SCENARIOS
 
     p = sub.add_parser("simulate", help="run a closed-loop scenario, write run.h5 and summary.json")
     p.add_argument("--scenario", default="fb+ff-linear", help=f"one of {', '.join(SCENARIOS)} (default fb+ff-linear)")

@@ -169,7 +169,7 @@ class AvisParameters:
         return _deepcopy(self.raw)
 
 
-NOMINAL_PATH = Path(str(resources.files("avis_mb") / "params" / "nominal.toml"))
+NOMINAL_PATH = Path(str(resources.files("avis_mb.model") / "data" / "nominal.toml"))
 
 _BODY_KEYS = {"mass", "inertia", "inertia_products", "height", "size", "visual_offset"}
 _SCHEMA: dict[str, set[str] | None] = {
@@ -186,7 +186,7 @@ _OPTIONAL = {"visual_offset"}
 
 
 def nominal_parameters() -> AvisParameters:
-    """The shipped nominal parameter set (``avis_mb/params/nominal.toml``)."""
+    """The shipped nominal parameter set (``avis_mb/model/data/nominal.toml``)."""
     return load_parameters(NOMINAL_PATH)
 
 

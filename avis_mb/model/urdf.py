@@ -23,8 +23,8 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from .coordinates import BODY_LINKS, JOINT_AXES, Q_NAMES
-from .parameters import AvisParameters, Body, ParameterError, check_inertia, inertia_matrix
+from avis_mb.model.coordinates import BODY_LINKS, JOINT_AXES, Q_NAMES
+from avis_mb.model.parameters import AvisParameters, Body, ParameterError, check_inertia, inertia_matrix
 
 __all__ = ["UrdfError", "urdf_from_parameters", "validate_urdf", "check_consistency", "UrdfBody"]
 

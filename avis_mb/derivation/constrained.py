@@ -21,10 +21,10 @@ import numpy as np
 import pinocchio as pin
 from numpy.typing import NDArray
 
-from .augmented import absolute_coordinates
-from .coordinates import DYNAMIC
-from .model import stiffness_damping_matrices
-from .parameters import AvisParameters, Body
+from avis_mb.derivation.augmented import absolute_coordinates
+from avis_mb.model.coordinates import DYNAMIC
+from avis_mb.model.multibody import stiffness_damping_matrices
+from avis_mb.model.parameters import AvisParameters, Body
 
 __all__ = ["ConstrainedAvis"]
 

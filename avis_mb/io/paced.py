@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from .loop import LoopResult, run_loop
+from avis_mb.io.loop import LoopResult, run_loop
 
 __all__ = ["Pacer", "PacedResult", "run_paced"]
 
@@ -65,7 +65,7 @@ class PacedResult:
 
 def run_paced(io, controller, reference, n_samples: int, log=None, fs_hz: float | None = None,
               on_sample=None) -> PacedResult:
-    """:func:`avis_mb.loop.run_loop` at the target's rate, with the achieved rate, start jitter and overruns."""
+    """:func:`avis_mb.io.loop.run_loop` at the target's rate, with the achieved rate, start jitter and overruns."""
     fs = fs_hz or getattr(io, "fs_hz", 9000.0)
     pacer = Pacer(fs, n_samples)
     res = run_loop(io, controller, reference, n_samples, log, on_sample=on_sample, before_sample=pacer)

@@ -24,14 +24,14 @@ from typing import Any, Callable
 
 import numpy as np
 
-from .disturbances import AXES, FloorSpectrum, floor_motion
-from .interface import Measurement
-from .loop import LoopResult, Progress, run_loop
-from .model import AvisModel
-from .parameters import AvisParameters, nominal_parameters
-from .plant import Plant
-from .runlog import RunLog, git_revision, read_log
-from .sim_io import SimulatedIO
+from avis_mb.sim.disturbances import AXES, FloorSpectrum, floor_motion
+from avis_mb.io.interface import Measurement
+from avis_mb.io.loop import LoopResult, Progress, run_loop
+from avis_mb.model.multibody import AvisModel
+from avis_mb.model.parameters import AvisParameters, nominal_parameters
+from avis_mb.sim.plant import Plant
+from avis_mb.io.runlog import RunLog, git_revision, read_log
+from avis_mb.io.sim_io import SimulatedIO
 
 __all__ = ["SCENARIOS", "SimulationConfig", "build_controller", "simulate", "summarize", "ScenarioError"]
 
@@ -73,7 +73,7 @@ class SimulationConfig:
     noise : bool
         Sensor noise and encoder quantisation.
     substeps : int
-        RK4 steps per sample (see :class:`~avis_mb.plant.Plant`).
+        RK4 steps per sample (see :class:`~avis_mb.sim.plant.Plant`).
     base_force_rms : float
         RMS of an optional direct disturbance force on the base, white and band-limited
         to 500 Hz, on every axis [N, and N m on rotations]; 0 = off.
@@ -345,7 +345,7 @@ def summarize(log: dict[str, Any], frequency_hz: float = 6.25, settle_s: float =
     The first ``settle_s`` seconds (start-up transient) are left out when the
     run is long enough.
     """
-    from .analysis import harmonic_psd, settled_start
+    from avis_mb.app.analysis import harmonic_psd, settled_start
 
     fs = float(log["attrs"].get("fs_hz", 9000.0))
     start = settled_start(log, settle_s)

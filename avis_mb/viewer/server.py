@@ -6,7 +6,7 @@ one binds the HTTP/websocket port to ``--host`` only and the ZeroMQ command
 socket to 127.0.0.1, refuses a port in use instead of moving to the next one,
 prints ``zmq_url=...`` and ``web_url=...`` and stops cleanly on SIGTERM or SIGINT.
 
-    python -m avis_mb.viewer_server --host 127.0.0.1 --port 7000 --zmq-port 6000
+    python -m avis_mb.viewer.server --host 127.0.0.1 --port 7000 --zmq-port 6000
 """
 
 from __future__ import annotations

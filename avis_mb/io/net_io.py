@@ -10,7 +10,7 @@ deadline, the interface trips: it sends zero outputs, records the event, and
 ``read`` raises :class:`WatchdogTrip`; it stays in the fault state, sending
 zeros, until :meth:`NetworkIO.reset`.
 
-Every received packet is checked (:mod:`avis_mb.protocol`); rejected ones are
+Every received packet is checked (:mod:`avis_mb.io.protocol`); rejected ones are
 counted by reason (magic, version, length, checksum, type, source, stale
 sequence).  Commands are clipped to the parameter set's voltage and current
 limits and the clipped samples counted.
@@ -26,8 +26,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
-from . import protocol as proto
-from .interface import Command, Measurement, PlantIO
+from avis_mb.io import protocol as proto
+from avis_mb.io.interface import Command, Measurement, PlantIO
 
 __all__ = ["NetworkIO", "WatchdogTrip", "FaultError", "IOEvent"]
 

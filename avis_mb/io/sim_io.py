@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from .disturbances import FloorMotion
-from .interface import Command, Measurement, PlantIO
-from ._plant_kernel import actuate_sample, sense_sample
-from .plant import Plant
+from avis_mb.sim.disturbances import FloorMotion
+from avis_mb.io.interface import Command, Measurement, PlantIO
+from avis_mb.sim.kernel import actuate_sample, sense_sample
+from avis_mb.sim.plant import Plant
 
 __all__ = ["SimulatedIO", "TRUTH_LAYOUT", "TRUTH_SIZE"]
 
@@ -47,11 +47,11 @@ class SimulatedIO(PlantIO):
     ``dac_delay_samples`` samples later, and advances the plant one sample.
     Accelerometers measure the generalised accelerations of floor and base
     axes plus white noise of the stated density, the base's as their mean over
-    the sample just ended (see :func:`avis_mb._plant_kernel.sense_sample`); the encoder measures dx_m
+    the sample just ended (see :func:`avis_mb.model.kernel.sense_sample`); the encoder measures dx_m
     rounded to its resolution.  The true signals of each sample are kept in
     ``truth`` for the log (layout :data:`TRUTH_LAYOUT`).  A sample is one
     compiled call each for ``read`` and ``write`` (sensing uses the closed-form
-    accelerations of :mod:`avis_mb._plant_kernel`, equal to Pinocchio's to
+    accelerations of :mod:`avis_mb.model.kernel`, equal to Pinocchio's to
     1e-15; with ``Plant(backend="pinocchio")`` the integration stays Pinocchio's).
     """
 

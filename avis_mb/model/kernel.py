@@ -1,4 +1,4 @@
-"""Compiled (numba) plant kernel: the 8-coordinate dynamics and a whole RK4 sample in one call.
+"""Compiled (numba) twin of the model's equations: the 8-coordinate dynamics and an RK4 sample.
 
 The same equations of motion as the Pinocchio model, written for this tree in
 closed form: the base (pose r, Cardan angles theta, rotation R = Rx Ry Rz,
@@ -21,9 +21,8 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 
-__all__ = ["mass_bias_into", "dynamics_into", "rk4_sample_into", "plant_sample", "acceleration", "sense_sample",
-           "actuate_sample", "pack_parameters",
-           "parameter_views"]
+__all__ = ["mass_bias_into", "dynamics_into", "rk4_sample_into", "floor_forces_into", "pack_parameters",
+           "parameter_views", "P_SIZE", "P_RESISTANCE"]
 
 
 # Two contiguous buffers carry a plant through a sample, so that a compiled call takes few arguments
@@ -32,16 +31,10 @@ __all__ = ["mass_bias_into", "dynamics_into", "rk4_sample_into", "plant_sample",
 # [k_f, R, L, k_f,m, voltage limit, current limit, dt, substeps, 1/fs].
 P_SIZE = 266
 P_RESISTANCE = 258  # where R sits in P (the constants start at 257)
-# State S: x (22), floor (3, 6), wrench (6), held voltages (6), held forces (8), floor forces (3, 8),
-# then work: RK4 (5, 22), acc (8), M (8, 8), h (8), w (64), tau (8); then the base velocities at the start
-# of the last sample (6) and a flag (1: they are valid, 0: no sample since the state was set).
-S_X, S_FLOOR, S_WRENCH, S_VCMD, S_GEN, S_F, S_WORK, S_ACC, S_M, S_H, S_W, S_TAU, S_VPREV, S_HAVE_PREV = (
-    0, 22, 40, 46, 52, 60, 84, 194, 202, 266, 274, 338, 346, 352)
-S_SIZE = 353
 
 
 def pack_parameters(model, fs_hz: float = 9000.0, substeps: int = 1) -> np.ndarray:
-    """The parameter buffer P of an :class:`~avis_mb.model.AvisModel` (layout above)."""
+    """The parameter buffer P of an :class:`~avis_mb.model.multibody.AvisModel` (layout above)."""
     p = model.params
     dyn, fl = np.arange(6, 14), np.arange(0, 6)
     parts = [
@@ -280,119 +273,3 @@ def floor_forces_into(floor, Kdf, Ddf, f):  # pragma: no cover - compiled
             s1 -= Kdf[i, j] * floor[1, j] + Ddf[i, j] * floor[2, j]
             s2 -= 0.5 * Kdf[i, j] * floor[2, j]
         f[0, i], f[1, i], f[2, i] = s0, s1, s2
-
-
-@nb.njit(cache=True)
-def plant_sample(S, P, volts, current):  # pragma: no cover - compiled
-    """One controller sample of the plant in S: command hold with limits, floor forces, RK4, floor advance.
-
-    The held (clipped) voltages and generalised forces (wrench, stage force, 0) stay in S; returns
-    True when a command was clipped.
-    """
-    masses, inertias, offsets, K, D, Kdf, Ddf, c = parameter_views(P)
-    x, floor, wrench = S[S_X:S_X + 22], S[S_FLOOR:S_FLOOR + 18].reshape((3, 6)), S[S_WRENCH:S_WRENCH + 6]
-    v_cmd, gen, f = S[S_VCMD:S_VCMD + 6], S[S_GEN:S_GEN + 8], S[S_F:S_F + 24].reshape((3, 8))
-    lim = c[4]
-    clipped = False
-    for i in range(6):
-        u = volts[i]
-        if u > lim:
-            u, clipped = lim, True
-        elif u < -lim:
-            u, clipped = -lim, True
-        v_cmd[i] = u
-    i_cmd = current
-    if i_cmd > c[5]:
-        i_cmd, clipped = c[5], True
-    elif i_cmd < -c[5]:
-        i_cmd, clipped = -c[5], True
-    for i in range(6):
-        gen[i] = wrench[i]
-    gen[6], gen[7] = c[3] * i_cmd, 0.0
-    floor_forces_into(floor, Kdf, Ddf, f)
-    for j in range(6):
-        S[S_VPREV + j] = x[8 + j]
-    S[S_HAVE_PREV] = 1.0
-    rk4_sample_into(x, gen, f[0], f[1], f[2], v_cmd, c[0], c[1], c[2], c[6], int(c[7]), masses, inertias, offsets,
-                    K, D, S[S_WORK:S_WORK + 110].reshape((5, 22)), S[S_ACC:S_ACC + 8],
-                    S[S_M:S_M + 64].reshape((8, 8)), S[S_H:S_H + 8], S[S_W:S_W + 64], S[S_TAU:S_TAU + 8])
-    ts = c[8]
-    for j in range(6):
-        floor[0, j] += floor[1, j] * ts + 0.5 * floor[2, j] * ts * ts
-        floor[1, j] += floor[2, j] * ts
-    return clipped
-
-
-@nb.njit(cache=True)
-def acceleration(S, P):  # pragma: no cover - compiled
-    """Accelerations of the 8 dynamic coordinates at the state, floor and held forces in S, into S[S_ACC:]."""
-    masses, inertias, offsets, K, D, Kdf, Ddf, c = parameter_views(P)
-    x, floor, wrench = S[S_X:S_X + 22], S[S_FLOOR:S_FLOOR + 18].reshape((3, 6)), S[S_WRENCH:S_WRENCH + 6]
-    f, tau, out = S[S_F:S_F + 24].reshape((3, 8)), S[S_TAU:S_TAU + 8], S[S_ACC:S_ACC + 8]
-    floor_forces_into(floor, Kdf, Ddf, f)
-    kf = c[0]
-    for i in range(6):
-        tau[i] = kf * x[16 + i] + wrench[i] + f[0, i]
-    tau[6], tau[7] = S[S_GEN + 6] + f[0, 6], f[0, 7]
-    dynamics_into(x[:8], x[8:16], tau, masses, inertias, offsets, K, D, out, S[S_M:S_M + 64].reshape((8, 8)),
-                  S[S_H:S_H + 8], S[S_W:S_W + 64])
-    return out
-
-
-@nb.njit(cache=True)
-def sense_sample(S, P, floor_rows, k, adc, noise, resolution, truth, out):  # pragma: no cover - compiled
-    """Sample k of the sensors: load the floor, sense, queue in the ADC ring, read the delayed row.
-
-    ``floor_rows`` (N, 3, 6) is the prescribed floor (empty: leave S's floor as it is; after its
-    last row the floor rests at its last pose).  The ring ``adc`` (n, 13) gets row k % n =
-    [floor acc + noise, base acc + noise, quantised dx_m] and ``out`` (13) the row of sample
-    k - n + 1 (``noise`` (12) added as given, ``resolution`` 0: no quantisation); ``truth`` (19)
-    = [a_i, a_f, q_i, dx_m] of this sample.
-
-    The base accelerometers report the mean acceleration over the sample just ended,
-    (v_k - v_k-1) / T (an integrate-and-dump anti-aliasing filter).  A point sample would alias
-    the sawtooth at the sample rate that the held stage current and the smoothly varying base
-    currents leave in the base acceleration: about (T / 2) (m_m / m_i) r''' of spurious base
-    acceleration, 3e-5 m/s^2 at the fundamental of the thesis's profile, while the base does not
-    move.  Before the first sample after the state was set, the instantaneous acceleration.
-    """
-    n_floor = floor_rows.shape[0]
-    if n_floor > 0:
-        for j in range(6):
-            if k < n_floor:
-                for r in range(3):
-                    S[S_FLOOR + 6 * r + j] = floor_rows[k, r, j]
-            else:
-                S[S_FLOOR + j] = floor_rows[n_floor - 1, 0, j]
-                S[S_FLOOR + 6 + j] = 0.0
-                S[S_FLOOR + 12 + j] = 0.0
-    acc = acceleration(S, P)
-    if S[S_HAVE_PREV] != 0.0:
-        ts = P[265]  # the sample time 1/fs
-        for i in range(6):
-            acc[i] = (S[S_X + 8 + i] - S[S_VPREV + i]) / ts
-    n = adc.shape[0]
-    slot = adc[k % n]
-    for i in range(6):
-        af = S[S_FLOOR + 12 + i]
-        truth[i], truth[6 + i], truth[12 + i] = acc[i], af, S[S_X + i]
-        slot[i], slot[6 + i] = af + noise[i], acc[i] + noise[6 + i]
-    xm = S[S_X + 6]
-    truth[18] = xm
-    slot[12] = np.round(xm / resolution) * resolution if resolution > 0.0 else xm
-    old = adc[(k + 1) % n]
-    for i in range(13):
-        out[i] = old[i]
-
-
-@nb.njit(cache=True)
-def actuate_sample(S, P, dac, k, volts, current):  # pragma: no cover - compiled
-    """Queue the command of sample k in the DAC ring ``dac`` (n, 7) and advance the plant one sample
-    with the command of sample k - n + 1.  Returns True if it was clipped."""
-    n = dac.shape[0]
-    slot = dac[k % n]
-    for i in range(6):
-        slot[i] = volts[i]
-    slot[6] = current
-    applied = dac[(k + 1) % n]
-    return plant_sample(S, P, applied[:6], applied[6])

@@ -29,9 +29,10 @@ import numpy as np
 import pinocchio as pin
 from numpy.typing import NDArray
 
-from .coordinates import DYNAMIC, FLOOR
-from . import _plant_kernel as kernel
-from .model import AvisModel
+from avis_mb.model.coordinates import DYNAMIC, FLOOR
+from avis_mb.model import kernel as model_kernel
+from avis_mb.sim import kernel
+from avis_mb.model.multibody import AvisModel
 
 __all__ = ["Plant"]
 
@@ -51,7 +52,7 @@ class Plant:
         RK4 steps per sample (default 1, i.e. dt = 1/9000 s at 9 kHz).
     backend : str
         "compiled" (default): the closed-form equations of motion of
-        :mod:`avis_mb._plant_kernel`, one compiled call per sample (they equal
+        :mod:`avis_mb.model.kernel`, one compiled call per sample (they equal
         Pinocchio's to 1e-15, see the tests); "pinocchio": Pinocchio's ABA
         from Python at every RK4 stage (the reference, about 20x slower).
     """
@@ -69,9 +70,9 @@ class Plant:
         self._kf_m = p.stage.force_constant
         self._v_lim, self._i_lim = p.vcm.voltage_limit, p.stage.current_limit
         self.clipped_samples = 0
-        # state, floor, held command and work in one buffer, parameters in another (see _plant_kernel)
+        # state, floor, held command and work in one buffer, parameters in another (see avis_mb.sim.kernel)
         self._S = np.zeros(kernel.S_SIZE)
-        self._P = kernel.pack_parameters(model, fs_hz, substeps)
+        self._P = model_kernel.pack_parameters(model, fs_hz, substeps)
         S = self._S
         self.x = S[kernel.S_X:kernel.S_X + 22]
         """State [q_d (8), v_d (8), VCM currents (6)] [m, rad; m/s, rad/s; A]."""
@@ -141,7 +142,7 @@ class Plant:
         if not resistance > 0:
             raise ValueError(f"VCM resistance must be > 0 Ohm, got {resistance}")
         self._R = float(resistance)
-        self._P[kernel.P_RESISTANCE] = self._R
+        self._P[model_kernel.P_RESISTANCE] = self._R
 
     @property
     def resistance(self) -> float:

@@ -4,7 +4,7 @@
 encoder, sample counter, time) and ``write(Command)`` (6 base VCM voltages,
 stage current), with a lifecycle: ``configure``, ``activate`` (outputs start at
 zero), ``deactivate`` (outputs to zero) and context-manager use.  The
-simulated plant (:mod:`avis_mb.sim_io`) is one implementation; network and
+simulated plant (:mod:`avis_mb.io.sim_io`) is one implementation; network and
 replay back-ends implement the same interface.
 """
 

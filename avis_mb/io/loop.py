@@ -11,8 +11,8 @@ import numba as nb
 import numpy as np
 from numpy.typing import NDArray
 
-from .interface import Command, Measurement, PlantIO
-from .runlog import COLUMNS, RunLog
+from avis_mb.io.interface import Command, Measurement, PlantIO
+from avis_mb.io.runlog import COLUMNS, RunLog
 
 # first columns of the channels in a log row (compile-time constants of fill_row)
 _T, _AI, _AF, _XM, _R = (COLUMNS[c].start for c in ("t", "a_i_meas", "a_f_meas", "x_m_meas", "r"))
@@ -82,7 +82,7 @@ class Progress:
 
 @nb.njit(cache=True)
 def fill_row(row, t, a_i, a_f, x_m, r, u_base, u_stage, bad, theta, e_filt, truth):  # pragma: no cover - compiled
-    """One log row in the layout of :data:`avis_mb.runlog.COLUMNS`; empty ``theta``, ``e_filt`` or ``truth``
+    """One log row in the layout of :data:`avis_mb.io.runlog.COLUMNS`; empty ``theta``, ``e_filt`` or ``truth``
     stay NaN."""
     row[_T] = t
     for i in range(6):

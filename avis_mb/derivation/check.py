@@ -13,12 +13,12 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from . import augmented as aug
-from .constrained import ConstrainedAvis
-from .coordinates import BASE, DYNAMIC, FLOOR
-from .integrators import rk4_step
-from .model import AvisModel
-from .parameters import AvisParameters
+from avis_mb.derivation import augmented as aug
+from avis_mb.derivation.constrained import ConstrainedAvis
+from avis_mb.model.coordinates import BASE, DYNAMIC, FLOOR
+from avis_mb.model.integrators import rk4_step
+from avis_mb.model.multibody import AvisModel
+from avis_mb.model.parameters import AvisParameters
 
 __all__ = ["CheckRow", "cross_check", "format_table", "random_state", "rel_err", "feedforward_equations",
            "free_vibration_energy", "linearize_fd"]
@@ -241,7 +241,7 @@ def _name(value: float, syms: list[tuple[str, float]]) -> tuple[str, int] | None
 def feedforward_equations(p: AvisParameters) -> str:
     """(3.11) as derived by the code, one line per base axis, with the thesis's signs compared.
 
-    The coefficients come from :func:`avis_mb.augmented.feedforward_linear_map`
+    The coefficients come from :func:`avis_mb.derivation.augmented.feedforward_linear_map`
     (numbers); each is named by the parameter expression it equals to 1e-9.
     """
     a, f0 = aug.feedforward_linear_map(p)

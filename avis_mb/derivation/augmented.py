@@ -25,9 +25,9 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from .coordinates import BASE, DYNAMIC, FLOOR
-from .model import stiffness_damping_matrices
-from .parameters import AvisParameters, Body
+from avis_mb.model.coordinates import BASE, DYNAMIC, FLOOR
+from avis_mb.model.multibody import stiffness_damping_matrices
+from avis_mb.model.parameters import AvisParameters, Body
 
 __all__ = [
     "cardan_rotation",

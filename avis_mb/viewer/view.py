@@ -1,6 +1,6 @@
 """The model, live simulations and recorded runs in a browser, through meshcat.
 
-:class:`ViewerServer` runs :mod:`avis_mb.viewer_server` (meshcat's server bound
+:class:`ViewerServer` runs :mod:`avis_mb.viewer.server` (meshcat's server bound
 to 127.0.0.1 unless a host is given) as a child process; :class:`AvisViewer`
 draws the URDF's four bodies from Pinocchio's visual model (boxes in their URDF
 colours), the inertial frame and the base frame as axes triads, and a label
@@ -29,9 +29,9 @@ import numpy as np
 import pinocchio as pin
 from numpy.typing import NDArray
 
-from .coordinates import BASE, FLOOR
-from .model import AvisModel
-from .runlog import LogError, read_log
+from avis_mb.model.coordinates import BASE, FLOOR
+from avis_mb.model.multibody import AvisModel
+from avis_mb.io.runlog import LogError, read_log
 
 __all__ = ["ViewerError", "ViewerServer", "AvisViewer", "LiveView", "default_magnification"]
 
@@ -55,7 +55,7 @@ class ViewerServer:
     """
 
     def __init__(self, host: str = "127.0.0.1", port: int | None = None) -> None:
-        from .viewer_server import free_port
+        from avis_mb.viewer.server import free_port
 
         self.host = host
         self.port = free_port(host) if port is None else int(port)
@@ -63,7 +63,7 @@ class ViewerServer:
         self._proc: subprocess.Popen | None = None
 
     def start(self, timeout_s: float = 20.0) -> "ViewerServer":
-        self._proc = subprocess.Popen([sys.executable, "-u", "-m", "avis_mb.viewer_server", "--host", self.host,
+        self._proc = subprocess.Popen([sys.executable, "-u", "-m", "avis_mb.viewer.server", "--host", self.host,
                                        "--port", str(self.port)], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                                       text=True)
         t0 = time.monotonic()
@@ -229,7 +229,7 @@ class AvisViewer:
         Parameters
         ----------
         log_path : path
-            A run log of :mod:`avis_mb.runlog`.
+            A run log of :mod:`avis_mb.io.runlog`.
         fps : float
             Frames per simulated second.
         magnification : float, optional

@@ -18,15 +18,17 @@ from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
+from importlib import resources
 from numpy.typing import NDArray
 
-from .coordinates import BASE, DYNAMIC, FLOOR, Q_NAMES, STAGE, COMPLIANT
-from .parameters import AvisParameters, nominal_parameters
-from .urdf import UrdfError, check_consistency, urdf_from_parameters, validate_urdf
+from avis_mb.model.coordinates import BASE, DYNAMIC, FLOOR, Q_NAMES, STAGE, COMPLIANT
+from avis_mb.model.parameters import AvisParameters, nominal_parameters
+from avis_mb.model.urdf import UrdfError, check_consistency, urdf_from_parameters, validate_urdf
 
 __all__ = ["AvisModel", "Linearization", "DEFAULT_URDF", "stiffness_damping_matrices"]
 
-DEFAULT_URDF = Path(__file__).resolve().parent.parent / "urdf" / "avis.urdf"
+DEFAULT_URDF = Path(str(resources.files("avis_mb.model") / "data" / "avis.urdf"))
+"""The shipped URDF (package data, kept identical to the repository's ``urdf/avis.urdf`` by a test)."""
 
 Array = NDArray[np.float64]
 
