@@ -42,7 +42,6 @@ def test_mass_matrix_matches_augmented_reduction(model, params, states):
 
 
 def test_forces_match_augmented_reduction(model, params, states):
-    k_hat, d_hat = aug.reduced_stiffness_damping(params)
     for q, v, *_ in states:
         h_pin, h_aug = model.bias_forces(q, v), -aug.reduced_forces(params, q, v)
         assert rel_err(h_pin[D], h_aug[D]) < 1e-9
@@ -51,7 +50,56 @@ def test_forces_match_augmented_reduction(model, params, states):
         hv_pin = h_pin - model.bias_forces(q, 0 * v)
         hv_aug = h_aug + aug.reduced_forces(params, q, 0 * v)
         assert rel_err(hv_pin, hv_aug) < 1e-9
-        assert rel_err(model.spring_damper_forces(q, v), k_hat @ q + d_hat @ v) < 1e-12
+
+
+def _spring_damper_from_parameter_file(params):
+    """K^ii and D^ii assembled here from the parameter file, by the README's conventions.
+
+    The suspension acts per axis on q_i - q_f (x y z theta_x theta_y theta_z), the stage
+    spring on dx_m (index 12), the compliant spring on dz_c (index 13); nothing else couples.
+    Written elementwise from the energy 1/2 sum k_j (q_i,j - q_f,j)^2 + ..., not from the
+    package's block assembly.
+    """
+    n = 14
+    mats = []
+    for sus, k_m, k_c in ((params.suspension.stiffness, params.stage.stiffness, params.compliant.stiffness),
+                          (params.suspension.damping, params.stage.damping, params.compliant.damping)):
+        mat = np.zeros((n, n))
+        for j in range(6):
+            f, b = j, 6 + j  # floor and base coordinate of axis j
+            # d/dq of 1/2 k (q_b - q_f)^2: [+k, -k; -k, +k]
+            mat[b, b] += sus[j]
+            mat[f, f] += sus[j]
+            mat[b, f] -= sus[j]
+            mat[f, b] -= sus[j]
+        mat[12, 12] += k_m
+        mat[13, 13] += k_c
+        mats.append(mat)
+    return mats
+
+
+def test_spring_damper_matrices_match_the_parameter_file(model, params):
+    k_ref, d_ref = _spring_damper_from_parameter_file(params)
+    # the file's numbers themselves (nominal.toml), so a mis-read field fails too
+    assert params.suspension.stiffness[2] == 1.803e6 and params.suspension.damping[5] == 19.1
+    assert params.stage.stiffness == 614.4 and params.compliant.damping == 75.4
+    k_hat, d_hat = aug.reduced_stiffness_damping(params)
+    for k, d in ((model.K, model.D), (k_hat, d_hat)):
+        np.testing.assert_array_equal(k, k_ref)
+        np.testing.assert_array_equal(d, d_ref)
+
+
+def test_spring_damper_forces_match_the_parameter_file(model, params, states):
+    """Forces per coordinate from the parameter file: suspension on q_i - q_f, stage, compliant."""
+    sus_k, sus_d = params.suspension.stiffness, params.suspension.damping
+    for q, v, *_ in states:
+        f_ref = np.zeros(14)
+        f_ref[6:12] = sus_k * (q[6:12] - q[0:6]) + sus_d * (v[6:12] - v[0:6])
+        f_ref[0:6] = -f_ref[6:12]  # reaction on the floor
+        f_ref[12] = params.stage.stiffness * q[12] + params.stage.damping * v[12]
+        f_ref[13] = params.compliant.stiffness * q[13] + params.compliant.damping * v[13]
+        # per entry, so the small stage and compliant forces are checked on their own scale
+        np.testing.assert_allclose(model.spring_damper_forces(q, v), f_ref, rtol=1e-9, atol=0)
 
 
 def test_velocity_terms_are_not_negligible(model, states):
