@@ -36,7 +36,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from ._kernels import fekf_block_layout, fekf_block_update
+from ._kernels import fekf_block_layout, fekf_block_run, fekf_block_update
 
 __all__ = ["Safeguards", "FeKF", "FeKFBlock", "FeRLS", "FeLMS", "LAWS", "block_law"]
 
@@ -261,6 +261,32 @@ class FeKFBlock(_Law):
     def kernel_args(self, phi: Array, e: Array) -> tuple:
         """The arguments of :func:`controllers._kernels.fekf_block_update` for this law (its state buffer)."""
         return self._S, phi, e, self._forget, self._pd
+
+    def repeat(self, phi: Array, e: Array, n: int) -> tuple[float, int]:
+        """``n`` compiled updates with the same phi and e in one call (zero-excitation studies, benchmarks).
+
+        Parameters
+        ----------
+        phi : ndarray, shape (p,)
+            Filtered regressor.
+        e : ndarray, shape (m,)
+            Filtered errors.
+        n : int
+            Number of updates.
+
+        Returns
+        -------
+        worst : float
+            max_i e_i^2 / s_i of the last update.
+        clipped : int
+            Parameters clipped by the bounds in the last update (negative: see
+            :func:`controllers._kernels.fekf_block_update`).
+
+        Notes
+        -----
+        The divergence guard is not checked in between.
+        """
+        return fekf_block_run(n, self._S, phi, e, self._forget, self._pd)
 
     def update(self, phi: Array, e: Array) -> Array:
         """One sample: shared filtered regressor phi (p) and filtered errors e_f (m). Returns W.

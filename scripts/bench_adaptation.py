@@ -55,12 +55,9 @@ def main() -> None:
 def _compiled_block_us(law: FeKFBlock, phi: np.ndarray, e: np.ndarray, n: int = 20000) -> float:
     import time
 
-    from controllers._kernels import fekf_block_run
-
-    args = law.kernel_args(phi, e)
-    fekf_block_run(1, *args)
+    law.repeat(phi, e, 1)
     t0 = time.perf_counter()
-    fekf_block_run(n, *args)
+    law.repeat(phi, e, n)
     return (time.perf_counter() - t0) / n * 1e6
 
 

@@ -27,7 +27,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from avis_mb.app.cli import _changes  # noqa: E402
+from avis_mb.app.cli import parse_changes  # noqa: E402
 from avis_mb.model.parameters import nominal_parameters  # noqa: E402
 from avis_mb.io.runlog import read_log  # noqa: E402
 from avis_mb.app.scenarios import SimulationConfig, simulate  # noqa: E402
@@ -48,7 +48,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--laws", action="store_true", help="also run FeRLS and FeLMS and compare the laws")
     parser.add_argument("--quiet", action="store_true")
     args = parser.parse_args(argv)
-    plant = nominal_parameters().with_values(_changes(args.plant_param)) if args.plant_param else nominal_parameters()
+    plant = nominal_parameters().with_values(parse_changes(args.plant_param)) if args.plant_param else nominal_parameters()
     cfg = SimulationConfig(scenario="adaptive", duration=args.duration, adapt_start_s=args.start,
                            adapt_fraction=args.fraction, adapt_base=not args.no_base)
     summary = simulate(cfg, args.out, plant_params=plant, progress=not args.quiet)

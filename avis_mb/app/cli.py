@@ -30,7 +30,24 @@ def _parse_value(text: str) -> object:
         return text
 
 
-def _changes(pairs: list[str]) -> dict[str, object]:
+def parse_changes(pairs: list[str]) -> dict[str, object]:
+    """Parameter changes from ``key=value`` command-line pairs.
+
+    Parameters
+    ----------
+    pairs : list of str
+        Each ``dotted.key=value``; the value is read as a TOML value (number, string, array).
+
+    Returns
+    -------
+    dict
+        Dotted key -> value, for :meth:`avis_mb.model.AvisParameters.with_values`.
+
+    Raises
+    ------
+    ParameterError
+        A pair without ``=``.
+    """
     out: dict[str, object] = {}
     for pair in pairs:
         key, sep, value = pair.partition("=")
@@ -41,7 +58,7 @@ def _changes(pairs: list[str]) -> dict[str, object]:
 
 
 def _model(args: argparse.Namespace) -> AvisModel:
-    params = load_parameters(args.params, _changes(args.param))
+    params = load_parameters(args.params, parse_changes(args.param))
     urdf = args.urdf
     if urdf is None and args.params == NOMINAL_PATH and not args.param:
         urdf = DEFAULT_URDF
@@ -71,8 +88,8 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     from avis_mb.app.scenarios import SimulationConfig, simulate
 
     base = load_parameters(args.params)
-    controller_params = base.with_values(_changes(args.param)) if args.param else base
-    plant_params = base.with_values(_changes(args.plant_param)) if args.plant_param else base
+    controller_params = base.with_values(parse_changes(args.param)) if args.param else base
+    plant_params = base.with_values(parse_changes(args.plant_param)) if args.plant_param else base
     config = SimulationConfig(scenario=args.scenario, duration=args.duration, seed=args.seed,
                               floor_level=args.floor, floor_axes=tuple(a.strip() for a in args.floor_axes.split(",")),
                               stroke=args.stroke, noise=not args.no_noise, base_force_rms=args.base_force,
@@ -130,7 +147,7 @@ def _cmd_identify(args: argparse.Namespace) -> int:
     from identification.experiment import Identified, identify_base, identify_stage, true_base_p2, write_identified
     from identification.plots import plot_base, plot_stage
 
-    params = load_parameters(args.params, _changes(args.plant_param))
+    params = load_parameters(args.params, parse_changes(args.plant_param))
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     fs = params.io.fs_hz
@@ -246,12 +263,12 @@ def _cmd_plant_server(args: argparse.Namespace) -> int:
 
     if args.host not in ("127.0.0.1", "localhost"):
         print(f"warning: the plant server listens on {args.host}")
-    return serve_main(load_parameters(args.params, _changes(args.plant_param)), args.host, args.port, args.floor,
+    return serve_main(load_parameters(args.params, parse_changes(args.plant_param)), args.host, args.port, args.floor,
                       args.floor_seconds, args.drop, args.spin)
 
 
 def _cmd_urdf(args: argparse.Namespace) -> int:
-    params = load_parameters(args.params, _changes(args.param))
+    params = load_parameters(args.params, parse_changes(args.param))
     text = urdf_from_parameters(params)
     if args.out == "-":
         sys.stdout.write(text)
