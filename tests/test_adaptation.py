@@ -47,15 +47,39 @@ def test_block_diagonal_and_full_covariance_forms_agree(rng):
     assert np.max(np.abs(block.W - w_true)) / np.max(np.abs(w_true)) < 0.05  # and it learned something
 
 
-def test_kalman_with_q_zero_is_rls_with_forgetting_one(rng):
+def _textbook_rls(phi, w_true, noise_seq, p0, lam):
+    """Recursive least squares per row, written out here (Ljung): g = P phi / (lambda + phi^T P phi),
+    w <- w + g e, P <- (P - g phi^T P) / lambda, with the same errors e = (w_true - w) phi + noise."""
+    w = np.zeros((M, P_))
+    P = [p0.copy() for _ in range(M)]
+    traj = np.empty((len(phi), M, P_))
+    for k in range(len(phi)):
+        e = (w_true - w) @ phi[k] + noise_seq[k]
+        for i in range(M):
+            pp = P[i] @ phi[k]
+            g = pp / (lam + phi[k] @ pp)
+            w[i] = w[i] + g * e[i]
+            P[i] = (P[i] - np.outer(g, pp)) / lam
+        traj[k] = w
+    return traj, np.array(P)
+
+
+@pytest.mark.parametrize("lam", [1.0, 0.999])
+def test_kalman_with_q_zero_is_rls_with_forgetting_one(rng, lam):
+    """FeKFBlock with Q = 0 and R = lambda (lambda = 1: plain Kalman with R = 1) against a textbook RLS."""
     phi, w_true, noise = _record(rng, 3000)
-    p0 = np.eye(P_) * 1e4
-    kf = FeKFBlock(np.zeros((M, P_)), p0, R=1.0, Q=None)
-    rls = FeRLS(np.zeros((M, P_)), p0, forgetting=1.0)
-    r1, r2 = np.random.default_rng(2), np.random.default_rng(2)
-    a = _run_block(kf, phi, w_true, noise, r1)
-    b = _run_block(rls, phi, w_true, noise, r2)
-    assert np.array_equal(a, b)
+    noise_seq = noise * np.random.default_rng(2).standard_normal((len(phi), M))
+    p0 = np.diag(1.0 / np.abs(phi).max(axis=0) ** 2)  # a unit-information start per parameter
+    kf = FeKFBlock(np.zeros((M, P_)), p0, R=lam, Q=None, forgetting=lam)
+    traj = np.empty((len(phi), M, P_))
+    for k in range(len(phi)):
+        kf.update(phi[k], (w_true - kf.W) @ phi[k] + noise_seq[k])
+        traj[k] = kf.W
+    ref, p_ref = _textbook_rls(phi, w_true, noise_seq, p0, lam)
+    scale = np.max(np.abs(ref), axis=0)  # per parameter: their scales span eight decades
+    assert np.max(np.abs(traj - ref) / scale) < 1e-7
+    assert np.max(np.abs(kf.P - p_ref)) < 1e-7 * np.max(np.abs(p_ref))
+    assert np.max(np.abs(kf.W - w_true) / np.abs(w_true).max(axis=0)) < 0.05  # it converged: not a trivial match
 
 
 def test_rls_reference_implementation_matches(rng):
@@ -99,31 +123,70 @@ def _run_kernel(law, phi, e, n):
     fekf_block_run(n, *law.kernel_args(phi, e))
 
 
+def _two_direction_regressor(n, p):
+    """phi over n samples exciting parameters 0 and 1 only (7 Hz and 13 Hz); the others never."""
+    t = np.arange(n) / 9000
+    phi = np.zeros((n, p))
+    phi[:, 0] = np.sin(2 * np.pi * 7 * t)
+    phi[:, 1] = np.cos(2 * np.pi * 13 * t + 0.3)
+    return phi
+
+
 def test_zero_excitation_for_a_minute_keeps_p_bounded_and_parameters_put(rng):
-    """One minute at 9 kHz without excitation: the anti-windup form keeps P and W put; Q alone
-    would wind P up (shown over one second)."""
+    """One minute at 9 kHz without excitation (phi = 0), both laws given Q > 0: Q alone winds P up by
+    Q per sample (P0 + n Q, exactly), the anti-windup form (P_d in place of Q) keeps P at P0."""
     p0 = np.eye(P_)
+    q = np.eye(P_) * 1e-6
     w0 = rng.normal(size=(M, P_))
-    sg = FeKFBlock(w0.copy(), p0, R=1.0, P_d=p0)
-    plain = FeKFBlock(w0.copy(), p0, R=1.0, Q=np.eye(P_) * 1e-6)
+    sg = FeKFBlock(w0.copy(), p0, R=1.0, Q=q, P_d=p0 * 0.5)
+    plain = FeKFBlock(w0.copy(), p0, R=1.0, Q=q)
     zero, e = np.zeros(P_), np.zeros(M)
-    for _ in range(9000):  # the first second through the law's own update (guards included) ...
+    n1, n = 9000, 9000 * 60
+    for _ in range(n1):  # the first second through the law's own update (guards included) ...
         sg.update(zero, e)
-    _run_kernel(sg, zero, e, 9000 * 59)  # ... the other 59 s through the same compiled update, in one call
-    for _ in range(9000):
         plain.update(zero, e)
-    assert np.allclose(sg.P, p0)  # bounded: unchanged where nothing is excited
+    _run_kernel(sg, zero, e, n - n1)  # ... the other 59 s through the same compiled update, in one call
+    _run_kernel(plain, zero, e, n - n1)
+    np.testing.assert_allclose(np.diagonal(plain.P, axis1=1, axis2=2), 1.0 + n * 1e-6, rtol=1e-9)  # windup: 1.54
+    np.testing.assert_array_equal(sg.P, np.broadcast_to(p0, sg.P.shape))  # bounded: nothing added, nothing lost
     assert np.array_equal(sg.W, w0) and np.array_equal(plain.W, w0)
-    assert np.min(np.diag(plain.P[0])) > 1.0 + 0.99 * 9000 * 1e-6  # Q alone winds P up linearly
 
 
-def test_anti_windup_drives_p_to_the_target_in_excited_directions(rng):
-    phi, w_true, noise = _record(rng, 20000)
-    p_d = np.eye(P_) * 1e-3
-    sg = FeKFBlock(np.zeros((M, P_)), np.eye(P_) * 1e6, R=noise**2, P_d=p_d)
-    _run_block(sg, phi, w_true, noise, rng)
-    eig = np.linalg.eigvalsh(sg.P)
-    assert eig.max() < 1e6 and eig.min() > 0  # bounded and positive
+@pytest.mark.parametrize("form", ["block", "full"])
+def test_anti_windup_drives_p_to_the_target_in_excited_directions(form):
+    """Stenlund-Gustafsson: P_d is the fixed point of P - P phi phi^T P / (phi^T P phi + R)
+    + P_d phi phi^T P_d / (phi^T P_d phi + R); with two of six directions excited P tends to P_d
+    there and stays at P0 in the four never excited, with Q > 0 given (P_d replaces it).  Without the
+    anti-windup term P would fall like R / (n phi^2) ~ 1e-6 in the excited block; with Q alone it
+    would grow in the unexcited ones (P0 + n Q)."""
+    p, n = 6, 20000
+    phi = _two_direction_regressor(n, p)
+    p0 = np.eye(p) * 1e3
+    p_d = np.diag(np.linspace(1e-2, 5e-2, p))
+    q = np.eye(p) * 1e-4
+    rng = np.random.default_rng(4)
+    w_true = rng.normal(size=p)
+    if form == "block":
+        law = FeKFBlock(np.zeros((1, p)), p0, R=1e-2, Q=q, P_d=p_d)
+        plain = FeKFBlock(np.zeros((1, p)), p0, R=1e-2, Q=q)
+        for k in range(n):
+            law.update(phi[k], np.array([(w_true - law.W[0]) @ phi[k]]))
+            plain.update(phi[k], np.array([(w_true - plain.W[0]) @ phi[k]]))
+        P, P_plain, w = law.P[0], plain.P[0], law.W[0]
+    else:
+        law = FeKF(np.zeros(p), p0, R=np.eye(1) * 1e-2, Q=q, P_d=p_d)
+        plain = FeKF(np.zeros(p), p0, R=np.eye(1) * 1e-2, Q=q)
+        for k in range(n):
+            law.update(phi[k][None, :], np.array([(w_true - law.w) @ phi[k]]))
+            plain.update(phi[k][None, :], np.array([(w_true - plain.w) @ phi[k]]))
+        P, P_plain, w = law.P, plain.P, law.w
+    ex, un = slice(0, 2), slice(2, p)
+    np.testing.assert_allclose(P[ex, ex], p_d[ex, ex], rtol=0, atol=1e-6 * p_d[0, 0])
+    np.testing.assert_array_equal(P[un, un], p0[un, un])  # no windup where nothing is excited
+    assert np.all(P[ex, un] == 0)
+    assert np.all(np.diag(P_plain)[un] > 1e3 + 0.99 * n * 1e-4)  # Q alone winds them up
+    np.testing.assert_allclose(w[ex], w_true[ex], rtol=1e-6)  # and it still learns the excited parameters
+    assert np.all(w[un] == 0)
 
 
 def test_nan_samples_are_skipped_and_counted(rng):
