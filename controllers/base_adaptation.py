@@ -309,7 +309,7 @@ class FormAdaptation(BaseAdaptation):
         from .adaptation import FeKF
 
         self.nonlinear = not hasattr(form, "force_regressor")
-        if self.nonlinear and not hasattr(form, "set_theta"):
+        if not hasattr(form, "set_theta"):
             raise ValueError("FormAdaptation adapts the extended or the nonlinear feedforward")
         self._build_filters(model, 132, f_low_hz, f_high_hz, p2)
         self.form = form
@@ -359,8 +359,4 @@ class FormAdaptation(BaseAdaptation):
 
     def push(self) -> None:
         """Hand the current theta to the feedforward."""
-        if self.nonlinear:
-            self.form.set_theta(self._theta)
-            return
-        self.form.theta[:] = self._theta
-        self.form._update_J()
+        self.form.set_theta(self._theta)

@@ -523,6 +523,18 @@ class ExtendedFeedforward(_Guard):
             self.linearize(q_b, v_b)
         self._count += 1
 
+    def set_theta(self, theta: Array) -> None:
+        """Use the parameters theta = [pi_stage (10), k_s (6), d_s (6)] (e.g. adapted ones) from now on.
+
+        Parameters
+        ----------
+        theta : ndarray, shape (22,)
+            Stage inertial parameters (Pinocchio's order) [kg, kg m, kg m^2], suspension
+            stiffness [N/m, N m/rad] and damping [N s/m, N m s/rad] per axis.
+        """
+        self.theta[:] = theta
+        self._update_J()
+
     def _ensure_G(self) -> None:
         """The G_j at the last linearisation point (Pinocchio, 11 RNEA derivatives; for the regressor)."""
         if self._g_fresh:

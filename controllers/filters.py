@@ -124,7 +124,7 @@ class FilterBank:
             n, q, c = f.A.shape[0], f.C.shape[0], f.channels
             if iu < 0 or iu + c > n_inputs:
                 raise ValueError(f"filter bank: a block's inputs {iu}..{iu + c - 1} lie outside u (length {n_inputs})")
-            parts = [f.A.ravel(), f._b, f.C.ravel(), f._d]
+            parts = [f.A.ravel(), f.B.ravel(), f.C.ravel(), f.D.ravel()]
             offs = []
             for part in parts:
                 offs.append(op)

@@ -139,3 +139,31 @@ def test_a_planted_upward_import_fails(tmp_path, victim, line):
     path.write_text(path.read_text() + "\n\ndef _planted() -> None:\n" + line)
     found = violations(tmp_path)
     assert len(found) >= 1 and all(victim in f for f in found), found
+
+
+def private_reaches(root: Path) -> list[str]:
+    """Every ``obj._name`` where ``obj`` is not ``self`` or ``cls``: reaching into another object's state."""
+    found = []
+    for pkg in PACKAGES:
+        for path in (root / pkg).rglob("*.py"):
+            if "__pycache__" in path.parts:
+                continue
+            for node in ast.walk(ast.parse(path.read_text(), str(path))):
+                if (isinstance(node, ast.Attribute) and node.attr.startswith("_") and not node.attr.startswith("__")
+                        and not (isinstance(node.value, ast.Name) and node.value.id in ("self", "cls"))):
+                    found.append(f"{path.relative_to(root)}:{node.lineno}: {ast.unparse(node)}")
+    return found
+
+
+def test_no_object_reaches_into_another_objects_private_state():
+    found = private_reaches(ROOT)
+    assert not found, "access to another object's underscored attributes:\n" + "\n".join(found)
+
+
+def test_a_planted_private_reach_fails(tmp_path):
+    for pkg in PACKAGES:
+        shutil.copytree(ROOT / pkg, tmp_path / pkg, ignore=shutil.ignore_patterns("__pycache__"))
+    path = tmp_path / "avis_mb" / "io" / "sim_io.py"
+    path.write_text(path.read_text() + "\n\ndef _planted(plant):\n    return plant._S\n")
+    found = private_reaches(tmp_path)
+    assert len(found) == 1 and "plant._S" in found[0], found

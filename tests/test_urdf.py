@@ -38,7 +38,7 @@ def test_joint_order_is_mapped_by_name(params, rng):
     ref = AvisModel(params)
     other = AvisModel(params)
     other._attach(permuted)
-    assert not np.array_equal(other._to_pin, np.arange(14)), "the model should be permuted"
+    assert not np.array_equal(other.pinocchio_index, np.arange(14)), "the model should be permuted"
     for _ in range(5):
         q, v = random_state(ref, rng)
         tau = rng.normal(size=8)

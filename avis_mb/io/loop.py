@@ -42,19 +42,27 @@ class Reference(Protocol):
 
 @dataclass
 class LoopResult:
-    """What a run did: samples run, whether it was interrupted, wall time."""
+    """What a run did.
+
+    Attributes
+    ----------
+    samples : int
+        Samples run.
+    interrupted : bool
+        Ended by Ctrl-C before ``n_samples``.
+    wall_s : float
+        Wall time of the loop [s].
+    bad_samples : int
+        Samples whose measurement was NaN/Inf (command held).
+    real_time_factor : float
+        Simulated seconds per wall second at the back-end's sample rate (0 if it has none).
+    """
 
     samples: int
     interrupted: bool
     wall_s: float
     bad_samples: int
-
-    @property
-    def real_time_factor(self) -> float:
-        """Simulated seconds per wall second (at the loop's sample rate); set by :func:`run_loop`."""
-        return self._rtf
-
-    _rtf: float = 0.0
+    real_time_factor: float = 0.0
 
 
 class Progress:
@@ -173,7 +181,6 @@ def run_loop(io: PlantIO, controller: Controller, reference: Reference, n_sample
         wall = time.perf_counter() - t0
         if log is not None and not failed:
             log.close(complete=not interrupted, interrupted=interrupted, samples_run=done)
-    res = LoopResult(samples=done, interrupted=interrupted, wall_s=wall, bad_samples=controller.bad_samples)
     fs = getattr(io, "fs_hz", None)
-    res._rtf = (done / fs) / wall if fs and wall > 0 else 0.0
-    return res
+    return LoopResult(samples=done, interrupted=interrupted, wall_s=wall, bad_samples=controller.bad_samples,
+                      real_time_factor=(done / fs) / wall if fs and wall > 0 else 0.0)

@@ -7,7 +7,6 @@ from numpy.typing import NDArray
 
 from avis_mb.sim.disturbances import FloorMotion
 from avis_mb.io.interface import Command, Measurement, PlantIO
-from avis_mb.sim.kernel import actuate_sample, sense_sample
 from avis_mb.sim.plant import Plant
 
 __all__ = ["SimulatedIO", "TRUTH_LAYOUT", "TRUTH_SIZE"]
@@ -107,12 +106,26 @@ class SimulatedIO(PlantIO):
         if self._sigma and j == 0:
             self._rng.standard_normal(out=self._noise)
             self._noise *= self._sigma
-        sense_sample(plant._S, plant._P, self._floor_rows, k, self._adc, self._noise[j], self._res, self.truth,
-                     self._read)
+        plant.sense_into(self._floor_rows, k, self._adc, self._noise[j], self._res, self.truth, self._read)
         self._sensed = k  # the plant already holds this sample's floor state
         out = self._out
         out.stage_position, out.sample, out.time = float(self._read[12]), k, k / self.fs_hz
         return out
+
+    def pose_into(self, out: Array) -> Array:
+        """The simulated state's 14 coordinates (thesis order) at this sample, into ``out``.
+
+        Parameters
+        ----------
+        out : ndarray, shape (14,)
+            Filled with the floor pose and the 8 dynamic coordinates [m, rad].
+
+        Returns
+        -------
+        ndarray
+            ``out``.
+        """
+        return self.plant.q_into(out)
 
     def write(self, command: Command) -> None:
         """Queue ``command`` and advance the plant by one sample."""
@@ -128,14 +141,6 @@ class SimulatedIO(PlantIO):
             self._load_floor(k)
         if not self.active:
             plant.step(self._zero, 0.0)
-        elif plant.backend == "compiled":  # queue, apply the delayed command and integrate in one call
-            plant.clipped_samples += actuate_sample(plant._S, plant._P, self._dac, k, command.base_voltage,
-                                                    command.stage_current)
-            plant.t += 1.0 / self.fs_hz
-        else:
-            dac = self._dac
-            n = dac.shape[0]
-            dac[k % n, :6], dac[k % n, 6] = command.base_voltage, command.stage_current
-            applied = dac[(k + 1) % n]
-            plant.step(applied[:6], float(applied[6]))
+        else:  # queue, apply the delayed command and integrate (one compiled call)
+            plant.actuate(self._dac, k, command.base_voltage, command.stage_current)
         self.k += 1

@@ -145,6 +145,11 @@ class AvisModel:
         return cls(nominal_parameters(), DEFAULT_URDF)
 
     # -- order mapping ------------------------------------------------------------------
+    @property
+    def pinocchio_index(self) -> NDArray[np.int64]:
+        """Pinocchio's index of each coordinate in thesis order: ``q_pin[pinocchio_index] = q`` (14, a copy)."""
+        return self._to_pin.copy()
+
     def to_pinocchio(self, x: Array) -> Array:
         """Reorder a 14-vector from thesis order to Pinocchio's joint order."""
         if self._ordered:

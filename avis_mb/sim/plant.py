@@ -30,8 +30,10 @@ import pinocchio as pin
 from numpy.typing import NDArray
 
 from avis_mb.model.coordinates import DYNAMIC, FLOOR
+from avis_mb.model.errors import ConfigError
 from avis_mb.model import kernel as model_kernel
 from avis_mb.sim import kernel
+from avis_mb.sim.kernel import actuate_sample, sense_sample
 from avis_mb.model.multibody import AvisModel
 
 __all__ = ["Plant"]
@@ -91,7 +93,7 @@ class Plant:
         self._kernel = kernel
         if backend == "pinocchio":  # Pinocchio's joint order, mapped by name
             self._pm, self._pd = model.model, model.model.createData()
-            self._dp = model._to_pin[DYNAMIC]
+            self._dp = model.pinocchio_index[DYNAMIC]
             if np.all(np.diff(self._dp) == 1):
                 self._dp = slice(int(self._dp[0]), int(self._dp[0]) + 8)
             self._qp, self._vp, self._tau_full = np.zeros(14), np.zeros(14), np.zeros(14)
@@ -105,6 +107,22 @@ class Plant:
         q[FLOOR] = self.floor_state[0]
         q[DYNAMIC] = self.x[:8]
         return q
+
+    def q_into(self, out: Array) -> Array:
+        """The 14 coordinates (floor at the current sample) into ``out`` (14,), without allocating.
+
+        Parameters
+        ----------
+        out : ndarray, shape (14,)
+
+        Returns
+        -------
+        ndarray
+            ``out`` [m, rad].
+        """
+        out[FLOOR] = self.floor_state[0]
+        out[DYNAMIC] = self.x[:8]
+        return out
 
     @property
     def v(self) -> Array:
@@ -264,6 +282,57 @@ class Plant:
             self.x[16:] = i_end
         self.x[:16] = x
         self._advance_floor()
+
+    def sense_into(self, floor_rows: Array, k: int, adc: Array, noise: Array, resolution: float, truth: Array,
+                   out: Array) -> None:
+        """Sample k of the sensors through an ADC ring, in one compiled call (compiled backend's state).
+
+        Loads the prescribed floor of sample k, senses floor and base accelerations (the base's as
+        the mean over the sample just ended) and the quantised encoder, queues them in ``adc`` and
+        reads the delayed row; see :func:`avis_mb.sim.kernel.sense_sample`.
+
+        Parameters
+        ----------
+        floor_rows : ndarray, shape (N, 3, 6)
+            Prescribed floor pose, velocity, acceleration per sample (empty: keep the floor state).
+        k : int
+            Sample number.
+        adc : ndarray, shape (n, 13)
+            ADC ring, n = ADC delay + 1 samples.
+        noise : ndarray, shape (12,)
+            Accelerometer noise of this sample (floor 6, base 6) [m/s^2, rad/s^2].
+        resolution : float
+            Encoder resolution [m]; 0: not quantised.
+        truth : ndarray, shape (19,)
+            Filled with the true a_i, a_f, q_i, dx_m of this sample.
+        out : ndarray, shape (13,)
+            Filled with the delayed ADC row [floor acc 6, base acc 6, encoder].
+        """
+        sense_sample(self._S, self._P, floor_rows, k, adc, noise, resolution, truth, out)
+
+    def actuate(self, dac: Array, k: int, voltages: Array, stage_current: float) -> None:
+        """Queue the command of sample k in the DAC ring and advance one sample with the delayed command.
+
+        Parameters
+        ----------
+        dac : ndarray, shape (n, 7)
+            DAC ring, n = DAC delay + 1 samples: [voltages 6, stage current].
+        k : int
+            Sample number.
+        voltages : ndarray, shape (6,)
+            Base VCM voltages of sample k [V].
+        stage_current : float
+            Stage current of sample k [A].
+        """
+        if self.backend == "compiled":
+            if actuate_sample(self._S, self._P, dac, k, voltages, stage_current):
+                self.clipped_samples += 1
+            self.t += 1.0 / self.fs_hz
+            return
+        n = dac.shape[0]
+        dac[k % n, :6], dac[k % n, 6] = voltages, stage_current
+        applied = dac[(k + 1) % n]
+        self.step(applied[:6], float(applied[6]))
 
     def _advance_floor(self) -> None:
         qf, vf, af = self.floor_state

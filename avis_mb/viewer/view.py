@@ -163,6 +163,7 @@ class AvisViewer:
         self.gmodel = pin.buildGeomFromUrdfString(model.model, model.urdf_text, pin.GeometryType.VISUAL)
         self.gdata = self.gmodel.createData()
         self._pdata = model.model.createData()
+        self._pin_index = model.pinocchio_index
         self._rest = np.zeros(14)
         self.magnification, self.stage_magnification = magnification, stage_magnification
         self._base_frame = model.model.getFrameId("base")
@@ -206,7 +207,7 @@ class AvisViewer:
     def transforms(self, q: Array) -> dict[str, Array]:
         """4x4 transforms of every drawn object for the state ``q`` (14, thesis order)."""
         qp = np.zeros(14)
-        qp[self.model._to_pin] = self._drawn(q)
+        qp[self._pin_index] = self._drawn(q)
         pin.forwardKinematics(self.model.model, self._pdata, qp)
         pin.updateFramePlacements(self.model.model, self._pdata)
         pin.updateGeometryPlacements(self.model.model, self._pdata, self.gmodel, self.gdata)
@@ -294,6 +295,16 @@ class LiveView:
     ``frames`` counts the frames the publisher sent (after :meth:`close`).
     ``scripts/bench_viewer.py`` measures the slow-down.  Use it as a context manager, or call
     :meth:`close`, to stop the publisher.
+
+    Parameters
+    ----------
+    viewer : AvisViewer
+        The viewer whose scene, URL and magnification the publisher uses.
+    io : object
+        The source of the state: ``fs_hz`` [Hz] and ``pose_into(out)``, which fills the 14
+        coordinates in thesis order (:meth:`avis_mb.io.sim_io.SimulatedIO.pose_into`).
+    display_hz : float
+        Frames per second drawn [Hz].
     """
 
     def __init__(self, viewer: AvisViewer, io: Any, display_hz: float = 30.0) -> None:
@@ -322,9 +333,7 @@ class LiveView:
     def __call__(self, k: int, meas: Any) -> None:
         if k % self.every:  # run_loop calls only every ``every`` samples; other callers may not
             return
-        plant, q = self.io.plant, self._q
-        q[FLOOR] = plant.floor_state[0]
-        q[6:] = plant.x[:8]
+        self.io.pose_into(self._q)
         self._buf[0] += 1.0
 
     def close(self) -> None:
