@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 import scipy.signal as sig
 
-from controllers.filters import weak_integrator, weak_integrator_tf
+from controllers.filters import FilterBank, tf_filter, weak_integrator, weak_integrator_tf
 
 FS = 9000.0
 
@@ -62,11 +62,85 @@ def test_velocity_and_position_of_a_sinusoidal_acceleration():
     assert np.max(np.abs(out[last, 1] - x_true)) / np.max(np.abs(x_true)) < 1e-2
 
 
-def test_step_and_run_agree_exactly(rng):
-    u = rng.normal(size=(2000, 6))
-    a, b = weak_integrator(), weak_integrator()
-    stepped = np.array([a.step(row).copy() for row in u])
-    assert np.array_equal(stepped, b.run(u))
+def _rel(a, b):
+    return np.max(np.abs(a - b)) / np.max(np.abs(b))
+
+
+def _weak_integrator_sos(order, alpha):
+    """H = ((s + a)^n - a^n) / (s (s + a)^n) from its zeros and poles (written here, not from
+    weak_integrator_tf): zeros a (w - 1) for the n-th roots of unity w != 1, n poles at -a, gain 1;
+    Tustin s = 2 fs (z - 1) / (z + 1) by scipy.signal.bilinear_zpk, run as second-order sections."""
+    zeros = alpha * (np.exp(2j * np.pi * np.arange(1, order) / order) - 1)
+    zd, pd, kd = sig.bilinear_zpk(zeros, -alpha * np.ones(order), 1.0, FS)
+    return sig.zpk2sos(zd, pd, kd)
+
+
+def _band_pass():
+    """A SIMO test design with poles two decades apart (5 Hz and 500 Hz): rows w2 s and w1 w2 over
+    (s + w1)(s + w2), so tf_filter's balancing and its leading-zero rows are both exercised."""
+    w1, w2 = 2 * np.pi * 5, 2 * np.pi * 500
+    return np.array([[0.0, w2, 0.0], [0.0, 0.0, w1 * w2]]), np.polymul([1, w1], [1, w2])
+
+
+def test_weak_integrator_matches_the_tustin_design_run_by_scipy(rng):
+    """[H a, H^2 a] against scipy's sosfilt of the Tustin-discretised H (and H twice in cascade).
+
+    Tolerance 1e-9: both sides are the same discrete filter, but its triple pole at
+    z = 1 - 7e-4 makes the output sensitive to the rounding of the coefficients; against a
+    long-double run of the exact Tustin coefficients the block is off by 8e-11 and the SOS form
+    by 1.2e-10 (measured), nine orders below a 1 % error."""
+    u = rng.normal(size=(9000, 2))
+    out = weak_integrator(order=3, cutoff_hz=1.0, fs_hz=FS, channels=2).run(u)
+    sos = _weak_integrator_sos(3, 2 * np.pi)
+    v = sig.sosfilt(sos, u, axis=0)
+    x = sig.sosfilt(sos, v, axis=0)
+    assert _rel(out[:, 0], v) < 1e-9
+    assert _rel(out[:, 1], x) < 1e-9
+
+
+def test_tf_filter_matches_lfilter_of_the_bilinear_design(rng):
+    """tf_filter against scipy.signal.bilinear + lfilter of each numerator row: a well-conditioned
+    design, so equal to 1e-12 (measured 2e-14)."""
+    num, den = _band_pass()
+    u = rng.normal(size=(5000, 3))
+    out = tf_filter(num, den, FS, channels=3).run(u)
+    for row in range(2):
+        b, a = sig.bilinear(num[row], den, FS)
+        assert _rel(out[:, row], sig.lfilter(b, a, u, axis=0)) < 1e-12
+
+
+@pytest.mark.parametrize("make", ["weak_integrator", "tf_filter"])
+def test_stepped_state_space_matches_dlsim(rng, make):
+    """The compiled per-sample step against scipy.signal.dlsim of the block's own (A, B, C, D):
+    the recursion x+ = A x + B u, y = C x + D u done by scipy, per channel, to 1e-12 (measured 2e-14)."""
+    block = weak_integrator(channels=3) if make == "weak_integrator" else tf_filter(*_band_pass(), FS, channels=3)
+    u = rng.normal(size=(3000, 3))
+    stepped = np.array([block.step(row).copy() for row in u])  # (N, p, channels)
+    for ch in range(3):
+        _, y, _ = sig.dlsim((block.A, block.B, block.C, block.D, 1 / FS), u[:, ch])
+        for r in range(y.shape[1]):
+            assert _rel(stepped[:, r, ch], y[:, r]) < 1e-12
+
+
+def test_filter_bank_matches_scipy_per_block(rng):
+    """A bank of a weak integrator on inputs 0-1 and the band-pass on input 2, stepped in one compiled
+    call, against scipy per block (dlsim to 1e-12; the independent designs as in the tests above)."""
+    wi = weak_integrator(channels=2)
+    num, den = _band_pass()
+    bp = tf_filter(num, den, FS, channels=1)
+    bank = FilterBank([(wi, 0), (bp, 2)], 3)
+    u = rng.normal(size=(3000, 3))
+    y = np.array([bank.step(row).copy() for row in u])  # wi: (2 rows x 2 channels) row-major, then bp: 2
+    assert y.shape == (3000, 6)
+    sos = _weak_integrator_sos(3, 2 * np.pi)
+    for ch in range(2):
+        _, ref, _ = sig.dlsim((wi.A, wi.B, wi.C, wi.D, 1 / FS), u[:, ch])
+        assert _rel(y[:, ch], ref[:, 0]) < 1e-12 and _rel(y[:, 2 + ch], ref[:, 1]) < 1e-12
+        assert _rel(y[:, ch], sig.sosfilt(sos, u[:, ch])) < 1e-9
+    for row in range(2):
+        b, a = sig.bilinear(num[row], den, FS)
+        assert _rel(y[:, 4 + row], sig.lfilter(b, a, u[:, 2])) < 1e-12
+    np.testing.assert_array_equal(wi.x, bank.X[:wi.x.size].reshape(wi.x.shape))  # the block's state is the bank's
 
 
 def test_nan_input_is_held_and_counted(rng):
