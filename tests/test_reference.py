@@ -73,10 +73,65 @@ def test_short_move_is_jerk_limited():
     assert ref.evaluate([ref.duration])[0, 0] == pytest.approx(1e-6)
 
 
+def _integrate_square_jerk(t, jerk, period):
+    """(r, r', r'', r''') of a jerk +J on the first, -J on the second half of each period, integrated
+    exactly segment by segment (Taylor polynomials of a constant jerk) from the state at t = 0.
+
+    The start state follows from the square wave's half-wave antisymmetry x(t + T/2) = -x(t)
+    (only odd harmonics): a(T/2) = -a(0) gives a0 = -J T/4; v(T/2) = v0 + a0 T/2 + J T^2/8 = -v0
+    gives v0 = 0; r(T/2) = r0 + a0 T^2/8 + J T^3/48 = -r0 gives r0 = J T^3/192.
+    """
+    half = period / 2
+    n_seg = int(np.max(t) // half) + 1
+    states = np.empty((n_seg + 1, 3))
+    states[0] = (jerk * period**3 / 192, 0.0, -jerk * period / 4)
+    jerks = jerk * np.where(np.arange(n_seg) % 2 == 0, 1.0, -1.0)
+    for s in range(n_seg):  # carry the state across each switch: continuity is built in here
+        r0, v0, a0 = states[s]
+        js = jerks[s]
+        states[s + 1] = (r0 + v0 * half + a0 * half**2 / 2 + js * half**3 / 6,
+                         v0 + a0 * half + js * half**2 / 2, a0 + js * half)
+    seg = np.minimum((t // half).astype(int), n_seg - 1)
+    tau = t - seg * half
+    r0, v0, a0 = states[seg].T
+    js = jerks[seg]
+    return np.array([r0 + v0 * tau + a0 * tau**2 / 2 + js * tau**3 / 6,
+                     v0 + a0 * tau + js * tau**2 / 2, a0 + js * tau, js])
+
+
 def test_step_and_samples_agree_exactly():
-    a, b = JerkSquareWave(stroke=2e-3), JerkSquareWave(stroke=2e-3)
-    stepped = np.column_stack([a.step().copy() for _ in range(3000)])  # step() reuses its buffer
-    assert np.array_equal(stepped, b.samples(3000))
+    """The per-sample stream (step(), as the controller reads it, and samples()) over 3 s, 18.75 periods,
+    against the exact piecewise-polynomial integration of the square-wave jerk done here."""
+    stroke, f = 2e-3, 6.25
+    ref = JerkSquareWave(stroke=stroke, frequency_hz=f, fs_hz=FS)
+    n = int(3 * FS)
+    stepped = np.column_stack([ref.step().copy() for _ in range(n)])  # step() reuses its buffer
+    jerk = 192 * f**3 * stroke / 2  # r between +-stroke/2: r0 = J T^3/192 = stroke/2
+    exact = _integrate_square_jerk(np.arange(n) / FS, jerk, 1 / f)
+    assert np.max(exact[0]) == pytest.approx(stroke / 2, rel=1e-6)
+    for i in range(4):
+        assert np.max(np.abs(stepped[i] - exact[i])) < 1e-10 * np.max(np.abs(exact[i])), i
+    later = JerkSquareWave(stroke=stroke, frequency_hz=f, fs_hz=FS)
+    later.samples(n // 2)
+    part = later.samples(n - n // 2)  # continues from sample n/2
+    assert np.max(np.abs(part[0] - exact[0, n // 2:])) < 1e-10 * stroke
+
+
+def test_jerk_square_wave_is_continuous_across_its_switches():
+    """r, r', r'' continuous at every jerk switch (half periods, 10 of them), the jerk jumping by 2 J."""
+    ref = JerkSquareWave(stroke=2e-3, frequency_hz=6.25)
+    J, half = ref.jerk, ref.period / 2
+    eps = 1e-9
+    v_max, a_max = J * ref.period**2 / 32, J * ref.period / 4  # peak |r'| (at quarter periods), |r''|
+    for k in range(1, 11):
+        before, after = ref.evaluate([k * half - eps, k * half + eps]).T
+        jumps = np.abs(after - before)
+        # across 2 eps a continuous function moves by at most 2 eps times its derivative's peak
+        assert jumps[0] <= 2 * eps * v_max * 1.01 + 1e-18
+        assert jumps[1] <= 2 * eps * a_max * 1.01 + 1e-15
+        assert jumps[2] <= 2 * eps * J * 1.01 + 1e-12
+        assert jumps[3] == pytest.approx(2 * J)
+        assert abs(before[2]) == pytest.approx(a_max, rel=1e-6)  # the acceleration peaks at the switches
 
 
 def test_reference_beyond_the_joint_limit_is_refused(params):
