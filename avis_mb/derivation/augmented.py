@@ -78,26 +78,73 @@ def _rot_factors(theta: Array) -> tuple[Array, Array, Array, Array, Array, Array
 
 
 def cardan_rotation(theta: Array) -> Array:
-    """R = Rx(theta_x) Ry(theta_y) Rz(theta_z): body frame to O."""
+    """R = Rx(theta_x) Ry(theta_y) Rz(theta_z): body frame to O.
+
+    Parameters
+    ----------
+    theta : ndarray, shape (3,)
+        Cardan XYZ angles [theta_x, theta_y, theta_z] [rad].
+
+    Returns
+    -------
+    ndarray, shape (3, 3)
+        Rotation matrix from the body frame to the inertial frame O [-].
+    """
     rx, ry, rz, *_ = _rot_factors(theta)
     return rx @ ry @ rz
 
 
 def cardan_rotation_derivatives(theta: Array) -> tuple[Array, Array, Array]:
-    """dR/dtheta_x, dR/dtheta_y, dR/dtheta_z (analytic)."""
+    """dR/dtheta_x, dR/dtheta_y, dR/dtheta_z (analytic).
+
+    Parameters
+    ----------
+    theta : ndarray, shape (3,)
+        Cardan XYZ angles [theta_x, theta_y, theta_z] [rad].
+
+    Returns
+    -------
+    tuple of three ndarray, shape (3, 3)
+        Partial derivatives of :func:`cardan_rotation` with respect to theta_x,
+        theta_y and theta_z [1/rad].
+    """
     rx, ry, rz, drx, dry, drz = _rot_factors(theta)
     return drx @ ry @ rz, rx @ dry @ rz, rx @ ry @ drz
 
 
 def cardan_rate_matrix(theta: Array) -> Array:
-    """S(theta) with body-frame angular velocity omega = S theta_dot [rad/s]."""
+    """S(theta) with body-frame angular velocity omega = S theta_dot [rad/s].
+
+    Parameters
+    ----------
+    theta : ndarray, shape (3,)
+        Cardan XYZ angles [rad]; only theta_y and theta_z enter.
+
+    Returns
+    -------
+    ndarray, shape (3, 3)
+        Rate matrix S [-], mapping angle rates [rad/s] to the body-frame angular velocity [rad/s].
+    """
     _, b, c = theta
     cb, sb, cc, sc = np.cos(b), np.sin(b), np.cos(c), np.sin(c)
     return np.array([[cb * cc, sc, 0.0], [-cb * sc, cc, 0.0], [sb, 0.0, 1.0]])
 
 
 def cardan_rate_matrix_dot(theta: Array, theta_dot: Array) -> Array:
-    """dS/dt for the given angle rates."""
+    """dS/dt for the given angle rates.
+
+    Parameters
+    ----------
+    theta : ndarray, shape (3,)
+        Cardan XYZ angles [rad].
+    theta_dot : ndarray, shape (3,)
+        Their rates [rad/s].
+
+    Returns
+    -------
+    ndarray, shape (3, 3)
+        Time derivative of :func:`cardan_rate_matrix` [1/s].
+    """
     _, b, c = theta
     _, bd, cd = theta_dot
     cb, sb, cc, sc = np.cos(b), np.sin(b), np.cos(c), np.sin(c)
@@ -109,7 +156,22 @@ def cardan_rate_matrix_dot(theta: Array, theta_dot: Array) -> Array:
 
 
 def body_mass_matrix(body: Body, theta: Array) -> Array:
-    """6x6 mass matrix of one body in [r, theta] coordinates: diag(m I, S^T J S)."""
+    """6x6 mass matrix of one body in [r, theta] coordinates: diag(m I, S^T J S).
+
+    One diagonal block of M in (3.4).
+
+    Parameters
+    ----------
+    body : Body
+        Mass [kg] and body-frame inertia tensor [kg m^2] of the body.
+    theta : ndarray, shape (3,)
+        Cardan XYZ angles of the body [rad].
+
+    Returns
+    -------
+    ndarray, shape (6, 6)
+        Mass matrix [kg, kg m^2], translational block first.
+    """
     s = cardan_rate_matrix(theta)
     m = np.zeros((6, 6))
     m[:3, :3] = body.mass * np.eye(3)
@@ -118,7 +180,22 @@ def body_mass_matrix(body: Body, theta: Array) -> Array:
 
 
 def body_velocity_forces(body: Body, theta: Array, theta_dot: Array) -> Array:
-    """Velocity terms of one body, h = [0, S^T (J Sdot theta_dot + omega x J omega)]."""
+    """Velocity terms of one body, h = [0, S^T (J Sdot theta_dot + omega x J omega)].
+
+    Parameters
+    ----------
+    body : Body
+        Body whose inertia tensor J [kg m^2] is used.
+    theta : ndarray, shape (3,)
+        Cardan XYZ angles of the body [rad].
+    theta_dot : ndarray, shape (3,)
+        Their rates [rad/s].
+
+    Returns
+    -------
+    ndarray, shape (6,)
+        Generalised velocity forces [N, N m]; the translational part is zero.
+    """
     s = cardan_rate_matrix(theta)
     omega = s @ theta_dot
     j = body.inertia
@@ -141,6 +218,18 @@ def constraints(params: AvisParameters, qa: Array) -> Array:
 
     ``R_i^T (r_m - r_i) - [dx_m, 0, h_m - h_i]``, ``theta_m - theta_i``,
     ``R_i^T (r_c - r_i) - [0, 0, dz_c + h_c - h_i]``, ``theta_c - theta_i``.
+
+    Parameters
+    ----------
+    params : AvisParameters
+        System parameters; the body heights h_i, h_m, h_c [m] enter.
+    qa : ndarray, shape (26,)
+        Augmented coordinates (3.1) [m, rad].
+
+    Returns
+    -------
+    ndarray, shape (12,)
+        Constraint residuals [m, rad]; zero on the constraint manifold.
     """
     hm, hc = _offsets(params)
     r_i, th_i = qa[6:9], qa[9:12]
@@ -154,7 +243,22 @@ def constraints(params: AvisParameters, qa: Array) -> Array:
 
 
 def constraint_jacobian(params: AvisParameters, qa: Array) -> Array:
-    """Phi_q = dC/dq, 12x26, analytic."""
+    """Phi_q = dC/dq, 12x26, analytic.
+
+    The Jacobian of the constraints (3.3) used in (3.4).
+
+    Parameters
+    ----------
+    params : AvisParameters
+        System parameters (not used: the Jacobian does not depend on the heights).
+    qa : ndarray, shape (26,)
+        Augmented coordinates (3.1) [m, rad].
+
+    Returns
+    -------
+    ndarray, shape (12, 26)
+        Constraint Jacobian [-, m/rad in the columns of the base angles].
+    """
     r_i, th_i = qa[6:9], qa[9:12]
     rt = cardan_rotation(th_i).T
     dr = cardan_rotation_derivatives(th_i)
@@ -177,6 +281,20 @@ def constraint_gamma(params: AvisParameters, qa: Array, va: Array) -> Array:
     With R_dot = R [omega]x and R_ddot|_{theta_dd=0} = R([omega]x^2 + [omega_dot]x),
     ``gamma = -(R_ddot^T u + 2 R_dot^T u_dot)`` for each position constraint,
     and zero for the angle constraints.
+
+    Parameters
+    ----------
+    params : AvisParameters
+        System parameters (not used).
+    qa : ndarray, shape (26,)
+        Augmented coordinates (3.1) [m, rad].
+    va : ndarray, shape (26,)
+        Augmented velocities [m/s, rad/s].
+
+    Returns
+    -------
+    ndarray, shape (12,)
+        Convective term gamma [m/s^2, rad/s^2].
     """
     r_i, th_i = qa[6:9], qa[9:12]
     rd_i, thd_i = va[6:9], va[9:12]
@@ -199,6 +317,22 @@ def absolute_coordinates(params: AvisParameters, q: Array, v: Array | None = Non
 
     Solves C(q) = 0 for q^d (stage and compliant-mode poses) and
     ``Phi_qd qd^d = -Phi_qi qd^i`` for their velocities.
+
+    Parameters
+    ----------
+    params : AvisParameters
+        System parameters; the rest heights h_f, h_i, h_m, h_c [m] are added.
+    q : ndarray, shape (14,)
+        Independent coordinates (3.5), z_f and z_i measured from rest [m, rad].
+    v : ndarray, shape (14,), optional
+        Independent velocities [m/s, rad/s]; if omitted the velocities returned are zero.
+
+    Returns
+    -------
+    qa : ndarray, shape (26,)
+        Augmented coordinates (3.1), heights absolute in O [m, rad].
+    va : ndarray, shape (26,)
+        Augmented velocities [m/s, rad/s].
     """
     hm, hc = _offsets(params)
     qa = np.zeros(26)
@@ -220,7 +354,20 @@ def absolute_coordinates(params: AvisParameters, q: Array, v: Array | None = Non
 
 
 def augmented_mass_matrix(params: AvisParameters, qa: Array) -> Array:
-    """Block-diagonal 26x26 mass matrix M of (3.4); dx_m and dz_c carry no mass."""
+    """Block-diagonal 26x26 mass matrix M of (3.4); dx_m and dz_c carry no mass.
+
+    Parameters
+    ----------
+    params : AvisParameters
+        System parameters (masses [kg], inertia tensors [kg m^2]).
+    qa : ndarray, shape (26,)
+        Augmented coordinates (3.1) [m, rad]; the body angles enter.
+
+    Returns
+    -------
+    ndarray, shape (26, 26)
+        Mass matrix [kg, kg m^2].
+    """
     m = np.zeros((26, 26))
     for k, body in enumerate(_bodies(params)):
         sl = slice(6 * k, 6 * k + 6)
@@ -229,7 +376,22 @@ def augmented_mass_matrix(params: AvisParameters, qa: Array) -> Array:
 
 
 def augmented_applied_forces(params: AvisParameters, qa: Array, va: Array) -> Array:
-    """Q_A of (3.4) without actuators: gravity minus the Cardan velocity terms (26)."""
+    """Q_A of (3.4) without actuators: gravity minus the Cardan velocity terms (26).
+
+    Parameters
+    ----------
+    params : AvisParameters
+        System parameters (masses [kg], inertia tensors [kg m^2], gravity [m/s^2]).
+    qa : ndarray, shape (26,)
+        Augmented coordinates (3.1) [m, rad].
+    va : ndarray, shape (26,)
+        Augmented velocities [m/s, rad/s].
+
+    Returns
+    -------
+    ndarray, shape (26,)
+        Applied generalised forces [N, N m].
+    """
     qf = np.zeros(26)
     for k, body in enumerate(_bodies(params)):
         sl = slice(6 * k, 6 * k + 6)
@@ -251,6 +413,18 @@ def reduced_mass_matrix(params: AvisParameters, q: Array) -> Array:
     """M_hat of (3.10), 14x14, in the independent coordinates (3.5).
 
     ``M_hat = M^ii - M^id Phi_d^-1 Phi_i - Phi_i^T Phi_d^-T [M^di - M^dd Phi_d^-1 Phi_i]``.
+
+    Parameters
+    ----------
+    params : AvisParameters
+        System parameters.
+    q : ndarray, shape (14,)
+        Independent coordinates (3.5) [m, rad].
+
+    Returns
+    -------
+    ndarray, shape (14, 14)
+        Reduced mass matrix [kg, kg m, kg m^2].
     """
     qa, _ = absolute_coordinates(params, q)
     m = augmented_mass_matrix(params, qa)
@@ -269,8 +443,19 @@ def reduced_forces(params: AvisParameters, q: Array, v: Array, tau: Array | None
 
     Parameters
     ----------
+    params : AvisParameters
+        System parameters.
+    q : ndarray, shape (14,)
+        Independent coordinates (3.5) [m, rad].
+    v : ndarray, shape (14,)
+        Independent velocities [m/s, rad/s].
     tau : ndarray, shape (14,), optional
         Generalised actuator forces on the independent coordinates [N, N m].
+
+    Returns
+    -------
+    ndarray, shape (14,)
+        Reduced generalised forces Q_hat [N, N m] (plus ``tau`` if given).
     """
     m, phi, gamma, qf, _ = _reduction(params, q, v)
     d, i = DEPENDENT, INDEPENDENT
@@ -281,7 +466,20 @@ def reduced_forces(params: AvisParameters, q: Array, v: Array, tau: Array | None
 
 
 def reduced_stiffness_damping(params: AvisParameters) -> tuple[Array, Array]:
-    """K_hat = K^ii and D_hat = D^ii of (3.10), 14x14."""
+    """K_hat = K^ii and D_hat = D^ii of (3.10), 14x14.
+
+    Parameters
+    ----------
+    params : AvisParameters
+        System parameters (suspension, stage and compliant-mode springs and dampers).
+
+    Returns
+    -------
+    K_hat : ndarray, shape (14, 14)
+        Stiffness [N/m, N m/rad].
+    D_hat : ndarray, shape (14, 14)
+        Damping [N s/m, N m s/rad].
+    """
     return stiffness_damping_matrices(params)
 
 
@@ -291,6 +489,24 @@ def reduced_forward_dynamics(params: AvisParameters, q: Array, v: Array, tau: Ar
 
     The floor rows are dropped and the prescribed floor acceleration moved to
     the right-hand side: ``M_hat_dd a_d = [Q_hat - D_hat qd - K_hat q]_d - M_hat_df a_f``.
+
+    Parameters
+    ----------
+    params : AvisParameters
+        System parameters.
+    q : ndarray, shape (14,)
+        Independent coordinates (3.5) [m, rad].
+    v : ndarray, shape (14,)
+        Independent velocities [m/s, rad/s].
+    tau : ndarray, shape (8,)
+        Generalised actuator forces on the dynamic coordinates (base 6, dx_m, dz_c) [N, N m].
+    floor_acc : ndarray, shape (6,)
+        Prescribed floor acceleration [m/s^2, rad/s^2].
+
+    Returns
+    -------
+    ndarray, shape (8,)
+        Accelerations of the dynamic coordinates [m/s^2, rad/s^2].
     """
     m_hat = reduced_mass_matrix(params, q)
     k_hat, d_hat = reduced_stiffness_damping(params)
@@ -302,7 +518,24 @@ def reduced_forward_dynamics(params: AvisParameters, q: Array, v: Array, tau: Ar
 
 
 def reduced_inverse_dynamics(params: AvisParameters, q: Array, v: Array, a: Array) -> Array:
-    """Generalised forces for given accelerations from (3.9): M_hat a - Q_hat + D_hat qd + K_hat q."""
+    """Generalised forces for given accelerations from (3.9): M_hat a - Q_hat + D_hat qd + K_hat q.
+
+    Parameters
+    ----------
+    params : AvisParameters
+        System parameters.
+    q : ndarray, shape (14,)
+        Independent coordinates (3.5) [m, rad].
+    v : ndarray, shape (14,)
+        Independent velocities [m/s, rad/s].
+    a : ndarray, shape (14,)
+        Independent accelerations [m/s^2, rad/s^2].
+
+    Returns
+    -------
+    ndarray, shape (14,)
+        Generalised forces on the independent coordinates [N, N m], gravity included.
+    """
     k_hat, d_hat = reduced_stiffness_damping(params)
     return reduced_mass_matrix(params, q) @ a - reduced_forces(params, q, v) + d_hat @ v + k_hat @ q
 
@@ -316,6 +549,24 @@ def kkt_forward_dynamics(params: AvisParameters, q: Array, v: Array, tau: Array,
 
         [ M     Phi_q^T ] [ qdd    ]   [ Q_A - D qd - K q ]
         [ Phi_q    0    ] [ lambda ] = [ gamma            ]
+
+    Parameters
+    ----------
+    params : AvisParameters
+        System parameters.
+    q : ndarray, shape (14,)
+        Independent coordinates (3.5) [m, rad].
+    v : ndarray, shape (14,)
+        Independent velocities [m/s, rad/s].
+    tau : ndarray, shape (8,)
+        Generalised actuator forces on the dynamic coordinates (base 6, dx_m, dz_c) [N, N m].
+    floor_acc : ndarray, shape (6,)
+        Prescribed floor acceleration [m/s^2, rad/s^2].
+
+    Returns
+    -------
+    ndarray, shape (8,)
+        Accelerations of the dynamic coordinates [m/s^2, rad/s^2].
     """
     m, phi, gamma, qf, _ = _reduction(params, q, v)
     k_hat, d_hat = reduced_stiffness_damping(params)
@@ -379,10 +630,17 @@ def feedforward_linear_map(params: AvisParameters) -> tuple[Array, Array]:
     them survive); the columns of ``A`` are its responses to unit signals and
     ``F0`` the constant (gravity) part.  The affinity is checked by the tests.
 
+    Parameters
+    ----------
+    params : AvisParameters
+        System parameters.
+
     Returns
     -------
     A : ndarray, shape (6, 24)
+        Force per unit signal [N, N m per m, rad, m/s, rad/s, m/s^2, rad/s^2].
     F0 : ndarray, shape (6,)
+        Constant part [N, N m] (gravity).
     """
     def ff(s: Array) -> Array:
         return feedforward_forces(params, s[0:6], s[6:12], s[12:18], tuple(s[18:21]), tuple(s[21:24]))

@@ -27,7 +27,20 @@ Array = NDArray[np.float64]
 
 
 def rel_err(a: Array, b: Array) -> float:
-    """max |a - b| / max |b| over all entries."""
+    """max |a - b| / max |b| over all entries.
+
+    Parameters
+    ----------
+    a : array_like
+        Value under test (any shape, any unit).
+    b : array_like
+        Reference value, same shape and unit as ``a``.
+
+    Returns
+    -------
+    float
+        Relative error [-]; the denominator is floored at the smallest positive float.
+    """
     a, b = np.asarray(a), np.asarray(b)
     return float(np.max(np.abs(a - b)) / max(np.max(np.abs(b)), np.finfo(float).tiny))
 
@@ -38,6 +51,22 @@ def random_state(model: AvisModel, rng: np.random.Generator, tilt: float = 0.5) 
     Rotations uniform in +-``tilt`` rad, translations and stage/compliant
     offsets uniform within their joint limits; velocities of 0.1 m/s and
     1 rad/s scale.
+
+    Parameters
+    ----------
+    model : AvisModel
+        Model whose joint limits ``lower`` and ``upper`` [m, rad] bound the draw.
+    rng : numpy.random.Generator
+        Random number generator.
+    tilt : float, optional
+        Bound of the uniformly drawn floor and base angles [rad].
+
+    Returns
+    -------
+    q : ndarray, shape (14,)
+        Independent coordinates (3.5) [m, rad].
+    v : ndarray, shape (14,)
+        Velocities, normal with standard deviation 0.1 m/s and 1 rad/s [m/s, rad/s].
     """
     q = rng.uniform(model.lower, model.upper)
     rot = np.r_[3:6, 9:12]
@@ -49,7 +78,19 @@ def random_state(model: AvisModel, rng: np.random.Generator, tilt: float = 0.5) 
 
 @dataclass(frozen=True)
 class CheckRow:
-    """One line of the cross-check table."""
+    """One line of the cross-check table.
+
+    Attributes
+    ----------
+    quantity : str
+        What is checked (e.g. "mass matrix M (14x14)").
+    reference : str
+        What it is held against, with the thesis equation (e.g. "augmented (3.10)").
+    error : float
+        Worst relative error over the states, max|a - b| / max|b| [-].
+    tolerance : float
+        Largest accepted error [-].
+    """
 
     quantity: str
     reference: str
@@ -58,11 +99,38 @@ class CheckRow:
 
     @property
     def ok(self) -> bool:
+        """Whether ``error`` is within ``tolerance``."""
         return self.error <= self.tolerance
 
 
 def linearize_fd(model: AvisModel, q: Array, v: Array, tau: Array, rel_step: float = 1e-6) -> tuple[Array, Array, Array]:
-    """A, B, E of :meth:`AvisModel.linearize` by central finite differences of forward_dynamics."""
+    """A, B, E of :meth:`AvisModel.linearize` by central finite differences of forward_dynamics.
+
+    The state is x = [q_d, v_d] of the 8 dynamic coordinates, the floor input
+    w = [q_f, v_f], and the model is xd = [v_d, forward_dynamics(q, v, tau)].
+
+    Parameters
+    ----------
+    model : AvisModel
+        Model to linearise.
+    q : ndarray, shape (14,)
+        Independent coordinates at the linearisation point [m, rad].
+    v : ndarray, shape (14,)
+        Velocities at the linearisation point [m/s, rad/s].
+    tau : ndarray, shape (8,)
+        Generalised forces on the dynamic coordinates at that point [N, N m].
+    rel_step : float, optional
+        Difference step relative to max(1, max|z|) of the differentiated vector [-].
+
+    Returns
+    -------
+    A : ndarray, shape (16, 16)
+        d xd / d x [1/s, 1/s^2].
+    B : ndarray, shape (16, 8)
+        d xd / d tau [1/kg, 1/(kg m^2)].
+    E : ndarray, shape (16, 12)
+        d xd / d w [1/s, 1/s^2].
+    """
     d = DYNAMIC
     x = np.concatenate([q[d], v[d]])
     w = np.concatenate([q[FLOOR], v[FLOOR]])
@@ -91,6 +159,19 @@ def free_vibration_energy(model: AvisModel, q0: Array, v0: Array, duration: floa
     Integrates the 8 dynamic coordinates with :func:`rk4_step` at step ``dt``.
     Damping is removed from a copy of the parameters; ``q0``'s floor block is
     ignored (floor at rest at zero).
+
+    Parameters
+    ----------
+    model : AvisModel
+        Model whose parameters (damping removed) are integrated.
+    q0 : ndarray, shape (14,)
+        Initial coordinates [m, rad]; only the 8 dynamic ones are used.
+    v0 : ndarray, shape (14,)
+        Initial velocities [m/s, rad/s]; only the 8 dynamic ones are used.
+    duration : float
+        Length of the simulation [s].
+    dt : float
+        Integration step [s].
 
     Returns
     -------
@@ -140,6 +221,22 @@ def cross_check(model: AvisModel, n: int = 25, seed: int = 0, tilt: float = 0.5)
     linearisation against central finite differences, and the derived (3.11)
     against Pinocchio inverse dynamics with the base at zero.  Each error is
     the worst over the states of max|a - b| / max|b|.
+
+    Parameters
+    ----------
+    model : AvisModel
+        Pinocchio model under test; its parameters feed the independent derivations.
+    n : int, optional
+        Number of random states (the linearisation is checked at the first five).
+    seed : int, optional
+        Seed of the random number generator.
+    tilt : float, optional
+        Bound of the random floor and base angles [rad], see :func:`random_state`.
+
+    Returns
+    -------
+    list of CheckRow
+        Twelve rows, one per quantity, with error and tolerance.
     """
     p = model.params
     rng = np.random.default_rng(seed)
@@ -203,7 +300,22 @@ def cross_check(model: AvisModel, n: int = 25, seed: int = 0, tilt: float = 0.5)
 
 
 def format_table(rows: list[CheckRow], n: int, tilt: float) -> str:
-    """Markdown table of :func:`cross_check` rows."""
+    """Markdown table of :func:`cross_check` rows.
+
+    Parameters
+    ----------
+    rows : list of CheckRow
+        Rows returned by :func:`cross_check`.
+    n : int
+        Number of random states they were computed at (for the caption).
+    tilt : float
+        Bound of the random angles [rad] (for the caption).
+
+    Returns
+    -------
+    str
+        Caption and table, one row per check, marked "ok" or "FAIL".
+    """
     out = [f"Cross-checks at {n} random states (rotations up to {tilt} rad, offsets up to the joint limits);",
            "error = worst max|a - b| / max|b|.", "",
            "| quantity | held against | error | tolerance | |", "| --- | --- | --- | --- | --- |"]
@@ -243,6 +355,17 @@ def feedforward_equations(p: AvisParameters) -> str:
 
     The coefficients come from :func:`avis_mb.derivation.augmented.feedforward_linear_map`
     (numbers); each is named by the parameter expression it equals to 1e-9.
+
+    Parameters
+    ----------
+    p : AvisParameters
+        System parameters the coefficients are derived from.
+
+    Returns
+    -------
+    str
+        Text, two lines per base axis: the named terms (signs the thesis prints
+        differently marked "[thesis: sign flipped]") and the numeric coefficients [N, N m per signal unit].
     """
     a, f0 = aug.feedforward_linear_map(p)
     syms = _symbols(p)

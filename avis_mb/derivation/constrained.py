@@ -95,7 +95,23 @@ class ConstrainedAvis:
         self.K, self.D = stiffness_damping_matrices(params)
 
     def state(self, q: Array, v: Array) -> tuple[Array, Array]:
-        """26 Pinocchio coordinates/velocities consistent with the 14 independent ones."""
+        """26 Pinocchio coordinates/velocities consistent with the 14 independent ones.
+
+        Parameters
+        ----------
+        q : ndarray, shape (14,)
+            Independent coordinates (3.5) [m, rad].
+        v : ndarray, shape (14,)
+            Independent velocities [m/s, rad/s].
+
+        Returns
+        -------
+        q26 : ndarray, shape (26,)
+            Pinocchio coordinates (floor 6, base 6, dx_m, dz_c, stage 6, compliant 6) [m, rad];
+            floor and base heights relative to their rest heights, stage and compliant mode absolute in O.
+        v26 : ndarray, shape (26,)
+            Velocities in the same order [m/s, rad/s].
+        """
         qa, va = absolute_coordinates(self.params, q, v)
         qa[2] -= self.params.floor.height
         qa[8] -= self.params.base.height
@@ -103,7 +119,18 @@ class ConstrainedAvis:
         return qa[order], va[order]
 
     def constraint_residual(self, q26: Array) -> float:
-        """Largest placement error of the two welds [m, rad]."""
+        """Largest placement error of the two welds [m, rad].
+
+        Parameters
+        ----------
+        q26 : ndarray, shape (26,)
+            Pinocchio coordinates, as returned by :meth:`state` [m, rad].
+
+        Returns
+        -------
+        float
+            Largest entry of |log6| of the relative placement of the two welded frames [m, rad].
+        """
         pin.forwardKinematics(self.model, self.data, q26)
         err = 0.0
         for cm in self.constraint_models:
@@ -121,6 +148,11 @@ class ConstrainedAvis:
             Independent coordinates and velocities (thesis order).
         tau : ndarray, shape (8,)
             Generalised actuator forces on the dynamic coordinates [N, N m].
+
+        Returns
+        -------
+        ndarray, shape (8,)
+            Accelerations [base 6, dx_m, dz_c] [m/s^2, rad/s^2], after ``iterations`` proximal solves.
         """
         q26, v26 = self.state(q, v)
         tau26 = np.zeros(26)
