@@ -20,13 +20,30 @@ from meshcat.servers.zmqserver import ZMQWebSocketBridge
 
 
 class LoopbackBridge(ZMQWebSocketBridge):
-    """The meshcat bridge with its HTTP/websocket server bound to ``host``."""
+    """The meshcat bridge with its HTTP/websocket server bound to ``host``.
+
+    Parameters
+    ----------
+    host : str
+        Address the HTTP/websocket port is bound to (e.g. "127.0.0.1").
+    port : int
+        HTTP/websocket port.
+    zmq_port : int
+        ZeroMQ command port, bound to 127.0.0.1.
+    """
 
     def __init__(self, host: str, port: int, zmq_port: int) -> None:
         self._bind = host
         super().__init__(zmq_url=f"tcp://127.0.0.1:{zmq_port}", host=host, port=port)
 
     def make_app(self):
+        """meshcat's tornado application, its ``listen`` bound to ``host``.
+
+        Returns
+        -------
+        tornado.web.Application
+            The application of :class:`ZMQWebSocketBridge` whose ``listen(port, ...)`` passes ``address=host``.
+        """
         app = super().make_app()
         listen, bind = app.listen, self._bind
         app.listen = lambda port, **kw: listen(port, address=bind, **kw)
@@ -34,7 +51,20 @@ class LoopbackBridge(ZMQWebSocketBridge):
 
 
 def port_free(host: str, port: int) -> bool:
-    """True if ``port`` can be bound on ``host``."""
+    """True if ``port`` can be bound on ``host``.
+
+    Parameters
+    ----------
+    host : str
+        IPv4 or IPv6 address (IPv6 if it contains ":").
+    port : int
+        TCP port.
+
+    Returns
+    -------
+    bool
+        Whether a TCP socket could be bound to (host, port) just now.
+    """
     family = socket.AF_INET6 if ":" in host else socket.AF_INET
     with socket.socket(family, socket.SOCK_STREAM) as s:
         try:
@@ -45,7 +75,18 @@ def port_free(host: str, port: int) -> bool:
 
 
 def free_port(host: str = "127.0.0.1") -> int:
-    """A port the OS reports free on ``host`` now."""
+    """A port the OS reports free on ``host`` now.
+
+    Parameters
+    ----------
+    host : str, optional
+        IPv4 or IPv6 address (IPv6 if it contains ":").
+
+    Returns
+    -------
+    int
+        TCP port the OS assigned to a socket bound to port 0 (free now, not reserved).
+    """
     family = socket.AF_INET6 if ":" in host else socket.AF_INET
     with socket.socket(family, socket.SOCK_STREAM) as s:
         s.bind((host, 0))
@@ -53,6 +94,18 @@ def free_port(host: str = "127.0.0.1") -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Command line: start the bound meshcat server and run it until SIGTERM or SIGINT.
+
+    Parameters
+    ----------
+    argv : list of str, optional
+        Arguments (``--host``, ``--port``, ``--zmq-port``); ``sys.argv[1:]`` if omitted.
+
+    Returns
+    -------
+    int
+        Exit status: 0 after a clean stop, 2 if a port is in use.
+    """
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--host", default="127.0.0.1", help="address of the HTTP/websocket port (default 127.0.0.1)")
     parser.add_argument("--port", type=int, default=7000)

@@ -63,6 +63,26 @@ class ViewerServer:
         self._proc: subprocess.Popen | None = None
 
     def start(self, timeout_s: float = 20.0) -> "ViewerServer":
+        """Start ``python -m avis_mb.viewer.server`` and wait for its URLs.
+
+        Sets :attr:`zmq_url` and :attr:`web_url` from the lines the server prints.
+
+        Parameters
+        ----------
+        timeout_s : float, optional
+            Longest wait for the ``web_url=`` line [s]; the server is stopped if it passes.
+
+        Returns
+        -------
+        ViewerServer
+            This server (so that ``ViewerServer().start()`` can be assigned).
+
+        Raises
+        ------
+        ViewerError
+            If the server exits before printing its URL (the message carries its last stderr line)
+            or gives none within ``timeout_s``.
+        """
         self._proc = subprocess.Popen([sys.executable, "-u", "-m", "avis_mb.viewer.server", "--host", self.host,
                                        "--port", str(self.port)], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                                       text=True)
@@ -126,7 +146,24 @@ def _label_png(text: str) -> bytes:
 
 
 def default_magnification(q_i: Array, target_m: float = 0.05) -> float:
-    """A power of ten that draws the largest base excursion of ``q_i`` (N, 6) about ``target_m`` large."""
+    """A power of ten that draws the largest base excursion of ``q_i`` (N, 6) about ``target_m`` large.
+
+    The excursion is the largest deviation from the mean pose over the samples: of the
+    translations [m], or of the angles [rad] times 0.3 m, whichever is larger (NaNs ignored).
+
+    Parameters
+    ----------
+    q_i : array_like, shape (N, 6)
+        Base poses [x_i, y_i, z_i, theta_ix, theta_iy, theta_iz] [m, rad].
+    target_m : float, optional
+        Drawn size of the largest excursion to aim at [m].
+
+    Returns
+    -------
+    float
+        Magnification 10^k [-], the largest power of ten not drawing it above ``target_m``;
+        1.0 if there is no motion.
+    """
     q = np.asarray(q_i, dtype=float)
     excursion = np.nanmax(np.abs(q[:, :3] - np.nanmean(q[:, :3], axis=0))) if q.size else 0.0
     excursion = max(excursion, np.nanmax(np.abs(q[:, 3:] - np.nanmean(q[:, 3:], axis=0))) * 0.3 if q.size else 0.0)
@@ -141,12 +178,16 @@ class AvisViewer:
     Parameters
     ----------
     model : AvisModel
+        The model whose URDF visuals (boxes) are drawn and whose kinematics places them.
     zmq_url : str
         The server's command socket (:attr:`ViewerServer.zmq_url`).
     magnification : float
         Drawn / true displacement of the floor, base and compliant-mode coordinates.
     stage_magnification : float
         The same for the stage's dx_m (mm stroke: 1 by default).
+    draw_scene : bool, optional
+        Create the objects, frames, camera and label and show the rest pose; False when
+        another viewer already drew the scene and this one only moves it.
     """
 
     PREFIX = "avis"
@@ -181,7 +222,13 @@ class AvisViewer:
         self.show(np.zeros(14))
 
     def set_label(self, extra: str = "") -> None:
-        """The on-screen label: the magnifications (and ``extra``)."""
+        """The on-screen label: the magnifications (and ``extra``).
+
+        Parameters
+        ----------
+        extra : str, optional
+            A second line of text (e.g. the replayed file and its length).
+        """
         g = self._g
         text = f"displacement magnification {self.magnification:g}x (stage {self.stage_magnification:g}x)"
         if extra:
@@ -205,7 +252,21 @@ class AvisViewer:
         return d
 
     def transforms(self, q: Array) -> dict[str, Array]:
-        """4x4 transforms of every drawn object for the state ``q`` (14, thesis order)."""
+        """4x4 transforms of every drawn object for the state ``q`` (14, thesis order).
+
+        The state is drawn magnified about the rest pose (``magnification``, and
+        ``stage_magnification`` for dx_m).
+
+        Parameters
+        ----------
+        q : ndarray, shape (14,)
+            True coordinates in thesis order (3.5) [m, rad].
+
+        Returns
+        -------
+        dict of str to ndarray, shape (4, 4)
+            Homogeneous transform in the scene [m] per meshcat path: every visual box and the base frame.
+        """
         qp = np.zeros(14)
         qp[self._pin_index] = self._drawn(q)
         pin.forwardKinematics(self.model.model, self._pdata, qp)
@@ -216,7 +277,13 @@ class AvisViewer:
         return out
 
     def show(self, q: Array) -> None:
-        """Draw the state ``q`` (14 coordinates, thesis order)."""
+        """Draw the state ``q`` (14 coordinates, thesis order).
+
+        Parameters
+        ----------
+        q : ndarray, shape (14,)
+            True coordinates in thesis order (3.5) [m, rad]; drawn magnified as in :meth:`transforms`.
+        """
         for path, T in self.transforms(q).items():
             self.vis[path].set_transform(T)
 
@@ -235,6 +302,10 @@ class AvisViewer:
             Frames per simulated second.
         magnification : float, optional
             Default: :func:`default_magnification` of the log's base motion (shown in the label).
+        play : bool, optional
+            Start playing the animation at once.
+        at_s : float, optional
+            Time of the state shown until the animation plays [s] (default: the first sample).
 
         Returns
         -------
