@@ -78,9 +78,23 @@ class PlantIO:
         self.active = False
 
     def read(self) -> Measurement:  # pragma: no cover - interface
+        """The measurement of the current sample.
+
+        Returns
+        -------
+        Measurement
+            Floor and base accelerations [m/s^2, rad/s^2], stage encoder [m], sample counter, time [s].
+        """
         raise NotImplementedError
 
     def write(self, command: Command) -> None:  # pragma: no cover - interface
+        """Apply the command of the current sample and advance to the next one.
+
+        Parameters
+        ----------
+        command : Command
+            Base VCM voltages [V] and stage VCM current [A].
+        """
         raise NotImplementedError
 
     def __enter__(self) -> "PlantIO":

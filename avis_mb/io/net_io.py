@@ -44,6 +44,18 @@ class FaultError(RuntimeError):
 
 @dataclass
 class IOEvent:
+    """A logged event of the interface (watchdog trip, reset).
+
+    Attributes
+    ----------
+    time : float
+        Wall-clock time of the event, ``time.time()`` [s since the epoch].
+    sample : int
+        Sample counter k when it happened.
+    what : str
+        Description (e.g. "watchdog: no measurement of sample 12 for 50.0 ms").
+    """
+
     time: float
     sample: int
     what: str
@@ -78,6 +90,8 @@ class NetworkIO(PlantIO):
         Sent with *start* (a simulated target seeds its noise with it).
     bind : str
         Local address (default 127.0.0.1).
+    start_timeout_s : float
+        Wait for the measurement of sample 0 after *start* [s] (resent every second).
     spin : bool
         Busy-poll the socket while waiting (lower latency on a dedicated core).
     """
@@ -105,12 +119,22 @@ class NetworkIO(PlantIO):
 
     # -- lifecycle -------------------------------------------------------------------
     def configure(self) -> None:
+        """Open the UDP socket on ``bind`` (an OS-chosen port), with a 4 MiB receive buffer; once."""
         if self._sock is None:
             self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
             self._sock.bind((self.bind, 0))
             self._sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 22)
 
     def activate(self) -> None:
+        """Send *start* (with ``seed``) and wait for the measurement of sample 0; outputs start at zero.
+
+        The sample counter k restarts at 0; *start* is resent every second for up to ``start_timeout_s``.
+
+        Raises
+        ------
+        WatchdogTrip
+            If no measurement of sample 0 comes within ``start_timeout_s``.
+        """
         self.configure()
         self.k = 0
         self._last_cmd[:] = 0.0
@@ -120,11 +144,13 @@ class NetworkIO(PlantIO):
         super().activate()
 
     def deactivate(self) -> None:
+        """Send zero outputs (unless faulted: the trip already did) and mark the interface inactive."""
         if self._sock is not None and not self.fault:
             self._send(proto.COMMAND, self.k, self._zero)  # outputs to zero
         super().deactivate()
 
     def close(self) -> None:
+        """Close the socket (a later :meth:`configure` opens a new one)."""
         if self._sock is not None:
             self._sock.close()
             self._sock = None
@@ -137,7 +163,21 @@ class NetworkIO(PlantIO):
 
     # -- samples ---------------------------------------------------------------------
     def read(self) -> Measurement:
-        """The measurement of this sample (waits for it; see the module notes)."""
+        """The measurement of this sample (waits for it; see the module notes).
+
+        Returns
+        -------
+        Measurement
+            Floor and base accelerations [m/s^2, rad/s^2], stage encoder [m], the target's time [s]
+            and the sample counter k.  The same object is refilled every sample.
+
+        Raises
+        ------
+        FaultError
+            If the interface is in its fault state.
+        WatchdogTrip
+            If no fresh measurement comes within ``watchdog_s``.
+        """
         if self.fault:
             raise FaultError(f"interface to {self.address[0]}:{self.address[1]} is in its fault state "
                              f"({self.fault}); call reset()")
@@ -147,7 +187,16 @@ class NetworkIO(PlantIO):
         return self._meas
 
     def write(self, command: Command) -> None:
-        """Send the command of this sample, clipped to the limits (zeros while faulted or inactive)."""
+        """Send the command of this sample, clipped to the limits (zeros while faulted or inactive).
+
+        Advances the sample counter k; a clipped sample is counted in :meth:`stats`.
+
+        Parameters
+        ----------
+        command : Command
+            Base VCM voltages [V], clipped to +-``voltage_limit``, and stage current [A],
+            clipped to +-``current_limit``.
+        """
         cmd = self._last_cmd
         if self.fault or not self.active:
             cmd[:] = 0.0
@@ -222,7 +271,18 @@ class NetworkIO(PlantIO):
         return True
 
     def poll(self, timeout_s: float = 0.0) -> int:
-        """Process the datagrams that arrive within ``timeout_s`` (checking and counting each); returns how many."""
+        """Process the datagrams that arrive within ``timeout_s`` (checking and counting each); returns how many.
+
+        Parameters
+        ----------
+        timeout_s : float, optional
+            How long to keep receiving [s]; 0 takes only what is already queued (10 us wait).
+
+        Returns
+        -------
+        int
+            Number of datagrams received, accepted or rejected.
+        """
         sock, n = self._sock, 0
         end = time.perf_counter() + timeout_s
         while True:
@@ -245,11 +305,25 @@ class NetworkIO(PlantIO):
         raise WatchdogTrip(self.fault)
 
     def round_trips(self) -> Array:
-        """The measured round-trip times [s]."""
+        """The measured round-trip times [s].
+
+        Returns
+        -------
+        ndarray, shape (n,)
+            Time from sending a packet to receiving the measurement it asked for [s], one per
+            accepted measurement (at most the first 2^20); a view of ``rtt_s``.
+        """
         return self.rtt_s[:self._n_rtt]
 
     def stats(self) -> dict:
-        """Counters: packets sent and received, retries (gaps), late, clipped, rejected by reason."""
+        """Counters: packets sent and received, retries (gaps), late, clipped, rejected by reason.
+
+        Returns
+        -------
+        dict
+            ``sent``, ``received``, ``retries``, ``late``, ``clipped`` (int), ``rejected`` (dict of
+            reason to int), ``fault`` (str, empty if none) and ``events`` (list of str).
+        """
         c = self.counters
         return {"sent": c.sent, "received": c.received, "retries": c.retries, "late": c.late, "clipped": c.clipped,
                 "rejected": dict(c.rejected), "fault": self.fault, "events": [e.what for e in self.events]}
