@@ -25,7 +25,30 @@ Array = NDArray[np.float64]
 
 
 class Pacer:
-    """Called before every sample: waits for its scheduled start and records when it started."""
+    """Called before every sample: waits for its scheduled start and records when it started.
+
+    ``pacer(k)`` sleeps until ``spin_s`` before the due time ``t0 + k / fs`` (t0: the first
+    call), then spins on ``time.perf_counter``.  A sample more than a period late is an
+    overrun: counted, and the schedule restarts from it.
+
+    Parameters
+    ----------
+    fs_hz : float
+        Sample rate [Hz].
+    n : int
+        Number of samples to record (size of ``starts`` and ``due``).
+    spin_s : float, optional
+        Time before the due time spent spinning instead of sleeping [s].
+
+    Attributes
+    ----------
+    starts : ndarray, shape (n,)
+        ``time.perf_counter()`` when each sample started [s] (NaN if it did not run).
+    due : ndarray, shape (n,)
+        When each sample was due [s], same clock.
+    overruns : int
+        Samples that started more than a period late.
+    """
 
     def __init__(self, fs_hz: float, n: int, spin_s: float = 3e-4) -> None:
         self.period, self.spin = 1.0 / fs_hz, spin_s
@@ -52,12 +75,34 @@ class Pacer:
 
 @dataclass
 class PacedResult:
+    """What a paced run did, with its timing.
+
+    Attributes
+    ----------
+    loop : LoopResult
+        The result of :func:`avis_mb.io.loop.run_loop`.
+    rate_hz : float
+        Achieved sample rate, (samples - 1) over the time from the first start to the last [Hz]
+        (0 with fewer than two samples).
+    jitter_us : dict of str to float
+        Start lateness (start minus due time) percentiles ``p50``, ``p99`` and ``max`` [us].
+    overruns : int
+        Samples that started more than a period late.
+    """
+
     loop: LoopResult
     rate_hz: float
     jitter_us: dict[str, float]
     overruns: int
 
     def summary(self) -> str:
+        """One line: achieved rate, samples, start jitter p50/p99/max and overruns.
+
+        Returns
+        -------
+        str
+            E.g. "achieved 8999.8 Hz over 9000 samples; start jitter p50 1.2 us, p99 8.0 us, ...".
+        """
         j = self.jitter_us
         return (f"achieved {self.rate_hz:.1f} Hz over {self.loop.samples} samples; start jitter p50 {j['p50']:.1f} us, "
                 f"p99 {j['p99']:.1f} us, max {j['max']:.1f} us; overruns {self.overruns}")
@@ -65,7 +110,30 @@ class PacedResult:
 
 def run_paced(io, controller, reference, n_samples: int, log=None, fs_hz: float | None = None,
               on_sample=None) -> PacedResult:
-    """:func:`avis_mb.io.loop.run_loop` at the target's rate, with the achieved rate, start jitter and overruns."""
+    """:func:`avis_mb.io.loop.run_loop` at the target's rate, with the achieved rate, start jitter and overruns.
+
+    Parameters
+    ----------
+    io : PlantIO
+        Back-end (network target, simulated plant, replay).
+    controller : Controller
+        Stepped once per sample.
+    reference : Reference
+        Stage reference, stepped once per sample.
+    n_samples : int
+        Samples to run.
+    log : RunLog, optional
+        Run log written sample by sample (the simulator's format).
+    fs_hz : float, optional
+        Sample rate [Hz]; default the back-end's ``fs_hz``, else 9000 Hz.
+    on_sample : callable, optional
+        Hook called with (k, meas) after each read, see :func:`avis_mb.io.loop.run_loop`.
+
+    Returns
+    -------
+    PacedResult
+        The loop's result, achieved rate [Hz], start jitter [us] and overruns.
+    """
     fs = fs_hz or getattr(io, "fs_hz", 9000.0)
     pacer = Pacer(fs, n_samples)
     res = run_loop(io, controller, reference, n_samples, log, on_sample=on_sample, before_sample=pacer)

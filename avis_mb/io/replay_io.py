@@ -20,7 +20,23 @@ __all__ = ["ReplayIO"]
 
 
 class ReplayIO(PlantIO):
-    """The measurements of a run log, one per ``read``; the commands of ``write`` kept in ``commands`` (N, 7)."""
+    """The measurements of a run log, one per ``read``; the commands of ``write`` kept in ``commands`` (N, 7).
+
+    Parameters
+    ----------
+    log_path : str or Path
+        A run log of :mod:`avis_mb.io.runlog`; its ``fs_hz`` attribute (default 9000 Hz) becomes ``fs_hz``.
+
+    Attributes
+    ----------
+    commands : ndarray, shape (N, 7)
+        Per sample the written base voltages [V] (6) and stage current [A]; NaN where none was written.
+
+    Raises
+    ------
+    LogError
+        If the file is missing or not a run log.
+    """
 
     def __init__(self, log_path: str | Path) -> None:
         self.path = Path(log_path)
@@ -33,10 +49,24 @@ class ReplayIO(PlantIO):
         self._meas = Measurement()
 
     def activate(self) -> None:
+        """Rewind to the log's first sample and start."""
         self.k = 0
         super().activate()
 
     def read(self) -> Measurement:
+        """The logged measurement of the current sample, as the controller saw it.
+
+        Returns
+        -------
+        Measurement
+            ``a_f_meas`` and ``a_i_meas`` [m/s^2, rad/s^2], ``x_m_meas`` [m] and ``t`` [s] of sample k;
+            the same object is refilled every sample.
+
+        Raises
+        ------
+        LogError
+            If the replay runs past the end of the log.
+        """
         k = self.k
         if k >= self.n:
             raise LogError(f"{self.path}: replay ran past the log's {self.n} samples")
@@ -48,6 +78,13 @@ class ReplayIO(PlantIO):
         return m
 
     def write(self, command: Command) -> None:
+        """Record the command of the current sample in ``commands`` and advance to the next sample.
+
+        Parameters
+        ----------
+        command : Command
+            Base VCM voltages [V] and stage current [A].
+        """
         self.commands[self.k, :6] = command.base_voltage
         self.commands[self.k, 6] = command.stage_current
         self.k += 1
