@@ -8,13 +8,16 @@
 - :mod:`avis_mb.app`: scenarios, CLI, summaries and figures, the one layer that wires
   ``controllers``, ``identification`` and a plant together.
 
-The model's public API is re-exported here.
+The model's public API is re-exported here, with the error family (:class:`AvisError`, the base of
+every error raised for bad input, and :class:`ConfigError`).
 """
 
 from avis_mb.model import (
     DEFAULT_URDF,
+    AvisError,
     AvisModel,
     AvisParameters,
+    ConfigError,
     Linearization,
     ParameterError,
     Q_NAMES,
@@ -26,8 +29,10 @@ from avis_mb.model import (
 )
 
 __all__ = [
+    "AvisError",
     "AvisModel",
     "AvisParameters",
+    "ConfigError",
     "DEFAULT_URDF",
     "Linearization",
     "ParameterError",

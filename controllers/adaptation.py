@@ -36,6 +36,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from avis_mb.model.errors import ConfigError
+
 from ._kernels import fekf_block_layout, fekf_block_run, fekf_block_update
 
 __all__ = ["Safeguards", "FeKF", "FeKFBlock", "FeRLS", "FeLMS", "LAWS", "block_law"]
@@ -331,7 +333,7 @@ class FeRLS(FeKFBlock):
     def __init__(self, W0: Array, P0: Array, forgetting: float = 1.0, guards: Safeguards | None = None,
                  R: Array | float | None = None) -> None:
         if not 0 < forgetting <= 1:
-            raise ValueError(f"FeRLS forgetting factor must be in (0, 1], got {forgetting}")
+            raise ConfigError(f"FeRLS forgetting factor must be in (0, 1], got {forgetting}")
         super().__init__(W0, P0, R=forgetting if R is None else R, Q=None, forgetting=forgetting, guards=guards)
 
 
@@ -362,7 +364,7 @@ class FeLMS(_Law):
     def __init__(self, W0: Array, mu: float = 0.1, eps: float = 1e-12, guards: Safeguards | None = None,
                  scale: Array | None = None, R: Array | float | None = None) -> None:
         if not 0 < mu < 2:
-            raise ValueError(f"FeLMS step size mu must be in (0, 2), got {mu}")
+            raise ConfigError(f"FeLMS step size mu must be in (0, 2), got {mu}")
         super().__init__(W0, guards)
         self.mu, self.eps = mu, eps
         self._s2 = np.array(np.broadcast_to(1.0 if scale is None else np.asarray(scale, dtype=float) ** 2,
@@ -413,4 +415,4 @@ def block_law(kind: str, W0: Array, P0: Array, R: Array | float, Q: Array | None
         m, p = np.shape(W0)
         P = np.broadcast_to(np.asarray(P0, dtype=float), (m, p, p))
         return FeLMS(W0, mu=mu, guards=guards, scale=np.sqrt(np.stack([np.diag(P[i]) for i in range(m)])), R=R)
-    raise ValueError(f"unknown adaptation law '{kind}'; choose one of {', '.join(LAWS)}")
+    raise ConfigError(f"unknown adaptation law '{kind}'; choose one of {', '.join(LAWS)}")

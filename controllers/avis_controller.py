@@ -24,6 +24,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from avis_mb.io.interface import Command, Measurement
+from avis_mb.model.errors import ConfigError
 from avis_mb.model.multibody import AvisModel
 from avis_mb.model.parameters import AvisParameters
 
@@ -89,19 +90,19 @@ class AvisController:
                  stage_ff: bool = True, stage_adaptation=None, adapt_from_s: float = 0.0,
                  base_adaptation=None, floor_lead_s: float | None = None) -> None:
         if base_ff is not None and base_ff not in BASE_FF_FORMS:
-            raise ValueError(f"unknown base feedforward '{base_ff}'; choose one of {', '.join(BASE_FF_FORMS)}")
+            raise ConfigError(f"unknown base feedforward '{base_ff}'; choose one of {', '.join(BASE_FF_FORMS)}")
         p = model.params
         fs = p.io.fs_hz
         self.fs_hz = fs
         if floor_lead_s is None:
             floor_lead_s = io_delay_s(p)
         if not (math.isfinite(floor_lead_s) and floor_lead_s >= 0):
-            raise ValueError(f"floor_lead_s must be a finite time >= 0 [s], got {floor_lead_s}")
+            raise ConfigError(f"floor_lead_s must be a finite time >= 0 [s], got {floor_lead_s}")
         self.floor_lead_s = float(floor_lead_s)
         st = p.stage
         self.stage_ff = StageFeedforward(p) if stage_ff else None
         if base_adaptation is not None and base_ff != "linear":
-            raise ValueError(f"base adaptation needs the linear base feedforward, not '{base_ff}'")
+            raise ConfigError(f"base adaptation needs the linear base feedforward, not '{base_ff}'")
         self.stage_adaptation = stage_adaptation
         self.base_adaptation = base_adaptation
         self.adapt_from_s = adapt_from_s
@@ -232,7 +233,7 @@ class AvisController:
         not in the compiled core.
         """
         if self.base_ff_form not in ("extended", "nonlinear"):
-            raise ValueError(f"form adaptation adapts the extended or nonlinear base feedforward, "
+            raise ConfigError(f"form adaptation adapts the extended or nonlinear base feedforward, "
                              f"not '{self.base_ff_form}'")
         self.base_adaptation = adaptation
         self._form_adaptation = True

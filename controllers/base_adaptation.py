@@ -55,6 +55,7 @@ import scipy.linalg as sla
 from numpy.typing import NDArray
 
 from avis_mb.model.coordinates import DYNAMIC
+from avis_mb.model.errors import ConfigError
 from avis_mb.model.multibody import AvisModel
 
 from ._kernels import base_error_step
@@ -228,12 +229,12 @@ class BaseAdaptation:
 
     def _r_noise(self, r_noise: float | Array | None) -> Array:
         if r_noise is None and not self._noise_sigma > 0:
-            raise ValueError("the default r_noise follows io.accelerometer_noise_density, which is "
+            raise ConfigError("the default r_noise follows io.accelerometer_noise_density, which is "
                              f"{self._noise_density:g} in the controller's parameters: give r_noise [V^2] explicitly")
         r = 1000.0 * self.sensor_noise_variance() if r_noise is None else np.asarray(r_noise, dtype=float)
         r = np.array(np.broadcast_to(r, (6,)), dtype=float)
         if not np.all(np.isfinite(r) & (r > 0)):
-            raise ValueError(f"r_noise must be positive and finite [V^2] (one value or six), got {r_noise}")
+            raise ConfigError(f"r_noise must be positive and finite [V^2] (one value or six), got {r_noise}")
         return r
 
     def _filtered(self, base_acc: Array, v_base: Array, regressor: Array) -> tuple[Array, Array]:

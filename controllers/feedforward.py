@@ -31,6 +31,7 @@ import numpy as np
 import pinocchio as pin
 from numpy.typing import NDArray
 
+from avis_mb.model.errors import ConfigError
 from avis_mb.model.kernel import pack_parameters
 from avis_mb.model.multibody import AvisModel
 from avis_mb.model.parameters import AvisParameters
@@ -114,7 +115,7 @@ _ROWS = np.arange(6)
 
 def _check_backend(backend: str) -> None:
     if backend not in ("compiled", "pinocchio"):
-        raise ValueError(f"unknown feedforward backend '{backend}'; choose 'compiled' or 'pinocchio'")
+        raise ConfigError(f"unknown feedforward backend '{backend}'; choose 'compiled' or 'pinocchio'")
 
 
 def _suspension_columns(phi: Array, q_f: Array, v_f: Array) -> None:

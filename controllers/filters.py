@@ -14,6 +14,8 @@ import scipy.linalg as sla
 import scipy.signal as sig
 from numpy.typing import NDArray
 
+from avis_mb.model.errors import ConfigError
+
 from ._kernels import filter_bank_step, state_space_step
 
 __all__ = ["ChannelFilter", "FilterBank", "tf_filter", "weak_integrator_tf", "weak_integrator"]
@@ -180,9 +182,9 @@ def weak_integrator_tf(order: int, cutoff_rad_s: float) -> tuple[Array, Array]:
     H approximates 1/s above alpha and has finite DC gain n/alpha.
     """
     if order < 1:
-        raise ValueError(f"weak integrator order must be >= 1, got {order}")
+        raise ConfigError(f"weak integrator order must be >= 1, got {order}")
     if not cutoff_rad_s > 0:
-        raise ValueError(f"weak integrator cut-off must be > 0 rad/s, got {cutoff_rad_s}")
+        raise ConfigError(f"weak integrator cut-off must be > 0 rad/s, got {cutoff_rad_s}")
     den = np.poly(-cutoff_rad_s * np.ones(order))  # (s + alpha)^n
     num = den.copy()
     num[-1] -= cutoff_rad_s**order

@@ -18,12 +18,14 @@ import math
 import numpy as np
 from numpy.typing import NDArray
 
+from avis_mb.model.errors import AvisError
+
 __all__ = ["JerkSquareWave", "PointToPoint", "Sinusoid", "ReferenceError", "check_stage_reference"]
 
 Array = NDArray[np.float64]
 
 
-class ReferenceError(ValueError):
+class ReferenceError(AvisError, ValueError):
     """A reference the stage cannot follow (stroke, current); the message names the limit."""
 
 

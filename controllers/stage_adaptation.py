@@ -22,6 +22,7 @@ import math
 import numpy as np
 from numpy.typing import NDArray
 
+from avis_mb.model.errors import ConfigError
 from avis_mb.model.parameters import AvisParameters
 
 from .adaptation import Safeguards, block_law
@@ -42,7 +43,7 @@ def noise_shaping_tf(f_low_hz: float = 5.0, f_high_hz: float = 500.0, high_order
     make N P2^-1 proper).
     """
     if not 0 < f_low_hz < f_high_hz:
-        raise ValueError(f"noise-shaping band must satisfy 0 < f_low < f_high, got {f_low_hz} and {f_high_hz} Hz")
+        raise ConfigError(f"noise-shaping band must satisfy 0 < f_low < f_high, got {f_low_hz} and {f_high_hz} Hz")
     wl, wh = 2 * np.pi * f_low_hz, 2 * np.pi * f_high_hz
     num = np.r_[wh**high_order, np.zeros(low_order)]
     den = np.polymul(np.poly(-wl * np.ones(low_order)), np.poly(-wh * np.ones(high_order)))

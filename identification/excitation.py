@@ -20,6 +20,8 @@ from numpy.typing import NDArray
 
 from avis_mb.io.interface import Command, Measurement
 
+from .frf import IdentificationError
+
 __all__ = ["Multisine", "multisine", "crest_factor", "band_noise", "ExcitationController"]
 
 Array = NDArray[np.float64]
@@ -84,12 +86,12 @@ def multisine(f_min_hz: float, f_max_hz: float, amplitude: float, fs_hz: float =
     """
     df = fs_hz / period
     if not 0 < f_min_hz < f_max_hz < fs_hz / 2:
-        raise ValueError(f"multisine band must satisfy 0 < f_min < f_max < fs/2, got {f_min_hz} to {f_max_hz} Hz")
+        raise IdentificationError(f"multisine band must satisfy 0 < f_min < f_max < fs/2, got {f_min_hz} to {f_max_hz} Hz")
     if not amplitude > 0:
-        raise ValueError(f"multisine amplitude must be > 0, got {amplitude}")
+        raise IdentificationError(f"multisine amplitude must be > 0, got {amplitude}")
     k_lo, k_hi = int(np.ceil(f_min_hz / df)), int(np.floor(f_max_hz / df))
     if k_hi < k_lo:
-        raise ValueError(f"no FFT bin of resolution {df:g} Hz between {f_min_hz} and {f_max_hz} Hz; lengthen the period")
+        raise IdentificationError(f"no FFT bin of resolution {df:g} Hz between {f_min_hz} and {f_max_hz} Hz; lengthen the period")
     bins = np.arange(k_lo, k_hi + 1)
     if log_spaced is not None:
         bins = np.unique(np.round(np.geomspace(k_lo, k_hi, log_spaced)).astype(int))
@@ -111,7 +113,7 @@ def band_noise(n: int, f_min_hz: float, f_max_hz: float, amplitude: float, fs_hz
                seed: int = 0) -> Array:
     """Gaussian noise band-limited (4th-order Butterworth) to [f_min, f_max], scaled to a peak of ``amplitude``."""
     if not 0 < f_min_hz < f_max_hz < fs_hz / 2:
-        raise ValueError(f"noise band must satisfy 0 < f_min < f_max < fs/2, got {f_min_hz} to {f_max_hz} Hz")
+        raise IdentificationError(f"noise band must satisfy 0 < f_min < f_max < fs/2, got {f_min_hz} to {f_max_hz} Hz")
     sos = sig.butter(4, [f_min_hz, f_max_hz], btype="band", fs=fs_hz, output="sos")
     x = sig.sosfilt(sos, np.random.default_rng(seed).standard_normal(n))
     return x * (amplitude / np.max(np.abs(x)))

@@ -17,6 +17,7 @@ import scipy.signal as sig
 from numpy.typing import NDArray
 
 from avis_mb.io.runlog import CHANNELS
+from avis_mb.model.errors import AvisError
 
 __all__ = ["FRF", "IdentificationError", "h1", "periodic", "signals_from_log"]
 
@@ -24,7 +25,7 @@ Array = NDArray[np.float64]
 CArray = NDArray[np.complex128]
 
 
-class IdentificationError(ValueError):
+class IdentificationError(AvisError, ValueError):
     """Data that cannot give the asked estimate; the message names the channel or experiment."""
 
 

@@ -4,6 +4,10 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
+from avis_mb.app import cli
+
 ROOT = Path(__file__).resolve().parent.parent
 
 
@@ -30,8 +34,66 @@ def test_check_on_a_variant_writes_its_own_urdf():
 def test_bad_parameter_gives_one_clear_error(tmp_path):
     res = _run("check", "--param", "stage.mas=0.25")
     assert res.returncode == 2
-    assert "unknown parameter key 'stage.mas'" in res.stderr
+    assert res.stderr.splitlines() == [res.stderr.strip()], "one line, no traceback"
+    assert res.stderr.startswith("avis: error: ") and "unknown parameter key 'stage.mas'" in res.stderr
     assert "Traceback" not in res.stderr
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["urdf", "--param", "stage.mass"], "--param 'stage.mass': expected key=value"),
+    (["urdf", "--param", "stage.mass=-1"], "stage.mass"),
+    (["simulate", "--floor", "VC-Z"], "unknown floor level 'VC-Z'"),
+    (["simulate", "--scenario", "nope"], "unknown scenario 'nope'"),
+    (["simulate", "--base-band", "500,5"], "--base-band must satisfy 0 < LOW < HIGH"),
+    (["simulate", "--params", "no/such/file.toml"], "no/such/file.toml: cannot read parameter file"),
+])
+def test_bad_input_from_any_layer_is_one_line_and_status_2(argv, message, tmp_path, capsys):
+    """An AvisError raised anywhere below the CLI (parameters, floor, scenario, options) ends as one line."""
+    code = cli.main([*argv, *(["--out", str(tmp_path / "run"), "--quiet"] if argv[0] == "simulate" else [])])
+    err = capsys.readouterr().err
+    assert code == 2
+    assert len(err.splitlines()) == 1 and err.startswith("avis: error: ") and message in err, err
+    assert not (tmp_path / "run" / "run.h5").exists()
+
+
+def test_a_programming_error_is_not_taken_for_bad_input(monkeypatch):
+    """A ValueError that is not an AvisError (e.g. a numpy shape bug) propagates instead of one tidy line."""
+    def broken(params):
+        raise ValueError("operands could not be broadcast together with shapes (6,) (8,)")
+
+    monkeypatch.setattr(cli, "urdf_from_parameters", broken)
+    with pytest.raises(ValueError, match="could not be broadcast"):
+        cli.main(["urdf"])
+
+
+def test_a_programming_error_keeps_its_traceback():
+    code = ("import sys, avis_mb.app.cli as cli\n"
+            "def broken(params):\n"
+            "    raise ValueError('operands could not be broadcast together with shapes (6,) (8,)')\n"
+            "cli.urdf_from_parameters = broken\n"
+            "sys.exit(cli.main(['urdf']))\n")
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, timeout=300)
+    assert res.returncode == 1
+    assert "Traceback (most recent call last)" in res.stderr and "in broken" in res.stderr
+    assert "ValueError: operands could not be broadcast" in res.stderr
+    assert "avis: error" not in res.stderr
+
+
+def test_every_bad_input_error_is_an_avis_error_and_keeps_its_builtin_base():
+    from avis_mb import AvisError, ConfigError, ParameterError, UrdfError
+    from avis_mb.app.scenarios import ScenarioError
+    from avis_mb.io.protocol import PacketError
+    from avis_mb.io.runlog import LogError
+    from avis_mb.viewer.view import ViewerError
+    from controllers.reference import ReferenceError
+    from identification.frf import IdentificationError
+
+    for cls, builtin in [(ConfigError, ValueError), (ParameterError, ValueError), (UrdfError, ValueError),
+                         (ScenarioError, ValueError), (PacketError, ValueError), (LogError, ValueError),
+                         (ViewerError, RuntimeError), (ReferenceError, ValueError),
+                         (IdentificationError, ValueError)]:
+        assert issubclass(cls, AvisError) and issubclass(cls, builtin), cls
+    assert not issubclass(AvisError, ValueError), "a bare ValueError must not be mistaken for bad input"
 
 
 def test_urdf_command_writes_the_shipped_file(tmp_path):

@@ -3,6 +3,10 @@
 ``avis simulate``  run a closed-loop scenario at 9 kHz, write its log and summary;
 ``avis check``     cross-check the equations of motion and print the derived (3.11);
 ``avis urdf``      write the URDF from a parameter set.
+
+An error in what was given (a parameter, a file, an option: an avis_mb.AvisError) prints one
+line, "avis: error: <message>", on standard error and exits with status 2; any other exception
+is a fault of the program and keeps its traceback.
 """
 
 from __future__ import annotations
@@ -13,10 +17,10 @@ from pathlib import Path
 
 import numpy as np
 
+from avis_mb.model.errors import AvisError
 from avis_mb.model.multibody import DEFAULT_URDF, AvisModel
 from avis_mb.model.parameters import NOMINAL_PATH, ParameterError, load_parameters
-from avis_mb.model.urdf import UrdfError, urdf_from_parameters
-from avis_mb.viewer.view import ViewerError
+from avis_mb.model.urdf import urdf_from_parameters
 
 __all__ = ["main"]
 
@@ -129,12 +133,14 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
 
 
 def _band(text: str) -> tuple[float, float]:
+    from avis_mb.app.scenarios import ScenarioError
+
     try:
         low, high = (float(v) for v in text.split(","))
     except ValueError:
-        raise ValueError(f"--base-band must be LOW,HIGH in Hz, got '{text}'") from None
+        raise ScenarioError(f"--base-band must be LOW,HIGH in Hz, got '{text}'") from None
     if not 0 < low < high:
-        raise ValueError(f"--base-band must satisfy 0 < LOW < HIGH, got '{text}'")
+        raise ScenarioError(f"--base-band must satisfy 0 < LOW < HIGH, got '{text}'")
     return low, high
 
 
@@ -279,7 +285,21 @@ def _cmd_urdf(args: argparse.Namespace) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Entry point of the ``avis`` command."""
+    """Entry point of the ``avis`` command.
+
+    Parameters
+    ----------
+    argv : list of str, optional
+        The arguments after the command name (default: ``sys.argv[1:]``).
+
+    Returns
+    -------
+    int
+        The exit status: 0 on success, 1 when ``avis check`` finds a cross-check out of
+        tolerance, 2 for bad input (argparse's usage errors and every
+        :class:`avis_mb.AvisError`, printed as one line ``avis: error: <message>``).  Any other
+        exception propagates with its traceback.
+    """
     parser = argparse.ArgumentParser(prog="avis", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -376,17 +396,27 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--spin", action="store_true", help="busy-poll the socket (lower latency, one busy core)")
     p.set_defaults(func=_cmd_plant_server)
 
-    p = sub.add_parser("urdf", help="write the URDF from a parameter set")
+    p = sub.add_parser("urdf", help="write the URDF from a parameter set",
+                       description="Write the URDF of a parameter set (default: the nominal one) to --out. "
+                                   "The nominal URDF is kept in two identical copies: the repository's "
+                                   "urdf/avis.urdf and the package data avis_mb/model/data/avis.urdf that "
+                                   "AvisModel.default() loads (tests/test_urdf.py fails while they differ). "
+                                   "This command writes only the one file named by --out: after changing "
+                                   "nominal.toml, run it in the checkout for both, "
+                                   "`avis urdf --out urdf/avis.urdf` and "
+                                   "`avis urdf --out avis_mb/model/data/avis.urdf`.")
     common(p)
-    p.add_argument("--out", default="-", help="output file (default: standard output)")
+    p.add_argument("--out", default="-", help="output file (default: standard output); see above for the "
+                                              "two copies of the shipped URDF")
     p.set_defaults(func=_cmd_urdf)
 
     args = parser.parse_args(argv)
     np.set_printoptions(precision=4, linewidth=120)
     try:
         return int(args.func(args))
-    except (ParameterError, UrdfError, ValueError, ViewerError) as exc:
-        print(f"avis: error: {exc}", file=sys.stderr)
+    except AvisError as exc:  # bad input: one line; anything else is a bug and keeps its traceback
+        message = "; ".join(line.strip() for line in str(exc).splitlines() if line.strip())
+        print(f"avis: error: {message or type(exc).__name__}", file=sys.stderr)
         return 2
 
 

@@ -27,6 +27,7 @@ import numpy as np
 from avis_mb.sim.disturbances import AXES, FloorSpectrum, floor_motion
 from avis_mb.io.interface import Measurement
 from avis_mb.io.loop import LoopResult, Progress, run_loop
+from avis_mb.model.errors import AvisError
 from avis_mb.model.multibody import AvisModel
 from avis_mb.model.parameters import AvisParameters, nominal_parameters
 from avis_mb.sim.plant import Plant
@@ -46,7 +47,7 @@ SCENARIOS: dict[str, tuple[bool, str | None]] = {
 """name -> (skyhook on, base feedforward form)."""
 
 
-class ScenarioError(ValueError):
+class ScenarioError(AvisError, ValueError):
     """A bad scenario request (name, duration, options); the message names it."""
 
 

@@ -25,6 +25,7 @@ import numpy as np
 from avis_mb.io import protocol as proto
 from avis_mb.sim.disturbances import FloorSpectrum, floor_motion
 from avis_mb.io.interface import Command
+from avis_mb.model.errors import ConfigError
 from avis_mb.model.multibody import AvisModel
 from avis_mb.model.parameters import AvisParameters
 from avis_mb.sim.plant import Plant
@@ -127,7 +128,7 @@ def serve(params: AvisParameters, host: str = "127.0.0.1", port: int = 7300, flo
     try:
         sock.bind((host, port))
     except OSError as exc:
-        raise ValueError(f"plant server: cannot bind {host}:{port} ({exc.strerror})") from None
+        raise ConfigError(f"plant server: cannot bind {host}:{port} ({exc.strerror})") from None
     sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 22)
     sock.settimeout(0.0 if spin else 0.2)  # spin: non-blocking, polled in a loop
     stop = []

@@ -36,6 +36,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from avis_mb.model.errors import AvisError
+
 __all__ = ["MAGIC", "VERSION", "MEASUREMENT", "COMMAND", "START", "STATS", "Packet", "PacketError", "encode",
            "decode", "HEADER"]
 
@@ -49,7 +51,7 @@ HEADER = struct.Struct("<4sHHIdHH")
 CRC = struct.Struct("<I")
 
 
-class PacketError(ValueError):
+class PacketError(AvisError, ValueError):
     """A received packet that is not a valid packet of this protocol; ``reason`` says why."""
 
     def __init__(self, reason: str, detail: str) -> None:

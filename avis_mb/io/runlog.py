@@ -44,6 +44,8 @@ import h5py
 import numpy as np
 from numpy.typing import NDArray
 
+from avis_mb.model.errors import AvisError
+
 __all__ = ["CHANNELS", "COLUMNS", "RunLog", "read_log", "git_revision", "LogError"]
 
 Array = NDArray[np.float64]
@@ -82,7 +84,7 @@ COLUMNS: dict[str, slice] = _columns()
 ROW_WIDTH = max(s.stop for s in COLUMNS.values())
 
 
-class LogError(ValueError):
+class LogError(AvisError, ValueError):
     """A run log is missing, unreadable or not in this layout; the message names the file."""
 
 

@@ -22,6 +22,8 @@ from typing import Any, Mapping
 import numpy as np
 from numpy.typing import NDArray
 
+from avis_mb.model.errors import AvisError
+
 __all__ = [
     "AvisParameters",
     "Body",
@@ -37,7 +39,7 @@ __all__ = [
 ]
 
 
-class ParameterError(ValueError):
+class ParameterError(AvisError, ValueError):
     """A parameter file or value is malformed; the message names file and key."""
 
 

@@ -24,6 +24,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from avis_mb.model.coordinates import BODY_LINKS, JOINT_AXES, Q_NAMES
+from avis_mb.model.errors import AvisError
 from avis_mb.model.parameters import AvisParameters, Body, ParameterError, check_inertia, inertia_matrix
 
 __all__ = ["UrdfError", "urdf_from_parameters", "validate_urdf", "check_consistency", "UrdfBody"]
@@ -38,7 +39,7 @@ _COLOURS = {
 _CHAIN = ("x", "y", "z", "theta_x", "theta_y", "theta_z")
 
 
-class UrdfError(ValueError):
+class UrdfError(AvisError, ValueError):
     """A URDF file does not describe the AVIS; the message names file and item."""
 
 

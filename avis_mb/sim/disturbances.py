@@ -23,6 +23,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from avis_mb.model.errors import ConfigError
+
 __all__ = ["VC_CURVES", "FloorSpectrum", "FloorMotion", "floor_motion", "AXES"]
 
 Array = NDArray[np.float64]
@@ -58,10 +60,10 @@ class FloorSpectrum:
 
     def __post_init__(self) -> None:
         if self.level not in VC_CURVES:
-            raise ValueError(f"unknown floor level '{self.level}'; choose one of {', '.join(VC_CURVES)}")
+            raise ConfigError(f"unknown floor level '{self.level}'; choose one of {', '.join(VC_CURVES)}")
         bad = [a for a in self.axes if a not in AXES]
         if bad:
-            raise ValueError(f"unknown floor axes {bad}; choose from {', '.join(AXES)}")
+            raise ConfigError(f"unknown floor axes {bad}; choose from {', '.join(AXES)}")
 
     def acceleration_psd(self, f: Array) -> Array:
         """One-sided acceleration PSD per axis, shape (len(f), 6) [(m/s^2)^2/Hz, (rad/s^2)^2/Hz]."""

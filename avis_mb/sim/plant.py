@@ -61,7 +61,7 @@ class Plant:
 
     def __init__(self, model: AvisModel, fs_hz: float = 9000.0, substeps: int = 1, backend: str = "compiled") -> None:
         if backend not in ("compiled", "pinocchio"):
-            raise ValueError(f"unknown plant backend '{backend}'; choose 'compiled' or 'pinocchio'")
+            raise ConfigError(f"unknown plant backend '{backend}'; choose 'compiled' or 'pinocchio'")
         self.backend = backend
         self.model = model
         p = model.params
@@ -158,7 +158,7 @@ class Plant:
     def set_resistance(self, resistance: float) -> None:
         """Change the base VCMs' armature resistance [Ohm] (e.g. a temperature drift), from the next sample."""
         if not resistance > 0:
-            raise ValueError(f"VCM resistance must be > 0 Ohm, got {resistance}")
+            raise ConfigError(f"VCM resistance must be > 0 Ohm, got {resistance}")
         self._R = float(resistance)
         self._P[model_kernel.P_RESISTANCE] = self._R
 

@@ -30,6 +30,7 @@ import pinocchio as pin
 from numpy.typing import NDArray
 
 from avis_mb.model.coordinates import BASE, FLOOR
+from avis_mb.model.errors import AvisError
 from avis_mb.model.multibody import AvisModel
 from avis_mb.io.runlog import LogError, read_log
 
@@ -39,7 +40,7 @@ Array = NDArray[np.float64]
 CAMERA = (1.6, 0.9, 0.9)  # default camera position, in meshcat's y-up camera frame [m]
 
 
-class ViewerError(RuntimeError):
+class ViewerError(AvisError, RuntimeError):
     """The viewer cannot start or cannot show what it was given; the message names the file, port or dataset."""
 
 
