@@ -1,6 +1,7 @@
 """The URDF: written from the parameter set, loadable by other tools, validated."""
 
 import xml.etree.ElementTree as ET
+from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
@@ -10,9 +11,23 @@ from avis_mb import DEFAULT_URDF, AvisModel, Q_NAMES, UrdfError, urdf_from_param
 from avis_mb.derivation.check import random_state, rel_err
 
 
+ROOT = Path(__file__).resolve().parents[1]
+REFRESH = "run `avis urdf --out urdf/avis.urdf` and `avis urdf --out avis_mb/model/data/avis.urdf`"
+
+
 def test_shipped_urdf_is_written_from_the_nominal_parameters(params):
-    assert DEFAULT_URDF.read_text() == urdf_from_parameters(params), (
-        "urdf/avis.urdf is stale: run `avis urdf --out urdf/avis.urdf`")
+    assert DEFAULT_URDF.read_text() == urdf_from_parameters(params), f"the shipped URDF is stale: {REFRESH}"
+
+
+def test_package_data_urdf_is_the_repositorys_urdf():
+    """DEFAULT_URDF is package data (what an installed avis loads), byte for byte ``urdf/avis.urdf``."""
+    import avis_mb.model
+
+    package = Path(avis_mb.model.__file__).resolve().parent
+    assert DEFAULT_URDF.resolve().is_relative_to(package), f"{DEFAULT_URDF} is not inside {package}"
+    assert DEFAULT_URDF.resolve() == package / "data" / "avis.urdf"
+    assert DEFAULT_URDF.read_bytes() == (ROOT / "urdf" / "avis.urdf").read_bytes(), (
+        f"avis_mb/model/data/avis.urdf and urdf/avis.urdf differ: {REFRESH}")
 
 
 def test_joint_names_are_the_coordinates(model):

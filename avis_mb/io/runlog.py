@@ -45,43 +45,22 @@ import numpy as np
 from numpy.typing import NDArray
 
 from avis_mb.model.errors import AvisError
+from avis_mb.model.layout import LOG_CHANNELS, LOG_ROW
 
 __all__ = ["CHANNELS", "COLUMNS", "RunLog", "read_log", "git_revision", "LogError"]
 
 Array = NDArray[np.float64]
 
 CHANNELS: dict[str, tuple[tuple[int, ...], str, str]] = {
-    "t": ((), "s", "time of the sample"),
-    "a_i_meas": ((6,), "m/s^2, rad/s^2", "base accelerometers as the controller saw them"),
-    "a_f_meas": ((6,), "m/s^2, rad/s^2", "floor accelerometers as the controller saw them"),
-    "x_m_meas": ((), "m", "stage encoder"),
-    "r": ((4,), "m, m/s, m/s^2, m/s^3", "stage reference and derivatives"),
-    "u_base": ((6,), "V", "base VCM voltages (controller output)"),
-    "u_stage": ((), "A", "stage current (controller output)"),
-    "bad_sample": ((), "1", "1: NaN/Inf measurement, command held"),
-    "stage_theta": ((3,), "A s^2/m, A s/m, A/m", "stage feedforward parameters [m_eq, m_eq d/m, m_eq k/m]"),
-    "e_filt_base": ((6,), "V", "filtered error of the base adaptation, N[V - P2^-1 a_i] - (N psi)^T w_hat "
-                                "((3.46) on the current gains), NaN without it"),
-    "a_i_true": ((6,), "m/s^2, rad/s^2", "true base acceleration, mean over the sample"),
-    "a_f_true": ((6,), "m/s^2, rad/s^2", "true floor acceleration"),
-    "q_i_true": ((6,), "m, rad", "true base pose"),
-    "x_m_true": ((), "m", "true stage displacement"),
-    "stage_error": ((), "m", "r - x_m_true"),
-}
+    name: (shape, unit, description) for name, shape, unit, description in LOG_CHANNELS}
+"""The channels: name -> (shape per sample, unit, description), in row order; the table is
+:data:`avis_mb.model.layout.LOG_CHANNELS`, which the compiled row filler (:func:`avis_mb.io.loop.fill_row`)
+reads its offsets from too."""
 
-
-def _columns() -> dict[str, slice]:
-    cols, i = {}, 0
-    for name, (shape, _, _) in CHANNELS.items():
-        width = int(np.prod(shape))
-        cols[name] = slice(i, i + width)
-        i += width
-    return cols
-
-
-COLUMNS: dict[str, slice] = _columns()
-"""Where each channel sits in a row of :meth:`RunLog.row` (the true signals a_i, a_f, q_i, x_m are contiguous)."""
-ROW_WIDTH = max(s.stop for s in COLUMNS.values())
+COLUMNS: dict[str, slice] = {field.name: field.slice for field in LOG_ROW}
+"""Where each channel sits in a row of :meth:`RunLog.row` (the true signals a_i, a_f, q_i, x_m are contiguous);
+:data:`avis_mb.model.layout.LOG_ROW`."""
+ROW_WIDTH = LOG_ROW.size
 
 
 class LogError(AvisError, ValueError):
@@ -89,9 +68,30 @@ class LogError(AvisError, ValueError):
 
 
 def git_revision(path: Path | None = None) -> str:
-    """The git revision of the source tree (with '+dirty' for local changes), or 'unknown'."""
-    cwd = Path(__file__).resolve().parent if path is None else path
+    """The git revision of the source tree (with '+dirty' for local changes), or 'unknown'.
+
+    Parameters
+    ----------
+    path : Path, optional
+        A folder inside the work tree to ask.  Default: the folder of this module, which counts
+        only when git tracks this module there (a checkout, editable install); an installed copy
+        (site-packages, also a virtual environment inside a checkout) gives
+        ``'unknown (installed avis <version>)'``, not the revision of whatever repository
+        happens to enclose it.
+
+    Returns
+    -------
+    str
+        ``'<sha>'``, ``'<sha>+dirty'`` or ``'unknown...'``.
+    """
+    here = Path(__file__).resolve()
+    cwd = here.parent if path is None else path
     try:
+        if path is None:
+            tracked = subprocess.run(["git", "ls-files", "--error-unmatch", here.name], cwd=cwd,
+                                     capture_output=True, text=True, timeout=5)
+            if tracked.returncode != 0:
+                return _installed_revision()
         rev = subprocess.run(["git", "rev-parse", "HEAD"], cwd=cwd, capture_output=True, text=True, timeout=5)
         if rev.returncode != 0:
             return "unknown"
@@ -99,6 +99,15 @@ def git_revision(path: Path | None = None) -> str:
                                capture_output=True, text=True, timeout=5)
         return rev.stdout.strip() + ("+dirty" if dirty.stdout.strip() else "")
     except (OSError, subprocess.SubprocessError):
+        return "unknown"
+
+
+def _installed_revision() -> str:
+    from importlib import metadata
+
+    try:
+        return f"unknown (installed avis {metadata.version('avis')})"
+    except metadata.PackageNotFoundError:
         return "unknown"
 
 
