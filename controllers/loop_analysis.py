@@ -10,7 +10,9 @@
 The base responses come from :meth:`avis_mb.AvisModel.linearize` at rest (the
 8 coupled dynamic coordinates) evaluated on a frequency grid, with the VCM
 dynamics k_f / (L s + R), the skyhook of (3.19), the feedforward of (3.17)
-with its weak integrators, the stage loop and the I/O delay e^{-s T_d}.
+with its weak integrators, the stage loop and the delay of each path from
+:class:`avis_mb.model.delays.IoDelays` (ADC + DAC, the DAC's hold, the base
+accelerometers' mean over a sample).
 """
 
 from __future__ import annotations
@@ -22,10 +24,10 @@ import numpy as np
 from numpy.typing import NDArray
 
 from avis_mb.model.coordinates import DYNAMIC
+from avis_mb.model.delays import IoDelays
 from avis_mb.model.multibody import AvisModel
 from avis_mb.model.parameters import AvisParameters
 
-from .avis_controller import io_delay_s
 from .feedforward import thesis_W
 from .filters import weak_integrator_tf
 from .pid_plus import pid_plus_tf
@@ -44,7 +46,10 @@ def stage_loop(params: AvisParameters, delay_samples: float | None = None) -> tu
     params : AvisParameters
         The stage's m, d, k and force constant.
     delay_samples : float, optional
-        I/O delay in samples (default: ADC + DAC of the parameter set).
+        I/O delay in samples (default: ADC + DAC of the parameter set,
+        :attr:`avis_mb.model.delays.IoDelays.transport_samples`: the thesis's margins are
+        those of this loop; the DAC's hold adds half a sample to the sampled loop,
+        :attr:`~avis_mb.model.delays.IoDelays.stage_feedback`).
 
     Returns
     -------
@@ -58,7 +63,7 @@ def stage_loop(params: AvisParameters, delay_samples: float | None = None) -> tu
     P = ct.tf([1.0 / m_eq], [1.0, st.damping / st.body.mass, st.stiffness / st.body.mass])
     K = ct.tf(*pid_plus_tf(m_eq))
     if delay_samples is None:
-        delay_samples = params.io.adc_delay_samples + params.io.dac_delay_samples
+        delay_samples = IoDelays.from_params(params).transport_samples
     return P, K, delay_samples / params.io.fs_hz
 
 
@@ -126,19 +131,27 @@ def base_responses(model: AvisModel, f_hz: NDArray[np.float64], skyhook: bool = 
     weak_integrators : bool
         Feedforward integrates a_f with 3rd-order 1 Hz weak integrators (True) or exactly.
     delay_samples : float, optional
-        I/O delay (default ADC + DAC of the parameter set).
+        The transport delay of every path [samples] (default ADC + DAC of the plant's parameter
+        set); each path's boxcars come on top (:class:`avis_mb.model.delays.IoDelays`): the
+        skyhook's base accelerometer -> force path has the DAC's hold and the accelerometers'
+        mean over a sample (3 samples in all by default), the floor feedforward's and the stage
+        loop's the hold (2.5).
     stage_control : bool
         The stage runs its PID+ and inversion feedforward (3.21) (default); off:
         the stage hangs on its flexure (all controllers off).
     floor_lead_s : float, optional
         The floor feedforward's prediction tau, psi_f = [a_f, (H + tau) a_f, (H^2 + tau H + tau^2 / 2) a_f],
-        as :class:`controllers.avis_controller.AvisController` (default its I/O delay, adc + dac + 1/2
-        samples; 0: the thesis's psi); the floor feedforward's path then has the DAC's hold too.
+        as :class:`controllers.avis_controller.AvisController` (default the controller's floor
+        feedforward delay, adc + dac + 1/2 samples; 0: the thesis's psi).
 
     Notes
     -----
     The compliance is the base acceleration per unit stage reference
-    acceleration with the stage loop closed.
+    acceleration with the stage loop closed.  The reference's feedforward (the stage's and the
+    base's r terms) is modelled as the controller runs it with its reference generator: read
+    ``dac + 1/2`` samples ahead, it arrives on time; the PID+ sees the error over the stage
+    feedback path.  Each path's delay is its exact response exp(-s n T) ZOH^holds
+    (:meth:`avis_mb.model.delays.PathDelay.response`).
     """
     p = model.params
     cp = controller_params or p
@@ -146,11 +159,14 @@ def base_responses(model: AvisModel, f_hz: NDArray[np.float64], skyhook: bool = 
     lin = model.linearize(q0, q0, model.bias_forces(q0, q0)[DYNAMIC])
     A, B, E = lin.A, lin.B, lin.E
     n = A.shape[0]
-    td = (p.io.adc_delay_samples + p.io.dac_delay_samples if delay_samples is None else delay_samples) / p.io.fs_hz
+    delays = IoDelays.from_params(p)
+    if delay_samples is not None:
+        delays = IoDelays(fs_hz=delays.fs_hz, adc_samples=0, dac_samples=delay_samples)  # the transport only
+    sky_path, ff_path, stage_path = delays.skyhook, delays.floor_feedforward, delays.stage_feedback
     kf, L, R = p.vcm.force_constant, p.vcm.inductance, p.vcm.resistance
     gains = skyhook_gains(AvisModel(cp), skyhook_zeta) * cp.vcm.resistance / cp.vcm.force_constant  # V/(m/s)
     W = thesis_W(cp)
-    lead = io_delay_s(cp) if floor_lead_s is None else float(floor_lead_s)
+    lead = IoDelays.from_params(cp).floor_feedforward.seconds if floor_lead_s is None else float(floor_lead_s)
     hn, hd = weak_integrator_tf(3, 2 * np.pi)
     sn, sd = weak_integrator_tf(1, 1.0)
     P, K, _ = stage_loop(p)
@@ -160,18 +176,17 @@ def base_responses(model: AvisModel, f_hz: NDArray[np.float64], skyhook: bool = 
     C = np.zeros((len(f_hz), 6), dtype=complex)
     for i, f in enumerate(f_hz):
         s = 2j * np.pi * f
-        delay = np.exp(-s * td)
-        hold = np.exp(-s * 0.5 / p.io.fs_hz)  # the DAC's zero-order hold, half a sample
+        d_sky, d_ff, d_stage = sky_path.response(f)[0], ff_path.response(f)[0], stage_path.response(f)[0]
         vcm = kf / (L * s + R)
         H = np.polyval(hn, s) / np.polyval(hd, s) if weak_integrators else 1.0 / s
         Hs = np.polyval(sn, s) / np.polyval(sd, s)
         # state x = [q_d, v_d]; base acceleration a_b = s * v_b = s x[8:14]
-        # skyhook: generalised force on the base = -vcm * gains * Hs * a_b * delay
+        # skyhook: generalised force on the base = -vcm * gains * Hs * a_b over the skyhook path
         fb = np.zeros((8, n), dtype=complex)
         if skyhook:
-            fb[:6, 8:14] = -np.diag(vcm * gains * Hs * delay) * s
-        # stage loop: force = kfm * K * (r - x_m) * delay + kfm * FF(r) * delay
-        kstage = kfm * K(s) * delay if stage_control else 0.0
+            fb[:6, 8:14] = -np.diag(vcm * gains * Hs * d_sky) * s
+        # stage loop: force = kfm * K * (r - x_m) over the stage feedback path + kfm * FF(r) (previewed: on time)
+        kstage = kfm * K(s) * d_stage if stage_control else 0.0
         fb[6, 6] -= kstage
         M = s * np.eye(n) - A - B @ fb
         # floor input per axis: q_f = a_f / s^2, v_f = a_f / s
@@ -180,17 +195,17 @@ def base_responses(model: AvisModel, f_hz: NDArray[np.float64], skyhook: bool = 
         if feedforward:
             # a_f, v_f + tau a_f, q_f + tau v_f + tau^2 a_f / 2 with v_f = H a_f, q_f = H^2 a_f
             psi_f = np.vstack([np.eye(6), (H + lead) * np.eye(6), (H * H + lead * H + lead**2 / 2) * np.eye(6)])
-            u_ff[:6] = vcm * delay * hold * (W[:, :18] @ psi_f)
+            u_ff[:6] = vcm * d_ff * (W[:, :18] @ psi_f)
         x = np.linalg.solve(M, E @ w_per_af + B @ u_ff)
         T[i] = s * x[8:14]
         # compliance: reference r = r'' / s^2
         r = 1.0 / s**2
         u_r = np.zeros(8, dtype=complex)
         if stage_control:
-            u_r[6] = (kstage + kfm * delay * (stage_ff @ np.array([s * s, s, 1.0]))) * r
+            u_r[6] = (kstage + kfm * (stage_ff @ np.array([s * s, s, 1.0]))) * r
         if feedforward:
             psi_r = np.array([s**3, s**2, s, 1.0]) * r
-            u_r[:6] = vcm * delay * (W[:, 18:22] @ psi_r)
+            u_r[:6] = vcm * (W[:, 18:22] @ psi_r)
         x = np.linalg.solve(M, B @ u_r)
         C[i] = s * x[8:14]
     return BaseResponses(f_hz=np.asarray(f_hz), transmissibility=T, compliance=C)

@@ -13,6 +13,7 @@ from avis_mb.io.sim_io import SimulatedIO
 from controllers.avis_controller import AvisController
 from controllers.loop_analysis import base_responses, stage_loop, stage_margins
 from controllers.reference import Sinusoid
+from avis_mb.model.delays import zoh
 
 FS = 9000.0
 
@@ -71,24 +72,28 @@ class _Still:
         return np.zeros(4)
 
 
-def _z_floor_response(tmp_path, model, controller):
-    """a_i,z / a_f,z of the simulated loop at the excited bins from 5 to 100 Hz: (f, H).
+def _z_floor_response(tmp_path, model, controller, f_max_hz=100.0):
+    """a_i,z / a_f,z of the simulated loop at the excited bins from 5 to ``f_max_hz``: (f, H).
 
     The floor motion is periodic (random-phase multisine over 1.5 s, repeated three times); the
-    last period, after the transient, gives the response exactly at each excited bin.
+    last period, after the transient, gives the response exactly at each excited bin.  The log's
+    a_i_true is the mean over the sample just ended (a one-sample boxcar, half a sample late);
+    H is divided by that boxcar's response to compare with the instantaneous acceleration of the
+    linearised model.
     """
     plant = Plant(model, FS)
     plant.static_equilibrium()
     n_per = int(1.5 * FS)
-    one = floor_motion(FloorSpectrum(level="VC-D", axes=("z",), f_high=200.0), n_per, FS, seed=11)
+    one = floor_motion(FloorSpectrum(level="VC-D", axes=("z",), f_high=max(200.0, 1.2 * f_max_hz)), n_per, FS,
+                       seed=11)
     floor = FloorMotion(q=np.tile(one.q, (3, 1)), v=np.tile(one.v, (3, 1)), a=np.tile(one.a, (3, 1)), fs_hz=FS)
     run_loop(SimulatedIO(plant, floor, noise=False), controller, _Still(), 3 * n_per,
              RunLog(tmp_path / "t.h5", {"fs_hz": FS}))
     data = read_log(tmp_path / "t.h5")
     a_f, a_i = data["a_f_true"][-n_per:, 2], data["a_i_true"][-n_per:, 2]
     f = np.fft.rfftfreq(n_per, 1 / FS)
-    band = (f >= 5) & (f <= 100)
-    return f[band], (np.fft.rfft(a_i) / np.fft.rfft(a_f))[band]
+    band = (f >= 5) & (f <= f_max_hz)
+    return f[band], (np.fft.rfft(a_i) / np.fft.rfft(a_f))[band] / zoh(f[band], FS)
 
 
 def test_plant_follows_the_linearised_transmissibility(tmp_path):
@@ -102,15 +107,40 @@ def test_plant_follows_the_linearised_transmissibility(tmp_path):
     assert np.max(np.abs(pred)) > 3.0  # the resonance is in the band: a real test of the model
 
 
-@pytest.mark.parametrize("lead, tol_db", [(None, 2.0), pytest.param(0.0, 1.0, marks=pytest.mark.slow)])
-def test_the_closed_loop_follows_the_linearised_transmissibility_with_feedforward(tmp_path, lead, tol_db):
+def test_the_skyhook_loop_follows_the_delay_model(tmp_path):
+    """Skyhook alone, floor in z, 5-300 Hz: the simulated a_i,z / a_f,z against base_responses, whose
+    skyhook path has ADC + DAC, the DAC's hold and the accelerometers' mean over a sample (3 samples,
+    :class:`avis_mb.model.delays.IoDelays`).  Within 0.05 dB and 0.5 degrees; with two samples on
+    that path (the hold and the averaging left out) the prediction is 0.68 dB / 2.6 degrees off
+    near the compliant mode at 155 Hz."""
+    model = AvisModel.default()
+    f, h = _z_floor_response(tmp_path, model, AvisController(model, skyhook=True, base_ff=None), f_max_hz=300.0)
+    pred = base_responses(model, f, skyhook=True).transmissibility[:, 2, 2]
+    err_db, err_deg = 20 * np.log10(np.abs(h / pred)), np.degrees(np.angle(h / pred))
+    assert np.max(np.abs(err_db)) < 0.05 and np.max(np.abs(err_deg)) < 0.5, (np.max(np.abs(err_db)), np.max(np.abs(err_deg)))
+    two = base_responses(model, f, skyhook=True, delay_samples=1.0).transmissibility[:, 2, 2]  # 1 + 2 x 1/2
+    assert np.max(np.abs(20 * np.log10(np.abs(h / two)))) > 0.5  # the test tells the two models apart
+
+
+@pytest.mark.parametrize("lead", [None, pytest.param(0.0, marks=pytest.mark.slow)])
+def test_the_closed_loop_follows_the_linearised_transmissibility_with_feedforward(tmp_path, lead):
     """Skyhook and floor feedforward on, floor in z: the simulated a_i,z / a_f,z against base_responses,
-    with the floor predicted over the I/O delay (|T| down to 3e-5) and with the thesis's psi."""
+    with the floor predicted over the I/O delay and with the thesis's psi.
+
+    With the prediction |T| dips to 2e-5 near 23 Hz, a cancellation to 1e-5 of the feedback-only
+    transmissibility, where a ratio in dB says little: there the test holds the complex error,
+    relative to the feedback-only |T| (the share of the disturbance the prediction gets wrong),
+    below 1e-3, and the ratio within 0.5 dB where |T| > 1e-4.  With the thesis's psi (no null) the
+    ratio is within 0.1 dB everywhere."""
     model = AvisModel.default()
     f, h = _z_floor_response(tmp_path, model, AvisController(model, skyhook=True, base_ff="linear", floor_lead_s=lead))
     pred = base_responses(model, f, skyhook=True, feedforward=True, floor_lead_s=lead).transmissibility[:, 2, 2]
+    fb = base_responses(model, f, skyhook=True).transmissibility[:, 2, 2]
     err_db = 20 * np.log10(np.abs(h) / np.abs(pred))
-    assert np.max(np.abs(err_db)) < tol_db, err_db
+    assert np.max(np.abs(h - pred) / np.abs(fb)) < 1e-3
+    tol_db = 0.5 if lead is None else 0.1
+    away = np.abs(pred) > 1e-4
+    assert np.max(np.abs(err_db[away])) < tol_db, err_db
 
 
 def test_frequency_analysis_script_writes_its_figures(tmp_path, run_script):
