@@ -146,12 +146,80 @@ def test_the_closed_loop_follows_the_linearised_transmissibility_with_feedforwar
 def test_frequency_analysis_script_writes_its_figures(tmp_path, run_script):
     from pathlib import Path
 
+    import re
+
     res = run_script("scripts/frequency_analysis.py", "--out", str(tmp_path))
     assert res.returncode == 0, res.stderr
-    assert "phase margin 31.1 deg" in res.stdout
+    # the printed margins against python-control's on the loop built in this file (print precision)
+    ref = _python_control_margins(AvisModel.default().params, "exact")
+    pm, f_c = map(float, re.search(r"phase margin ([\d.]+) deg at ([\d.]+) Hz", res.stdout).groups())
+    assert abs(pm - ref["pm"]) <= 0.051 and abs(f_c - ref["f_pm"]) <= 0.051
+    printed = [(float(g), float(f)) for g, f in re.findall(r"(-?[\d.]+) dB at ([\d.]+) Hz", res.stdout)]
+    for gm, f_g in zip(ref["gm"], ref["f_gm"]):
+        assert any(abs(g - gm) <= 0.0051 and abs(f - f_g) <= 0.051 for g, f in printed), (gm, f_g, printed)
     for name in ("fig3_4_stage_bode.png", "fig3_5_stage_nichols.png", "fig3_6_transmissibility.png",
                  "fig3_6_compliance.png"):
         assert (tmp_path / name).stat().st_size > 10000
+
+
+def _python_control_margins(params, loop):
+    """Stage-loop margins by python-control, the loop built here from the parameter file.
+
+    P = k_f / (m s^2 + d s + k) (3.20); PID+ (3.22) written out: w_c = 2 pi 100 rad/s, alpha = 0.1,
+    tau_i = sqrt(1/alpha) / w_c, tau_p = 1 / (sqrt(1/alpha) w_c), k_p = (m / k_f) w_c^2 / sqrt(1/alpha),
+    zeta_n = zeta_d = 1/sqrt(2).  ``loop``: "thesis" - K and P each ZOH-discretised and one sample of
+    delay (the thesis's sampled loop); "exact" - K P e^{-2 s T} with the exact two-sample delay of the
+    parameter set (ADC + DAC), as frequency-response data.  Returns the phase margin [deg] at its
+    crossover [Hz] and the gain margins [dB] (> 0: gain may rise, < 0: may fall) at their frequencies.
+    """
+    import warnings
+
+    import control as ct
+
+    st, fs = params.stage, params.io.fs_hz
+    m, d, k, kf = st.body.mass, st.damping, st.stiffness, st.force_constant
+    plant = ct.tf([kf], [m, d, k])
+    wc, g, zeta = 2 * np.pi * 100.0, np.sqrt(1 / 0.1), 1 / np.sqrt(2)
+    tau_i, tau_p, k_p = g / wc, 1 / (g * wc), (m / kf) * wc**2 / g
+    pid = ct.tf(k_p * np.array([tau_i**2, 2 * zeta * tau_i, 1.0]), np.polymul([tau_i, 0.0], [tau_p**2, 2 * zeta * tau_p, 1.0]))
+    if loop == "thesis":
+        ts = 1 / fs
+        sys = ct.c2d(pid, ts, "zoh") * ct.c2d(plant, ts, "zoh") * ct.tf([1.0], [1.0, 0.0], ts)
+    else:
+        n_delay = params.io.adc_delay_samples + params.io.dac_delay_samples
+        w = 2 * np.pi * np.logspace(0, 3.6, 20000)
+        sys = ct.frd(pid(1j * w) * plant(1j * w) * np.exp(-1j * w * n_delay / fs), w)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", UserWarning)  # "falling back to the frd method": wanted here
+        gm, pm, _, w_pc, w_gc, _ = ct.stability_margins(sys, returnall=True)
+    keep = np.array(w_pc) / (2 * np.pi) < 1000  # the margins that matter, below the 3.4 kHz sampling ones
+    return {"pm": float(np.ravel(pm)[0]), "f_pm": float(np.ravel(w_gc)[0] / (2 * np.pi)),
+            "gm": 20 * np.log10(np.array(gm)[keep]), "f_gm": np.array(w_pc)[keep] / (2 * np.pi)}
+
+
+def test_stage_margins_against_python_control(params):
+    """The sampled loop of the thesis (ZOH K and P, one sample of delay) computed here by python-control
+    gives the thesis's margins: PM 30.9 deg at 100.55 Hz, 7.61 dB at 217 Hz, -12.6 dB at 33.7 Hz (the
+    integrator's conditional margin), and the 10.4 Hz one of the stage resonance; the package's
+    stage_margins (continuous loop, exact two-sample delay) equals python-control's on that loop
+    (grid resolution) and lies within 0.2 deg / 0.1 dB of the sampled loop."""
+    thesis = _python_control_margins(params, "thesis")
+    assert thesis["pm"] == pytest.approx(30.91, abs=0.01) and thesis["f_pm"] == pytest.approx(100.55, abs=0.01)
+    by_f = dict(zip(np.round(thesis["f_gm"], 1), np.round(thesis["gm"], 2)))
+    assert by_f.get(217.0) == 7.61 or by_f.get(217.1) == 7.61, by_f
+    assert by_f.get(33.7) == -12.61, by_f
+    exact = _python_control_margins(params, "exact")
+    pkg = stage_margins(params)
+    assert pkg.phase_margin_deg == pytest.approx(exact["pm"], abs=0.01)
+    assert pkg.crossover_hz == pytest.approx(exact["f_pm"], rel=1e-4)
+    pkg_gm = [(g, f) for g, f in zip(pkg.gain_margins_db, pkg.gain_margin_hz) if f < 1000]
+    assert len(pkg_gm) == len(exact["gm"]) == len(thesis["gm"]) == 3
+    for (g, f), g_ref, f_ref, g_th, f_th in zip(sorted(pkg_gm, key=lambda x: x[1]), exact["gm"], exact["f_gm"],
+                                                thesis["gm"], thesis["f_gm"]):
+        # stage_margins reports -20 log10 |L| at the phase crossing: the sign convention of python-control's
+        assert g == pytest.approx(g_ref, abs=0.005) and f == pytest.approx(f_ref, rel=1e-4)
+        assert g == pytest.approx(g_th, abs=0.1) and f == pytest.approx(f_th, rel=0.01)
+    assert abs(pkg.phase_margin_deg - thesis["pm"]) < 0.2
 
 
 def test_feedforward_and_weak_integrators_shape_the_transmissibility():
