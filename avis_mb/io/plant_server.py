@@ -35,7 +35,21 @@ __all__ = ["PlantServer", "serve"]
 
 
 class PlantServer:
-    """The state machine of the server (sockets aside, so tests can drive it directly)."""
+    """The state machine of the server (sockets aside, so tests can drive it directly).
+
+    Parameters
+    ----------
+    params : AvisParameters
+        Plant parameters; the sample rate is ``params.io.fs_hz`` [Hz].
+    floor_level : str, optional
+        VC criterion of the floor motion (e.g. "VC-D", see :class:`FloorSpectrum`), or "none" for a still floor.
+    floor_seconds : float, optional
+        Length of the generated floor record [s].
+    drop : float, optional
+        Fraction of the packets lost on purpose in each direction [-], 0 to 1.
+    drop_seed : int, optional
+        Seed of the random number generator that picks the dropped packets.
+    """
 
     def __init__(self, params: AvisParameters, floor_level: str = "VC-D", floor_seconds: float = 60.0,
                  drop: float = 0.0, drop_seed: int = 12345) -> None:
@@ -70,7 +84,24 @@ class PlantServer:
         return self.last_reply
 
     def handle(self, data: bytes) -> bytes | None:
-        """One received datagram -> the reply to send (or None)."""
+        """One received datagram -> the reply to send (or None).
+
+        *start* (re)builds the plant at rest and answers with the measurement of sample 0
+        (a repeated *start* with the same seed before any command gets the same answer again);
+        the command of the expected sample steps the plant and answers with the next measurement;
+        a repeat of the previous command gets the last answer again; *stats* gets the counters.
+        Anything else is rejected and counted.
+
+        Parameters
+        ----------
+        data : bytes
+            The datagram as received.
+
+        Returns
+        -------
+        bytes or None
+            The encoded reply packet, or None if nothing is to be sent (dropped on purpose or rejected).
+        """
         c = self.counters
         if self.drop and self._rng.random() < self.drop:
             c["dropped_in"] += 1
@@ -122,7 +153,37 @@ class PlantServer:
 
 def serve(params: AvisParameters, host: str = "127.0.0.1", port: int = 7300, floor_level: str = "VC-D",
           floor_seconds: float = 60.0, drop: float = 0.0, ready=None, spin: bool = False) -> dict:
-    """Run the server until SIGTERM/SIGINT; returns (and the CLI prints) its counters."""
+    """Run the server until SIGTERM/SIGINT; returns (and the CLI prints) its counters.
+
+    Parameters
+    ----------
+    params : AvisParameters
+        Plant parameters, see :class:`PlantServer`.
+    host : str, optional
+        Address to bind the UDP port to.
+    port : int, optional
+        UDP port.
+    floor_level : str, optional
+        VC criterion of the floor motion, or "none".
+    floor_seconds : float, optional
+        Length of the generated floor record [s].
+    drop : float, optional
+        Fraction of the packets lost on purpose in each direction [-].
+    ready : callable, optional
+        Called with the bound (address, port) once the socket is ready.
+    spin : bool, optional
+        Poll a non-blocking socket in a loop (lower latency, one busy core) instead of 0.2 s timeouts.
+
+    Returns
+    -------
+    dict of str to int
+        Counters (steps, repeats, starts, dropped and rejected packets by reason).
+
+    Raises
+    ------
+    ConfigError
+        If the address cannot be bound.
+    """
     server = PlantServer(params, floor_level, floor_seconds, drop)
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     try:
@@ -152,6 +213,30 @@ def serve(params: AvisParameters, host: str = "127.0.0.1", port: int = 7300, flo
 
 def main(params: AvisParameters, host: str, port: int, floor_level: str, floor_seconds: float, drop: float,
          spin: bool = False) -> int:
+    """``avis plant-server``: print the address, serve until SIGTERM/SIGINT, print the counters as JSON.
+
+    Parameters
+    ----------
+    params : AvisParameters
+        Plant parameters.
+    host : str
+        Address to bind the UDP port to.
+    port : int
+        UDP port.
+    floor_level : str
+        VC criterion of the floor motion, or "none".
+    floor_seconds : float
+        Length of the generated floor record [s].
+    drop : float
+        Fraction of the packets lost on purpose in each direction [-].
+    spin : bool, optional
+        Poll the socket in a loop instead of blocking.
+
+    Returns
+    -------
+    int
+        Exit status, 0.
+    """
     def ready(addr) -> None:
         print(f"plant server on udp://{addr[0]}:{addr[1]} (protocol version {proto.VERSION})", flush=True)
 
