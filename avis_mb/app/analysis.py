@@ -24,7 +24,21 @@ _UNITS = {a: ("m/s$^2$" if i < 3 else "rad/s$^2$") for i, a in enumerate(AXES)}
 
 
 def settled_start(log: Mapping[str, Any], settle_s: float) -> int:
-    """First sample after the start-up transient: ``settle_s`` in, if the run is at least twice as long."""
+    """First sample after the start-up transient: ``settle_s`` in, if the run is at least twice as long.
+
+    Parameters
+    ----------
+    log : mapping
+        A run log as read by :func:`avis_mb.io.runlog.read_log`: ``t`` and ``attrs["fs_hz"]``
+        (default 9000 Hz) are used.
+    settle_s : float
+        Length of the transient to leave out [s].
+
+    Returns
+    -------
+    int
+        Index of the first sample to use: ``int(settle_s * fs)``, or 0 if the log has at most twice that many.
+    """
     fs = float(log["attrs"].get("fs_hz", 9000.0))
     start = int(settle_s * fs)
     return start if len(log["t"]) > 2 * start else 0
@@ -34,6 +48,22 @@ def psd(x: Array, fs_hz: float, resolution_hz: float = 0.78125) -> tuple[Array, 
     """One-sided Welch PSD with a Hann window, 50 % overlap, bin spacing ``resolution_hz``.
 
     Returns frequencies [Hz] and the PSD [unit^2/Hz] along axis 0.
+
+    Parameters
+    ----------
+    x : ndarray, shape (N,) or (N, m)
+        Signal(s), time along axis 0 [unit, e.g. m/s^2].
+    fs_hz : float
+        Sample rate [Hz].
+    resolution_hz : float, optional
+        Bin spacing [Hz]: segments of ``round(fs_hz / resolution_hz)`` samples (at most N).
+
+    Returns
+    -------
+    f : ndarray, shape (nperseg // 2 + 1,)
+        Frequencies [Hz].
+    p : ndarray, shape (nperseg // 2 + 1,) or (nperseg // 2 + 1, m)
+        Power spectral density [unit^2/Hz].
     """
     nperseg = int(round(fs_hz / resolution_hz))
     nperseg = min(nperseg, len(x))
@@ -42,7 +72,28 @@ def psd(x: Array, fs_hz: float, resolution_hz: float = 0.78125) -> tuple[Array, 
 
 def harmonic_psd(x: Array, fs_hz: float, f0_hz: float = 6.25,
                  harmonics: tuple[int, ...] = HARMONICS) -> tuple[dict[int, float], float]:
-    """PSD values of ``x`` at the harmonics k f0 (thesis table 4.1) and the resolution used [Hz]."""
+    """PSD values of ``x`` at the harmonics k f0 (thesis table 4.1) and the resolution used [Hz].
+
+    The Welch resolution is ``f0_hz / 8``, so each harmonic falls on a bin.
+
+    Parameters
+    ----------
+    x : ndarray, shape (N,)
+        Signal [unit, e.g. m/s^2].
+    fs_hz : float
+        Sample rate [Hz].
+    f0_hz : float, optional
+        Fundamental, the reference's frequency [Hz].
+    harmonics : tuple of int, optional
+        Harmonic numbers k (default the odd ones 1 to 13).
+
+    Returns
+    -------
+    values : dict of int to float
+        PSD at k f0 for each k [unit^2/Hz].
+    df : float
+        Bin spacing of the estimate [Hz].
+    """
     res = f0_hz / 8
     f, p = psd(x, fs_hz, res)
     df = f[1] - f[0]
@@ -54,6 +105,26 @@ def harmonic_table(logs: Mapping[str, Mapping[str, Any]], f0_hz: float = 6.25, s
     """Table 4.1 for a set of runs: markdown text and rows (run, PSD at each odd harmonic).
 
     The first ``settle_s`` seconds of each run are left out (if the run is long enough).
+
+    Parameters
+    ----------
+    logs : mapping of str to mapping
+        Run logs (as read by :func:`avis_mb.io.runlog.read_log`) by run name.
+    f0_hz : float, optional
+        Fundamental, the reference's frequency [Hz].
+    signal : str, optional
+        Logged channel, shape (N, 6) (default the true base acceleration ``a_i_true`` [m/s^2, rad/s^2]).
+    axis : int, optional
+        Column of ``signal``, an index into ``AXES`` (0: x).
+    settle_s : float, optional
+        Start-up transient left out [s], see :func:`settled_start`.
+
+    Returns
+    -------
+    text : str
+        Markdown table with a caption naming signal, unit and resolution.
+    rows : list of list
+        Per run: name, then the PSD at each of ``HARMONICS`` [unit^2/Hz].
     """
     rows = []
     res = None
@@ -72,8 +143,25 @@ def harmonic_table(logs: Mapping[str, Mapping[str, Any]], f0_hz: float = 6.25, s
 
 
 def plot_chapter4(logs: Mapping[str, Mapping[str, Any]], out_dir: str | Path, settle_s: float = 1.0) -> list[Path]:
-    """Figures 4.4 (PSD of a_i, 6 axes), 4.5 (x, 5-500 Hz), 4.6 (cumulative PSD of a_i,x) and
-    4.8 (stage error over time) as PNGs in ``out_dir``; returns their paths."""
+    """The chapter-4 figures of a set of runs as PNGs in ``out_dir``.
+
+    Figures 4.4 (PSD of a_i, 6 axes), 4.5 (x, 5-500 Hz), 4.6 (cumulative PSD of a_i,x) and
+    4.8 (stage error over time) as PNGs in ``out_dir``; returns their paths.
+
+    Parameters
+    ----------
+    logs : mapping of str to mapping
+        Run logs by run name (one curve each); ``t``, ``a_i_true`` and ``stage_error`` are used.
+    out_dir : str or Path
+        Folder for the figures (created if missing).
+    settle_s : float, optional
+        Start-up transient left out of the spectra [s], see :func:`settled_start`.
+
+    Returns
+    -------
+    list of Path
+        The four PNG files, in the order of the figures.
+    """
     import matplotlib
 
     matplotlib.use("Agg")
