@@ -25,6 +25,7 @@ from numpy.typing import NDArray
 
 from avis_mb.io.interface import Command, Measurement
 from avis_mb.model.errors import ConfigError
+from avis_mb.model.delays import IoDelays
 from avis_mb.model.multibody import AvisModel
 from avis_mb.model.parameters import AvisParameters
 
@@ -41,9 +42,22 @@ BASE_FF_FORMS = ("linear", "extended", "nonlinear")
 
 
 def io_delay_s(params: AvisParameters) -> float:
-    """The delay a measured floor signal has when its feedforward force acts: ADC + DAC + the DAC's half-sample hold [s]."""
-    io = params.io
-    return (io.adc_delay_samples + io.dac_delay_samples + 0.5) / io.fs_hz
+    """The delay a measured floor signal has when its feedforward force acts [s].
+
+    The floor feedforward path of :class:`avis_mb.model.delays.IoDelays`: ADC + DAC + the DAC's
+    half-sample hold.
+
+    Parameters
+    ----------
+    params : AvisParameters
+        The controller's parameter set (its ``io`` section).
+
+    Returns
+    -------
+    float
+        The delay [s].
+    """
+    return IoDelays.from_params(params).floor_feedforward.seconds
 
 
 class AvisController:
@@ -145,7 +159,8 @@ class AvisController:
         self.bad_samples = 0
         self.last_bad = False
         self.reference = reference
-        self._offsets = ((p.io.dac_delay_samples + 0.5) / fs, -p.io.adc_delay_samples / fs)
+        delays = IoDelays.from_params(p)
+        self._offsets = (delays.reference_lead_s, -delays.reference_lag_s)
         self._rr = np.zeros((2, 4))  # reference for the feedforward (row 0) and for the error (row 1)
 
     @property

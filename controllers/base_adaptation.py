@@ -55,6 +55,7 @@ import scipy.linalg as sla
 from numpy.typing import NDArray
 
 from avis_mb.model.coordinates import DYNAMIC
+from avis_mb.model.delays import IoDelays
 from avis_mb.model.errors import ConfigError
 from avis_mb.model.multibody import AvisModel
 
@@ -167,7 +168,7 @@ class BaseAdaptation:
         fs, vcm = p.io.fs_hz, p.vcm
         self._noise_density = p.io.accelerometer_noise_density
         self._noise_sigma = self._noise_density * math.sqrt(fs / 2)
-        self.delay = p.io.adc_delay_samples + p.io.dac_delay_samples + 1
+        self.delay = IoDelays.from_params(p).base_adaptation_samples
         if p2 is None:  # the model's base block, its compliant mode as a local mode (not a rigid mass)
             self.M, self.D, self.K = base_secondary_path(model)
             self.modes = local_modes(model)

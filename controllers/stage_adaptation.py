@@ -22,6 +22,7 @@ import math
 import numpy as np
 from numpy.typing import NDArray
 
+from avis_mb.model.delays import IoDelays
 from avis_mb.model.errors import ConfigError
 from avis_mb.model.parameters import AvisParameters
 
@@ -79,7 +80,7 @@ class StageAdaptation:
                  mu: float = 0.05) -> None:
         st, io = params.stage, params.io
         fs = io.fs_hz
-        self.delay = io.adc_delay_samples + io.dac_delay_samples
+        self.delay = IoDelays.from_params(params).transport_samples  # the feedback current's, ADC + DAC
         num_n, den_n = noise_shaping_tf(f_low_hz, f_high_hz)
         inv_p2 = np.array([st.body.mass, st.damping, st.stiffness]) / st.force_constant
         self.error_filter = tf_filter(np.polymul(num_n, inv_p2), den_n, fs, 1)  # N P2_hat^-1

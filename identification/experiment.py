@@ -15,6 +15,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from avis_mb.model.coordinates import DYNAMIC
+from avis_mb.model.delays import IoDelays
 from avis_mb.io.loop import run_loop
 from avis_mb.model.multibody import AvisModel
 from avis_mb.model.parameters import AvisParameters
@@ -23,7 +24,7 @@ from avis_mb.io.runlog import RunLog, git_revision, read_log
 from avis_mb.io.sim_io import SimulatedIO
 
 from .excitation import ExcitationController, Multisine, multisine
-from .fit import BaseFit, StageFit, base_sampling, fit_base, fit_stage
+from .fit import BaseFit, StageFit, fit_base, fit_stage
 from .frf import FRF, periodic, signals_from_log
 
 __all__ = ["run_excitation", "identify_stage", "identify_base", "true_base_p2", "write_identified", "load_p2_base",
@@ -102,14 +103,13 @@ def true_base_p2(params: AvisParameters, f_hz: Array) -> Array:
     model = AvisModel(params)
     q0 = np.zeros(14)
     lin = model.linearize(q0, q0, model.bias_forces(q0, q0)[DYNAMIC])
-    fs, vcm = params.io.fs_hz, params.vcm
-    delay = params.io.adc_delay_samples + params.io.dac_delay_samples
+    vcm = params.vcm
     out = np.zeros((len(f_hz), 6, 6), dtype=complex)
-    lag = base_sampling(f_hz, fs)
+    lag = IoDelays.from_params(params).base_secondary.response(f_hz)  # exp(-s (adc + dac) T) ZOH^2
     for q, f in enumerate(f_hz):
         s = 2j * np.pi * f
         x = np.linalg.solve(s * np.eye(16) - lin.A, lin.B[:, :6])  # generalised forces on the base -> state
-        out[q] = s * x[8:14] * (vcm.force_constant / (vcm.inductance * s + vcm.resistance)) * lag[q] * np.exp(-s * delay / fs)
+        out[q] = s * x[8:14] * (vcm.force_constant / (vcm.inductance * s + vcm.resistance)) * lag[q]
     return out
 
 

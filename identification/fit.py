@@ -29,6 +29,8 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.optimize import least_squares
 
+from avis_mb.model import delays as _delays
+
 from .frf import FRF, IdentificationError
 
 __all__ = ["StageFit", "BaseFit", "zoh", "base_sampling", "fit_stage", "fit_base", "FitWarning"]
@@ -42,17 +44,41 @@ class FitWarning(UserWarning):
 
 
 def zoh(f_hz: Array, fs_hz: float) -> CArray:
-    """Frequency response of the DAC's zero-order hold, (1 - exp(-s T)) / (s T)."""
-    s = 2j * np.pi * np.asarray(f_hz, dtype=float) / fs_hz
-    out = np.ones_like(s)
-    nz = s != 0
-    out[nz] = (1 - np.exp(-s[nz])) / s[nz]
-    return out
+    """Frequency response of the DAC's zero-order hold, (1 - exp(-s T)) / (s T) (:func:`avis_mb.model.delays.zoh`).
+
+    Parameters
+    ----------
+    f_hz : ndarray
+        Frequencies [Hz].
+    fs_hz : float
+        Sample rate [Hz].
+
+    Returns
+    -------
+    ndarray of complex
+        The response, shaped as ``f_hz``.
+    """
+    return _delays.zoh(f_hz, fs_hz).reshape(np.shape(f_hz))
 
 
 def base_sampling(f_hz: Array, fs_hz: float) -> CArray:
-    """The DAC's hold times the accelerometers' mean over a sample (the same boxcar): ZOH^2."""
-    return zoh(f_hz, fs_hz) ** 2
+    """The DAC's hold times the accelerometers' mean over a sample (the same boxcar): ZOH^2.
+
+    The boxcars of the base secondary path of :class:`avis_mb.model.delays.IoDelays`, without its transport.
+
+    Parameters
+    ----------
+    f_hz : ndarray
+        Frequencies [Hz].
+    fs_hz : float
+        Sample rate [Hz].
+
+    Returns
+    -------
+    ndarray of complex
+        The response, shaped as ``f_hz``.
+    """
+    return _delays.IoDelays(fs_hz, 0, 0).base_secondary.response(f_hz).reshape(np.shape(f_hz))
 
 
 @dataclass

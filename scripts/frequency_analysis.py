@@ -26,6 +26,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from avis_mb import AvisModel  # noqa: E402
+from avis_mb.model.delays import IoDelays  # noqa: E402
 from controllers.loop_analysis import base_responses, stage_loop, stage_margins  # noqa: E402
 
 
@@ -46,7 +47,7 @@ def main(argv: list[str] | None = None) -> int:
     model = AvisModel.default()
     p = model.params
     m = stage_margins(p)
-    print(f"stage loop with {p.io.adc_delay_samples + p.io.dac_delay_samples} samples of delay at "
+    print(f"stage loop with {IoDelays.from_params(p).transport_samples} samples of delay at "
           f"{p.io.fs_hz:g} Hz: phase margin {m.phase_margin_deg:.1f} deg at {m.crossover_hz:.1f} Hz; gain margins "
           + ", ".join(f"{g:.2f} dB at {f:.1f} Hz" for g, f in zip(m.gain_margins_db, m.gain_margin_hz)))
 

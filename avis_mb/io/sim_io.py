@@ -43,10 +43,11 @@ class SimulatedIO(PlantIO):
     -----
     Sample k: ``read()`` returns the sensors as they were ``adc_delay_samples``
     samples ago; ``write()`` queues the command, which reaches the actuators
-    ``dac_delay_samples`` samples later, and advances the plant one sample.
+    ``dac_delay_samples`` samples later and is held over that sample, and advances
+    the plant one sample (the delays each path sees: :class:`avis_mb.model.delays.IoDelays`).
     Accelerometers measure the generalised accelerations of floor and base
     axes plus white noise of the stated density, the base's as their mean over
-    the sample just ended (see :func:`avis_mb.model.kernel.sense_sample`); the encoder measures dx_m
+    the sample just ended (see :func:`avis_mb.sim.kernel.sense_sample`); the encoder measures dx_m
     rounded to its resolution.  The true signals of each sample are kept in
     ``truth`` for the log (layout :data:`TRUTH_LAYOUT`).  A sample is one
     compiled call each for ``read`` and ``write`` (sensing uses the closed-form
