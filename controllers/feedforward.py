@@ -31,6 +31,7 @@ import numpy as np
 import pinocchio as pin
 from numpy.typing import NDArray
 
+from avis_mb.model.coordinates import AXES
 from avis_mb.model.errors import ConfigError
 from avis_mb.model.kernel import pack_parameters
 from avis_mb.model.multibody import AvisModel
@@ -52,7 +53,7 @@ __all__ = [
 
 Array = NDArray[np.float64]
 
-_AX = ("x", "y", "z", "theta_x", "theta_y", "theta_z")
+_AX = AXES
 D_NAMES: tuple[str, ...] = (
     *(f"q_f,{a}" for a in _AX), *(f"v_f,{a}" for a in _AX), *(f"a_f,{a}" for a in _AX), "r", "r'", "r''")
 """The 21 disturbance signals, in the order of ``d``."""

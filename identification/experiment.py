@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from avis_mb.model.coordinates import DYNAMIC
+from avis_mb.model.coordinates import AXES, DYNAMIC
 from avis_mb.model.delays import IoDelays
 from avis_mb.io.loop import run_loop
 from avis_mb.model.multibody import AvisModel
@@ -31,7 +31,6 @@ __all__ = ["run_excitation", "identify_stage", "identify_base", "true_base_p2", 
            "Identified"]
 
 Array = NDArray[np.float64]
-AXES = ("x", "y", "z", "theta_x", "theta_y", "theta_z")
 
 
 class _Still:

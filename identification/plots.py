@@ -10,12 +10,12 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from avis_mb.model.coordinates import AXES  # noqa: E402
+
 from .fit import BaseFit, StageFit  # noqa: E402
 from .frf import FRF  # noqa: E402
 
 __all__ = ["plot_stage", "plot_base"]
-
-AXES = ("x", "y", "z", "theta_x", "theta_y", "theta_z")
 
 
 def plot_stage(frf: FRF, fit: StageFit, fs_hz: float, path: Path) -> Path:

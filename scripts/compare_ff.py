@@ -37,13 +37,13 @@ from pathlib import Path
 import numpy as np
 
 from avis_mb import AvisModel, nominal_parameters
+from avis_mb.model.coordinates import AXES
 from avis_mb.sim.plant import Plant
 from controllers.feedforward import ExtendedFeedforward, LinearFeedforward, NonlinearFeedforward, StageFeedforward, disturbance
 from controllers.pid_plus import pid_plus
 from controllers.reference import JerkSquareWave, check_stage_reference
 
 FS = 9000.0
-AXES = ("x", "y", "z", "theta_x", "theta_y", "theta_z")
 FORMS = ("linear", "extended", "nonlinear")
 HARMONICS = np.arange(1, 14, 2)
 EDGE = 0.3  # m, half the base's width: rotations count as the acceleration they give at the base's edge

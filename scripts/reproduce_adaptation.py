@@ -28,6 +28,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from avis_mb.app.cli import parse_changes  # noqa: E402
+from avis_mb.model.coordinates import AXES  # noqa: E402
 from avis_mb.model.parameters import nominal_parameters  # noqa: E402
 from avis_mb.io.runlog import read_log  # noqa: E402
 from avis_mb.app.scenarios import SimulationConfig, simulate  # noqa: E402
@@ -144,7 +145,7 @@ def _base_figures(log: dict, plant, out: Path, before: slice, after: slice, fs: 
     from avis_mb.app.analysis import psd, harmonic_psd
     from controllers.feedforward import thesis_W
 
-    axes = ("x", "y", "z", "theta_x", "theta_y", "theta_z")
+    axes = AXES
     for name, key, unit, fig_no in (("filtered error", "e_filt_base", "V^2/Hz", "4_9"),
                                     ("unfiltered error (base acceleration)", "a_i_meas", "(m/s^2)^2/Hz or (rad/s^2)^2/Hz",
                                      "4_10")):

@@ -14,7 +14,7 @@ import numpy as np
 import scipy.signal as sig
 from numpy.typing import NDArray
 
-from avis_mb.sim.disturbances import AXES
+from avis_mb.model.coordinates import AXES
 
 __all__ = ["settled_start", "psd", "harmonic_psd", "harmonic_table", "plot_chapter4", "HARMONICS"]
 

@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
+from avis_mb.model.coordinates import AXES
 from avis_mb.model.errors import AvisError
 from avis_mb.model.multibody import DEFAULT_URDF, AvisModel
 from avis_mb.model.parameters import NOMINAL_PATH, ParameterError, load_parameters
@@ -322,7 +323,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--plant-param", action="append", default=[], metavar="KEY=VALUE",
                    help="change a parameter of the simulated plant only, for mismatch studies (repeatable)")
     p.add_argument("--floor", default="VC-D", help="floor criterion VC-A..VC-E, or none (default VC-D)")
-    p.add_argument("--floor-axes", default="x,y,z,theta_x,theta_y,theta_z",
+    p.add_argument("--floor-axes", default=",".join(AXES),
                    help="excited floor axes, comma separated (the experiment: z,theta_x,theta_y)")
     p.add_argument("--stroke", type=float, default=2e-3, help="stage reference stroke, peak to peak [m]")
     p.add_argument("--no-noise", action="store_true", help="switch sensor noise and quantisation off")

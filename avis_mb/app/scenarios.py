@@ -24,7 +24,8 @@ from typing import Any, Callable
 
 import numpy as np
 
-from avis_mb.sim.disturbances import AXES, FloorSpectrum, floor_motion
+from avis_mb.model.coordinates import AXES
+from avis_mb.sim.disturbances import FloorSpectrum, floor_motion
 from avis_mb.io.interface import Measurement
 from avis_mb.io.loop import LoopResult, Progress, run_loop
 from avis_mb.model.errors import AvisError

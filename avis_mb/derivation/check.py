@@ -15,7 +15,7 @@ from numpy.typing import NDArray
 
 from avis_mb.derivation import augmented as aug
 from avis_mb.derivation.constrained import ConstrainedAvis
-from avis_mb.model.coordinates import BASE, DYNAMIC, FLOOR
+from avis_mb.model.coordinates import AXES, BASE, DYNAMIC, FLOOR
 from avis_mb.model.integrators import rk4_step
 from avis_mb.model.multibody import AvisModel
 from avis_mb.model.parameters import AvisParameters
@@ -332,7 +332,7 @@ _THESIS_SIGNS = {  # sign of each term in the thesis's (3.11), base rows x y z T
 
 
 def _symbols(p: AvisParameters) -> list[tuple[str, float]]:
-    axes = ("x", "y", "z", "theta_x", "theta_y", "theta_z")
+    axes = AXES
     hm = p.stage.body.height - p.base.height
     hc = p.compliant.body.height - p.base.height
     mm, mc, g = p.stage.body.mass, p.compliant.body.mass, p.gravity

@@ -12,6 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 __all__ = [
+    "AXES",
     "Q_NAMES",
     "FLOOR",
     "BASE",
@@ -21,6 +22,10 @@ __all__ = [
     "BODY_LINKS",
     "JOINT_AXES",
 ]
+
+AXES: tuple[str, ...] = ("x", "y", "z", "theta_x", "theta_y", "theta_z")
+"""Names of the six axes of a pose (floor, base), in the order of every 6-vector of the package:
+accelerometers, VCM voltages, suspension stiffness and damping, the rows of W."""
 
 Q_NAMES: tuple[str, ...] = (
     "x_f", "y_f", "z_f", "theta_fx", "theta_fy", "theta_fz",

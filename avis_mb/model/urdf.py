@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from avis_mb.model.coordinates import BODY_LINKS, JOINT_AXES, Q_NAMES
+from avis_mb.model.coordinates import AXES, BODY_LINKS, JOINT_AXES, Q_NAMES
 from avis_mb.model.errors import AvisError
 from avis_mb.model.parameters import AvisParameters, Body, ParameterError, check_inertia, inertia_matrix
 
@@ -36,7 +36,7 @@ _COLOURS = {
     "stage": "0.95 0.55 0.10 1",
     "compliant": "0.20 0.70 0.30 1",
 }
-_CHAIN = ("x", "y", "z", "theta_x", "theta_y", "theta_z")
+_CHAIN = AXES
 
 
 class UrdfError(AvisError, ValueError):

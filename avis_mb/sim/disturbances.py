@@ -23,6 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from avis_mb.model.coordinates import AXES
 from avis_mb.model.errors import ConfigError
 
 __all__ = ["VC_CURVES", "FloorSpectrum", "FloorMotion", "floor_motion", "AXES"]
@@ -32,7 +33,6 @@ Array = NDArray[np.float64]
 VC_CURVES: dict[str, float] = {"VC-A": 50e-6, "VC-B": 25e-6, "VC-C": 12.5e-6, "VC-D": 6.25e-6, "VC-E": 3.12e-6}
 """RMS velocity per one-third octave band [m/s]."""
 
-AXES = ("x", "y", "z", "theta_x", "theta_y", "theta_z")
 BAND_WIDTH = 0.2316  # one-third octave band width / centre frequency
 
 
