@@ -15,27 +15,34 @@ reference they are tested against.
 
 from __future__ import annotations
 
-import numba as nb
 import numpy as np
 
+from avis_mb.model.jit import kernel
 from avis_mb.model.kernel import mass_bias_into
+from avis_mb.model.layout import FF_WORK, PARAMETERS
 
 __all__ = ["CW_SIZE", "subtree_tau_rate", "nonlinear_voltage", "stage_jacobian"]
 
 EPS = 1e-20
-CW_SIZE = 160  # complex work: q, v, a (8 each), M (64), h (8), w (64)
+CW_SIZE = FF_WORK.size  # complex work: q, v, a (8 each), M (64), h (8), w (64)
+(_Q0, _Q1), (_V0, _V1), (_A0, _A1), (_MM0, _MM1), (_H0, _H1), (_W0, _W1) = (
+    (field.offset, field.stop) for field in FF_WORK)
+_SH_M = FF_WORK["M"].shape
+(_M0, _M1), (_I0, _I1), (_O0, _O1) = (
+    (PARAMETERS[n].offset, PARAMETERS[n].stop) for n in ("masses", "inertias", "offsets"))
+_SH_I = PARAMETERS["inertias"].shape
 
 
-@nb.njit(cache=True)
+@kernel
 def _evaluate(P, cw):  # pragma: no cover - compiled
     """h and row 6 of M (the base-stage coupling) at the coordinates in cw."""
-    masses, inertias, offsets = P[0:3], P[3:30].reshape((3, 3, 3)), P[30:33]
-    M, h = cw[24:88].reshape((8, 8)), cw[88:96]
-    mass_bias_into(cw[0:8], cw[8:16], masses, inertias, offsets, M, h, cw[96:160], 6)
+    masses, inertias, offsets = P[_M0:_M1], P[_I0:_I1].reshape(_SH_I), P[_O0:_O1]
+    M, h = cw[_MM0:_MM1].reshape(_SH_M), cw[_H0:_H1]
+    mass_bias_into(cw[_Q0:_Q1], cw[_V0:_V1], masses, inertias, offsets, M, h, cw[_W0:_W1], 6)
     return M, h
 
 
-@nb.njit(cache=True)
+@kernel
 def subtree_tau_rate(P, q_b, v_b, a_b, r0, r1, r2, r3, tau, rate, cw):  # pragma: no cover - compiled
     """Base rows of tau(q, v, a) and of d tau / dt along the motion, into ``tau`` and ``rate`` (6 each).
 
@@ -43,7 +50,7 @@ def subtree_tau_rate(P, q_b, v_b, a_b, r0, r1, r2, r3, tau, rate, cw):  # pragma
     condition); the motion's rates are q' = v, v' = [a_b, r2, 0], a' = [0, r3, 0].  P is the
     parameter buffer of :func:`avis_mb.model.kernel.pack_parameters`, cw complex work (CW_SIZE).
     """
-    q, v, a = cw[0:8], cw[8:16], cw[16:24]
+    q, v, a = cw[_Q0:_Q1], cw[_V0:_V1], cw[_A0:_A1]
     for i in range(6):
         q[i] = q_b[i] + 1j * EPS * v_b[i]
         v[i] = v_b[i] + 1j * EPS * a_b[i]
@@ -58,7 +65,7 @@ def subtree_tau_rate(P, q_b, v_b, a_b, r0, r1, r2, r3, tau, rate, cw):  # pragma
         rate[i] = t.imag / EPS
 
 
-@nb.njit(cache=True)
+@kernel
 def nonlinear_voltage(P, g, q_f, v_f, a_f, r, q_b, v_b, a_b, cw, rw, out):  # pragma: no cover - compiled
     """V = (R / k_f) (F - F_0) + (L / k_f) d(F - F_0)/dt of the nonlinear feedforward, into ``out`` (6).
 
@@ -85,13 +92,13 @@ def nonlinear_voltage(P, g, q_f, v_f, a_f, r, q_b, v_b, a_b, cw, rw, out):  # pr
     return True
 
 
-@nb.njit(cache=True)
+@kernel
 def stage_jacobian(P, q_b, v_b, J, cw):  # pragma: no cover - compiled
     """d tau_b / d(r, r', r'') at the base state (q_b, v_b) and the stage at rest, into J (6, 3).
 
     Columns: d tau_b / d q_s and d tau_b / d v_s by complex steps, and M_bs.
     """
-    q, v, a = cw[0:8], cw[8:16], cw[16:24]
+    q, v, a = cw[_Q0:_Q1], cw[_V0:_V1], cw[_A0:_A1]
     for col in range(2):
         for i in range(6):
             q[i], v[i], a[i] = q_b[i], v_b[i], 0.0

@@ -1,36 +1,57 @@
 """Compiled per-sample kernels (numba) for the blocks whose numpy form is dominated by call overhead.
 
 Each kernel does exactly the arithmetic of the numpy expression it replaces,
-with no allocation; ``cache=True`` keeps the compiled code next to this file.
+with no allocation; :func:`avis_mb.model.jit.kernel` caches the compiled code,
+keyed on the sources it depends on.  The nonlinear base feedforward is compiled
+only where it runs: :func:`controller_core_step` (skyhook, linear and extended
+feedforward) does not call it, :func:`controller_core_nl_step` does, and both
+share the linear part (:func:`controller_linear_part`).
 """
 
 from __future__ import annotations
 
-import numba as nb
 import numpy as np
+
+from avis_mb.model.jit import kernel
+from avis_mb.model.layout import fekf_block, fekf_block_terms
 
 from ._ff_kernel import nonlinear_voltage
 
-__all__ = ["fekf_block_layout", "fekf_block_update", "fekf_block_run", "base_error_step", "state_space_step", "filter_bank_step", "controller_core_step"]
+__all__ = ["fekf_block_layout", "fekf_block_update", "fekf_block_run", "base_error_step", "state_space_step",
+           "filter_bank_step", "controller_linear_part", "controller_core_step", "controller_core_nl_step"]
+
+# offsets of the block law's arrays as multiples of (m p^2, m p, m): compile-time constants of the kernel
+(_FK_W, _FK_WB, _FK_LO, _FK_HI, _FK_Q, _FK_PPHI, _FK_R, _FK_S, _FK_SIZE) = (
+    fekf_block_terms(n) for n in ("W", "W_before", "lo", "hi", "Q", "pphi", "R", "s", "size"))
+assert fekf_block_terms("P") == (0, 0, 0)  # P first: the kernel takes S[0:m p^2]
 
 
 def fekf_block_layout(m: int, p: int) -> dict[str, tuple[int, tuple[int, ...]]]:
     """Where each array of the block law sits in its state buffer: name -> (offset, shape).
 
     One buffer, so that the per-sample call passes five arguments (numba's dispatch costs
-    about 0.1 us per argument, a third of the update's arithmetic here).
+    about 0.1 us per argument, a third of the update's arithmetic here).  The layout is
+    :func:`avis_mb.model.layout.fekf_block`.
+
+    Parameters
+    ----------
+    m : int
+        Rows (outputs) of the law.
+    p : int
+        Parameters per row.
+
+    Returns
+    -------
+    dict
+        name -> (offset, shape) for each array, and ``"size"`` -> (buffer size, ()).
     """
-    shapes = {"P": (m, p, p), "W": (m, p), "W_before": (m, p), "lo": (m, p), "hi": (m, p), "Q": (m, p),
-              "pphi": (m, p), "R": (m,), "s": (m,)}
-    out, offset = {}, 0
-    for name, shape in shapes.items():
-        out[name] = (offset, shape)
-        offset += int(np.prod(shape))
-    out["size"] = (offset, ())
+    layout = fekf_block(m, p)
+    out = {f.name: (f.offset, f.shape) for f in layout}
+    out["size"] = (layout.size, ())
     return out
 
 
-@nb.njit(cache=True, fastmath={"nsz", "arcp", "contract", "reassoc"}, error_model="numpy")
+@kernel(fastmath={"nsz", "arcp", "contract", "reassoc"}, error_model="numpy")
 def fekf_block_update(S, phi, e, forgetting, Pd):  # pragma: no cover - compiled
     """Block-diagonal filtered-error Kalman update (3.47)-(3.53), in place on the state buffer S.
 
@@ -48,17 +69,22 @@ def fekf_block_update(S, phi, e, forgetting, Pd):  # pragma: no cover - compiled
     """
     m, p = e.size, phi.size
     mp, o = m * p, m * p * p
-    if S.size != o + 6 * mp + 2 * m:
+    if S.size != _FK_SIZE[0] * o + _FK_SIZE[1] * mp + _FK_SIZE[2] * m:
         return np.nan, -2
-    P = S[0:o].reshape((m, p, p))
-    W = S[o:o + mp].reshape((m, p))
-    W_before = S[o + mp:o + 2 * mp].reshape((m, p))
-    lo = S[o + 2 * mp:o + 3 * mp].reshape((m, p))
-    hi = S[o + 3 * mp:o + 4 * mp].reshape((m, p))
-    Q = S[o + 4 * mp:o + 5 * mp].reshape((m, p))
-    pphi = S[o + 5 * mp:o + 6 * mp].reshape((m, p))
-    R = S[o + 6 * mp:o + 6 * mp + m]
-    s = S[o + 6 * mp + m:o + 6 * mp + 2 * m]
+    o_w, o_wb, o_lo, o_hi, o_q, o_pphi, o_r, o_s = (  # offsets a m p^2 + b m p + c m of the layout
+        _FK_W[0] * o + _FK_W[1] * mp + _FK_W[2] * m, _FK_WB[0] * o + _FK_WB[1] * mp + _FK_WB[2] * m,
+        _FK_LO[0] * o + _FK_LO[1] * mp + _FK_LO[2] * m, _FK_HI[0] * o + _FK_HI[1] * mp + _FK_HI[2] * m,
+        _FK_Q[0] * o + _FK_Q[1] * mp + _FK_Q[2] * m, _FK_PPHI[0] * o + _FK_PPHI[1] * mp + _FK_PPHI[2] * m,
+        _FK_R[0] * o + _FK_R[1] * mp + _FK_R[2] * m, _FK_S[0] * o + _FK_S[1] * mp + _FK_S[2] * m)
+    P = S[0:o].reshape((m, p, p))  # the first array
+    W = S[o_w:o_w + mp].reshape((m, p))
+    W_before = S[o_wb:o_wb + mp].reshape((m, p))
+    lo = S[o_lo:o_lo + mp].reshape((m, p))
+    hi = S[o_hi:o_hi + mp].reshape((m, p))
+    Q = S[o_q:o_q + mp].reshape((m, p))
+    pphi = S[o_pphi:o_pphi + mp].reshape((m, p))
+    R = S[o_r:o_r + m]
+    s = S[o_s:o_s + m]
     total = 0.0
     for a in range(p):
         total += phi[a]
@@ -124,7 +150,7 @@ def fekf_block_update(S, phi, e, forgetting, Pd):  # pragma: no cover - compiled
     return worst, clipped
 
 
-@nb.njit(cache=True, fastmath=False)
+@kernel(fastmath=False)
 def state_space_step(A, B, C, D, x, u, y, ax):  # pragma: no cover - compiled
     """One sample of a SISO/SIMO state space on many channels, in place.
 
@@ -148,7 +174,7 @@ def state_space_step(A, B, C, D, x, u, y, ax):  # pragma: no cover - compiled
             x[r, j] = ax[r, j]
 
 
-@nb.njit(cache=True, fastmath=False)
+@kernel(fastmath=False)
 def filter_bank_step(P, T, X, wk, u, y):  # pragma: no cover - compiled
     """One sample of a bank of SISO/SIMO state spaces on a shared input and output vector, in place.
 
@@ -175,21 +201,15 @@ def filter_bank_step(P, T, X, wk, u, y):  # pragma: no cover - compiled
                 X[ox + r * c + j] = wk[r]
 
 
-@nb.njit(cache=True, fastmath=False)
-def controller_core_step(P, T, X, wk, u, y, floor_acc, base_acc, encoder, rr, W, gain_v, theta, mode, lead,
-                         out, P_ff, g_ff, cw, rw):  # pragma: no cover - compiled
-    """The linear per-sample part of the AVIS controller in one call; False (nothing touched) on a bad sample.
+@kernel(fastmath=False)
+def controller_linear_part(P, T, X, wk, u, y, floor_acc, base_acc, encoder, rr, W, gain_v, mode, lead,
+                           out):  # pragma: no cover - compiled
+    """The filter bank, skyhook, predicted floor state psi and linear base feedforward of one controller sample.
 
-    u = [r_err - encoder, base_acc (6), floor_acc (6)] drives the filter bank (PID+, skyhook velocity,
-    floor and base weak integrators); ``rr`` (2, 4) holds the reference [r, r', r'', r'''] for the
-    feedforward (row 0) and for the error (row 1).  ``mode`` bits: 1 skyhook, 2 linear base
-    feedforward V = W psi, 4 stage feedforward theta . [r'', r', r], 8 nonlinear base
-    feedforward (:func:`controllers._ff_kernel.nonlinear_voltage` with P_ff, g_ff, cw, rw, at the
-    base estimate of the bank).  ``out``: voltages (6), stage current, PID+ current, psi (22),
-    nonlinear feedforward voltages (6).  Both base feedforwards act on the floor state predicted
-    ``lead`` seconds ahead (the I/O delay), v_f + lead a_f and q_f + lead v_f + lead^2 a_f / 2,
-    which psi holds.  The bank's outputs are, in order: PID+ (1), skyhook
-    velocity (6), floor [H a_f, H^2 a_f] (12), base [H a_b, H^2 a_b] (12, if present).
+    The part :func:`controller_core_step` and :func:`controller_core_nl_step` share (arguments as
+    there): writes the bank's input u and outputs y, ``out[0:6]`` = skyhook (mode bit 1) + W psi
+    (mode bit 2), ``out[7]`` = the PID+ current and psi into ``out[8:30]``.  Returns False, with
+    nothing touched, when a measurement or the reference is not finite.
     """
     s = encoder
     for i in range(6):
@@ -203,8 +223,7 @@ def controller_core_step(P, T, X, wk, u, y, floor_acc, base_acc, encoder, rr, W,
         u[1 + i] = base_acc[i]
         u[7 + i] = floor_acc[i]
     filter_bank_step(P, T, X, wk, u, y)
-    i_fb = y[0]
-    out[7] = i_fb
+    out[7] = y[0]
     for i in range(6):
         out[i] = gain_v[i] * y[1 + i] if mode & 1 else 0.0
     psi = out[8:30]  # every sample: the adapted extended and nonlinear forms read the predicted floor here
@@ -221,19 +240,57 @@ def controller_core_step(P, T, X, wk, u, y, floor_acc, base_acc, encoder, rr, W,
             for k in range(22):
                 t += W[i, k] * psi[k]
             out[i] += t
-    if mode & 8:
-        ff = out[30:36]
-        if nonlinear_voltage(P_ff, g_ff, psi[12:18], psi[6:12], floor_acc, rr[0], y[25:31], y[19:25], base_acc, cw,
-                             rw, ff):
-            for i in range(6):
-                out[i] += ff[i]
-    out[6] = i_fb
+    return True
+
+
+@kernel(fastmath=False)
+def controller_core_step(P, T, X, wk, u, y, floor_acc, base_acc, encoder, rr, W, gain_v, theta, mode, lead,
+                         out):  # pragma: no cover - compiled
+    """The linear per-sample part of the AVIS controller in one call; False (nothing touched) on a bad sample.
+
+    u = [r_err - encoder, base_acc (6), floor_acc (6)] drives the filter bank (PID+, skyhook velocity,
+    floor and base weak integrators); ``rr`` (2, 4) holds the reference [r, r', r'', r'''] for the
+    feedforward (row 0) and for the error (row 1).  ``mode`` bits: 1 skyhook, 2 linear base
+    feedforward V = W psi, 4 stage feedforward theta . [r'', r', r] (bit 8, the nonlinear base
+    feedforward, is :func:`controller_core_nl_step`'s: this kernel neither runs nor compiles it).
+    ``out``: voltages (6), stage current, PID+ current, psi (22), nonlinear feedforward voltages (6,
+    not touched here).  Both base feedforwards act on the floor state predicted ``lead`` seconds
+    ahead (the I/O delay), v_f + lead a_f and q_f + lead v_f + lead^2 a_f / 2, which psi holds.  The
+    bank's outputs are, in order: PID+ (1), skyhook velocity (6), floor [H a_f, H^2 a_f] (12), base
+    [H a_b, H^2 a_b] (12, if present).
+    """
+    if not controller_linear_part(P, T, X, wk, u, y, floor_acc, base_acc, encoder, rr, W, gain_v, mode, lead, out):
+        return False
+    out[6] = out[7]
     if mode & 4:
         out[6] += theta[0] * rr[0, 2] + theta[1] * rr[0, 1] + theta[2] * rr[0, 0]
     return True
 
 
-@nb.njit(cache=True, fastmath=False)
+@kernel(fastmath=False)
+def controller_core_nl_step(P, T, X, wk, u, y, floor_acc, base_acc, encoder, rr, W, gain_v, theta, mode, lead,
+                            out, P_ff, g_ff, cw, rw):  # pragma: no cover - compiled
+    """:func:`controller_core_step` with the nonlinear base feedforward (mode bit 8) added to the voltages.
+
+    :func:`controllers._ff_kernel.nonlinear_voltage` with P_ff, g_ff, cw, rw, at the predicted
+    floor state in psi and the base estimate of the bank (its outputs 19..30), into ``out[30:36]``;
+    a non-finite result is left out (``out[30:36]`` untouched).
+    """
+    if not controller_linear_part(P, T, X, wk, u, y, floor_acc, base_acc, encoder, rr, W, gain_v, mode, lead, out):
+        return False
+    if mode & 8:
+        psi, ff = out[8:30], out[30:36]
+        if nonlinear_voltage(P_ff, g_ff, psi[12:18], psi[6:12], floor_acc, rr[0], y[25:31], y[19:25], base_acc, cw,
+                             rw, ff):
+            for i in range(6):
+                out[i] += ff[i]
+    out[6] = out[7]
+    if mode & 4:
+        out[6] += theta[0] * rr[0, 2] + theta[1] * rr[0, 1] + theta[2] * rr[0, 0]
+    return True
+
+
+@kernel(fastmath=False)
 def base_error_step(P, T, X, wk, u, y, ring, k, base_acc, v_base, regressor, kdm, mode_axes, ef):  # pragma: no cover
     """The base adaptation's filters for one sample (:class:`controllers.base_adaptation.BaseAdaptation`).
 
@@ -268,7 +325,7 @@ def base_error_step(P, T, X, wk, u, y, ring, k, base_acc, v_base, regressor, kdm
     return np.isfinite(total)
 
 
-@nb.njit(cache=True)
+@kernel
 def fekf_block_run(n, S, phi, e, forgetting, Pd):  # pragma: no cover - compiled
     """``n`` calls of :func:`fekf_block_update` with the same phi and e (long zero-excitation studies, benchmarks)."""
     worst, clipped = 0.0, 0

@@ -30,7 +30,7 @@ from avis_mb.model.multibody import AvisModel
 from avis_mb.model.parameters import AvisParameters
 
 from .feedforward import ExtendedFeedforward, LinearFeedforward, NonlinearFeedforward, StageFeedforward
-from ._kernels import controller_core_step
+from ._kernels import controller_core_nl_step, controller_core_step
 from .filters import FilterBank, weak_integrator
 from .pid_plus import pid_plus
 from .skyhook import Skyhook, skyhook_gains
@@ -145,8 +145,9 @@ class AvisController:
         self._est = y[19:31].reshape(2, 6) if len(blocks) == 4 else None  # H a_b, H^2 a_b
         self._mode = ((1 if skyhook else 0) | (2 if base_ff in ("linear", "extended") else 0)
                       | (4 if stage_ff and stage_adaptation is None else 0) | (8 if base_ff == "nonlinear" else 0))
-        self._nl_args = (self.base_ff.kernel_args if base_ff == "nonlinear"
-                         else (np.zeros(0), np.zeros(0), np.zeros(0, dtype=complex), np.zeros(0)))
+        # the nonlinear form's core kernel only where it runs (the others never compile the nonlinear feedforward)
+        self._core, self._nl_args = ((controller_core_nl_step, self.base_ff.kernel_args) if base_ff == "nonlinear"
+                                     else (controller_core_step, ()))
         # the linear and the extended forms are both gains on psi: W psi in the compiled core
         self._W = {"linear": lambda: self.base_ff.W, "extended": lambda: self.base_ff.W_psi}.get(
             base_ff, lambda: np.zeros((6, 22)))()
@@ -199,9 +200,9 @@ class AvisController:
             if self._form_adaptation:  # adapted parameters enter at the re-linearisations
                 self.base_ff.theta[:] = self.base_adaptation.theta
             self.base_ff.maybe_relinearize(self._est[1], self._est[0])
-        if not controller_core_step(bank.P, bank.T, bank.X, bank.wk, bank.u, bank.y, meas.floor_acc, meas.base_acc,
-                                    meas.stage_position, rr, self._W, self._gain_v, self._theta, self._mode,
-                                    self.floor_lead_s, out, *self._nl_args):
+        if not self._core(bank.P, bank.T, bank.X, bank.wk, bank.u, bank.y, meas.floor_acc, meas.base_acc,
+                          meas.stage_position, rr, self._W, self._gain_v, self._theta, self._mode,
+                          self.floor_lead_s, out, *self._nl_args):
             self.bad_samples += 1
             self.last_bad = True
             if self.stage_adaptation is not None:  # keep its delay line aligned; no update
@@ -254,4 +255,5 @@ class AvisController:
         self._form_adaptation = True
         if self.base_ff_form == "nonlinear":
             self._mode &= ~8
+            self._core, self._nl_args = controller_core_step, ()
             self._nl_count = 0

@@ -7,18 +7,21 @@ import time
 from dataclasses import dataclass
 from typing import Any, Callable, Protocol
 
-import numba as nb
 import numpy as np
 from numpy.typing import NDArray
 
 from avis_mb.io.interface import Command, Measurement, PlantIO
-from avis_mb.io.runlog import COLUMNS, RunLog
+from avis_mb.io.runlog import RunLog
+from avis_mb.model.jit import kernel
+from avis_mb.model.layout import LOG_ROW, TRUTH
 
-# first columns of the channels in a log row (compile-time constants of fill_row)
-_T, _AI, _AF, _XM, _R = (COLUMNS[c].start for c in ("t", "a_i_meas", "a_f_meas", "x_m_meas", "r"))
-_UB, _US, _BAD, _TH = (COLUMNS[c].start for c in ("u_base", "u_stage", "bad_sample", "stage_theta"))
-_EF = COLUMNS["e_filt_base"].start
-_TRUE, _ERR = COLUMNS["a_i_true"].start, COLUMNS["stage_error"].start
+# first columns of the channels in a log row (compile-time constants of fill_row), and where the stage
+# displacement sits in the truth vector
+_T, _AI, _AF, _XM, _R = (LOG_ROW.offset(c) for c in ("t", "a_i_meas", "a_f_meas", "x_m_meas", "r"))
+_UB, _US, _BAD, _TH = (LOG_ROW.offset(c) for c in ("u_base", "u_stage", "bad_sample", "stage_theta"))
+_EF = LOG_ROW.offset("e_filt_base")
+_TRUE, _ERR = LOG_ROW.offset("a_i_true"), LOG_ROW.offset("stage_error")
+_TRUTH_XM = TRUTH.offset("dx_m")
 
 __all__ = ["Controller", "Reference", "LoopResult", "run_loop", "Progress"]
 
@@ -88,10 +91,10 @@ class Progress:
         self.stream.flush()
 
 
-@nb.njit(cache=True)
+@kernel
 def fill_row(row, t, a_i, a_f, x_m, r, u_base, u_stage, bad, theta, e_filt, truth):  # pragma: no cover - compiled
-    """One log row in the layout of :data:`avis_mb.io.runlog.COLUMNS`; empty ``theta``, ``e_filt`` or ``truth``
-    stay NaN."""
+    """One log row in the layout :data:`avis_mb.model.layout.LOG_ROW` (:data:`avis_mb.io.runlog.COLUMNS`); empty
+    ``theta``, ``e_filt`` or ``truth`` stay NaN."""
     row[_T] = t
     for i in range(6):
         row[_AI + i] = a_i[i]
@@ -106,10 +109,10 @@ def fill_row(row, t, a_i, a_f, x_m, r, u_base, u_stage, bad, theta, e_filt, trut
         row[_TH + i] = theta[i]
     for i in range(e_filt.shape[0]):
         row[_EF + i] = e_filt[i]
-    if truth.shape[0] > 0:  # SimulatedIO.truth: a_i, a_f, q_i, x_m, the layout of the true columns
+    if truth.shape[0] > 0:  # SimulatedIO.truth (layout TRUTH: a_i, a_f, q_i, dx_m, as the true columns)
         for i in range(truth.shape[0]):
             row[_TRUE + i] = truth[i]
-        row[_ERR] = r[0] - truth[truth.shape[0] - 1]
+        row[_ERR] = r[0] - truth[_TRUTH_XM]
 
 
 def run_loop(io: PlantIO, controller: Controller, reference: Reference, n_samples: int,

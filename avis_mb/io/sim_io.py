@@ -7,15 +7,16 @@ from numpy.typing import NDArray
 
 from avis_mb.sim.disturbances import FloorMotion
 from avis_mb.io.interface import Command, Measurement, PlantIO
+from avis_mb.model.layout import TRUTH
 from avis_mb.sim.plant import Plant
 
 __all__ = ["SimulatedIO", "TRUTH_LAYOUT", "TRUTH_SIZE"]
 
 Array = NDArray[np.float64]
 
-TRUTH_LAYOUT = {"a_i": slice(0, 6), "a_f": slice(6, 12), "q_i": slice(12, 18), "dx_m": 18}
-"""Where the true signals sit in :attr:`SimulatedIO.truth`."""
-TRUTH_SIZE = 19
+TRUTH_LAYOUT = {f.name: (f.slice if f.shape else f.offset) for f in TRUTH}
+"""Where the true signals sit in :attr:`SimulatedIO.truth` (from :data:`avis_mb.model.layout.TRUTH`)."""
+TRUTH_SIZE = TRUTH.size
 NOISE_BLOCK = 4096  # sensor noise is drawn this many samples at a time
 
 

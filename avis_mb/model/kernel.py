@@ -18,8 +18,10 @@ sample allocates nothing.
 
 from __future__ import annotations
 
-import numba as nb
 import numpy as np
+
+from avis_mb.model.jit import kernel
+from avis_mb.model.layout import PARAMETERS
 
 __all__ = ["mass_bias_into", "dynamics_into", "rk4_sample_into", "floor_forces_into", "pack_parameters",
            "parameter_views", "P_SIZE", "P_RESISTANCE"]
@@ -28,36 +30,51 @@ __all__ = ["mass_bias_into", "dynamics_into", "rk4_sample_into", "floor_forces_i
 # Two contiguous buffers carry a plant through a sample, so that a compiled call takes few arguments
 # (numba's dispatch costs about 0.1 us per argument).  Parameters P: masses (3), inertias (3, 3, 3),
 # offsets [h_m - h_i, h_c - h_i, g], K_dd (8, 8), D_dd (8, 8), K_df (8, 6), D_df (8, 6), constants
-# [k_f, R, L, k_f,m, voltage limit, current limit, dt, substeps, 1/fs].
-P_SIZE = 266
-P_RESISTANCE = 258  # where R sits in P (the constants start at 257)
+# [k_f, R, L, k_f,m, voltage limit, current limit, dt, substeps, 1/fs]: the layout
+# :data:`avis_mb.model.layout.PARAMETERS`, whose offsets are compile-time constants here.
+P_SIZE = PARAMETERS.size
+P_RESISTANCE = PARAMETERS.offset("resistance")  # where R sits in P
+(_M0, _M1), (_I0, _I1), (_O0, _O1), (_KDD0, _KDD1), (_DDD0, _DDD1), (_KDF0, _KDF1), (_DDF0, _DDF1) = (
+    (PARAMETERS[n].offset, PARAMETERS[n].stop)
+    for n in ("masses", "inertias", "offsets", "K_dd", "D_dd", "K_df", "D_df"))
+_I_SHAPE, _KDD_SHAPE, _KDF_SHAPE = PARAMETERS["inertias"].shape, PARAMETERS["K_dd"].shape, PARAMETERS["K_df"].shape
+_C0, _C1 = PARAMETERS.offset("k_f"), PARAMETERS["sample_time"].stop  # the constants, contiguous
 
 
 def pack_parameters(model, fs_hz: float = 9000.0, substeps: int = 1) -> np.ndarray:
     """The parameter buffer P of an :class:`~avis_mb.model.multibody.AvisModel` (layout above)."""
     p = model.params
     dyn, fl = np.arange(6, 14), np.arange(0, 6)
-    parts = [
-        [p.base.mass, p.stage.body.mass, p.compliant.body.mass],
-        np.stack([np.asarray(p.base.inertia), np.asarray(p.stage.body.inertia), np.asarray(p.compliant.body.inertia)]),
-        [p.stage.body.height - p.base.height, p.compliant.body.height - p.base.height, p.gravity],
-        model.K[np.ix_(dyn, dyn)], model.D[np.ix_(dyn, dyn)], model.K[np.ix_(dyn, fl)], model.D[np.ix_(dyn, fl)],
-        [p.vcm.force_constant, p.vcm.resistance, p.vcm.inductance, p.stage.force_constant, p.vcm.voltage_limit,
-         p.stage.current_limit, 1.0 / (fs_hz * substeps), float(substeps), 1.0 / fs_hz],
-    ]
-    out = np.concatenate([np.ravel(np.asarray(x, dtype=float)) for x in parts])
-    assert out.size == P_SIZE
+    values = {
+        "masses": [p.base.mass, p.stage.body.mass, p.compliant.body.mass],
+        "inertias": np.stack([np.asarray(p.base.inertia), np.asarray(p.stage.body.inertia),
+                              np.asarray(p.compliant.body.inertia)]),
+        "offsets": [p.stage.body.height - p.base.height, p.compliant.body.height - p.base.height, p.gravity],
+        "K_dd": model.K[np.ix_(dyn, dyn)], "D_dd": model.D[np.ix_(dyn, dyn)],
+        "K_df": model.K[np.ix_(dyn, fl)], "D_df": model.D[np.ix_(dyn, fl)],
+        "k_f": p.vcm.force_constant, "resistance": p.vcm.resistance, "inductance": p.vcm.inductance,
+        "k_f_stage": p.stage.force_constant, "voltage_limit": p.vcm.voltage_limit,
+        "current_limit": p.stage.current_limit, "dt": 1.0 / (fs_hz * substeps), "substeps": float(substeps),
+        "sample_time": 1.0 / fs_hz,
+    }
+    out = np.empty(P_SIZE)
+    for field in PARAMETERS:
+        value = np.asarray(values[field.name], dtype=float)
+        if value.shape != field.shape:
+            raise AssertionError(f"parameter {field.name}: shape {value.shape}, layout {field.shape}")
+        out[field.slice] = np.ravel(value)
     return out
 
 
-@nb.njit(cache=True)
+@kernel
 def parameter_views(P):  # pragma: no cover - compiled
     """(masses, inertias, offsets, K_dd, D_dd, K_df, D_df, constants) as views into P."""
-    return (P[0:3], P[3:30].reshape((3, 3, 3)), P[30:33], P[33:97].reshape((8, 8)), P[97:161].reshape((8, 8)),
-            P[161:209].reshape((8, 6)), P[209:257].reshape((8, 6)), P[257:266])
+    return (P[_M0:_M1], P[_I0:_I1].reshape(_I_SHAPE), P[_O0:_O1], P[_KDD0:_KDD1].reshape(_KDD_SHAPE),
+            P[_DDD0:_DDD1].reshape(_KDD_SHAPE), P[_KDF0:_KDF1].reshape(_KDF_SHAPE), P[_DDF0:_DDF1].reshape(_KDF_SHAPE),
+            P[_C0:_C1])
 
 
-@nb.njit(cache=True)
+@kernel
 def mass_bias_into(q, v, masses, inertias, offsets, M, h, w, mass_row=-1):  # pragma: no cover - compiled
     """Rigid-body mass matrix (lower triangle) and bias forces h (gravity and velocity terms) into M, h.
 
@@ -180,7 +197,7 @@ def mass_bias_into(q, v, masses, inertias, offsets, M, h, w, mass_row=-1):  # pr
             h[i] += m * (w[i] * A0 + w[8 + i] * A1 + w[16 + i] * A2)
 
 
-@nb.njit(cache=True)
+@kernel
 def dynamics_into(q, v, tau, masses, inertias, offsets, K, D, out, M, h, w):  # pragma: no cover - compiled
     """Accelerations of the 8 dynamic coordinates, M a = tau - h - K q - D v, into ``out``.
 
@@ -216,7 +233,7 @@ def dynamics_into(q, v, tau, masses, inertias, offsets, K, D, out, M, h, w):  # 
         out[i] = s / M[i, i]
 
 
-@nb.njit(cache=True)
+@kernel
 def rk4_sample_into(x, gen, f0, f1, f2, v_cmd, kf, Rc, Lc, dt, substeps, masses, inertias, offsets, K, D,
                     work, acc, M, h, w, tau):  # pragma: no cover - compiled
     """One sample in place on ``x`` (22): classical RK4 on the mechanics, the VCM currents exactly.
@@ -259,7 +276,7 @@ def rk4_sample_into(x, gen, f0, f1, f2, v_cmd, kf, Rc, Lc, dt, substeps, masses,
             x[16 + i] = i_ss + (x[16 + i] - i_ss) * e_full
 
 
-@nb.njit(cache=True)
+@kernel
 def floor_forces_into(floor, Kdf, Ddf, f):  # pragma: no cover - compiled
     """Suspension forces of the floor motion over a sample, f(s) = f[0] + s (f[1] + s f[2]).
 

@@ -7,32 +7,42 @@ parameter buffer P and the equations of motion are the model's
 
 from __future__ import annotations
 
-import numba as nb
 import numpy as np
 
+from avis_mb.model.jit import kernel
 from avis_mb.model.kernel import dynamics_into, floor_forces_into, parameter_views, rk4_sample_into
+from avis_mb.model.layout import PARAMETERS, PLANT_STATE, TRUTH
 
 __all__ = ["plant_sample", "acceleration", "sense_sample", "actuate_sample", "S_SIZE"]
 
 # State S: x (22), floor (3, 6), wrench (6), held voltages (6), held forces (8), floor forces (3, 8),
 # then work: RK4 (5, 22), acc (8), M (8, 8), h (8), w (64), tau (8); then the base velocities at the start
-# of the last sample (6) and a flag (1: they are valid, 0: no sample since the state was set).
+# of the last sample (6) and a flag (1: they are valid, 0: no sample since the state was set): the layout
+# :data:`avis_mb.model.layout.PLANT_STATE`, whose offsets are compile-time constants here.
 S_X, S_FLOOR, S_WRENCH, S_VCMD, S_GEN, S_F, S_WORK, S_ACC, S_M, S_H, S_W, S_TAU, S_VPREV, S_HAVE_PREV = (
-    0, 22, 40, 46, 52, 60, 84, 194, 202, 266, 274, 338, 346, 352)
-S_SIZE = 353
+    field.offset for field in PLANT_STATE)
+S_SIZE = PLANT_STATE.size
+(_E_X, _E_FLOOR, _E_WRENCH, _E_VCMD, _E_GEN, _E_F, _E_WORK, _E_ACC, _E_M, _E_H, _E_W, _E_TAU, _E_VPREV,
+ _E_HAVE_PREV) = (field.stop for field in PLANT_STATE)  # one past each field
+_SH_FLOOR, _SH_F, _SH_WORK, _SH_M = (PLANT_STATE[n].shape for n in ("floor", "floor_forces", "rk4_work", "M"))
+# constants in P, and the true signals
+_P_KF, _P_R, _P_L, _P_KFM, _P_VLIM, _P_ILIM, _P_DT, _P_SUB, _P_TS = (
+    PARAMETERS.offset(n) for n in ("k_f", "resistance", "inductance", "k_f_stage", "voltage_limit", "current_limit",
+                                   "dt", "substeps", "sample_time"))
+_T_AI, _T_AF, _T_QI, _T_XM = (TRUTH.offset(n) for n in ("a_i", "a_f", "q_i", "dx_m"))
 
 
-@nb.njit(cache=True)
+@kernel
 def plant_sample(S, P, volts, current):  # pragma: no cover - compiled
     """One controller sample of the plant in S: command hold with limits, floor forces, RK4, floor advance.
 
     The held (clipped) voltages and generalised forces (wrench, stage force, 0) stay in S; returns
     True when a command was clipped.
     """
-    masses, inertias, offsets, K, D, Kdf, Ddf, c = parameter_views(P)
-    x, floor, wrench = S[S_X:S_X + 22], S[S_FLOOR:S_FLOOR + 18].reshape((3, 6)), S[S_WRENCH:S_WRENCH + 6]
-    v_cmd, gen, f = S[S_VCMD:S_VCMD + 6], S[S_GEN:S_GEN + 8], S[S_F:S_F + 24].reshape((3, 8))
-    lim = c[4]
+    masses, inertias, offsets, K, D, Kdf, Ddf, _ = parameter_views(P)
+    x, floor, wrench = S[S_X:_E_X], S[S_FLOOR:_E_FLOOR].reshape(_SH_FLOOR), S[S_WRENCH:_E_WRENCH]
+    v_cmd, gen, f = S[S_VCMD:_E_VCMD], S[S_GEN:_E_GEN], S[S_F:_E_F].reshape(_SH_F)
+    lim = P[_P_VLIM]
     clipped = False
     for i in range(6):
         u = volts[i]
@@ -42,44 +52,44 @@ def plant_sample(S, P, volts, current):  # pragma: no cover - compiled
             u, clipped = -lim, True
         v_cmd[i] = u
     i_cmd = current
-    if i_cmd > c[5]:
-        i_cmd, clipped = c[5], True
-    elif i_cmd < -c[5]:
-        i_cmd, clipped = -c[5], True
+    if i_cmd > P[_P_ILIM]:
+        i_cmd, clipped = P[_P_ILIM], True
+    elif i_cmd < -P[_P_ILIM]:
+        i_cmd, clipped = -P[_P_ILIM], True
     for i in range(6):
         gen[i] = wrench[i]
-    gen[6], gen[7] = c[3] * i_cmd, 0.0
+    gen[6], gen[7] = P[_P_KFM] * i_cmd, 0.0
     floor_forces_into(floor, Kdf, Ddf, f)
     for j in range(6):
         S[S_VPREV + j] = x[8 + j]
     S[S_HAVE_PREV] = 1.0
-    rk4_sample_into(x, gen, f[0], f[1], f[2], v_cmd, c[0], c[1], c[2], c[6], int(c[7]), masses, inertias, offsets,
-                    K, D, S[S_WORK:S_WORK + 110].reshape((5, 22)), S[S_ACC:S_ACC + 8],
-                    S[S_M:S_M + 64].reshape((8, 8)), S[S_H:S_H + 8], S[S_W:S_W + 64], S[S_TAU:S_TAU + 8])
-    ts = c[8]
+    rk4_sample_into(x, gen, f[0], f[1], f[2], v_cmd, P[_P_KF], P[_P_R], P[_P_L], P[_P_DT], int(P[_P_SUB]), masses,
+                    inertias, offsets, K, D, S[S_WORK:_E_WORK].reshape(_SH_WORK), S[S_ACC:_E_ACC],
+                    S[S_M:_E_M].reshape(_SH_M), S[S_H:_E_H], S[S_W:_E_W], S[S_TAU:_E_TAU])
+    ts = P[_P_TS]
     for j in range(6):
         floor[0, j] += floor[1, j] * ts + 0.5 * floor[2, j] * ts * ts
         floor[1, j] += floor[2, j] * ts
     return clipped
 
 
-@nb.njit(cache=True)
+@kernel
 def acceleration(S, P):  # pragma: no cover - compiled
     """Accelerations of the 8 dynamic coordinates at the state, floor and held forces in S, into S[S_ACC:]."""
-    masses, inertias, offsets, K, D, Kdf, Ddf, c = parameter_views(P)
-    x, floor, wrench = S[S_X:S_X + 22], S[S_FLOOR:S_FLOOR + 18].reshape((3, 6)), S[S_WRENCH:S_WRENCH + 6]
-    f, tau, out = S[S_F:S_F + 24].reshape((3, 8)), S[S_TAU:S_TAU + 8], S[S_ACC:S_ACC + 8]
+    masses, inertias, offsets, K, D, Kdf, Ddf, _ = parameter_views(P)
+    x, floor, wrench = S[S_X:_E_X], S[S_FLOOR:_E_FLOOR].reshape(_SH_FLOOR), S[S_WRENCH:_E_WRENCH]
+    f, tau, out = S[S_F:_E_F].reshape(_SH_F), S[S_TAU:_E_TAU], S[S_ACC:_E_ACC]
     floor_forces_into(floor, Kdf, Ddf, f)
-    kf = c[0]
+    kf = P[_P_KF]
     for i in range(6):
         tau[i] = kf * x[16 + i] + wrench[i] + f[0, i]
     tau[6], tau[7] = S[S_GEN + 6] + f[0, 6], f[0, 7]
-    dynamics_into(x[:8], x[8:16], tau, masses, inertias, offsets, K, D, out, S[S_M:S_M + 64].reshape((8, 8)),
-                  S[S_H:S_H + 8], S[S_W:S_W + 64])
+    dynamics_into(x[:8], x[8:16], tau, masses, inertias, offsets, K, D, out, S[S_M:_E_M].reshape(_SH_M),
+                  S[S_H:_E_H], S[S_W:_E_W])
     return out
 
 
-@nb.njit(cache=True)
+@kernel
 def sense_sample(S, P, floor_rows, k, adc, noise, resolution, truth, out):  # pragma: no cover - compiled
     """Sample k of the sensors: load the floor, sense, queue in the ADC ring, read the delayed row.
 
@@ -108,24 +118,24 @@ def sense_sample(S, P, floor_rows, k, adc, noise, resolution, truth, out):  # pr
                 S[S_FLOOR + 12 + j] = 0.0
     acc = acceleration(S, P)
     if S[S_HAVE_PREV] != 0.0:
-        ts = P[265]  # the sample time 1/fs
+        ts = P[_P_TS]  # the sample time 1/fs
         for i in range(6):
             acc[i] = (S[S_X + 8 + i] - S[S_VPREV + i]) / ts
     n = adc.shape[0]
     slot = adc[k % n]
     for i in range(6):
         af = S[S_FLOOR + 12 + i]
-        truth[i], truth[6 + i], truth[12 + i] = acc[i], af, S[S_X + i]
+        truth[_T_AI + i], truth[_T_AF + i], truth[_T_QI + i] = acc[i], af, S[S_X + i]
         slot[i], slot[6 + i] = af + noise[i], acc[i] + noise[6 + i]
     xm = S[S_X + 6]
-    truth[18] = xm
+    truth[_T_XM] = xm
     slot[12] = np.round(xm / resolution) * resolution if resolution > 0.0 else xm
     old = adc[(k + 1) % n]
     for i in range(13):
         out[i] = old[i]
 
 
-@nb.njit(cache=True)
+@kernel
 def actuate_sample(S, P, dac, k, volts, current):  # pragma: no cover - compiled
     """Queue the command of sample k in the DAC ring ``dac`` (n, 7) and advance the plant one sample
     with the command of sample k - n + 1.  Returns True if it was clipped."""
