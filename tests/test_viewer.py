@@ -1,5 +1,6 @@
 """The meshcat viewer in a real headless Chromium: the model on screen, a replay, loopback only, bad input."""
 
+import os
 import shutil
 import socket
 import subprocess
@@ -21,9 +22,19 @@ ARTIFACTS = ROOT / "out" / "test-artifacts"
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
 
 
+def _need_browser() -> None:
+    """Skip (one line) where no Chromium is installed; fail instead when AVIS_REQUIRE_BROWSER=1 (CI)."""
+    if CHROMIUM:
+        return
+    msg = "no Chromium for the browser test: apt-get install chromium"
+    if os.environ.get("AVIS_REQUIRE_BROWSER") == "1":
+        pytest.fail(msg + " (AVIS_REQUIRE_BROWSER=1 requires it)", pytrace=False)
+    pytest.skip(msg)
+
+
 def screenshot(url: str, path: Path) -> np.ndarray:
     """A headless Chromium screenshot of ``url`` (RGB array); the PNG stays at ``path``."""
-    assert CHROMIUM, "Chromium is needed for the viewer tests: apt-get install chromium (.ci/run installs it)"
+    _need_browser()
     import matplotlib.image as mpimg
 
     with tempfile.TemporaryDirectory() as profile:
@@ -51,8 +62,15 @@ def _changed(a: np.ndarray, b: np.ndarray) -> float:
     return float(np.mean(np.max(np.abs(a - b), axis=2) > 0.1))
 
 
-def test_the_browser_shows_the_model_and_a_replay_moves_it(server, model, tmp_path):
+def test_the_browser_shows_the_model_and_a_replay_moves_it(server, model, tmp_path, monkeypatch):
+    import meshcat
+
+    _need_browser()
     ARTIFACTS.mkdir(parents=True, exist_ok=True)
+    sent = []
+    send = meshcat.Visualizer.set_animation
+    monkeypatch.setattr(meshcat.Visualizer, "set_animation",
+                        lambda self, animation, **kw: (sent.append(animation), send(self, animation, **kw))[1])
     viewer = AvisViewer(model, server.zmq_url)
     viewer.vis[AvisViewer.PREFIX].set_property("visible", False)
     empty = screenshot(server.web_url, ARTIFACTS / "viewer_empty.png")
@@ -64,8 +82,28 @@ def test_the_browser_shows_the_model_and_a_replay_moves_it(server, model, tmp_pa
     dev = np.max(np.abs(log["q_i_true"][:, :3] - log["q_i_true"][:, :3].mean(axis=0)), axis=1)
     frames = viewer.replay(tmp_path / "run.h5", play=False, at_s=float(log["t"][np.argmax(dev)]))
     assert frames == 9 and viewer.magnification > 1  # chosen so that the motion shows
+    # what the viewer sent: per frame, the base box at the log's base position magnified about its mean
+    (animation,) = sent
+    clips = {str(path.lower()).rsplit("/", 1)[-1]: clip for path, clip in animation.clips.items()}
+    pos = {name: np.array(clip.tracks["position"].values) for name, clip in clips.items()}
+    quat = {name: np.array(clip.tracks["quaternion"].values) for name, clip in clips.items()}
+    assert clips["base_0"].tracks["position"].frames == list(range(9))
+    idx = np.arange(0, len(log["t"]), 300)  # 9000 Hz / 30 fps
+    q_i, mag = log["q_i_true"], viewer.magnification
+    expected = mag * (q_i[idx, :3] - q_i[idx[0], :3])  # the box sits at the base joint's origin
+    np.testing.assert_allclose(pos["base_0"] - pos["base_0"][0], expected, rtol=0, atol=1e-9)
+    assert np.ptp(pos["base_0"], axis=0).max() > 5e-3  # mm on screen: the frames differ visibly
+    assert np.ptp(quat["base_0"], axis=0).max() > 1e-4  # and the magnified tilt turns it
+    np.testing.assert_array_equal(np.ptp(pos["floor_0"], axis=0), 0.0)  # the floor is drawn at rest
     replayed = screenshot(server.web_url, ARTIFACTS / "viewer_replay.png")
-    assert _changed(replayed, shown) > 0.002  # the base is drawn where the magnified motion puts it
+    # the same label, the rest pose: what differs from the replay's picture is the body motion alone
+    rest = np.zeros(14)
+    rest[6:12] = q_i.mean(axis=0)
+    viewer.show(rest)
+    at_rest = screenshot(server.web_url, ARTIFACTS / "viewer_replay_rest.png")
+    # the base is drawn where the magnified motion puts it: 0.3 % of the pixels here, 0 for two
+    # pictures of one scene
+    assert _changed(replayed, at_rest) > 0.001
 
 
 def _non_loopback_address() -> str | None:
@@ -127,9 +165,24 @@ def test_live_view_publishes_at_the_display_rate(server, model):
     plant.static_equilibrium()
     io = SimulatedIO(plant)
     ctrl = build_controller(SimulationConfig(scenario="fb"))
+    from avis_mb.io.paced import run_paced
+
+    handed = []
     with LiveView(AvisViewer(model, server.zmq_url), io, display_hz=30.0) as live:
-        run_loop(io, ctrl, ctrl.reference, 9000, on_sample=live)
-    assert 1 <= live.frames <= 30
+
+        def hook(k, meas):
+            handed.append(k)
+            live(k, meas)
+
+        hook.every = live.every  # run_loop calls it every 300 samples, as it would call live
+        res = run_paced(io, ctrl, ctrl.reference, 9000, on_sample=hook)  # 1 s at the pace of real time
+    # the loop hands over a state every 300 samples, 30 in the second (1 s x 30 Hz); the publisher
+    # polls every 1/30 s plus its drawing time and sends what is new, so it misses one now and then
+    # (two hand-overs within one of its periods): about 30 x t_draw / (1/30 s + t_draw) of them,
+    # so 20 frames or more allow up to 16 ms of drawing per frame on a loaded machine
+    assert handed == list(range(0, 9000, 300))
+    assert res.loop.samples == 9000
+    assert 20 <= live.frames <= 30, live.frames
 
 
 def test_view_cli_serves_prints_the_url_and_stops(tmp_path):
