@@ -40,6 +40,18 @@ class Linearization:
     State ``x = [q_d, qd_d]`` (16) with ``q_d`` = base 6, dx_m, dz_c; input ``u`` =
     generalised forces on those coordinates (8); floor input ``w = [q_f, qd_f]``
     (12).  ``dx/dt = A x + B u + E w`` about the linearisation point.
+
+    Attributes
+    ----------
+    A : ndarray, shape (16, 16)
+        State matrix: ``[[0, I], [da/dq_d, da/dqd_d]]``, SI units ([1/s^2] and [1/s] between
+        coordinates of one kind, [m/rad] factors between translations and rotations).
+    B : ndarray, shape (16, 8)
+        Input matrix: ``[[0], [M_dd^-1]]`` with M_dd the dynamic block of the inverse mass
+        matrix [1/kg, 1/(kg m^2)].
+    E : ndarray, shape (16, 12)
+        Floor input matrix: ``[[0, 0], [da/dq_f, da/dqd_f]]``, columns floor pose (6) then floor
+        velocity (6).
     """
 
     A: Array
@@ -53,12 +65,18 @@ def stiffness_damping_matrices(params: AvisParameters) -> tuple[Array, Array]:
     The suspension acts on ``q_i - q_f`` per axis; the stage spring on ``dx_m``,
     the compliant-mode spring on ``dz_c``.
 
+    Parameters
+    ----------
+    params : AvisParameters
+        Parameter set: ``suspension.stiffness`` / ``suspension.damping`` (6 axes), ``stage`` and
+        ``compliant`` stiffness and damping are used.
+
     Returns
     -------
     K : ndarray, shape (14, 14)
-        [N/m, N m/rad].
+        [N/m, N m/rad]; read-only.
     D : ndarray, shape (14, 14)
-        [N s/m, N m s/rad].
+        [N s/m, N m s/rad]; read-only.
     """
     out = []
     for sus, m, c in ((params.suspension.stiffness, params.stage.stiffness, params.compliant.stiffness),
@@ -141,7 +159,13 @@ class AvisModel:
 
     @classmethod
     def default(cls) -> "AvisModel":
-        """The shipped URDF (``urdf/avis.urdf``) with the nominal parameters."""
+        """The shipped URDF (``urdf/avis.urdf``) with the nominal parameters.
+
+        Returns
+        -------
+        AvisModel
+            Model of :data:`DEFAULT_URDF` and :func:`~avis_mb.model.parameters.nominal_parameters`.
+        """
         return cls(nominal_parameters(), DEFAULT_URDF)
 
     # -- order mapping ------------------------------------------------------------------
@@ -151,7 +175,18 @@ class AvisModel:
         return self._to_pin.copy()
 
     def to_pinocchio(self, x: Array) -> Array:
-        """Reorder a 14-vector from thesis order to Pinocchio's joint order."""
+        """Reorder a 14-vector from thesis order to Pinocchio's joint order.
+
+        Parameters
+        ----------
+        x : ndarray, shape (14,)
+            Vector in thesis order (:attr:`q_names`), e.g. q [m, rad] or v [m/s, rad/s].
+
+        Returns
+        -------
+        ndarray, shape (14,)
+            The same entries in Pinocchio's order (``x`` itself as a float array if the orders agree).
+        """
         if self._ordered:
             return np.asarray(x, dtype=float)
         out = np.empty(14)
@@ -159,7 +194,18 @@ class AvisModel:
         return out
 
     def from_pinocchio(self, x: Array) -> Array:
-        """Reorder a 14-vector from Pinocchio's joint order to thesis order."""
+        """Reorder a 14-vector from Pinocchio's joint order to thesis order.
+
+        Parameters
+        ----------
+        x : ndarray, shape (14,)
+            Vector in Pinocchio's joint order, e.g. an acceleration or a force from Pinocchio.
+
+        Returns
+        -------
+        ndarray, shape (14,)
+            The same entries in thesis order (``x`` itself, not a copy, if the orders agree).
+        """
         return x if self._ordered else x[self._to_pin]
 
     def _mat_from_pin(self, m: Array) -> Array:
@@ -167,17 +213,58 @@ class AvisModel:
 
     # -- dynamics -----------------------------------------------------------------------
     def mass_matrix(self, q: Array) -> Array:
-        """Full symmetric 14x14 mass matrix M(q) [kg, kg m, kg m^2] (CRBA)."""
+        """Full symmetric 14x14 mass matrix M(q) [kg, kg m, kg m^2] (CRBA).
+
+        Pinocchio fills the upper triangle only; it is mirrored here.
+
+        Parameters
+        ----------
+        q : ndarray, shape (14,)
+            Coordinates in thesis order [m, rad].
+
+        Returns
+        -------
+        ndarray, shape (14, 14)
+            M(q) in thesis order [kg, kg m, kg m^2].
+        """
         m = pin.crba(self.model, self.data, self.to_pinocchio(q))
         m = np.triu(m) + np.triu(m, 1).T
         return self._mat_from_pin(m)
 
     def bias_forces(self, q: Array, v: Array) -> Array:
-        """Velocity-dependent plus gravity terms h(q, qd) = C(q, qd) qd + g(q) [N, N m]."""
+        """Velocity-dependent plus gravity terms h(q, qd) = C(q, qd) qd + g(q) [N, N m].
+
+        Pinocchio's non-linear effects (``pin.nle``); the springs and dampers are not included.
+
+        Parameters
+        ----------
+        q : ndarray, shape (14,)
+            Coordinates in thesis order [m, rad].
+        v : ndarray, shape (14,)
+            Velocities qd [m/s, rad/s].
+
+        Returns
+        -------
+        ndarray, shape (14,)
+            h(q, qd) in thesis order [N, N m].
+        """
         return self.from_pinocchio(pin.nle(self.model, self.data, self.to_pinocchio(q), self.to_pinocchio(v)))
 
     def spring_damper_forces(self, q: Array, v: Array) -> Array:
-        """Suspension, stage and compliant-mode forces K^ii q + D^ii qd of (3.9) [N, N m]."""
+        """Suspension, stage and compliant-mode forces K^ii q + D^ii qd of (3.9) [N, N m].
+
+        Parameters
+        ----------
+        q : ndarray, shape (14,)
+            Coordinates in thesis order [m, rad].
+        v : ndarray, shape (14,)
+            Velocities qd [m/s, rad/s].
+
+        Returns
+        -------
+        ndarray, shape (14,)
+            K^ii q + D^ii qd, see :func:`stiffness_damping_matrices` [N, N m].
+        """
         return self.K @ q + self.D @ v
 
     def forward_dynamics(self, q: Array, v: Array, tau: Array, floor_acc: Array | None = None) -> Array:
@@ -200,6 +287,11 @@ class AvisModel:
         -------
         ndarray, shape (8,)
             Accelerations [base 6, dx_m, dz_c] [m/s^2, rad/s^2].
+
+        Raises
+        ------
+        ValueError
+            If ``floor_acc`` is given and its shape is not (6,).
 
         Notes
         -----
@@ -242,9 +334,15 @@ class AvisModel:
         Parameters
         ----------
         q, v : ndarray, shape (14,)
-            Linearisation point.
+            Linearisation point: coordinates [m, rad] and velocities [m/s, rad/s], thesis order.
         tau : ndarray, shape (8,)
-            Generalised forces on the dynamic coordinates at that point.
+            Generalised forces on the dynamic coordinates at that point [N, N m].
+
+        Returns
+        -------
+        Linearization
+            ``A`` (16, 16), ``B`` (16, 8) and ``E`` (16, 12) of ``dx/dt = A x + B u + E w`` for
+            deviations from the point.
         """
         qp, vp = self.to_pinocchio(q), self.to_pinocchio(v)
         tau_full = np.zeros(14)
@@ -273,16 +371,49 @@ class AvisModel:
 
     # -- energy -------------------------------------------------------------------------
     def kinetic_energy(self, q: Array, v: Array) -> float:
-        """Kinetic energy of all bodies [J]."""
+        """Kinetic energy of all bodies [J].
+
+        Parameters
+        ----------
+        q : ndarray, shape (14,)
+            Coordinates in thesis order [m, rad].
+        v : ndarray, shape (14,)
+            Velocities [m/s, rad/s], floor block included.
+
+        Returns
+        -------
+        float
+            0.5 qd^T M(q) qd [J].
+        """
         return float(pin.computeKineticEnergy(self.model, self.data, self.to_pinocchio(q), self.to_pinocchio(v)))
 
     def potential_energy(self, q: Array) -> float:
-        """Gravity plus spring potential energy [J] (gravity zero at O)."""
+        """Gravity plus spring potential energy [J] (gravity zero at O).
+
+        Parameters
+        ----------
+        q : ndarray, shape (14,)
+            Coordinates in thesis order [m, rad].
+
+        Returns
+        -------
+        float
+            Pinocchio's gravity potential plus 0.5 q^T K^ii q [J].
+        """
         grav = float(pin.computePotentialEnergy(self.model, self.data, self.to_pinocchio(q)))
         return grav + 0.5 * float(q @ self.K @ q)
 
     def natural_frequencies(self) -> Array:
-        """Undamped natural frequencies of the 8 dynamic coordinates about q = 0 [Hz]."""
+        """Undamped natural frequencies of the 8 dynamic coordinates about q = 0 [Hz].
+
+        The stiffness is ``-M_dd A_qq`` of :meth:`linearize` at rest with gravity compensated, so it
+        holds the springs and the gravity stiffness; damping is left out.
+
+        Returns
+        -------
+        ndarray, shape (8,)
+            sqrt(|eig(M_dd^-1 K_dd)|) / (2 pi), ascending [Hz].
+        """
         q0 = np.zeros(14)
         m = self.mass_matrix(q0)[np.ix_(DYNAMIC, DYNAMIC)]
         # gravity stiffness from the linearisation, spring stiffness from K

@@ -92,7 +92,25 @@ class Suspension:
 
 @dataclass(frozen=True)
 class Stage:
-    """Motion stage: body, flexure spring k_m, damper d_m, current-driven VCM."""
+    """Motion stage: body, flexure spring k_m, damper d_m, current-driven VCM.
+
+    Its plant from force to dx_m has the structure of (3.20), (1/m_eq) / (s^2 + d_m/m_m s + k_m/m_m).
+
+    Attributes
+    ----------
+    body : Body
+        Inertial data of the shuttle (m_m, h_m).
+    stiffness : float
+        Flexure spring k_m on dx_m [N/m].
+    damping : float
+        Damper d_m on dx_m [N s/m].
+    stroke : float
+        Joint limit of dx_m, +-stroke [m].
+    force_constant : float
+        VCM force constant k_f,m of (3.28), force per current [N/A].
+    current_limit : float
+        Amplifier current limit [A].
+    """
 
     body: Body
     stiffness: float
@@ -104,7 +122,19 @@ class Stage:
 
 @dataclass(frozen=True)
 class CompliantMode:
-    """Compliant frame mode along the base's local z: body, spring k_c, damper d_c."""
+    """Compliant frame mode along the base's local z: body, spring k_c, damper d_c.
+
+    Attributes
+    ----------
+    body : Body
+        Inertial data of the compliant frame part (m_c, h_c).
+    stiffness : float
+        Spring k_c on dz_c [N/m].
+    damping : float
+        Damper d_c on dz_c [N s/m].
+    stroke : float
+        Joint limit of dz_c, +-stroke [m].
+    """
 
     body: Body
     stiffness: float
@@ -114,7 +144,19 @@ class CompliantMode:
 
 @dataclass(frozen=True)
 class Vcm:
-    """Base voice coil motors, F = k_f (L s + R)^-1 V (3.26), identical on all six axes."""
+    """Base voice coil motors, F = k_f (L s + R)^-1 V (3.26), identical on all six axes.
+
+    Attributes
+    ----------
+    force_constant : float
+        Force constant k_f,i [N/A].
+    resistance : float
+        Coil resistance R_i [Ohm].
+    inductance : float
+        Coil self-inductance L_i [H].
+    voltage_limit : float
+        Amplifier voltage limit, +-voltage_limit [V].
+    """
 
     force_constant: float
     resistance: float
@@ -124,7 +166,21 @@ class Vcm:
 
 @dataclass(frozen=True)
 class Io:
-    """Controller I/O: sample rate, ADC/DAC delays, sensor noise and resolution."""
+    """Controller I/O: sample rate, ADC/DAC delays, sensor noise and resolution.
+
+    Attributes
+    ----------
+    fs_hz : float
+        Controller sample rate [Hz] (9 kHz in the thesis, chapter 5).
+    adc_delay_samples : int
+        Delay of the measurement path [samples].
+    dac_delay_samples : int
+        Delay of the command path [samples]; with the ADC's, the two samples of section 5.1.
+    accelerometer_noise_density : float
+        Accelerometer noise density [m/s^2/sqrt(Hz)] (rad/s^2/sqrt(Hz) on rotations).
+    encoder_resolution : float
+        Quantisation step of the stage encoder [m].
+    """
 
     fs_hz: float
     adc_delay_samples: int
@@ -140,6 +196,27 @@ class AvisParameters:
     Use :func:`load_parameters` or :func:`nominal_parameters` to make one.
     ``raw`` keeps the merged key/value tree so that variants can be derived and
     the set written into run logs; ``source`` names the file(s) it came from.
+
+    Attributes
+    ----------
+    gravity : float
+        Standard gravity g along -z of the inertial frame O [m/s^2].
+    floor, base : Body
+        Floor and isolated base (h_f, h_i).
+    stage : Stage
+        Motion stage.
+    compliant : CompliantMode
+        Compliant frame mode.
+    suspension : Suspension
+        Floor-to-base springs and dampers.
+    vcm : Vcm
+        Base voice coil motors.
+    io : Io
+        Controller I/O.
+    raw : mapping
+        Merged key/value tree in the TOML layout (not compared, not in the repr).
+    source : str
+        Where the set came from: file name, with the changes applied by :meth:`with_values`.
     """
 
     gravity: float
@@ -156,6 +233,19 @@ class AvisParameters:
     def with_values(self, changes: Mapping[str, Any]) -> "AvisParameters":
         """Return a copy with dotted keys changed, e.g. ``{"stage.mass": 0.2}``.
 
+        The changes are applied to a copy of :attr:`raw` and the whole set is validated again.
+
+        Parameters
+        ----------
+        changes : mapping of str to value
+            Dotted keys ``"section.key"`` (or a top-level key such as ``"gravity"``) to new values,
+            in the units of the parameter file (SI).
+
+        Returns
+        -------
+        AvisParameters
+            The new set; its ``source`` names this set's source and the changes.
+
         Raises
         ------
         ParameterError
@@ -167,7 +257,13 @@ class AvisParameters:
         return _from_tree(tree, f"{self.source} with {dict(changes)}")
 
     def to_dict(self) -> dict[str, Any]:
-        """The merged key/value tree (TOML layout), e.g. for run-log metadata."""
+        """The merged key/value tree (TOML layout), e.g. for run-log metadata.
+
+        Returns
+        -------
+        dict of str to value
+            A deep copy of :attr:`raw`: tables as dicts, arrays as lists, SI units.
+        """
         return _deepcopy(self.raw)
 
 
@@ -188,7 +284,13 @@ _OPTIONAL = {"visual_offset"}
 
 
 def nominal_parameters() -> AvisParameters:
-    """The shipped nominal parameter set (``avis_mb/model/data/nominal.toml``)."""
+    """The shipped nominal parameter set (``avis_mb/model/data/nominal.toml``).
+
+    Returns
+    -------
+    AvisParameters
+        :func:`load_parameters` of :data:`NOMINAL_PATH`.
+    """
     return load_parameters(NOMINAL_PATH)
 
 
@@ -342,7 +444,20 @@ class _Reader:
 
 
 def inertia_matrix(principal: NDArray[np.float64], products: NDArray[np.float64]) -> NDArray[np.float64]:
-    """Symmetric 3x3 inertia tensor from (Ixx, Iyy, Izz) and (Ixy, Ixz, Iyz) [kg m^2]."""
+    """Symmetric 3x3 inertia tensor from (Ixx, Iyy, Izz) and (Ixy, Ixz, Iyz) [kg m^2].
+
+    Parameters
+    ----------
+    principal : array_like, shape (3,)
+        Moments Ixx, Iyy, Izz [kg m^2].
+    products : array_like, shape (3,)
+        Products Ixy, Ixz, Iyz, entered as they are (URDF convention, no sign change) [kg m^2].
+
+    Returns
+    -------
+    ndarray, shape (3, 3)
+        ``[[Ixx, Ixy, Ixz], [Ixy, Iyy, Iyz], [Ixz, Iyz, Izz]]``, read-only [kg m^2].
+    """
     ixx, iyy, izz = principal
     ixy, ixz, iyz = products
     inertia = np.array([[ixx, ixy, ixz], [ixy, iyy, iyz], [ixz, iyz, izz]], dtype=float)
@@ -355,6 +470,19 @@ def check_inertia(inertia: NDArray[np.float64], what: str) -> None:
 
     Physical means symmetric positive definite and satisfying the triangle
     inequalities of the principal moments (I1 + I2 >= I3 for every permutation).
+
+    Parameters
+    ----------
+    inertia : ndarray, shape (3, 3)
+        Symmetric inertia tensor [kg m^2].
+    what : str
+        What the tensor is, the start of the error message (e.g. file and key).
+
+    Raises
+    ------
+    ParameterError
+        If the smallest eigenvalue is <= 0 or the two smallest principal moments sum to less than
+        the largest (relative tolerance 1e-12).
     """
     eig = np.linalg.eigvalsh(inertia)
     if eig[0] <= 0.0:

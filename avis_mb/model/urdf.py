@@ -138,7 +138,15 @@ def urdf_from_parameters(params: AvisParameters) -> str:
 
 @dataclass(frozen=True)
 class UrdfBody:
-    """Inertial data of one body as read from a URDF."""
+    """Inertial data of one body as read from a URDF.
+
+    Attributes
+    ----------
+    mass : float
+        Mass, > 0 [kg].
+    inertia : ndarray, shape (3, 3)
+        Inertia tensor about the centre of mass (at the link frame's origin), physical [kg m^2].
+    """
 
     mass: float
     inertia: NDArray[np.float64]
@@ -146,7 +154,18 @@ class UrdfBody:
 
 @dataclass(frozen=True)
 class UrdfSummary:
-    """What a validated URDF says about the model."""
+    """What a validated URDF says about the model.
+
+    Attributes
+    ----------
+    bodies : dict of str to UrdfBody
+        Inertial data of the four bodies, by link name (``floor``, ``base``, ``stage``, ``compliant``).
+    joint_z : dict of str to float
+        z of each joint's origin in its parent frame, by coordinate name [m]; non-zero only on the
+        first joint of a chain (``x_f``, ``x_i``: h_f, h_i; ``dx_m``, ``dz_c``: h_m - h_i, h_c - h_i).
+    limits : dict of str to (float, float)
+        Lower and upper joint limit of each of the 14 coordinates [m, rad].
+    """
 
     bodies: dict[str, UrdfBody]
     joint_z: dict[str, float]
@@ -298,6 +317,24 @@ def check_consistency(summary: UrdfSummary, params: AvisParameters, source: str)
 
     The URDF is written from the parameters (:func:`urdf_from_parameters`); a
     difference means one of them was edited by hand.
+
+    Compared are the four bodies' masses and inertia tensors and the heights of figure 3.2 in the
+    joint origins (h_f, h_i, h_m - h_i, h_c - h_i), each to 1e-9 of max(1, |value|) in SI units; the
+    joint limits are not compared.
+
+    Parameters
+    ----------
+    summary : UrdfSummary
+        What :func:`validate_urdf` read from the URDF.
+    params : AvisParameters
+        The parameter set the URDF should match.
+    source : str
+        File name used in error messages.
+
+    Raises
+    ------
+    UrdfError
+        Naming ``source``, the link or joint, the parameter and how to regenerate the file.
     """
     def differ(a: float, b: float) -> bool:
         return abs(a - b) > 1e-9 * max(1.0, abs(a), abs(b))
