@@ -52,7 +52,16 @@ CRC = struct.Struct("<I")
 
 
 class PacketError(AvisError, ValueError):
-    """A received packet that is not a valid packet of this protocol; ``reason`` says why."""
+    """A received packet that is not a valid packet of this protocol; ``reason`` says why.
+
+    Parameters
+    ----------
+    reason : str
+        Short cause the receivers count by: ``"length"``, ``"magic"``, ``"version"``,
+        ``"checksum"`` or ``"type"``; kept as the attribute ``reason``.
+    detail : str
+        Human-readable detail, part of the message ``"rejected packet (<reason>): <detail>"``.
+    """
 
     def __init__(self, reason: str, detail: str) -> None:
         super().__init__(f"rejected packet ({reason}): {detail}")
@@ -61,6 +70,20 @@ class PacketError(AvisError, ValueError):
 
 @dataclass
 class Packet:
+    """One decoded packet: the header fields that vary and the payload.
+
+    Attributes
+    ----------
+    type : int
+        Packet type: :data:`MEASUREMENT`, :data:`COMMAND`, :data:`START` or :data:`STATS`.
+    sequence : int
+        The sample the packet belongs to (uint32).
+    timestamp : float
+        Sender's clock when sent [s].
+    payload : ndarray, shape (n,)
+        The float64 values, in the units of the packet type (see the module docstring).
+    """
+
     type: int
     sequence: int
     timestamp: float
@@ -68,7 +91,34 @@ class Packet:
 
 
 def encode(kind: int, sequence: int, timestamp: float, payload: Array) -> bytes:
-    """One packet; ``payload`` is a float64 vector."""
+    """One packet; ``payload`` is a float64 vector.
+
+    Header (magic, version 1, type, sequence, timestamp, payload length), the payload as
+    little-endian float64 and the CRC-32 of both.  Neither the type nor the payload size is
+    checked here; :func:`decode` checks them on the other side.
+
+    Parameters
+    ----------
+    kind : int
+        Packet type, e.g. :data:`MEASUREMENT` or :data:`COMMAND`.
+    sequence : int
+        Sample the packet belongs to; taken modulo 2^32.
+    timestamp : float
+        Sender's clock [s].
+    payload : array_like, shape (n,)
+        Values, converted to float64 (measurement 14, command 7, start 1, stats any), in the
+        units of the packet type, e.g. [m/s^2, rad/s^2, m, s] or [V, A].
+
+    Returns
+    -------
+    bytes
+        The packet, 24 + 8 n + 4 bytes.
+
+    Raises
+    ------
+    struct.error
+        If ``kind`` or the payload's byte length (8 n) does not fit a uint16.
+    """
     body = np.ascontiguousarray(payload, dtype="<f8").tobytes()
     head = HEADER.pack(MAGIC, VERSION, kind, sequence & 0xFFFFFFFF, timestamp, len(body), 0)
     data = head + body
@@ -77,6 +127,20 @@ def encode(kind: int, sequence: int, timestamp: float, payload: Array) -> bytes:
 
 def decode(data: bytes) -> Packet:
     """Parse and check one packet.
+
+    Checked in this order: at least a header and checksum long, magic, version, total length
+    against the header's payload length, CRC-32, payload a whole number of float64, known type,
+    and the payload size of a measurement (14), command (7) or start (1) packet.
+
+    Parameters
+    ----------
+    data : bytes
+        One received datagram.
+
+    Returns
+    -------
+    Packet
+        Type, sequence, timestamp [s] and the payload as a float64 array (a copy).
 
     Raises
     ------

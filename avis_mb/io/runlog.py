@@ -146,6 +146,11 @@ class RunLog:
         """The next row, a view to fill in place with the columns of :data:`COLUMNS` (then :meth:`commit`).
 
         Columns left unfilled stay NaN.
+
+        Returns
+        -------
+        ndarray, shape (ROW_WIDTH,)
+            View into the buffer; each channel in its unit of :data:`CHANNELS` (SI).
         """
         return self._buf[self._fill]
 
@@ -170,7 +175,17 @@ class RunLog:
         self._buf[:n] = np.nan  # only after every channel is on disk
 
     def close(self, complete: bool = True, **attrs: Any) -> None:
-        """Write what is buffered, record whether the run completed, close the file."""
+        """Write what is buffered, record whether the run completed, close the file.
+
+        Does nothing if the file is closed already.
+
+        Parameters
+        ----------
+        complete : bool, optional
+            Value of ``attrs["complete"]``: whether the run ended normally.
+        **attrs
+            Further file attributes (e.g. counters of the run); dicts and lists are stored as JSON.
+        """
         if not self._file.id.valid:
             return
         self._write()
@@ -188,6 +203,18 @@ class RunLog:
 
 def read_log(path: str | Path) -> dict[str, Any]:
     """Read a run log: the datasets as arrays and ``attrs`` (JSON attributes decoded).
+
+    Parameters
+    ----------
+    path : str or Path
+        HDF5 file written by :class:`RunLog` (possibly of an interrupted run).
+
+    Returns
+    -------
+    dict of str to object
+        Each channel of :data:`CHANNELS` as an ndarray of shape (N, ...) in its unit (SI), and
+        ``"attrs"``: the file attributes, strings starting with ``{`` or ``[`` decoded from JSON
+        where they parse, numpy scalars as Python scalars.
 
     Raises
     ------
