@@ -19,6 +19,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from avis_mb.model.errors import AvisError
+from avis_mb.model.parameters import nominal_fs_hz
 
 __all__ = ["JerkSquareWave", "PointToPoint", "Sinusoid", "ReferenceError", "check_stage_reference"]
 
@@ -74,8 +75,8 @@ class JerkSquareWave(_Sampled):
         Peak-to-peak position amplitude [m]; r moves between +-stroke/2.
     frequency_hz : float
         Fundamental [Hz] (thesis: 6.25 Hz).
-    fs_hz : float
-        Sample rate of :meth:`step` [Hz].
+    fs_hz : float, optional
+        Sample rate of :meth:`step` [Hz] (default the nominal parameter set's ``io.fs_hz``, :func:`avis_mb.model.parameters.nominal_fs_hz`).
     t_start : float
         Before this time the stage rests at +stroke/2 (or at 0 with a ramp) [s].
     ramp_s : float
@@ -92,8 +93,9 @@ class JerkSquareWave(_Sampled):
     r(t) = (4 J / (pi w^3)) sum_k odd cos(k w t) / k^4 has only odd harmonics.
     """
 
-    def __init__(self, stroke: float, frequency_hz: float = 6.25, fs_hz: float = 9000.0, t_start: float = 0.0,
+    def __init__(self, stroke: float, frequency_hz: float = 6.25, fs_hz: float | None = None, t_start: float = 0.0,
                  ramp_s: float = 0.0) -> None:
+        fs_hz = nominal_fs_hz() if fs_hz is None else fs_hz
         if not stroke > 0 or not math.isfinite(stroke):
             raise ReferenceError(f"reference stroke must be a positive number [m], got {stroke}")
         if not frequency_hz > 0 or not math.isfinite(frequency_hz):
@@ -153,14 +155,15 @@ class PointToPoint(_Sampled):
         Positions [m].
     v_max, a_max, j_max : float
         Limits [m/s, m/s^2, m/s^3].
-    fs_hz : float
-        Sample rate of :meth:`step` [Hz].
+    fs_hz : float, optional
+        Sample rate of :meth:`step` [Hz] (default the nominal parameter set's ``io.fs_hz``, :func:`avis_mb.model.parameters.nominal_fs_hz`).
     t_start : float
         Start of the move [s].
     """
 
     def __init__(self, start: float, end: float, v_max: float, a_max: float, j_max: float,
-                 fs_hz: float = 9000.0, t_start: float = 0.0) -> None:
+                 fs_hz: float | None = None, t_start: float = 0.0) -> None:
+        fs_hz = nominal_fs_hz() if fs_hz is None else fs_hz
         for name, val in (("v_max", v_max), ("a_max", a_max), ("j_max", j_max)):
             if not val > 0 or not math.isfinite(val):
                 raise ReferenceError(f"point-to-point {name} must be positive, got {val}")
@@ -219,11 +222,12 @@ class Sinusoid(_Sampled):
         [m].
     frequency_hz : float
         [Hz].
-    fs_hz : float
-        Sample rate of :meth:`step` [Hz].
+    fs_hz : float, optional
+        Sample rate of :meth:`step` [Hz] (default the nominal parameter set's ``io.fs_hz``, :func:`avis_mb.model.parameters.nominal_fs_hz`).
     """
 
-    def __init__(self, amplitude: float, frequency_hz: float, fs_hz: float = 9000.0) -> None:
+    def __init__(self, amplitude: float, frequency_hz: float, fs_hz: float | None = None) -> None:
+        fs_hz = nominal_fs_hz() if fs_hz is None else fs_hz
         self.amplitude, self.frequency_hz, self.fs_hz = amplitude, frequency_hz, fs_hz
         self.t_start = 0.0
         self._w = 2 * math.pi * frequency_hz

@@ -19,6 +19,7 @@ import scipy.signal as sig
 from numpy.typing import NDArray
 
 from avis_mb.io.interface import Command, Measurement
+from avis_mb.model.parameters import nominal_fs_hz
 
 from .frf import IdentificationError
 
@@ -64,7 +65,7 @@ def crest_factor(x: Array) -> float:
     return float(np.max(np.abs(x)) / np.sqrt(np.mean(x**2)))
 
 
-def multisine(f_min_hz: float, f_max_hz: float, amplitude: float, fs_hz: float = 9000.0, period: int = 9000,
+def multisine(f_min_hz: float, f_max_hz: float, amplitude: float, fs_hz: float | None = None, period: int | None = None,
               log_spaced: int | None = None, seed: int = 0, crest_iterations: int = 50) -> Multisine:
     """A random-phase multisine with a flat amplitude spectrum between f_min and f_max.
 
@@ -74,8 +75,10 @@ def multisine(f_min_hz: float, f_max_hz: float, amplitude: float, fs_hz: float =
         Band [Hz]; bins are whole multiples of fs / period.
     amplitude : float
         Peak value of the signal (the actuator limit it must respect) [V or A].
-    period : int
-        Samples per period (fs / period is the frequency resolution).
+    fs_hz : float, optional
+        Sample rate [Hz] (default the nominal parameter set's ``io.fs_hz``, :func:`avis_mb.model.parameters.nominal_fs_hz`).
+    period : int, optional
+        Samples per period (fs / period is the frequency resolution; default one second).
     log_spaced : int, optional
         Excite about this many bins, log-spaced over the band, instead of every bin
         (more power per line; the unexcited bins show the noise and the nonlinearity).
@@ -84,6 +87,8 @@ def multisine(f_min_hz: float, f_max_hz: float, amplitude: float, fs_hz: float =
     crest_iterations : int
         Clipping iterations that lower the crest factor (0: random phases only).
     """
+    fs_hz = nominal_fs_hz() if fs_hz is None else fs_hz
+    period = int(round(fs_hz)) if period is None else period
     df = fs_hz / period
     if not 0 < f_min_hz < f_max_hz < fs_hz / 2:
         raise IdentificationError(f"multisine band must satisfy 0 < f_min < f_max < fs/2, got {f_min_hz} to {f_max_hz} Hz")
@@ -109,9 +114,29 @@ def multisine(f_min_hz: float, f_max_hz: float, amplitude: float, fs_hz: float =
     return Multisine(signal=x, bins=bins, fs_hz=fs_hz)
 
 
-def band_noise(n: int, f_min_hz: float, f_max_hz: float, amplitude: float, fs_hz: float = 9000.0,
+def band_noise(n: int, f_min_hz: float, f_max_hz: float, amplitude: float, fs_hz: float | None = None,
                seed: int = 0) -> Array:
-    """Gaussian noise band-limited (4th-order Butterworth) to [f_min, f_max], scaled to a peak of ``amplitude``."""
+    """Gaussian noise band-limited (4th-order Butterworth) to [f_min, f_max], scaled to a peak of ``amplitude``.
+
+    Parameters
+    ----------
+    n : int
+        Samples.
+    f_min_hz, f_max_hz : float
+        Band [Hz].
+    amplitude : float
+        Peak value [V or A].
+    fs_hz : float, optional
+        Sample rate [Hz] (default the nominal parameter set's ``io.fs_hz``, :func:`avis_mb.model.parameters.nominal_fs_hz`).
+    seed : int
+        Seed of the noise.
+
+    Returns
+    -------
+    ndarray, shape (n,)
+        The signal.
+    """
+    fs_hz = nominal_fs_hz() if fs_hz is None else fs_hz
     if not 0 < f_min_hz < f_max_hz < fs_hz / 2:
         raise IdentificationError(f"noise band must satisfy 0 < f_min < f_max < fs/2, got {f_min_hz} to {f_max_hz} Hz")
     sos = sig.butter(4, [f_min_hz, f_max_hz], btype="band", fs=fs_hz, output="sos")

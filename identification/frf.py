@@ -16,7 +16,7 @@ import numpy as np
 import scipy.signal as sig
 from numpy.typing import NDArray
 
-from avis_mb.io.runlog import CHANNELS
+from avis_mb.io.runlog import CHANNELS, log_fs_hz
 from avis_mb.model.errors import AvisError
 
 __all__ = ["FRF", "IdentificationError", "h1", "periodic", "signals_from_log"]
@@ -54,7 +54,7 @@ def signals_from_log(log: dict[str, Any], channel: str, columns: Sequence[int] |
     x = x[:, None] if x.ndim == 1 else x
     if columns is not None:
         x = x[:, list(columns)]
-    fs = float(log.get("attrs", {}).get("fs_hz", 9000.0))
+    fs = log_fs_hz(log)
     x = x[int(round(start_s * fs)):]
     bad = ~np.isfinite(x)
     if bad.any():

@@ -14,6 +14,7 @@ import numpy as np
 import scipy.signal as sig
 from numpy.typing import NDArray
 
+from avis_mb.io.runlog import log_fs_hz
 from avis_mb.model.coordinates import AXES
 
 __all__ = ["settled_start", "psd", "harmonic_psd", "harmonic_table", "plot_chapter4", "HARMONICS"]
@@ -29,8 +30,8 @@ def settled_start(log: Mapping[str, Any], settle_s: float) -> int:
     Parameters
     ----------
     log : mapping
-        A run log as read by :func:`avis_mb.io.runlog.read_log`: ``t`` and ``attrs["fs_hz"]``
-        (default 9000 Hz) are used.
+        A run log as read by :func:`avis_mb.io.runlog.read_log`: ``t`` and its sample rate
+        (:func:`avis_mb.io.runlog.log_fs_hz`) are used.
     settle_s : float
         Length of the transient to leave out [s].
 
@@ -39,7 +40,7 @@ def settled_start(log: Mapping[str, Any], settle_s: float) -> int:
     int
         Index of the first sample to use: ``int(settle_s * fs)``, or 0 if the log has at most twice that many.
     """
-    fs = float(log["attrs"].get("fs_hz", 9000.0))
+    fs = log_fs_hz(log)
     start = int(settle_s * fs)
     return start if len(log["t"]) > 2 * start else 0
 
@@ -129,7 +130,7 @@ def harmonic_table(logs: Mapping[str, Mapping[str, Any]], f0_hz: float = 6.25, s
     rows = []
     res = None
     for name, log in logs.items():
-        fs = float(log["attrs"].get("fs_hz", 9000.0))
+        fs = log_fs_hz(log)
         start = settled_start(log, settle_s)
         vals, res = harmonic_psd(log[signal][start:, axis], fs, f0_hz)
         rows.append([name, *[vals[k] for k in HARMONICS]])
@@ -171,7 +172,7 @@ def plot_chapter4(logs: Mapping[str, Mapping[str, Any]], out_dir: str | Path, se
     out.mkdir(parents=True, exist_ok=True)
     spectra = {}
     for name, log in logs.items():
-        fs = float(log["attrs"].get("fs_hz", 9000.0))
+        fs = log_fs_hz(log)
         start = settled_start(log, settle_s)
         spectra[name] = psd(log["a_i_true"][start:], fs)
     paths = []

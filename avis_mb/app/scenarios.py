@@ -32,7 +32,7 @@ from avis_mb.model.errors import AvisError
 from avis_mb.model.multibody import AvisModel
 from avis_mb.model.parameters import AvisParameters, nominal_parameters
 from avis_mb.sim.plant import Plant
-from avis_mb.io.runlog import RunLog, git_revision, read_log
+from avis_mb.io.runlog import RunLog, git_revision, log_fs_hz, read_log
 from avis_mb.io.sim_io import SimulatedIO
 
 __all__ = ["SCENARIOS", "SimulationConfig", "build_controller", "simulate", "summarize", "ScenarioError"]
@@ -349,7 +349,7 @@ def summarize(log: dict[str, Any], frequency_hz: float = 6.25, settle_s: float =
     """
     from avis_mb.app.analysis import harmonic_psd, settled_start
 
-    fs = float(log["attrs"].get("fs_hz", 9000.0))
+    fs = log_fs_hz(log)
     start = settled_start(log, settle_s)
     a = log["a_i_true"][start:]
     err = log["stage_error"][start:]

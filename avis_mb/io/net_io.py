@@ -28,6 +28,7 @@ from numpy.typing import NDArray
 
 from avis_mb.io import protocol as proto
 from avis_mb.io.interface import Command, Measurement, PlantIO
+from avis_mb.model.parameters import nominal_fs_hz
 
 __all__ = ["NetworkIO", "WatchdogTrip", "FaultError", "IOEvent"]
 
@@ -78,8 +79,8 @@ class NetworkIO(PlantIO):
     ----------
     host, port : str, int
         The target's address.
-    fs_hz : float
-        Sample rate [Hz] (for the real-time factor and the sample times).
+    fs_hz : float, optional
+        Sample rate [Hz] (for the real-time factor and the sample times) (default the nominal parameter set's ``io.fs_hz``, :func:`avis_mb.model.parameters.nominal_fs_hz`).
     timeout_s : float
         Wait for one measurement before asking again [s].
     watchdog_s : float
@@ -96,10 +97,11 @@ class NetworkIO(PlantIO):
         Busy-poll the socket while waiting (lower latency on a dedicated core).
     """
 
-    def __init__(self, host: str = "127.0.0.1", port: int = 7300, fs_hz: float = 9000.0, timeout_s: float = 0.002,
+    def __init__(self, host: str = "127.0.0.1", port: int = 7300, fs_hz: float | None = None, timeout_s: float = 0.002,
                  watchdog_s: float = 0.05, voltage_limit: float = 10.0, current_limit: float = 2.0, seed: int = 0,
                  bind: str = "127.0.0.1", start_timeout_s: float = 30.0, spin: bool = False) -> None:
         self.address = (host, int(port))
+        fs_hz = nominal_fs_hz() if fs_hz is None else fs_hz
         self.fs_hz, self.timeout_s, self.watchdog_s = fs_hz, timeout_s, watchdog_s
         self.voltage_limit, self.current_limit = voltage_limit, current_limit
         self.seed, self.bind, self.start_timeout_s, self.spin = seed, bind, start_timeout_s, spin

@@ -18,6 +18,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from avis_mb.io.loop import LoopResult, run_loop
+from avis_mb.model.parameters import nominal_fs_hz
 
 __all__ = ["Pacer", "PacedResult", "run_paced"]
 
@@ -125,7 +126,7 @@ def run_paced(io, controller, reference, n_samples: int, log=None, fs_hz: float 
     log : RunLog, optional
         Run log written sample by sample (the simulator's format).
     fs_hz : float, optional
-        Sample rate [Hz]; default the back-end's ``fs_hz``, else 9000 Hz.
+        Sample rate [Hz]; default the back-end's ``fs_hz``, else the nominal parameter set's.
     on_sample : callable, optional
         Hook called with (k, meas) after each read, see :func:`avis_mb.io.loop.run_loop`.
 
@@ -134,7 +135,7 @@ def run_paced(io, controller, reference, n_samples: int, log=None, fs_hz: float 
     PacedResult
         The loop's result, achieved rate [Hz], start jitter [us] and overruns.
     """
-    fs = fs_hz or getattr(io, "fs_hz", 9000.0)
+    fs = fs_hz or getattr(io, "fs_hz", None) or nominal_fs_hz()
     pacer = Pacer(fs, n_samples)
     res = run_loop(io, controller, reference, n_samples, log, on_sample=on_sample, before_sample=pacer)
     ok = np.isfinite(pacer.starts[:res.samples])

@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from avis_mb.io.interface import Command, Measurement, PlantIO
-from avis_mb.io.runlog import LogError, read_log
+from avis_mb.io.runlog import LogError, log_fs_hz, read_log
 
 __all__ = ["ReplayIO"]
 
@@ -25,7 +25,7 @@ class ReplayIO(PlantIO):
     Parameters
     ----------
     log_path : str or Path
-        A run log of :mod:`avis_mb.io.runlog`; its ``fs_hz`` attribute (default 9000 Hz) becomes ``fs_hz``.
+        A run log of :mod:`avis_mb.io.runlog`; its sample rate (:func:`avis_mb.io.runlog.log_fs_hz`) becomes ``fs_hz``.
 
     Attributes
     ----------
@@ -42,7 +42,7 @@ class ReplayIO(PlantIO):
         self.path = Path(log_path)
         log = read_log(self.path)
         self.log = log
-        self.fs_hz = float(log["attrs"].get("fs_hz", 9000.0))
+        self.fs_hz = log_fs_hz(log)
         self.n = len(log["t"])
         self.commands = np.full((self.n, 7), np.nan)
         self.k = 0

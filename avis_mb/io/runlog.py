@@ -45,9 +45,10 @@ import numpy as np
 from numpy.typing import NDArray
 
 from avis_mb.model.errors import AvisError
+from avis_mb.model.parameters import nominal_fs_hz
 from avis_mb.model.layout import LOG_CHANNELS, LOG_ROW
 
-__all__ = ["CHANNELS", "COLUMNS", "RunLog", "read_log", "git_revision", "LogError"]
+__all__ = ["CHANNELS", "COLUMNS", "RunLog", "read_log", "log_fs_hz", "git_revision", "LogError"]
 
 Array = NDArray[np.float64]
 
@@ -120,11 +121,14 @@ class RunLog:
         File to create (overwritten).
     metadata : dict
         File attributes; dicts and lists are stored as JSON.
-    chunk : int
-        Rows buffered between writes (default 9000: one second at 9 kHz).
+    chunk : int, optional
+        Rows buffered between writes (default one second at the metadata's ``fs_hz``, or at the
+        nominal parameter set's rate).
     """
 
-    def __init__(self, path: str | Path, metadata: dict[str, Any], chunk: int = 9000) -> None:
+    def __init__(self, path: str | Path, metadata: dict[str, Any], chunk: int | None = None) -> None:
+        if chunk is None:
+            chunk = max(1, int(round(float(metadata.get("fs_hz") or nominal_fs_hz()))))
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._file = h5py.File(self.path, "w")
@@ -199,6 +203,29 @@ class RunLog:
 
     def __exit__(self, exc_type: object, *exc: object) -> None:
         self.close(complete=exc_type is None)
+
+
+def log_fs_hz(log: dict[str, Any]) -> float:
+    """The sample rate of a run log [Hz].
+
+    Parameters
+    ----------
+    log : dict
+        A log as :func:`read_log` returns it.
+
+    Returns
+    -------
+    float
+        Its ``fs_hz`` attribute, else the ``io.fs_hz`` of its ``parameters`` attribute, else the
+        nominal parameter set's rate.
+    """
+    attrs = log.get("attrs", {})
+    if "fs_hz" in attrs:
+        return float(attrs["fs_hz"])
+    params = attrs.get("parameters")
+    if isinstance(params, dict) and isinstance(params.get("io"), dict) and "fs_hz" in params["io"]:
+        return float(params["io"]["fs_hz"])
+    return nominal_fs_hz()
 
 
 def read_log(path: str | Path) -> dict[str, Any]:

@@ -36,6 +36,7 @@ __all__ = [
     "load_parameters",
     "nominal_parameters",
     "NOMINAL_PATH",
+    "nominal_fs_hz",
 ]
 
 
@@ -292,6 +293,21 @@ def nominal_parameters() -> AvisParameters:
         :func:`load_parameters` of :data:`NOMINAL_PATH`.
     """
     return load_parameters(NOMINAL_PATH)
+
+
+def nominal_fs_hz() -> float:
+    """The sample rate of the nominal parameter set, ``io.fs_hz`` [Hz].
+
+    The default of the blocks given no sample rate and no model (filters, references,
+    excitation signals, the network I/O, logs without an ``fs_hz`` attribute); blocks built
+    from a model read its ``params.io.fs_hz``.
+
+    Returns
+    -------
+    float
+        The sample rate [Hz].
+    """
+    return float(nominal_parameters().io.fs_hz)
 
 
 def load_parameters(path: str | Path, changes: Mapping[str, Any] | None = None) -> AvisParameters:

@@ -6,7 +6,7 @@ currents, ``x = [q_d (8), v_d (8), i (6)]``.  Per controller sample the command
 obey the linear ``L di/dt + R i = V``, so under the held voltage they are
 integrated exactly, ``i(s) = V/R + (i_0 - V/R) exp(-s R / L)``; the mechanics
 are integrated with ``substeps`` classical RK4 steps per sample (default 1,
-dt = 1/9000 s) that see these currents at their stage times.  Fixed step
+dt = 1/fs) that see these currents at their stage times.  Fixed step
 (repeatable, real-time-like cost), fourth order, and with the fastest pole, the
 VCM's R / (2 pi L) = 318 Hz, taken exactly, the fastest dynamics RK4 sees is the
 156 Hz compliant mode (omega dt = 0.11, far inside RK4's stability region).
@@ -51,7 +51,7 @@ class Plant:
     fs_hz : float
         Controller sample rate [Hz].
     substeps : int
-        RK4 steps per sample (default 1, i.e. dt = 1/9000 s at 9 kHz).
+        RK4 steps per sample (default 1, i.e. dt = 1 / fs).
     backend : str
         "compiled" (default): the closed-form equations of motion of
         :mod:`avis_mb.model.kernel`, one compiled call per sample (they equal
@@ -59,7 +59,9 @@ class Plant:
         from Python at every RK4 stage (the reference, about 20x slower).
     """
 
-    def __init__(self, model: AvisModel, fs_hz: float = 9000.0, substeps: int = 1, backend: str = "compiled") -> None:
+    def __init__(self, model: AvisModel, fs_hz: float | None = None, substeps: int = 1, backend: str = "compiled") -> None:
+        if fs_hz is None:
+            fs_hz = float(model.params.io.fs_hz)
         if backend not in ("compiled", "pinocchio"):
             raise ConfigError(f"unknown plant backend '{backend}'; choose 'compiled' or 'pinocchio'")
         self.backend = backend

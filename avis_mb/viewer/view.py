@@ -32,7 +32,7 @@ from numpy.typing import NDArray
 from avis_mb.model.coordinates import BASE, FLOOR
 from avis_mb.model.errors import AvisError
 from avis_mb.model.multibody import AvisModel
-from avis_mb.io.runlog import LogError, read_log
+from avis_mb.io.runlog import LogError, log_fs_hz, read_log
 
 __all__ = ["ViewerError", "ViewerServer", "AvisViewer", "LiveView", "default_magnification"]
 
@@ -332,7 +332,7 @@ class AvisViewer:
         if not good.any():
             raise ViewerError(f"{log_path}: no sample with a true base pose to show (a hardware log has none)")
         self.magnification = default_magnification(q_i[good]) if magnification is None else magnification
-        fs = float(log["attrs"].get("fs_hz", 9000.0))
+        fs = log_fs_hz(log)
         step = max(int(round(fs / fps)), 1)
         idx = np.nonzero(good)[0][::step]
         animation = anim.Animation(default_framerate=fps)
