@@ -223,13 +223,97 @@ def test_replay_reproduces_the_controller_outputs_exactly(tmp_path):
         replay.read()
 
 
-def test_paced_runner_reports_rate_jitter_and_overruns(tmp_path):
+def test_paced_runner_reports_rate_jitter_and_overruns(tmp_path, monkeypatch):
+    """On the real clock: the reported rate against the samples and times the test records itself."""
     plant = Plant(AvisModel.default(), FS)
     plant.static_equilibrium()
     io = SimulatedIO(plant)
     ctrl, ref = _controller()
-    res = run_paced(io, ctrl, ref, 1800, RunLog(tmp_path / "paced.h5", {"fs_hz": FS}))
-    assert res.loop.samples == 1800 and read_log(tmp_path / "paced.h5")["attrs"]["n_samples"] == 1800
-    assert 0.5 * FS < res.rate_hz < 1.01 * FS  # paced, never faster than asked
-    assert res.jitter_us["p50"] <= res.jitter_us["p99"] <= res.jitter_us["max"]
-    assert "achieved" in res.summary()
+    import avis_mb.io.paced as paced
+
+    n = 4500
+    seen = np.full(n, np.nan)
+
+    class Stamped(paced.Pacer):  # the test's own clock reading as each sample is released
+        def __call__(self, k):
+            super().__call__(k)
+            seen[k] = time.perf_counter()
+
+    monkeypatch.setattr(paced, "Pacer", Stamped)
+    wall0 = time.perf_counter()
+    res = run_paced(io, ctrl, ref, n, RunLog(tmp_path / "paced.h5", {"fs_hz": FS}))
+    wall = time.perf_counter() - wall0
+    assert res.loop.samples == n and read_log(tmp_path / "paced.h5")["attrs"]["n_samples"] == n
+    assert np.isfinite(seen).all() and np.all(np.diff(seen) > 0)
+    assert wall >= (n - 1) / FS  # paced: never faster than asked (0.5 s for 4500 samples)
+    # the stamps trail the pacer's own start times by one clock read (< 1 us) over >= 0.5 s
+    measured = (n - 1) / (seen[-1] - seen[0])
+    assert res.rate_hz == pytest.approx(measured, rel=1e-4), (res.summary(), measured)
+    assert res.rate_hz <= FS * (1 + 1e-4)
+    # never early: every sample released at or after its slot on the schedule from the first
+    # (overruns only push the schedule later)
+    assert np.all(seen - seen[0] >= np.arange(n) / FS - 1e-6)
+    assert f"achieved {res.rate_hz:.1f} Hz over {n} samples" in res.summary()
+
+
+class _FakeClock:
+    """perf_counter and sleep for the pacer: each clock read costs 0.1 us, a sleep advances the clock
+    by its argument; the loop's work between samples is added by the test's hook."""
+
+    def __init__(self):
+        self.now = 100.0
+
+    def perf_counter(self):
+        self.now += 1e-7
+        return self.now
+
+    def sleep(self, dt):
+        self.now += max(dt, 0.0)
+
+
+def test_paced_runner_statistics_on_a_scripted_clock(monkeypatch):
+    """The pacer on a clock the test drives: per-sample work of 50 us with a few long samples; the rate,
+    the start lateness percentiles and the overruns against the schedule rule worked out here
+    (start at t0 + k T, never earlier; more than a period late: an overrun, the schedule restarts there)."""
+    import avis_mb.io.paced as paced
+
+    clock = _FakeClock()
+    monkeypatch.setattr(paced, "time", clock)
+    n, T = 3000, 1 / FS
+    work = np.full(n, 50e-6)
+    work[400] = 150e-6  # sample 401 starts 39 us late, the next one on time again
+    work[900] = 400e-6  # sample 901 is 289 us late: an overrun
+    work[1200:1300] = 130e-6  # 19 us late more per sample: an overrun every few samples
+    work[2000:2100:10] = 100e-6  # ten samples, each 11 us late
+    plant = Plant(AvisModel.default(), FS)
+    plant.static_equilibrium()
+
+    def hook(k, meas):
+        clock.now += work[k]
+
+    res = run_paced(SimulatedIO(plant), *_controller(), n, on_sample=hook, fs_hz=FS)
+    # the schedule by its rule, with the pacer's clock reads at 0.1 us each: it reads "now", spins
+    # until the due time (on time: the first read at or after it) and reads the start
+    start, late, overruns = np.empty(n), np.empty(n), 0
+    read = 1e-7
+    t0 = ready = 0.0
+    for k in range(n):
+        now = ready + read
+        due = t0 + k * T
+        if k == 0:
+            t0 = due = now
+        if now > due + T:
+            overruns += 1
+            t0 += now - due
+            due = now
+        start[k] = now + 2 * read if now + read >= due else due + 1.5 * read
+        late[k] = start[k] - due
+        ready = start[k] + work[k]
+    assert res.overruns == overruns and overruns >= 5
+    # the first start and the last as the model has them, to the 0.1 us of one clock read
+    assert res.rate_hz == pytest.approx((n - 1) / (start[-1] - start[0]), rel=1e-6)
+    assert res.rate_hz < 0.995 * FS  # the overruns lose time the schedule does not catch up (0.6 % here)
+    for key, q in (("p50", 50), ("p99", 99)):
+        assert res.jitter_us[key] == pytest.approx(np.percentile(late, q) * 1e6, abs=0.3), key
+    assert res.jitter_us["max"] == pytest.approx(late.max() * 1e6, abs=0.3)
+    assert 15 < res.jitter_us["p99"] < 111  # the scripted lateness shows in the tail, within a period
