@@ -50,6 +50,11 @@ class FloorSpectrum:
         Band of the flat-velocity criterion [Hz].
     rotation_length : float
         Span that turns translational into rotational acceleration [m].
+
+    Raises
+    ------
+    ConfigError
+        If ``level`` is not a key of :data:`VC_CURVES` or an axis is not in ``AXES``.
     """
 
     level: str = "VC-D"
@@ -66,7 +71,22 @@ class FloorSpectrum:
             raise ConfigError(f"unknown floor axes {bad}; choose from {', '.join(AXES)}")
 
     def acceleration_psd(self, f: Array) -> Array:
-        """One-sided acceleration PSD per axis, shape (len(f), 6) [(m/s^2)^2/Hz, (rad/s^2)^2/Hz]."""
+        """One-sided acceleration PSD per axis, shape (len(f), 6) [(m/s^2)^2/Hz, (rad/s^2)^2/Hz].
+
+        ``(2 pi f)^2 v_rms^2 / (0.2316 f)`` with f clipped to [f_low, f_high], times
+        (f_high / f)^4 above the band and (f / f_low)^4 below it; rotations divided by
+        ``rotation_length^2``; axes not in :attr:`axes` are zero.
+
+        Parameters
+        ----------
+        f : array_like, shape (n_f,)
+            Frequencies, >= 0 [Hz].
+
+        Returns
+        -------
+        ndarray, shape (n_f, 6)
+            PSD per axis in the order of ``AXES`` [(m/s^2)^2/Hz, (rad/s^2)^2/Hz].
+        """
         f = np.asarray(f, dtype=float)
         v_rms = VC_CURVES[self.level]
         fc = np.clip(f, self.f_low, self.f_high)
@@ -83,7 +103,21 @@ class FloorSpectrum:
 
 @dataclass(frozen=True)
 class FloorMotion:
-    """Sampled floor motion: pose, velocity, acceleration, each (N, 6)."""
+    """Sampled floor motion: pose, velocity, acceleration, each (N, 6).
+
+    Columns in the order of ``AXES`` (x y z theta_x theta_y theta_z).
+
+    Attributes
+    ----------
+    q : ndarray, shape (N, 6)
+        Floor pose [m, rad].
+    v : ndarray, shape (N, 6)
+        Floor velocity [m/s, rad/s].
+    a : ndarray, shape (N, 6)
+        Floor acceleration [m/s^2, rad/s^2].
+    fs_hz : float
+        Sample rate [Hz].
+    """
 
     q: Array
     v: Array
@@ -97,6 +131,23 @@ def floor_motion(spectrum: FloorSpectrum, n: int, fs_hz: float, seed: int) -> Fl
     Random-phase synthesis: each FFT bin gets the amplitude that gives the
     one-sided PSD S(f) exactly (periodogram sense) and a uniform random phase;
     velocity and pose divide by (j w) and (j w)^2 (the DC bin set to zero).
+    The signals are periodic with period ``n / fs_hz``; for even ``n`` the Nyquist bin is real.
+
+    Parameters
+    ----------
+    spectrum : FloorSpectrum
+        Acceleration PSD per axis.
+    n : int
+        Number of samples.
+    fs_hz : float
+        Sample rate [Hz].
+    seed : int
+        Seed of the random phases (``numpy.random.default_rng``).
+
+    Returns
+    -------
+    FloorMotion
+        Pose [m, rad], velocity [m/s, rad/s] and acceleration [m/s^2, rad/s^2], each (n, 6), zero mean.
     """
     rng = np.random.default_rng(seed)
     f = np.fft.rfftfreq(n, 1.0 / fs_hz)

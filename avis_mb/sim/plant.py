@@ -57,6 +57,11 @@ class Plant:
         :mod:`avis_mb.model.kernel`, one compiled call per sample (they equal
         Pinocchio's to 1e-15, see the tests); "pinocchio": Pinocchio's ABA
         from Python at every RK4 stage (the reference, about 20x slower).
+
+    Raises
+    ------
+    ConfigError
+        If ``backend`` is neither "compiled" nor "pinocchio".
     """
 
     def __init__(self, model: AvisModel, fs_hz: float | None = None, substeps: int = 1, backend: str = "compiled") -> None:
@@ -140,7 +145,21 @@ class Plant:
         return float(self._gen[6])
 
     def acceleration_into(self, out: Array) -> Array:
-        """Accelerations of the 8 dynamic coordinates at the current state and command, into ``out`` (8,)."""
+        """Accelerations of the 8 dynamic coordinates at the current state and command, into ``out`` (8,).
+
+        The instantaneous accelerations at the start of the sample (floor forces at s = 0), with the
+        held command and wrench and the present VCM currents.
+
+        Parameters
+        ----------
+        out : ndarray, shape (8,)
+            Filled in place.
+
+        Returns
+        -------
+        ndarray, shape (8,)
+            ``out``: accelerations [base 6, dx_m, dz_c] [m/s^2, rad/s^2].
+        """
         if self.backend == "compiled":
             out[:] = self._kernel.acceleration(self._S, self._P)
         else:
@@ -149,16 +168,45 @@ class Plant:
         return out
 
     def acceleration(self) -> Array:
-        """Accelerations of the 8 dynamic coordinates at the current state and command [m/s^2, rad/s^2]."""
+        """Accelerations of the 8 dynamic coordinates at the current state and command [m/s^2, rad/s^2].
+
+        Returns
+        -------
+        ndarray, shape (8,)
+            A new array, see :meth:`acceleration_into` [base 6, dx_m, dz_c] [m/s^2, rad/s^2].
+        """
         return self.acceleration_into(np.zeros(8))
 
     def set_floor(self, q_f: Array, v_f: Array, a_f: Array) -> None:
-        """Set the floor state of the current sample."""
+        """Set the floor state of the current sample.
+
+        Parameters
+        ----------
+        q_f : ndarray, shape (6,)
+            Floor pose x y z theta_x theta_y theta_z [m, rad].
+        v_f : ndarray, shape (6,)
+            Floor velocity [m/s, rad/s].
+        a_f : ndarray, shape (6,)
+            Floor acceleration [m/s^2, rad/s^2].
+        """
         fs = self.floor_state
         fs[0], fs[1], fs[2] = q_f, v_f, a_f
 
     def set_resistance(self, resistance: float) -> None:
-        """Change the base VCMs' armature resistance [Ohm] (e.g. a temperature drift), from the next sample."""
+        """Change the base VCMs' armature resistance [Ohm] (e.g. a temperature drift), from the next sample.
+
+        The plant's R of (3.26) changes; the controller's model keeps its own value.
+
+        Parameters
+        ----------
+        resistance : float
+            New resistance R_i of all six base VCMs [Ohm].
+
+        Raises
+        ------
+        ConfigError
+            If ``resistance`` is not > 0.
+        """
         if not resistance > 0:
             raise ConfigError(f"VCM resistance must be > 0 Ohm, got {resistance}")
         self._R = float(resistance)
@@ -170,7 +218,20 @@ class Plant:
         return self._R
 
     def set_state(self, q_d: Array, v_d: Array | None = None, currents: Array | None = None) -> None:
-        """Set the dynamic coordinates, velocities and VCM currents."""
+        """Set the dynamic coordinates, velocities and VCM currents.
+
+        The next sensed base acceleration is then the instantaneous one (there is no previous
+        velocity to difference against).
+
+        Parameters
+        ----------
+        q_d : ndarray, shape (8,)
+            Base pose (6), dx_m, dz_c [m, rad].
+        v_d : ndarray, shape (8,), optional
+            Their velocities [m/s, rad/s]; default zero.
+        currents : ndarray, shape (6,), optional
+            Base VCM currents [A]; default zero.
+        """
         self.x[:8] = q_d
         self.x[8:16] = 0.0 if v_d is None else v_d
         self.x[16:] = 0.0 if currents is None else currents
@@ -182,6 +243,23 @@ class Plant:
 
         Newton iteration on the accelerations with the linearised model; the
         VCM currents are set to their steady state V / R.  Returns q_d.
+
+        The velocities are set to zero and the command is held (clipped at the limits, as in
+        :meth:`step`); the iteration stops when every acceleration is below 1e-12 in SI units.
+
+        Parameters
+        ----------
+        voltages : ndarray, shape (6,), optional
+            Held base VCM voltages [V]; default zero.
+        stage_current : float, optional
+            Held stage VCM current [A].
+        iterations : int, optional
+            Most Newton steps.
+
+        Returns
+        -------
+        ndarray, shape (8,)
+            The equilibrium q_d, base pose (6), dx_m, dz_c [m, rad] (a copy; the plant is left there).
         """
         v_cmd = np.zeros(6) if voltages is None else np.asarray(voltages, dtype=float)
         self.x[8:16] = 0.0
