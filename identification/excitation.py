@@ -39,6 +39,7 @@ class Multisine:
     bins : ndarray of int
         Excited FFT bins of the period (frequency = bin * fs / N).
     fs_hz : float
+        Sample rate [Hz].
     """
 
     signal: Array
@@ -47,6 +48,7 @@ class Multisine:
 
     @property
     def period(self) -> int:
+        """Samples per period, N (the period lasts N / fs_hz seconds)."""
         return self.signal.size
 
     @property
@@ -55,12 +57,34 @@ class Multisine:
         return self.bins * self.fs_hz / self.period
 
     def repeat(self, periods: int) -> Array:
-        """``periods`` whole periods back to back."""
+        """``periods`` whole periods back to back.
+
+        Parameters
+        ----------
+        periods : int
+            Number of periods.
+
+        Returns
+        -------
+        ndarray, shape (periods * N,)
+            The signal repeated [V or A].
+        """
         return np.tile(self.signal, periods)
 
 
 def crest_factor(x: Array) -> float:
-    """max |x| / RMS(x)."""
+    """max |x| / RMS(x).
+
+    Parameters
+    ----------
+    x : array_like, shape (N,)
+        Signal, any unit (not all zero).
+
+    Returns
+    -------
+    float
+        Crest factor, dimensionless (sqrt(2) for a sine).
+    """
     x = np.asarray(x, dtype=float)
     return float(np.max(np.abs(x)) / np.sqrt(np.mean(x**2)))
 
@@ -86,6 +110,17 @@ def multisine(f_min_hz: float, f_max_hz: float, amplitude: float, fs_hz: float |
         Seed of the random phases.
     crest_iterations : int
         Clipping iterations that lower the crest factor (0: random phases only).
+
+    Returns
+    -------
+    Multisine
+        One period, scaled to a peak of ``amplitude``, with its bins and sample rate.
+
+    Raises
+    ------
+    IdentificationError
+        If not 0 < f_min < f_max < fs/2, ``amplitude`` is not > 0, or no bin of the resolution
+        fs / period lies in the band.
     """
     fs_hz = nominal_fs_hz() if fs_hz is None else fs_hz
     period = int(round(fs_hz)) if period is None else period
@@ -135,6 +170,11 @@ def band_noise(n: int, f_min_hz: float, f_max_hz: float, amplitude: float, fs_hz
     -------
     ndarray, shape (n,)
         The signal.
+
+    Raises
+    ------
+    IdentificationError
+        If not 0 < f_min < f_max < fs/2.
     """
     fs_hz = nominal_fs_hz() if fs_hz is None else fs_hz
     if not 0 < f_min_hz < f_max_hz < fs_hz / 2:
@@ -166,6 +206,20 @@ class ExcitationController:
         self._k = 0
 
     def step(self, meas: Measurement, r: Array) -> Command:
+        """One sample: the next row of the excitation signals, zero once they are used up.
+
+        Parameters
+        ----------
+        meas : Measurement
+            Sensor data of the sample (not used: the excitation is open loop).
+        r : ndarray, shape (4,)
+            Stage reference and its derivatives [m, m/s, m/s^2, m/s^3] (not used).
+
+        Returns
+        -------
+        Command
+            An internal object, updated in place every sample: base voltages [V], stage current [A].
+        """
         k, cmd = self._k, self.command
         cmd.base_voltage[:] = self.base[k] if self.base is not None and k < len(self.base) else 0.0
         cmd.stage_current = float(self.stage[k]) if self.stage is not None and k < len(self.stage) else 0.0

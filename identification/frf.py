@@ -31,7 +31,22 @@ class IdentificationError(AvisError, ValueError):
 
 @dataclass
 class FRF:
-    """A frequency response matrix H (F, n_out, n_in) with its coherence and, if known, noise variance."""
+    """A frequency response matrix H (F, n_out, n_in) with its coherence and, if known, noise variance.
+
+    Attributes
+    ----------
+    f_hz : ndarray, shape (F,)
+        Frequencies [Hz].
+    H : ndarray of complex, shape (F, n_out, n_in)
+        Response from input j to output i at each frequency [unit of output / unit of input,
+        e.g. m/A or (m/s^2)/V]; NaN where it is undetermined.
+    coherence : ndarray, shape (F, n_out, n_in)
+        Coherence of each entry, in [0, 1].
+    variance : ndarray, shape (F, n_out, n_in), optional
+        Variance of each entry of H from the spread over periods [(unit of H)^2]; None for H1.
+    inputs, outputs : tuple of str
+        Names of the inputs and outputs (channels or axes), may be empty.
+    """
 
     f_hz: Array
     H: CArray
@@ -41,12 +56,49 @@ class FRF:
     outputs: tuple[str, ...] = ()
 
     def entry(self, i: int, j: int) -> CArray:
+        """The response from input ``j`` to output ``i`` over frequency.
+
+        Parameters
+        ----------
+        i : int
+            Output index.
+        j : int
+            Input index.
+
+        Returns
+        -------
+        ndarray of complex, shape (F,)
+            ``H[:, i, j]`` (a view) [unit of output / unit of input].
+        """
         return self.H[:, i, j]
 
 
 def signals_from_log(log: dict[str, Any], channel: str, columns: Sequence[int] | None = None,
                      start_s: float = 0.0) -> Array:
-    """The samples of ``channel`` (N, k) from ``start_s`` on, optionally only ``columns``."""
+    """The samples of ``channel`` (N, k) from ``start_s`` on, optionally only ``columns``.
+
+    Parameters
+    ----------
+    log : dict
+        A run log as :func:`avis_mb.io.runlog.read_log` returns it.
+    channel : str
+        Channel name of :data:`avis_mb.io.runlog.CHANNELS`, e.g. ``"u_stage"`` or ``"a_i_meas"``.
+    columns : sequence of int, optional
+        Columns to keep (default all).
+    start_s : float, optional
+        Time to skip at the start [s], converted to samples at the log's rate
+        (:func:`avis_mb.io.runlog.log_fs_hz`).
+
+    Returns
+    -------
+    ndarray, shape (N, k)
+        The samples as float, a 1-D channel as one column, in the channel's unit (SI).
+
+    Raises
+    ------
+    IdentificationError
+        If the channel is not in the log or a kept sample is NaN or infinite.
+    """
     if channel not in log:
         known = ", ".join(CHANNELS)
         raise IdentificationError(f"channel '{channel}' is not in the log (channels: {known})")
@@ -85,13 +137,26 @@ def h1(experiments: Sequence[tuple[Array, Array]], fs_hz: float, resolution_hz: 
     experiments : list of (u (N, n_in), y (N, n_out))
         One experiment per excited input (or one for a SISO/SIMO path).
     fs_hz : float
+        Sample rate [Hz].
     resolution_hz : float
-        Frequency resolution (segment length fs / resolution).
+        Frequency resolution (segment length fs / resolution) [Hz].
+    inputs, outputs : tuple of str, optional
+        Names stored in the result (``inputs`` also names an unexcited input in the error).
+    window : str, optional
+        "hann" (default) or "boxcar".
+
+    Returns
+    -------
+    FRF
+        ``f_hz`` (nseg // 2 + 1,) from 0 to fs/2, ``H`` (F, n_out, n_in) = S_yu S_uu^-1 (NaN where
+        S_uu is singular or an input has no power), ``coherence`` per entry from the experiment
+        that drives its input most; no variance.
 
     Raises
     ------
     IdentificationError
-        On mismatched lengths, or when an input is not excited in any experiment.
+        On mismatched lengths, an experiment shorter than one segment, no experiments, an unknown
+        ``window``, or when an input is not excited in any experiment.
     """
     nseg = int(round(fs_hz / resolution_hz))
     if window not in ("hann", "boxcar"):
@@ -142,6 +207,35 @@ def periodic(u: Array, y: Array, period: int, bins: Sequence[int], fs_hz: float,
     ``u`` (N, 1) and ``y`` (N, n_out) hold whole periods after ``skip_periods`` transient
     periods.  The variance of H per bin follows from the spread over periods (sample variance
     of the mean); the coherence is 1 - var(Y) / |mean Y|^2 per period, clipped to [0, 1].
+
+    Parameters
+    ----------
+    u : ndarray, shape (N,) or (N, 1)
+        The excited input [V or A].
+    y : ndarray, shape (N,) or (N, n_out)
+        Outputs [their units, e.g. m or m/s^2].
+    period : int
+        Samples per period of the excitation.
+    bins : sequence of int
+        Excited FFT bins of one period (:attr:`Multisine.bins <identification.excitation.Multisine.bins>`).
+    fs_hz : float
+        Sample rate [Hz].
+    skip_periods : int, optional
+        Leading periods left out (transient).
+    inputs, outputs : tuple of str, optional
+        Names stored in the result.
+
+    Returns
+    -------
+    FRF
+        At ``f_hz = bins * fs_hz / period`` [Hz]: ``H``, ``coherence`` and ``variance``, each
+        (len(bins), n_out, 1).
+
+    Raises
+    ------
+    IdentificationError
+        On mismatched lengths, more than one input column, or fewer than 2 whole periods after the
+        skipped ones.
     """
     u, y = _check(u, y, "periodic experiment")
     if u.shape[1] != 1:
