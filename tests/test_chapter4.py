@@ -54,9 +54,9 @@ def test_scenario_ordering_in_a_short_run(short_runs, params):
 
     The stage's reaction drives the base's x mode, f_n = sqrt(k_x / (m_base + m_stage + m_c)) = 35 Hz,
     2 % damped passively; the skyhook is designed for 0.7 (thesis 3.19).  The power ratio
-    passive / fb at harmonic k is then (|H(r, 0.02)| / |H(r, 0.72)|)^2 at r = 6.25 k / 35: 2.1, 46, 11, 3.0
+    passive / fb at harmonic k is then (|H(r, 0.02)| / |H(r, 0.72)|)^2 at r = 6.25 k / 35: 2.2, 40, 11, 3.1
     at k = 3, 5, 7, 9; the test asks for half of that (the x mode couples to theta_y, the loop has its
-    delay, the floor adds its share), and for no loss at k = 1 (predicted 1.07).  Above k = 9 the
+    delay, the floor adds its share), and for no more than 7 % loss at k = 1 (predicted a 7 % gain).  Above k = 9 the
     harmonics sink to the floor's and the sensors' level and the one-mode model no longer holds.
     The feedforward (exact model) cancels the reaction: what is left is the accelerometers' noise,
     1e-6 m/s^2/sqrt(Hz), i.e. 1e-12 (m/s^2)^2/Hz fed back by the skyhook: fb+ff must sit below
