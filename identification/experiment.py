@@ -43,7 +43,33 @@ class _Still:
 
 def run_excitation(params: AvisParameters, out: Path, base: Array | None = None, stage: Array | None = None,
                    seed: int = 0, noise: bool = True) -> Path:
-    """Play the signals on the simulated plant (open loop, floor still); returns the log's path."""
+    """Play the signals on the simulated plant (open loop, floor still); returns the log's path.
+
+    The plant of ``params`` starts at its static equilibrium, runs at ``params.io.fs_hz`` with the
+    stage reference zero for as many samples as the signals have, and logs every sample
+    (:class:`avis_mb.io.runlog.RunLog`, scenario "identification").
+
+    Parameters
+    ----------
+    params : AvisParameters
+        Parameter set of the simulated plant.
+    out : Path
+        Run log to write (overwritten).
+    base : ndarray, shape (N, 6), optional
+        Base VCM voltages per sample [V]; zero if omitted.
+    stage : ndarray, shape (N,), optional
+        Stage current per sample [A]; zero if omitted.  At least one of ``base`` and ``stage`` is
+        needed; N is taken from ``base`` if given.
+    seed : int, optional
+        Seed of the simulated sensor noise.
+    noise : bool, optional
+        Sensor noise and encoder quantisation on.
+
+    Returns
+    -------
+    Path
+        ``out``.
+    """
     n = len(base) if base is not None else len(stage)
     plant = Plant(AvisModel(params), params.io.fs_hz)
     plant.static_equilibrium()
@@ -62,7 +88,30 @@ def _ms(params: AvisParameters, f_lo: float, f_hi: float, amplitude: float, seed
 
 def identify_stage(params: AvisParameters, out_dir: Path, amplitude: float = 0.05, periods: int = 5,
                    seed: int = 0, noise: bool = True) -> tuple[StageFit, FRF]:
-    """Multisine on the stage current (1-1000 Hz, 1 Hz lines), exact-bin FRF to the encoder, fit (3.20)."""
+    """Multisine on the stage current (1-1000 Hz, 1 Hz lines), exact-bin FRF to the encoder, fit (3.20).
+
+    Parameters
+    ----------
+    params : AvisParameters
+        Parameter set of the simulated plant.
+    out_dir : Path
+        Folder of the run log ``stage_excitation.h5``.
+    amplitude : float, optional
+        Peak stage current of the multisine [A].
+    periods : int, optional
+        Periods of 1 s played; the first is left out of the FRF as transient.
+    seed : int, optional
+        Seed of the multisine phases and of the sensor noise.
+    noise : bool, optional
+        Sensor noise and encoder quantisation on.
+
+    Returns
+    -------
+    fit : StageFit
+        The fit of :func:`~identification.fit.fit_stage`.
+    frf : FRF
+        The measured FRF from ``u_stage`` [A] to ``x_m_meas`` [m] at the excited lines.
+    """
     ms = _ms(params, 1.0, 1000.0, amplitude, seed)
     path = run_excitation(params, Path(out_dir) / "stage_excitation.h5", stage=ms.repeat(periods), seed=seed,
                           noise=noise)
@@ -74,7 +123,33 @@ def identify_stage(params: AvisParameters, out_dir: Path, amplitude: float = 0.0
 
 def identify_base(params: AvisParameters, out_dir: Path, amplitude: float = 1.0, periods: int = 4, seed: int = 0,
                   noise: bool = True) -> tuple[BaseFit, FRF]:
-    """One multisine experiment per VCM (2-1000 Hz, 1 Hz lines), exact-bin 6x6 FRF, fit (3.24)-(3.26)."""
+    """One multisine experiment per VCM (2-1000 Hz, 1 Hz lines), exact-bin 6x6 FRF, fit (3.24)-(3.26).
+
+    The VCMs are excited one at a time with the same multisine; each experiment gives one column
+    of the FRF matrix.  The actuator constants of the fit are those of ``params.vcm``.
+
+    Parameters
+    ----------
+    params : AvisParameters
+        Parameter set of the simulated plant.
+    out_dir : Path
+        Folder of the run logs ``base_excitation_<axis>.h5``.
+    amplitude : float, optional
+        Peak VCM voltage of the multisine [V].
+    periods : int, optional
+        Periods of 1 s played per experiment; the first is left out of the FRF as transient.
+    seed : int, optional
+        Seed of the multisine phases; experiment j uses ``seed + j`` for the sensor noise.
+    noise : bool, optional
+        Sensor noise on.
+
+    Returns
+    -------
+    fit : BaseFit
+        The fit of :func:`~identification.fit.fit_base`.
+    frf : FRF
+        The measured 6x6 FRF from ``u_base`` [V] to ``a_i_meas`` [m/s^2, rad/s^2], with variances.
+    """
     fs = params.io.fs_hz
     cols, covs, coh = [], [], []
     ms = _ms(params, 2.0, 1000.0, amplitude, seed)
@@ -98,7 +173,23 @@ def identify_base(params: AvisParameters, out_dir: Path, amplitude: float = 1.0,
 
 def true_base_p2(params: AvisParameters, f_hz: Array) -> Array:
     """P2,i (F, 6, 6) of the linearised model at rest with stage and compliant mode free, the I/O delays, the
-    DAC's hold and the accelerometers' mean over a sample."""
+    DAC's hold and the accelerometers' mean over a sample.
+
+    The reference for the base fit: (3.24) with G from :meth:`AvisModel.linearize
+    <avis_mb.model.multibody.AvisModel.linearize>` about q = 0 (gravity compensated) and P_a of (3.26).
+
+    Parameters
+    ----------
+    params : AvisParameters
+        Parameter set of the model.
+    f_hz : ndarray, shape (F,)
+        Frequencies [Hz].
+
+    Returns
+    -------
+    ndarray of complex, shape (F, 6, 6)
+        Response from VCM voltages [V] to base accelerations [(m/s^2)/V, (rad/s^2)/V].
+    """
     model = AvisModel(params)
     q0 = np.zeros(14)
     lin = model.linearize(q0, q0, model.bias_forces(q0, q0)[DYNAMIC])
@@ -114,6 +205,16 @@ def true_base_p2(params: AvisParameters, f_hz: Array) -> Array:
 
 @dataclass
 class Identified:
+    """What an identification run found, for :func:`write_identified`.
+
+    Attributes
+    ----------
+    stage : StageFit or None
+        The stage fit, None if the stage was not identified.
+    base : BaseFit or None
+        The base fit, None if the base was not identified.
+    """
+
     stage: StageFit | None
     base: BaseFit | None
 
@@ -125,6 +226,24 @@ def write_identified(out_dir: Path, params: AvisParameters, ident: Identified) -
     damping and stiffness (the stage feedforward and the stage adaptation's P2_hat read them);
     ``p2_base.toml`` holds M, D, K (6x6) and the delay of the base's P2_hat for the base
     adaptation's filtered error (:func:`load_p2_base`).
+
+    Parameters
+    ----------
+    out_dir : Path
+        Folder for the files (created if missing).
+    params : AvisParameters
+        Parameter set whose stage force constant [N/A] turns the stage fit into mass [kg],
+        damping [N s/m] and stiffness [N/m].
+    ident : Identified
+        The fits; ``identified.toml`` is written in any case (without a ``[stage]`` table if there
+        is no stage fit), ``p2_base.toml`` only with a base fit.
+
+    Returns
+    -------
+    parameters : Path
+        ``out_dir / "identified.toml"``.
+    p2_base : Path or None
+        ``out_dir / "p2_base.toml"``, None without a base fit.
     """
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -159,10 +278,29 @@ def load_p2_base(path: Path) -> tuple[Array, Array, Array, dict[int, tuple[float
     adaptation adds them to G^-1 as the model's compliant mode is
     (:class:`controllers.base_adaptation.BaseAdaptation`).
 
+    Parameters
+    ----------
+    path : Path
+        A ``p2_base.toml`` as :func:`write_identified` writes it.
+
+    Returns
+    -------
+    M : ndarray, shape (6, 6)
+        Mass matrix of G^-1 [kg, kg m, kg m^2].
+    D : ndarray, shape (6, 6)
+        Damping matrix [N s/m, N s, N m s/rad].
+    K : ndarray, shape (6, 6)
+        Stiffness matrix [N/m, N, N m/rad].
+    modes : dict of int to (float, float, float)
+        Per axis index (into ``AXES``): mass [kg], damping [N s/m], stiffness [N/m] of the attached
+        mass (kg m^2, N m s/rad, N m/rad on a rotation); empty if there is none.
+
     Raises
     ------
     IdentificationError
-        Naming the file and the key when it is unreadable or a matrix is not 6x6 and finite.
+        Naming the file and the key when it is unreadable or a matrix is not 6x6 and finite, or a
+        local mode names an unknown axis or lacks a positive mass and finite, non-negative damping
+        and stiffness.
     """
     import tomllib
 

@@ -83,7 +83,26 @@ def base_sampling(f_hz: Array, fs_hz: float) -> CArray:
 
 @dataclass
 class StageFit:
-    """Identified stage: equivalent mass, damping, stiffness per unit force constant, and the delay."""
+    """Identified stage: equivalent mass, damping, stiffness per unit force constant, and the delay.
+
+    The model is (3.20) with the DAC's hold and the delay, ``ZOH(s) exp(-s n T) / (m_eq s^2 + d_eq s + k_eq)``
+    from stage current [A] to encoder [m].
+
+    Attributes
+    ----------
+    m_eq : float
+        m / k_f,m [kg A/N = A s^2/m].
+    d_eq : float
+        d / k_f,m [A s/m].
+    k_eq : float
+        k / k_f,m [A/m].
+    delay_samples : int
+        Integer delay n [samples].
+    std : ndarray, shape (3,)
+        Standard errors of (m_eq, d_eq, k_eq), in their units.
+    rel_residual : float
+        RMS of |H - model| / |H| over the fitted band, coherence-weighted (dimensionless).
+    """
 
     m_eq: float
     d_eq: float
@@ -95,11 +114,37 @@ class StageFit:
     """RMS of |H - model| / |H| over the fitted band, coherence-weighted."""
 
     def model(self, f_hz: Array, fs_hz: float) -> CArray:
+        """P2,m of the fit, (3.20) with the hold and the delay.
+
+        Parameters
+        ----------
+        f_hz : ndarray, shape (F,)
+            Frequencies [Hz].
+        fs_hz : float
+            Sample rate [Hz] (of the hold and the delay).
+
+        Returns
+        -------
+        ndarray of complex, shape (F,)
+            Response from stage current to encoder [m/A].
+        """
         s = 2j * np.pi * np.asarray(f_hz, dtype=float)
         return zoh(f_hz, fs_hz) * np.exp(-s * self.delay_samples / fs_hz) / (self.m_eq * s**2 + self.d_eq * s + self.k_eq)
 
     def physical(self, force_constant: float) -> dict[str, float]:
-        """Mass [kg], damping [N s/m], stiffness [N/m] for a known force constant [N/A]."""
+        """Mass [kg], damping [N s/m], stiffness [N/m] for a known force constant [N/A].
+
+        Parameters
+        ----------
+        force_constant : float
+            Stage VCM force constant k_f,m [N/A].
+
+        Returns
+        -------
+        dict of str to float
+            ``"mass"`` = m_eq k_f,m [kg], ``"damping"`` = d_eq k_f,m [N s/m], ``"stiffness"`` =
+            k_eq k_f,m [N/m].
+        """
         return {"mass": self.m_eq * force_constant, "damping": self.d_eq * force_constant,
                 "stiffness": self.k_eq * force_constant}
 
@@ -115,11 +160,37 @@ def fit_stage(frf: FRF, fs_hz: float, f_min_hz: float = 2.0, f_max_hz: float = 3
               min_coherence: float = 0.5) -> StageFit:
     """Fit (3.20) with an integer delay to the stage FRF (current -> encoder), see the module notes.
 
+    The delay is the one whose linear fit of 1 / P2,m has the smallest residual; the nonlinear
+    fit then refines m_eq, d_eq, k_eq (kept positive, fitted as logarithms) at that delay.
+
+    Parameters
+    ----------
+    frf : FRF
+        Stage FRF; entry (0, 0), from current [A] to encoder [m], is fitted.
+    fs_hz : float
+        Sample rate [Hz] (of the hold and the delay).
+    f_min_hz, f_max_hz : float, optional
+        Fitted band [Hz].
+    max_delay : int, optional
+        Largest delay tried, from 0 [samples].
+    min_coherence : float, optional
+        Frequencies of lower coherence are left out; at least 6 must remain.
+
+    Returns
+    -------
+    StageFit
+        m_eq, d_eq, k_eq, the delay, their standard errors and the relative residual.
+
     Raises
     ------
     IdentificationError
-        If too few frequencies have a coherence above ``min_coherence`` (the stage is not
-        excited, or the output does not respond to this input).
+        If the band holds no frequency of the FRF, or too few frequencies have a coherence above
+        ``min_coherence`` (the stage is not excited, or the output does not respond to this input).
+
+    Warns
+    -----
+    FitWarning
+        If the nonlinear fit does not converge or the relative residual exceeds 0.2.
     """
     f, H, coh = _band(frf, f_min_hz, f_max_hz)
     good = coh >= min_coherence
@@ -175,7 +246,37 @@ def fit_stage(frf: FRF, fs_hz: float, f_min_hz: float = 2.0, f_max_hz: float = 3
 
 @dataclass
 class BaseFit:
-    """Identified base: G^-1 = M s^2 + D s + K (6x6 each) and the delay, with the actuators of the parameter set."""
+    """Identified base: G^-1 = M s^2 + D s + K (6x6 each) and the delay, with the actuators of the parameter set.
+
+    The model is P2,i = ZOH^2 exp(-s n T) s^2 G P_a of (3.24)-(3.26), P_a = k_f / (L s + R), from
+    VCM voltages [V] to base accelerations [m/s^2, rad/s^2], axes x y z theta_x theta_y theta_z.
+
+    Attributes
+    ----------
+    M : ndarray, shape (6, 6)
+        Mass matrix of G^-1 [kg, kg m, kg m^2].
+    D : ndarray, shape (6, 6)
+        Damping matrix [N s/m, N s, N m s/rad].
+    K : ndarray, shape (6, 6)
+        Stiffness matrix [N/m, N, N m/rad].
+    delay_samples : int
+        Integer delay n [samples].
+    force_constant : float
+        VCM force constant k_f of P_a [N/A].
+    inductance : float
+        VCM inductance L of P_a [H].
+    resistance : float
+        VCM resistance R of P_a [Ohm].
+    rel_residual : ndarray, shape (6, 6)
+        Per entry: RMS of |Z - model| / |Z| over the band (coherence-weighted).
+    resonators : dict of int to (float, float, float), optional
+        Per axis index: (m [kg], d [N s/m], k [N/m]; kg m^2, N m s/rad, N m/rad on a rotation) of a
+        mass attached to the base along it (a local mode such as the compliant frame's), adding
+        m s^2 (d s + k) / (m s^2 + d s + k) to that diagonal entry of G^-1; None if there is none.
+    std : ndarray, shape (3, 6, 6), optional
+        Standard errors of M, D, K per entry, from the linear least squares (before a local mode
+        replaced an entry's M, D, K).
+    """
 
     M: Array
     D: Array
@@ -194,14 +295,42 @@ class BaseFit:
     frame's), adding m s^2 (d s + k) / (m s^2 + d s + k) to that diagonal entry of G^-1."""
 
     def dynamic_stiffness(self, s: complex) -> CArray:
-        """G^-1(s) (6x6)."""
+        """G^-1(s) (6x6).
+
+        M s^2 + D s + K plus, on the diagonal, the attached masses of :attr:`resonators`.
+
+        Parameters
+        ----------
+        s : complex
+            Laplace variable, e.g. 2 pi j f [rad/s].
+
+        Returns
+        -------
+        ndarray of complex, shape (6, 6)
+            G^-1(s), in the units of ``K`` [N/m, N, N m/rad].
+        """
         z = self.M * s**2 + self.D * s + self.K
         for j, (m, d, k) in (self.resonators or {}).items():
             z[j, j] += _resonator(s, m, d, k)
         return z
 
     def model(self, f_hz: Array, fs_hz: float) -> CArray:
-        """P2,i (F, 6, 6) of the fit."""
+        """P2,i (F, 6, 6) of the fit.
+
+        ``s^2 G(s) P_a(s) ZOH^2 exp(-s n T)`` of (3.24)-(3.26) at each frequency.
+
+        Parameters
+        ----------
+        f_hz : ndarray, shape (F,)
+            Frequencies [Hz].
+        fs_hz : float
+            Sample rate [Hz] (of the hold, the accelerometers' mean and the delay).
+
+        Returns
+        -------
+        ndarray of complex, shape (F, 6, 6)
+            Response from VCM voltages [V] to base accelerations [(m/s^2)/V, (rad/s^2)/V].
+        """
         s = 2j * np.pi * np.asarray(f_hz, dtype=float)
         out = np.zeros((s.size, 6, 6), dtype=complex)
         pa = self.force_constant / (self.inductance * s + self.resistance)
@@ -253,10 +382,44 @@ def fit_base(frf: FRF, fs_hz: float, force_constant: float, inductance: float, r
     least squares), kept when it halves the residual: the thesis's structure extended by the
     compliant frame mode, which sits inside the band on z.
 
+    The delay is the one with the smallest sum of squared relative residuals of the diagonal.
+
+    Parameters
+    ----------
+    frf : FRF
+        Base FRF, shape (F, 6, 6), from VCM voltages [V] to base accelerations [m/s^2, rad/s^2].
+    fs_hz : float
+        Sample rate [Hz].
+    force_constant : float
+        VCM force constant k_f of P_a (3.26), taken as known [N/A].
+    inductance : float
+        VCM inductance L [H].
+    resistance : float
+        VCM resistance R [Ohm].
+    f_min_hz, f_max_hz : float, optional
+        Fitted band [Hz].
+    max_delay : int, optional
+        Largest delay tried, from 0 [samples].
+    min_coherence : float, optional
+        Each input's diagonal entry needs at least 6 frequencies of this coherence; the coherence of
+        the diagonal weights its column.
+    local_modes : bool, optional
+        Try an attached mass on each poorly fitted diagonal entry.
+
+    Returns
+    -------
+    BaseFit
+        M, D, K, the delay, the actuator constants, residuals, standard errors and any local modes.
+
     Raises
     ------
     IdentificationError
         If the FRF is not 6x6 or a diagonal entry has too few coherent frequencies.
+
+    Warns
+    -----
+    FitWarning
+        If the worst diagonal entry's relative residual exceeds 0.1.
     """
     if frf.H.shape[1:] != (6, 6):
         raise IdentificationError(f"base fit needs a 6x6 FRF, got {frf.H.shape[1:]}")

@@ -1,4 +1,4 @@
-"""Figures of identified paths like the thesis's 5.3 (stage) and 5.4 (base): FRF, fit and coherence."""
+"""Figures of identified paths like the thesis's 5.4 (stage, P2,m) and 5.3 (base, P2,i): FRF, fit and coherence."""
 
 from __future__ import annotations
 
@@ -19,7 +19,24 @@ __all__ = ["plot_stage", "plot_base"]
 
 
 def plot_stage(frf: FRF, fit: StageFit, fs_hz: float, path: Path) -> Path:
-    """Magnitude, phase and coherence of the stage FRF (current -> encoder) with the fit of (3.20)."""
+    """Magnitude, phase and coherence of the stage FRF (current -> encoder) with the fit of (3.20).
+
+    Parameters
+    ----------
+    frf : FRF
+        Stage FRF; entry (0, 0) [m/A] is drawn.
+    fit : StageFit
+        The fit, drawn at the FRF's frequencies.
+    fs_hz : float
+        Sample rate of the fit's hold and delay [Hz].
+    path : Path
+        Image file to write (format from its suffix, e.g. PNG).
+
+    Returns
+    -------
+    Path
+        ``path``.
+    """
     f, H = frf.f_hz, frf.H[:, 0, 0]
     model = fit.model(f, fs_hz)
     fig, ax = plt.subplots(3, 1, figsize=(8, 8), sharex=True, gridspec_kw={"height_ratios": [3, 2, 1]})
@@ -45,7 +62,27 @@ def plot_stage(frf: FRF, fit: StageFit, fs_hz: float, path: Path) -> Path:
 
 
 def plot_base(frf: FRF, fit: BaseFit, fs_hz: float, path: Path, true: np.ndarray | None = None) -> Path:
-    """The six diagonal entries of the base FRF (voltage -> acceleration) with the fit of (3.24)-(3.26)."""
+    """The six diagonal entries of the base FRF (voltage -> acceleration) with the fit of (3.24)-(3.26).
+
+    Parameters
+    ----------
+    frf : FRF
+        Base FRF (F, 6, 6) [(m/s^2)/V, (rad/s^2)/V]; its diagonal is drawn.
+    fit : BaseFit
+        The fit, drawn at the FRF's frequencies.
+    fs_hz : float
+        Sample rate of the fit's hold and delay [Hz].
+    path : Path
+        Image file to write (format from its suffix, e.g. PNG).
+    true : ndarray of complex, shape (F, 6, 6), optional
+        A reference P2,i at the same frequencies, e.g. :func:`~identification.experiment.true_base_p2`,
+        drawn dashed in the magnitude plots.
+
+    Returns
+    -------
+    Path
+        ``path``.
+    """
     f = frf.f_hz
     model = fit.model(f, fs_hz)
     fig, axs = plt.subplots(3, 6, figsize=(18, 8), sharex=True, gridspec_kw={"height_ratios": [3, 2, 1]})
