@@ -39,6 +39,7 @@ from numpy.typing import NDArray
 from avis_mb.model.errors import ConfigError
 
 from ._kernels import fekf_block_layout, fekf_block_run, fekf_block_update
+from .tuning import GUARDS, LAW
 
 __all__ = ["Safeguards", "FeKF", "FeKFBlock", "FeRLS", "FeLMS", "LAWS", "block_law"]
 
@@ -68,8 +69,8 @@ class Safeguards:
 
     lower: Array | None = None
     upper: Array | None = None
-    divergence_ratio: float = 1e4
-    divergence_samples: int = 90
+    divergence_ratio: float = GUARDS.divergence_ratio
+    divergence_samples: int = GUARDS.divergence_samples
     freeze_outside_bounds: bool = False
 
 
@@ -105,10 +106,10 @@ class _Law:
         if above and not self._strikes:
             self._w_good[...] = self._w_before
             self._strikes = 1
-        if self._alarm > 0.5:
+        if self._alarm > GUARDS.trip_share:
             self.freeze(f"normalised innovation e^2/S > {g.divergence_ratio:g} in most of the last "
                         f"{g.divergence_samples} samples", revert=True)
-        elif self._alarm < 1e-3 and not above:
+        elif self._alarm < GUARDS.reset_share and not above:
             self._alarm, self._strikes = 0.0, 0
         if clipped > 0 and g.freeze_outside_bounds:
             self.freeze(f"{clipped} parameter(s) left their bounds", revert=True)
@@ -323,14 +324,14 @@ class FeRLS(FeKFBlock):
     W0 : ndarray, shape (m, p)
     P0 : ndarray, shape (p, p) or (m, p, p)
     forgetting : float
-        lambda in (0, 1].
+        lambda in (0, 1] (default :data:`controllers.tuning.LAW`).
     guards : Safeguards, optional
     R : ndarray, shape (m,) or float, optional
         The error variance the information is weighted by (default lambda, the textbook
         normalisation); with R the law is the Kalman form with Q = 0 and forgetting.
     """
 
-    def __init__(self, W0: Array, P0: Array, forgetting: float = 1.0, guards: Safeguards | None = None,
+    def __init__(self, W0: Array, P0: Array, forgetting: float = LAW.rls_forgetting, guards: Safeguards | None = None,
                  R: Array | float | None = None) -> None:
         if not 0 < forgetting <= 1:
             raise ConfigError(f"FeRLS forgetting factor must be in (0, 1], got {forgetting}")
@@ -351,7 +352,7 @@ class FeLMS(_Law):
     ----------
     W0 : ndarray, shape (m, p)
     mu : float
-        Normalised step size in (0, 2) for stability.
+        Normalised step size in (0, 2) for stability (default :data:`controllers.tuning.LAW`).
     eps : float
         Regularisation of the normalisation [regressor units squared].
     guards : Safeguards, optional
@@ -361,7 +362,7 @@ class FeLMS(_Law):
         Error variance per row for the divergence guard; None: the guard only checks bounds.
     """
 
-    def __init__(self, W0: Array, mu: float = 0.1, eps: float = 1e-12, guards: Safeguards | None = None,
+    def __init__(self, W0: Array, mu: float = LAW.lms_step, eps: float = LAW.lms_eps, guards: Safeguards | None = None,
                  scale: Array | None = None, R: Array | float | None = None) -> None:
         if not 0 < mu < 2:
             raise ConfigError(f"FeLMS step size mu must be in (0, 2), got {mu}")
@@ -400,7 +401,8 @@ LAWS = ("fekf", "ferls", "felms")
 
 
 def block_law(kind: str, W0: Array, P0: Array, R: Array | float, Q: Array | None = None,
-              guards: Safeguards | None = None, forgetting: float = 1.0, mu: float = 0.05) -> _Law:
+              guards: Safeguards | None = None, forgetting: float = LAW.rls_forgetting,
+              mu: float = LAW.lms_step) -> _Law:
     """A block law of the given ``kind`` (one of :data:`LAWS`) with the Kalman form's tuning.
 
     "fekf": :class:`FeKFBlock` (W0, P0, R, Q).  "ferls": :class:`FeRLS`, the Kalman form with

@@ -34,6 +34,7 @@ from ._kernels import controller_core_nl_step, controller_core_step
 from .filters import FilterBank, weak_integrator
 from .pid_plus import pid_plus
 from .skyhook import Skyhook, skyhook_gains
+from .tuning import FEEDFORWARD, SKYHOOK
 
 __all__ = ["AvisController", "BASE_FF_FORMS", "io_delay_s"]
 
@@ -72,9 +73,10 @@ class AvisController:
     base_ff : str or None
         "linear", "extended", "nonlinear" or None (off).
     skyhook_zeta : float
-        Target relative damping of the base modes (thesis: 0.7).
+        Target relative damping of the base modes (default :data:`controllers.tuning.SKYHOOK`: 0.7, thesis).
     weak_integrator_hz : float
-        Cut-off of the feedforward weak integrators (thesis: 1 Hz, 3rd order).
+        Cut-off of the feedforward weak integrators (default :data:`controllers.tuning.FEEDFORWARD`:
+        1 Hz, 3rd order, thesis).
     stage_ff : bool
         Stage inversion feedforward on (default); off for loop measurements.
     stage_adaptation : StageAdaptation, optional
@@ -100,7 +102,8 @@ class AvisController:
     """
 
     def __init__(self, model: AvisModel, skyhook: bool = True, base_ff: str | None = "linear",
-                 skyhook_zeta: float = 0.7, weak_integrator_hz: float = 1.0, reference=None,
+                 skyhook_zeta: float = SKYHOOK.zeta, weak_integrator_hz: float = FEEDFORWARD.weak_integrator_hz,
+                 reference=None,
                  stage_ff: bool = True, stage_adaptation=None, adapt_from_s: float = 0.0,
                  base_adaptation=None, floor_lead_s: float | None = None) -> None:
         if base_ff is not None and base_ff not in BASE_FF_FORMS:
@@ -132,8 +135,9 @@ class AvisController:
             self.base_ff = self.base_ff()
         if base_adaptation is not None:  # the feedforward reads the gains the law updates in place
             self.base_ff.W = base_adaptation.W
-        self.floor_integrator = weak_integrator(3, weak_integrator_hz, fs, channels=6)
-        self.base_integrator = weak_integrator(3, weak_integrator_hz, fs, channels=6)
+        order = FEEDFORWARD.weak_integrator_order
+        self.floor_integrator = weak_integrator(order, weak_integrator_hz, fs, channels=6)
+        self.base_integrator = weak_integrator(order, weak_integrator_hz, fs, channels=6)
         # every filter of the controller in one bank on u = [e, base_acc, floor_acc]: PID+, skyhook
         # velocity, floor weak integrators, and for the extended/nonlinear forms the base estimate
         velocity = (self.skyhook or Skyhook(self.skyhook_gains, p.vcm.force_constant, p.vcm.resistance, fs)).velocity

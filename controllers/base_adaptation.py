@@ -63,6 +63,7 @@ from ._kernels import base_error_step
 from .adaptation import Safeguards, block_law
 from .filters import FilterBank, tf_filter
 from .stage_adaptation import noise_shaping_tf
+from .tuning import BASE_ADAPTATION, FORM_ADAPTATION, LAW, NOISE_SHAPING
 
 __all__ = ["RESISTANCE_COLUMNS", "base_secondary_path", "local_modes", "BaseAdaptation"]
 
@@ -135,9 +136,10 @@ class BaseAdaptation:
     """
 
     def __init__(self, model: AvisModel, W0: Array, sigma0: Array, r_noise: float | Array | None = None,
-                 q_resistance: float = 0.0, q_other: float = 0.0, f_low_hz: float = 5.0, f_high_hz: float = 500.0,
+                 q_resistance: float = BASE_ADAPTATION.q_resistance, q_other: float = BASE_ADAPTATION.q_other,
+                 f_low_hz: float = NOISE_SHAPING.f_low_hz, f_high_hz: float = NOISE_SHAPING.f_high_hz,
                  guards: Safeguards | None = None, p2: tuple[Array, Array, Array] | None = None,
-                 law: str = "fekf", forgetting: float = 1.0, mu: float = 0.05) -> None:
+                 law: str = "fekf", forgetting: float = LAW.rls_forgetting, mu: float = LAW.lms_step) -> None:
         self._build_filters(model, 22, f_low_hz, f_high_hz, p2)
         # the law runs on gains scaled per column (theta = W / scale, phi' = scale * phi): the columns of W
         # span some 20 orders of magnitude, too many for the covariance update in double precision
@@ -177,7 +179,7 @@ class BaseAdaptation:
         else:
             self.M, self.D, self.K = (np.array(m, dtype=float) for m in p2[:3])
             self.modes = dict(p2[3]) if len(p2) > 3 else {}
-        num_n, den_n = noise_shaping_tf(f_low_hz, f_high_hz, low_order=6)
+        num_n, den_n = noise_shaping_tf(f_low_hz, f_high_hz, low_order=NOISE_SHAPING.base_low_order)
         # N P2_hat^-1 per input axis j as three outputs: N (Ls+R)/k_f s^k / s^2 for k = 0, 1, 2
         num_pa = np.array([vcm.inductance, vcm.resistance]) / vcm.force_constant
         base = np.polymul(num_n, num_pa)  # N (Ls + R) / k_f; N carries s^2 in its numerator
@@ -232,7 +234,8 @@ class BaseAdaptation:
         if r_noise is None and not self._noise_sigma > 0:
             raise ConfigError("the default r_noise follows io.accelerometer_noise_density, which is "
                              f"{self._noise_density:g} in the controller's parameters: give r_noise [V^2] explicitly")
-        r = 1000.0 * self.sensor_noise_variance() if r_noise is None else np.asarray(r_noise, dtype=float)
+        r = (BASE_ADAPTATION.r_noise_factor * self.sensor_noise_variance() if r_noise is None
+             else np.asarray(r_noise, dtype=float))
         r = np.array(np.broadcast_to(r, (6,)), dtype=float)
         if not np.all(np.isfinite(r) & (r > 0)):
             raise ConfigError(f"r_noise must be positive and finite [V^2] (one value or six), got {r_noise}")
@@ -306,7 +309,8 @@ class FormAdaptation(BaseAdaptation):
     """
 
     def __init__(self, model: AvisModel, form, theta0: Array, sigma0: Array, r_noise: float | Array | None = None,
-                 q_rel: float = 0.0, f_low_hz: float = 5.0, f_high_hz: float = 500.0,
+                 q_rel: float = FORM_ADAPTATION.q_rel, f_low_hz: float = NOISE_SHAPING.f_low_hz,
+                 f_high_hz: float = NOISE_SHAPING.f_high_hz,
                  guards: Safeguards | None = None, p2: tuple[Array, Array, Array] | None = None) -> None:
         from .adaptation import FeKF
 

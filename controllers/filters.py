@@ -16,7 +16,10 @@ from numpy.typing import NDArray
 
 from avis_mb.model.errors import ConfigError
 
+from avis_mb.model.parameters import nominal_fs_hz
+
 from ._kernels import filter_bank_step, state_space_step
+from .tuning import FEEDFORWARD
 
 __all__ = ["ChannelFilter", "FilterBank", "tf_filter", "weak_integrator_tf", "weak_integrator"]
 
@@ -192,7 +195,8 @@ def weak_integrator_tf(order: int, cutoff_rad_s: float) -> tuple[Array, Array]:
     return num, den
 
 
-def weak_integrator(order: int = 3, cutoff_hz: float = 1.0, fs_hz: float = 9000.0, channels: int = 6,
+def weak_integrator(order: int = FEEDFORWARD.weak_integrator_order, cutoff_hz: float = FEEDFORWARD.weak_integrator_hz,
+                    fs_hz: float | None = None, channels: int = 6,
                     method: str = "bilinear") -> ChannelFilter:
     """Velocity and position estimates from accelerations: outputs [H a, H^2 a] per channel.
 
@@ -201,11 +205,11 @@ def weak_integrator(order: int = 3, cutoff_hz: float = 1.0, fs_hz: float = 9000.
     Parameters
     ----------
     order : int
-        n of (3.16) (thesis: 3).
+        n of (3.16) (default :data:`controllers.tuning.FEEDFORWARD`: 3, thesis).
     cutoff_hz : float
-        alpha / (2 pi) [Hz] (thesis: 1 Hz for the feedforward; skyhook uses 1 rad/s).
-    fs_hz : float
-        Sample rate [Hz].
+        alpha / (2 pi) [Hz] (default 1 Hz, thesis, for the feedforward; skyhook uses 1 rad/s).
+    fs_hz : float, optional
+        Sample rate [Hz] (default the nominal parameter set's ``io.fs_hz``).
     channels : int
         Parallel channels (6 floor or base axes).
     method : str
@@ -217,6 +221,7 @@ def weak_integrator(order: int = 3, cutoff_hz: float = 1.0, fs_hz: float = 9000.
         ``step(a)`` returns a (2, channels) array: row 0 velocity [m/s, rad/s],
         row 1 position [m, rad].
     """
+    fs_hz = nominal_fs_hz() if fs_hz is None else fs_hz
     num, den = weak_integrator_tf(order, 2 * np.pi * cutoff_hz)
     a1, b1, c1, d1 = sig.tf2ss(num, den)
     n = a1.shape[0]

@@ -32,6 +32,7 @@ from .feedforward import thesis_W
 from .filters import weak_integrator_tf
 from .pid_plus import pid_plus_tf
 from .skyhook import skyhook_gains
+from .tuning import FEEDFORWARD, SKYHOOK
 
 __all__ = ["stage_loop", "StageMargins", "stage_margins", "base_responses", "BaseResponses"]
 
@@ -114,7 +115,7 @@ class BaseResponses:
 
 def base_responses(model: AvisModel, f_hz: NDArray[np.float64], skyhook: bool = False, feedforward: bool = False,
                    controller_params: AvisParameters | None = None, weak_integrators: bool = True,
-                   delay_samples: float | None = None, skyhook_zeta: float = 0.7,
+                   delay_samples: float | None = None, skyhook_zeta: float = SKYHOOK.zeta,
                    stage_control: bool = True, floor_lead_s: float | None = None) -> BaseResponses:
     """Transmissibility and reference compliance of the linearised base with the chosen controllers.
 
@@ -167,8 +168,8 @@ def base_responses(model: AvisModel, f_hz: NDArray[np.float64], skyhook: bool = 
     gains = skyhook_gains(AvisModel(cp), skyhook_zeta) * cp.vcm.resistance / cp.vcm.force_constant  # V/(m/s)
     W = thesis_W(cp)
     lead = IoDelays.from_params(cp).floor_feedforward.seconds if floor_lead_s is None else float(floor_lead_s)
-    hn, hd = weak_integrator_tf(3, 2 * np.pi)
-    sn, sd = weak_integrator_tf(1, 1.0)
+    hn, hd = weak_integrator_tf(FEEDFORWARD.weak_integrator_order, 2 * np.pi * FEEDFORWARD.weak_integrator_hz)
+    sn, sd = weak_integrator_tf(SKYHOOK.integrator_order, SKYHOOK.integrator_cutoff_rad_s)
     P, K, _ = stage_loop(p)
     stage_ff = np.array([cp.stage.body.mass, cp.stage.damping, cp.stage.stiffness]) / cp.stage.force_constant
     kfm = p.stage.force_constant

@@ -17,13 +17,14 @@ from avis_mb.model.coordinates import BASE, DYNAMIC
 from avis_mb.model.multibody import AvisModel
 
 from .filters import tf_filter, weak_integrator_tf
+from .tuning import SKYHOOK
 
 __all__ = ["skyhook_gains", "closed_loop_damping", "Skyhook"]
 
 Array = NDArray[np.float64]
 
 
-def skyhook_gains(model: AvisModel, zeta: float = 0.7) -> Array:
+def skyhook_gains(model: AvisModel, zeta: float = SKYHOOK.zeta) -> Array:
     """Per-axis skyhook damping c_i = 2 zeta sqrt(k_i m_i) - d_i [N s/m, N m s/rad].
 
     ``m_i`` is the base block of the mass matrix at rest (stage and compliant
@@ -70,8 +71,8 @@ class Skyhook:
     """
 
     def __init__(self, gains: Array, force_constant: float, resistance: float, fs_hz: float,
-                 cutoff_rad_s: float = 1.0) -> None:
-        num, den = weak_integrator_tf(1, cutoff_rad_s)
+                 cutoff_rad_s: float = SKYHOOK.integrator_cutoff_rad_s) -> None:
+        num, den = weak_integrator_tf(SKYHOOK.integrator_order, cutoff_rad_s)
         self.velocity = tf_filter(num, den, fs_hz, channels=6)
         self.gain_v = -np.asarray(gains, dtype=float) * resistance / force_constant  # V per (m/s)
         self._out = np.zeros(6)

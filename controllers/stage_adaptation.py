@@ -29,14 +29,16 @@ from avis_mb.model.parameters import AvisParameters
 from .adaptation import Safeguards, block_law
 from ._kernels import filter_bank_step
 from .filters import FilterBank, tf_filter
+from .tuning import LAW, NOISE_SHAPING, STAGE_ADAPTATION
 
 __all__ = ["noise_shaping_tf", "StageAdaptation"]
 
 Array = NDArray[np.float64]
 
 
-def noise_shaping_tf(f_low_hz: float = 5.0, f_high_hz: float = 500.0, high_order: int = 2,
-                     low_order: int = 1) -> tuple[Array, Array]:
+def noise_shaping_tf(f_low_hz: float = NOISE_SHAPING.f_low_hz, f_high_hz: float = NOISE_SHAPING.f_high_hz,
+                     high_order: int = NOISE_SHAPING.high_order,
+                     low_order: int = NOISE_SHAPING.stage_low_order) -> tuple[Array, Array]:
     """N(s) = (s / (s + w_l))^l (w_h / (s + w_h))^n: the band-pass of (3.46), unit gain in band.
 
     ``low_order`` zeros at s = 0 (6 for the base, whose P2^-1 has 1/s^2: two cancel it and
@@ -63,21 +65,21 @@ class StageAdaptation:
     sigma0 : ndarray, shape (3,)
         Initial standard deviation of the parameters (P0 = diag(sigma0^2)).
     r_noise : float
-        Variance R of the filtered error [A^2].
+        Variance R of the filtered error [A^2] (default :data:`controllers.tuning.STAGE_ADAPTATION`).
     q_drift : ndarray, shape (3,), optional
         Standard deviation of the parameter drift per sample (Q = diag(q^2)).
     f_low_hz, f_high_hz : float
-        Pass band of N.
+        Pass band of N (default :data:`controllers.tuning.NOISE_SHAPING`).
     guards : Safeguards, optional
     law : str
         "fekf" (the Kalman form), or the baselines "ferls" (Q = 0, ``forgetting``) and "felms"
         (normalised step ``mu``), all on the same filtered error and regressor.
     """
 
-    def __init__(self, params: AvisParameters, theta0: Array, sigma0: Array, r_noise: float = 1e-8,
-                 q_drift: Array | None = None, f_low_hz: float = 5.0, f_high_hz: float = 500.0,
-                 guards: Safeguards | None = None, law: str = "fekf", forgetting: float = 1.0,
-                 mu: float = 0.05) -> None:
+    def __init__(self, params: AvisParameters, theta0: Array, sigma0: Array, r_noise: float = STAGE_ADAPTATION.r_noise,
+                 q_drift: Array | None = None, f_low_hz: float = NOISE_SHAPING.f_low_hz,
+                 f_high_hz: float = NOISE_SHAPING.f_high_hz, guards: Safeguards | None = None, law: str = "fekf",
+                 forgetting: float = LAW.rls_forgetting, mu: float = LAW.lms_step) -> None:
         st, io = params.stage, params.io
         fs = io.fs_hz
         self.delay = IoDelays.from_params(params).transport_samples  # the feedback current's, ADC + DAC

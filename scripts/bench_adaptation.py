@@ -16,6 +16,7 @@ import scipy.linalg as sla
 
 from avis_mb.app.timing import median_us
 from controllers.adaptation import FeKF, FeKFBlock, FeLMS, FeRLS
+from controllers.tuning import LAW
 
 
 def main() -> None:
@@ -30,8 +31,8 @@ def main() -> None:
     full = FeKF(np.zeros(m * p), sla.block_diag(*[p0] * m), R=np.eye(m) * 1e-6, Q=sla.block_diag(*[q] * m))
     big = np.kron(np.eye(m), phi[None, :])
     stage = FeKFBlock(np.zeros((1, 3)), np.eye(3), R=1e-12, Q=np.eye(3) * 1e-16)
-    rls = FeRLS(np.zeros((m, p)), p0, forgetting=0.9999)
-    lms = FeLMS(np.zeros((m, p)), mu=0.05)
+    rls = FeRLS(np.zeros((m, p)), p0, forgetting=LAW.rls_forgetting)
+    lms = FeLMS(np.zeros((m, p)), mu=LAW.lms_step)
     phi3, e1 = rng.normal(size=3), np.array([1e-7])
     n = args.calls
     t_block = median_us(lambda: block.update(phi, e), n)

@@ -18,11 +18,11 @@ import argparse
 
 import numpy as np
 
-from avis_mb import AvisModel
+from avis_mb import AvisModel, nominal_parameters
 from avis_mb.app.timing import mean_us, median_us
 from controllers.feedforward import ExtendedFeedforward, LinearFeedforward, NonlinearFeedforward, disturbance
 
-BUDGET_US = 1e6 / 9000.0
+BUDGET_US = 1e6 / nominal_parameters().io.fs_hz  # one sample
 
 
 def main() -> None:

@@ -24,6 +24,7 @@ import numpy as np
 from avis_mb.io.net_io import NetworkIO
 from avis_mb.io.paced import run_paced
 from avis_mb.io.runlog import RunLog
+from avis_mb.model.parameters import nominal_fs_hz
 from avis_mb.app.scenarios import SimulationConfig, build_controller
 from controllers.reference import JerkSquareWave
 
@@ -31,7 +32,7 @@ from controllers.reference import JerkSquareWave
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--seconds", type=float, default=10.0)
-    parser.add_argument("--fs", type=float, default=9000.0)
+    parser.add_argument("--fs", type=float, default=nominal_fs_hz(), help="sample rate [Hz] (default the nominal io.fs_hz)")
     parser.add_argument("--spin", action=argparse.BooleanOptionalAction, default=True,
                         help="busy-poll on both sides (default; one core each on this 2-core machine)")
     args = parser.parse_args()

@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from avis_mb.io.interface import Measurement
+from avis_mb.model.parameters import nominal_fs_hz
 from avis_mb.app.scenarios import SCENARIOS, SimulationConfig, build_controller, simulate
 from avis_mb.app.timing import median_us
 
@@ -29,7 +30,7 @@ def main() -> None:
     args = parser.parse_args()
     rng = np.random.default_rng(0)
     meas = Measurement(floor_acc=rng.normal(size=6) * 1e-3, base_acc=rng.normal(size=6) * 1e-3,
-                       stage_position=1e-4, sample=1000, time=1000 / 9000)
+                       stage_position=1e-4, sample=1000, time=1000 / nominal_fs_hz())
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         for name in SCENARIOS:

@@ -40,7 +40,7 @@ def main() -> None:
     parser.add_argument("--repeat", type=int, default=5)
     args = parser.parse_args()
     model = AvisModel.default()
-    n = int(args.duration * 9000)
+    n = int(args.duration * model.params.io.fs_hz)
     with ViewerServer() as server:
         viewer = AvisViewer(model, server.zmq_url, magnification=1e4)
         run(model, args.scenario, 900, viewer)  # warm-up (compiled kernels, sockets)

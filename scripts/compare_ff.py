@@ -43,7 +43,7 @@ from controllers.feedforward import ExtendedFeedforward, LinearFeedforward, Nonl
 from controllers.pid_plus import pid_plus
 from controllers.reference import JerkSquareWave, check_stage_reference
 
-FS = 9000.0
+FS = nominal_parameters().io.fs_hz
 FORMS = ("linear", "extended", "nonlinear")
 HARMONICS = np.arange(1, 14, 2)
 EDGE = 0.3  # m, half the base's width: rotations count as the acceleration they give at the base's edge

@@ -30,7 +30,7 @@ import numpy as np  # noqa: E402
 from avis_mb.app.cli import parse_changes  # noqa: E402
 from avis_mb.model.coordinates import AXES  # noqa: E402
 from avis_mb.model.parameters import nominal_parameters  # noqa: E402
-from avis_mb.io.runlog import read_log  # noqa: E402
+from avis_mb.io.runlog import log_fs_hz, read_log  # noqa: E402
 from avis_mb.app.scenarios import SimulationConfig, simulate  # noqa: E402
 from controllers.feedforward import StageFeedforward  # noqa: E402
 
@@ -81,7 +81,7 @@ def main(argv: list[str] | None = None) -> int:
     fig.tight_layout()
     fig.savefig(args.out / "fig4_8_stage_error_adaptation.png", dpi=110)
     plt.close(fig)
-    fs = 9000.0
+    fs = log_fs_hz(log)
     before = slice(int(min(0.5, args.start / 2) * fs), int(args.start * fs))  # after the reference's fade-in
     after = slice(len(t) - int(1.0 * fs), len(t))
     lines = ["| parameter | true | final | error |", "| --- | --- | --- | --- |"]
@@ -112,7 +112,8 @@ def _compare_laws(cfg: SimulationConfig, plant, args, logs: dict, true: np.ndarr
         simulate(replace(cfg, adapt_law=law), args.out / law, plant_params=plant, progress=not args.quiet)
         logs[law] = read_log(args.out / law / "run.h5")
     fig, axs = plt.subplots(3, 1, figsize=(9, 8), sharex=True)
-    labels = {"fekf": "FeKF (Kalman)", "ferls": "FeRLS (Q = 0, forgetting 0.99999)", "felms": "FeLMS (scaled NLMS, step 0.001)"}
+    labels = {"fekf": "FeKF (Kalman)", "ferls": f"FeRLS (Q = 0, forgetting {cfg.rls_forgetting:g})",
+              "felms": f"FeLMS (scaled NLMS, step {cfg.lms_step:g})"}
     styles = {"fekf": "-", "ferls": "--", "felms": "-"}
     for law, log in logs.items():
         for i, ax in enumerate(axs):
@@ -133,7 +134,8 @@ def _compare_laws(cfg: SimulationConfig, plant, args, logs: dict, true: np.ndarr
     for law, log in logs.items():
         err = " | ".join(f"{100 * (log['stage_theta'][-1, i] / true[i] - 1):+.2f} %" for i in range(len(NAMES)))
         ef = log["e_filt_base"][:, 0]
-        drop = np.nanmean(ef[-9000:] ** 2) / np.nanmean(ef[before] ** 2) if np.isfinite(ef).any() else float("nan")
+        last_s = int(round(log_fs_hz(log)))  # the last second
+        drop = np.nanmean(ef[-last_s:] ** 2) / np.nanmean(ef[before] ** 2) if np.isfinite(ef).any() else float("nan")
         lines.append(f"| {law} | {err} | {drop:.3g} |")
     text = "\n".join(lines) + "\n"
     (args.out / "laws.md").write_text(text)

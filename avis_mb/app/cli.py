@@ -22,6 +22,7 @@ from avis_mb.model.errors import AvisError
 from avis_mb.model.multibody import DEFAULT_URDF, AvisModel
 from avis_mb.model.parameters import NOMINAL_PATH, ParameterError, load_parameters
 from avis_mb.model.urdf import urdf_from_parameters
+from controllers.tuning import LAW, NOISE_SHAPING
 
 __all__ = ["main"]
 
@@ -336,11 +337,13 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--no-floor-prediction", action="store_true",
                    help="base feedforward on the floor state as estimated (the thesis's psi), not predicted "
                         "over the I/O delay")
-    p.add_argument("--base-band", default="5,500", metavar="LOW,HIGH",
-                   help="adaptive: pass band of the base's noise-shaping filter N [Hz] (default 5,500)")
+    band = f"{NOISE_SHAPING.f_low_hz:g},{NOISE_SHAPING.f_high_hz:g}"
+    p.add_argument("--base-band", default=band, metavar="LOW,HIGH",
+                   help=f"adaptive: pass band of the base's noise-shaping filter N [Hz] (default {band})")
     p.add_argument("--law", choices=("fekf", "ferls", "felms"), default="fekf",
                    help="adaptive: the law for the stage and the linear W: filtered-error Kalman (default), "
-                        "or the baselines RLS (forgetting 0.99999) and normalised LMS (step 0.001)")
+                        f"or the baselines RLS (forgetting {LAW.rls_forgetting:g}) and normalised LMS "
+                        f"(step {LAW.lms_step:g})")
     p.add_argument("--adapt-form", choices=("linear", "extended", "nonlinear"), default="linear",
                    help="adaptive: adapt the linear W (default) or the extended form's physical parameters")
     p.add_argument("--resistance-drift", type=float, default=0.0,

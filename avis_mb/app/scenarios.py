@@ -34,6 +34,7 @@ from avis_mb.model.parameters import AvisParameters, nominal_parameters
 from avis_mb.sim.plant import Plant
 from avis_mb.io.runlog import RunLog, git_revision, log_fs_hz, read_log
 from avis_mb.io.sim_io import SimulatedIO
+from controllers.tuning import BASE_ADAPTATION, FORM_ADAPTATION, LAW, NOISE_SHAPING, STAGE_ADAPTATION
 
 __all__ = ["SCENARIOS", "SimulationConfig", "build_controller", "simulate", "summarize", "ScenarioError"]
 
@@ -84,16 +85,17 @@ class SimulationConfig:
         controller's nominal values (thesis: 10 %) and adapts from this time on [s].
     adapt_r : float
         R of the stage adaptation [A^2]: the filtered-error variance it trusts; smaller
-        adapts faster (1e-2 converges in seconds; 1e-6 is unstable on this loop and
-        trips the divergence guard).
+        adapts faster (default :data:`controllers.tuning.STAGE_ADAPTATION`, 1e-2, converges
+        in seconds; 1e-6 is unstable on this loop and trips the divergence guard).
     adapt_base : bool
         ``adaptive`` scenario: adapt the base feedforward W too (from ``adapt_fraction``).
     base_adapt_r : float or six floats, optional
         R of the base adaptation per axis [V^2]; default 1000 times the variance the
-        accelerometer noise leaves in the filtered error
+        accelerometer noise leaves in the filtered error (:data:`controllers.tuning.BASE_ADAPTATION`)
         (:meth:`controllers.base_adaptation.BaseAdaptation.sensor_noise_variance`).
     base_band_hz : (float, float)
-        Pass band of the base adaptation's noise-shaping filter N [Hz] (thesis: 5-500 Hz).
+        Pass band of the base adaptation's noise-shaping filter N [Hz] (default
+        :data:`controllers.tuning.NOISE_SHAPING`, thesis: 5-500 Hz).
     base_q_resistance : float
         Drift per sample of the gains that contain the VCM resistance, relative to their
         initial uncertainty (Q of those columns); 0: none.
@@ -127,18 +129,18 @@ class SimulationConfig:
     base_force_rms: float = 0.0
     adapt_fraction: float = 0.1
     adapt_start_s: float = 1.0
-    adapt_r: float = 1e-2
+    adapt_r: float = STAGE_ADAPTATION.r_noise
     adapt_base: bool = True
     base_adapt_r: float | tuple[float, ...] | None = None
-    base_q_resistance: float = 0.0
-    base_band_hz: tuple[float, float] = (5.0, 500.0)
+    base_q_resistance: float = BASE_ADAPTATION.q_resistance
+    base_band_hz: tuple[float, float] = (NOISE_SHAPING.f_low_hz, NOISE_SHAPING.f_high_hz)
     resistance_drift: float = 0.0
     p2_base: str | None = None
     adapt_form: str = "linear"
     floor_prediction: bool = True
     adapt_law: str = "fekf"
-    rls_forgetting: float = 0.99999
-    lms_step: float = 1e-3
+    rls_forgetting: float = LAW.rls_forgetting
+    lms_step: float = LAW.lms_step
     extra: dict[str, Any] = field(default_factory=dict)
 
     def validate(self) -> None:
@@ -172,12 +174,14 @@ def build_controller(config: SimulationConfig, controller_params: AvisParameters
         from controllers.stage_adaptation import StageAdaptation
 
         theta_nom = StageFeedforward(controller_params).theta
-        guards = Safeguards(lower=np.zeros((1, 3)), upper=10 * theta_nom[None, :])  # clipped
+        st = STAGE_ADAPTATION  # P0, Q and bounds relative to the nominal parameters (their reasons there)
+        guards = Safeguards(lower=st.lower_rel * theta_nom[None, :], upper=st.upper_rel * theta_nom[None, :])  # clipped
         if config.adapt_law not in LAWS:
             raise ScenarioError(f"adapt_law must be one of {', '.join(LAWS)}, got '{config.adapt_law}'")
         law = dict(law=config.adapt_law, forgetting=config.rls_forgetting, mu=config.lms_step)
-        adaptation = StageAdaptation(controller_params, config.adapt_fraction * theta_nom, sigma0=theta_nom,
-                                     r_noise=config.adapt_r, q_drift=theta_nom * 1e-7, guards=guards, **law)
+        adaptation = StageAdaptation(controller_params, config.adapt_fraction * theta_nom,
+                                     sigma0=st.sigma0_rel * theta_nom, r_noise=config.adapt_r,
+                                     q_drift=theta_nom * st.q_drift_rel, guards=guards, **law)
         if config.adapt_form not in ("linear", "extended", "nonlinear"):
             raise ScenarioError(f"adapt_form must be 'linear', 'extended' or 'nonlinear', got '{config.adapt_form}'")
         if config.adapt_base and config.adapt_form == "linear":
@@ -190,12 +194,12 @@ def build_controller(config: SimulationConfig, controller_params: AvisParameters
                 from identification.experiment import load_p2_base
 
                 p2 = load_p2_base(Path(config.p2_base))
-            scale = np.abs(w_nom)
+            scale, ba = np.abs(w_nom), BASE_ADAPTATION
             base_adaptation = BaseAdaptation(
-                AvisModel(controller_params), config.adapt_fraction * w_nom, sigma0=scale, r_noise=config.base_adapt_r,
-                q_resistance=config.base_q_resistance, f_low_hz=config.base_band_hz[0],
-                f_high_hz=config.base_band_hz[1], guards=Safeguards(lower=-10 * scale, upper=10 * scale), p2=p2,
-                **law)
+                AvisModel(controller_params), config.adapt_fraction * w_nom, sigma0=ba.sigma0_rel * scale,
+                r_noise=config.base_adapt_r, q_resistance=config.base_q_resistance, f_low_hz=config.base_band_hz[0],
+                f_high_hz=config.base_band_hz[1],
+                guards=Safeguards(lower=-ba.bound_rel * scale, upper=ba.bound_rel * scale), p2=p2, **law)
     reference = JerkSquareWave(stroke=config.stroke, frequency_hz=config.frequency_hz, fs_hz=fs,
                                ramp_s=2.0 / config.frequency_hz)
     lead = None if config.floor_prediction else 0.0  # None: the controller's I/O delay
@@ -213,9 +217,11 @@ def build_controller(config: SimulationConfig, controller_params: AvisParameters
 
             p2 = load_p2_base(Path(config.p2_base))
         ctrl.attach_form_adaptation(FormAdaptation(
-            model, ctrl.base_ff, config.adapt_fraction * theta_nom, sigma0=np.where(scale > 0, scale, 1e-3),
+            model, ctrl.base_ff, config.adapt_fraction * theta_nom,
+            sigma0=np.where(scale > 0, FORM_ADAPTATION.sigma0_rel * scale, FORM_ADAPTATION.sigma0_floor),
             r_noise=config.base_adapt_r, f_low_hz=config.base_band_hz[0], f_high_hz=config.base_band_hz[1],
-            guards=Safeguards(lower=-10 * scale - 1e-3, upper=10 * scale + 1e-3), p2=p2))
+            guards=Safeguards(lower=-FORM_ADAPTATION.bound_rel * scale - FORM_ADAPTATION.bound_floor,
+                              upper=FORM_ADAPTATION.bound_rel * scale + FORM_ADAPTATION.bound_floor), p2=p2))
         return ctrl
     return AvisController(AvisModel(controller_params), skyhook=skyhook, base_ff=form, reference=reference,
                           stage_adaptation=adaptation, adapt_from_s=config.adapt_start_s,

@@ -1,0 +1,276 @@
+"""Every controller tuning of the package: one default each, with its unit and its source.
+
+The classes and functions of :mod:`controllers` take their keyword defaults from here, and
+so do the scenarios (:class:`avis_mb.app.scenarios.SimulationConfig`,
+:func:`avis_mb.app.scenarios.build_controller`) and the scripts; change a value here and every
+one of them follows.  Each block is a frozen dataclass whose fields carry ``unit`` and
+``source`` in their metadata; :func:`tuning_table` lists them all.
+
+"Thesis (3.22)" names an equation of the thesis, "thesis 4.1" a section; "chosen" values are
+the project's, with the reason given.  Relative values ("_rel") multiply the nominal value of
+the parameter they belong to (the controller model's).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, fields
+
+__all__ = [
+    "PidPlusTuning", "SkyhookTuning", "FeedforwardTuning", "NoiseShapingTuning", "StageAdaptationTuning",
+    "BaseAdaptationTuning", "FormAdaptationTuning", "LawTuning", "GuardTuning",
+    "PID_PLUS", "SKYHOOK", "FEEDFORWARD", "NOISE_SHAPING", "STAGE_ADAPTATION", "BASE_ADAPTATION",
+    "FORM_ADAPTATION", "LAW", "GUARDS", "tuning_table",
+]
+
+
+def _t(default: float, unit: str, source: str):
+    """A tuning field: its default, unit and source."""
+    return field(default=default, metadata={"unit": unit, "source": source})
+
+
+@dataclass(frozen=True)
+class PidPlusTuning:
+    """PID+ of the stage (3.22).
+
+    Parameters
+    ----------
+    crossover_hz : float
+        Target crossover w_c / (2 pi) [Hz].
+    alpha : float
+        Lead ratio: tau_i = sqrt(1/alpha) / w_c, tau_p = 1 / (sqrt(1/alpha) w_c) [1].
+    zeta_n, zeta_d : float
+        Relative damping of the PID+'s complex zeros and of its roll-off poles [1].
+    """
+
+    crossover_hz: float = _t(100.0, "Hz", "thesis 3.3, (3.22)")
+    alpha: float = _t(0.1, "1", "thesis 3.3, (3.22)")
+    zeta_n: float = _t(1 / math.sqrt(2), "1", "thesis 3.3, (3.22)")
+    zeta_d: float = _t(1 / math.sqrt(2), "1", "thesis 3.3, (3.22)")
+
+
+@dataclass(frozen=True)
+class SkyhookTuning:
+    """Skyhook damping of the base (3.19).
+
+    Parameters
+    ----------
+    zeta : float
+        Target relative damping of the base modes [1].
+    integrator_cutoff_rad_s : float
+        Cut-off of the weak integrator that estimates the base velocity [rad/s].
+    integrator_order : int
+        Its order n of (3.15).
+    """
+
+    zeta: float = _t(0.7, "1", "thesis 3.3 after (3.19): k_v tuned for about 0.7 damping at the resonance")
+    integrator_cutoff_rad_s: float = _t(1.0, "rad/s", "thesis 3.3 after (3.19): weak integrators at 1 rad/s")
+    integrator_order: int = _t(1, "1", "thesis (3.19): one integration, acceleration to velocity; (3.15) with n = 1")
+
+
+@dataclass(frozen=True)
+class FeedforwardTuning:
+    """The weak integrators of the base feedforward (3.15)-(3.16), floor and base state estimates.
+
+    Parameters
+    ----------
+    weak_integrator_order : int
+        n of (3.16).
+    weak_integrator_hz : float
+        Cut-off alpha / (2 pi) [Hz].
+    """
+
+    weak_integrator_order: int = _t(3, "1", "thesis 4.1 (after [12], [22]), (3.15)-(3.16)")
+    weak_integrator_hz: float = _t(1.0, "Hz", "thesis 4.1 (after [12], [22]), (3.15)-(3.16)")
+
+
+@dataclass(frozen=True)
+class NoiseShapingTuning:
+    """The noise-shaping band-pass N of the filtered error (3.46), stage and base.
+
+    Parameters
+    ----------
+    f_low_hz, f_high_hz : float
+        Pass band [Hz].
+    high_order : int
+        Poles at the upper corner (stage and base): enough for N P2_hat^-1 to be proper.
+    stage_low_order : int
+        Zeros at s = 0 of the stage's N.
+    base_low_order : int
+        Zeros at s = 0 of the base's N: two cancel P2_hat^-1's 1/s^2, four leave a
+        fourth-order high-pass (see :mod:`controllers.base_adaptation`).
+    """
+
+    f_low_hz: float = _t(5.0, "Hz", "thesis 4.1 and 4.3: pass band 5 to 500 Hz")
+    f_high_hz: float = _t(500.0, "Hz", "thesis 4.1 and 4.3: pass band 5 to 500 Hz")
+    high_order: int = _t(2, "1", "chosen: the fewest poles that make N P2_hat^-1 proper (P2_hat^-1 ~ s^2)")
+    stage_low_order: int = _t(1, "1", "chosen: a first-order high-pass at f_low")
+    base_low_order: int = _t(6, "1", "chosen: 2 cancel 1/s^2 of P2_hat^-1, 4 keep weak-integrator drift and "
+                                     "floor motion below 5 Hz out (controllers.base_adaptation)")
+
+
+@dataclass(frozen=True)
+class StageAdaptationTuning:
+    """The filtered-error Kalman adaptation of the stage feedforward theta = [m_eq, m_eq d/m, m_eq k/m].
+
+    Parameters
+    ----------
+    r_noise : float
+        R, the filtered-error variance the law trusts [A^2].
+    sigma0_rel : float
+        Initial standard deviation per parameter, relative to its nominal value (P0 = diag(sigma0^2)).
+    q_drift_rel : float
+        Standard deviation of the parameter drift per sample, relative to the nominal value (Q).
+    lower_rel, upper_rel : float
+        Bounds, relative to the nominal value; updates are clipped to them.
+    """
+
+    r_noise: float = _t(1e-2, "A^2", "chosen (the adaptive scenario's): converges in seconds; 1e-6 is unstable "
+                                     "on this loop and trips the divergence guard")
+    sigma0_rel: float = _t(1.0, "1", "chosen: starting from 10 % of nominal (thesis 4.3) the error is 90 % of "
+                                     "the value, so one nominal value of uncertainty covers it")
+    q_drift_rel: float = _t(1e-7, "1 per sample", "thesis 3.5 after (3.52): Q keeps P from collapsing after "
+                                                  "convergence; chosen small, a random walk of 3e-5 of nominal "
+                                                  "over 10 s, below any measurable parameter noise")
+    lower_rel: float = _t(0.0, "1", "physics: mass, damping and stiffness are not negative")
+    upper_rel: float = _t(10.0, "1", "chosen: an order of magnitude above nominal, reached only by a runaway "
+                                     "update, which the bound then stops")
+
+
+@dataclass(frozen=True)
+class BaseAdaptationTuning:
+    """The filtered-error Kalman adaptation of the base's linear feedforward W (6 x 22).
+
+    Parameters
+    ----------
+    r_noise_factor : float
+        R per axis as this multiple of the variance the accelerometer noise leaves in the
+        filtered error (:meth:`controllers.base_adaptation.BaseAdaptation.sensor_noise_variance`).
+    sigma0_rel : float
+        Initial standard deviation of each gain relative to its nominal value (a zero keeps
+        a structural zero of W fixed).
+    q_resistance, q_other : float
+        Drift per sample of the gains containing the VCM resistance and of the others,
+        relative to their sigma0 (Q); 0: none.
+    bound_rel : float
+        Bounds +-bound_rel |W_nom|.
+    """
+
+    r_noise_factor: float = _t(1000.0, "1", "chosen: the exact gains leave about 25x the sensor-noise variance "
+                                            "(stage servo noise, floor below the band); 1000 keeps the first "
+                                            "gain changes gentle (controllers.base_adaptation)")
+    sigma0_rel: float = _t(1.0, "1", "chosen: from 10 % of nominal (thesis 4.3) the error is 90 % of the gain")
+    q_resistance: float = _t(0.0, "1 per sample", "chosen: off at the nominal resistance; thesis (3.52) "
+                                                  "gives these columns more drift when R changes "
+                                                  "(SimulationConfig.base_q_resistance sets it)")
+    q_other: float = _t(0.0, "1 per sample", "chosen: the mechanical gains do not drift (thesis 3.5 after (3.52))")
+    bound_rel: float = _t(10.0, "1", "chosen: an order of magnitude about nominal, reached only by a runaway update")
+
+
+@dataclass(frozen=True)
+class FormAdaptationTuning:
+    """The adaptation of the extended or nonlinear form's 22 physical parameters [pi_stage, k_s, d_s].
+
+    Parameters
+    ----------
+    sigma0_rel : float
+        Initial standard deviation relative to the nominal value.
+    sigma0_floor : float
+        Initial standard deviation of a parameter whose nominal value is zero (the stage's
+        centre-of-mass offsets and products of inertia) [their SI unit: kg m, kg m^2].
+    bound_rel, bound_floor : float
+        Bounds +-(bound_rel |theta_nom| + bound_floor).
+    q_rel : float
+        Drift per sample relative to sigma0 (Q); 0: none.
+    """
+
+    sigma0_rel: float = _t(1.0, "1", "chosen: as for W, from 10 % of nominal")
+    sigma0_floor: float = _t(1e-3, "kg m, kg m^2", "chosen: a 1 mm offset of the 0.17 kg stage's centre of mass is "
+                                                   "2e-4 kg m: the floor leaves such parameters free to move")
+    bound_rel: float = _t(10.0, "1", "chosen: as for W")
+    bound_floor: float = _t(1e-3, "kg m, kg m^2", "chosen: the same floor, so zero-nominal parameters get bounds too")
+    q_rel: float = _t(0.0, "1 per sample", "chosen: the physical parameters do not drift")
+
+
+@dataclass(frozen=True)
+class LawTuning:
+    """The baselines' tuning: FeRLS's forgetting factor and FeLMS's step (stage and base).
+
+    Parameters
+    ----------
+    rls_forgetting : float
+        lambda of FeRLS [1].
+    lms_step : float
+        Normalised step mu of FeLMS [1].
+    lms_eps : float
+        Regularisation of FeLMS's normalisation [1].
+    """
+
+    rls_forgetting: float = _t(0.99999, "1", "chosen (the adaptive scenario's): a memory of 1 / (1 - lambda) = "
+                                             "1e5 samples, 11 s at 9 kHz, about the stage's convergence time "
+                                             "(thesis 4.3)")
+    lms_step: float = _t(1e-3, "1", "chosen (the adaptive scenario's, commit 6ef4569): 0.01 made bursts on the "
+                                    "base's z; the stage then moves slowly (scripts/reproduce_adaptation.py --laws)")
+    lms_eps: float = _t(1e-12, "regressor units^2", "chosen: only guards the division at zero excitation")
+
+
+@dataclass(frozen=True)
+class GuardTuning:
+    """The divergence guard of every law (:class:`controllers.adaptation.Safeguards`).
+
+    Parameters
+    ----------
+    divergence_ratio : float
+        A sample is implausible when e_f^2 / S exceeds this (consistent filter: about 1).
+    divergence_samples : int
+        The guard's memory, the time constant of the running share of implausible samples [samples].
+    trip_share : float
+        The guard trips (and reverts the parameters) when the running share exceeds this.
+    reset_share : float
+        An alarm episode ends when the share falls below this.
+    """
+
+    divergence_ratio: float = _t(1e4, "1", "chosen: a 100-sigma innovation, far outside a consistent filter's "
+                                           "chi-square tail")
+    divergence_samples: int = _t(90, "samples", "chosen: 10 ms at 9 kHz, short against the adaptation's seconds; "
+                                                "with the compliant mode in P2_hat none of 18 floor records trips "
+                                                "it (commit 6ef4569, which dropped the base's 0.2 s window)")
+    trip_share: float = _t(0.5, "1", "chosen: most of the recent samples (a share, so that an oscillating "
+                                     "divergence trips it too)")
+    reset_share: float = _t(1e-3, "1", "chosen: the share has decayed for about 7 memories, exp(-7)")
+
+
+PID_PLUS = PidPlusTuning()
+"""The stage's PID+ (3.22)."""
+SKYHOOK = SkyhookTuning()
+"""The base's skyhook (3.19)."""
+FEEDFORWARD = FeedforwardTuning()
+"""The feedforward's weak integrators (3.15)-(3.16)."""
+NOISE_SHAPING = NoiseShapingTuning()
+"""N of the filtered errors (3.46)."""
+STAGE_ADAPTATION = StageAdaptationTuning()
+"""R, P0, Q and bounds of the stage adaptation."""
+BASE_ADAPTATION = BaseAdaptationTuning()
+"""R, P0, Q and bounds of the base's W."""
+FORM_ADAPTATION = FormAdaptationTuning()
+"""P0, Q and bounds of the extended / nonlinear forms' parameters."""
+LAW = LawTuning()
+"""FeRLS forgetting, FeLMS step."""
+GUARDS = GuardTuning()
+"""The divergence guard."""
+
+_BLOCKS = {"PID_PLUS": PID_PLUS, "SKYHOOK": SKYHOOK, "FEEDFORWARD": FEEDFORWARD, "NOISE_SHAPING": NOISE_SHAPING,
+           "STAGE_ADAPTATION": STAGE_ADAPTATION, "BASE_ADAPTATION": BASE_ADAPTATION,
+           "FORM_ADAPTATION": FORM_ADAPTATION, "LAW": LAW, "GUARDS": GUARDS}
+
+
+def tuning_table() -> list[tuple[str, float, str, str]]:
+    """Every tuning with its default, unit and source.
+
+    Returns
+    -------
+    list of (str, float, str, str)
+        (name "BLOCK.field", default, unit, source), in the order of this module.
+    """
+    return [(f"{name}.{f.name}", getattr(block, f.name), f.metadata["unit"], f.metadata["source"])
+            for name, block in _BLOCKS.items() for f in fields(block)]
