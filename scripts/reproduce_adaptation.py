@@ -146,6 +146,10 @@ def _base_figures(log: dict, plant, out: Path, before: slice, after: slice, fs: 
     """Figures 4.9 and 4.10 and the base part of the table; returns its markdown."""
     from avis_mb.app.analysis import psd, harmonic_psd
     from controllers.feedforward import thesis_W
+    from controllers.tuning import NOISE_SHAPING
+
+    config = log["attrs"].get("config")  # N's pass band as the run had it
+    band = (config or {}).get("base_band_hz") or (NOISE_SHAPING.f_low_hz, NOISE_SHAPING.f_high_hz)
 
     axes = AXES
     for name, key, unit, fig_no in (("filtered error", "e_filt_base", "V^2/Hz", "4_9"),
@@ -162,7 +166,7 @@ def _base_figures(log: dict, plant, out: Path, before: slice, after: slice, fs: 
             shown = shown[shown > 0]
             if shown.size:
                 ax.set_ylim(shown.min() / 3, shown.max() * 3)  # the decades the curves span in view
-            ax.axvspan(5, 500, color="0.9", zorder=0)
+            ax.axvspan(*band, color="0.9", zorder=0)
             ax.set_title(axes[i])
             ax.set_xlim(1, 2000)
             ax.grid(True, which="both", alpha=0.3)
