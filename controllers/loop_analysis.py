@@ -150,8 +150,9 @@ def base_responses(model: AvisModel, f_hz: NDArray[np.float64], skyhook: bool = 
     The compliance is the base acceleration per unit stage reference
     acceleration with the stage loop closed.  The reference's feedforward (the stage's and the
     base's r terms) is modelled as the controller runs it with its reference generator: read
-    ``dac + 1/2`` samples ahead, it arrives on time; the PID+ sees the error over the stage
-    feedback path.  Each path's delay is its exact response exp(-s n T) ZOH^holds
+    ``dac + 1/2`` samples ahead, it arrives on time, shaped by the hold's magnitude
+    (:meth:`avis_mb.model.delays.IoDelays.reference_feedforward`); the PID+ sees the error over
+    the stage feedback path.  Each path's delay is its exact response exp(-s n T) ZOH^holds
     (:meth:`avis_mb.model.delays.PathDelay.response`).
     """
     p = model.params
@@ -164,6 +165,7 @@ def base_responses(model: AvisModel, f_hz: NDArray[np.float64], skyhook: bool = 
     if delay_samples is not None:
         delays = IoDelays(fs_hz=delays.fs_hz, adc_samples=0, dac_samples=delay_samples)  # the transport only
     sky_path, ff_path, stage_path = delays.skyhook, delays.floor_feedforward, delays.stage_feedback
+    ref_ff = IoDelays.from_params(cp).reference_feedforward if delay_samples is None else delays.reference_feedforward
     kf, L, R = p.vcm.force_constant, p.vcm.inductance, p.vcm.resistance
     gains = skyhook_gains(AvisModel(cp), skyhook_zeta) * cp.vcm.resistance / cp.vcm.force_constant  # V/(m/s)
     W = thesis_W(cp)
@@ -178,6 +180,7 @@ def base_responses(model: AvisModel, f_hz: NDArray[np.float64], skyhook: bool = 
     for i, f in enumerate(f_hz):
         s = 2j * np.pi * f
         d_sky, d_ff, d_stage = sky_path.response(f)[0], ff_path.response(f)[0], stage_path.response(f)[0]
+        d_ref = ref_ff(f)[0]  # the previewed reference's feedforwards: the hold's magnitude
         vcm = kf / (L * s + R)
         H = np.polyval(hn, s) / np.polyval(hd, s) if weak_integrators else 1.0 / s
         Hs = np.polyval(sn, s) / np.polyval(sd, s)
@@ -203,10 +206,10 @@ def base_responses(model: AvisModel, f_hz: NDArray[np.float64], skyhook: bool = 
         r = 1.0 / s**2
         u_r = np.zeros(8, dtype=complex)
         if stage_control:
-            u_r[6] = (kstage + kfm * (stage_ff @ np.array([s * s, s, 1.0]))) * r
+            u_r[6] = (kstage + kfm * d_ref * (stage_ff @ np.array([s * s, s, 1.0]))) * r
         if feedforward:
             psi_r = np.array([s**3, s**2, s, 1.0]) * r
-            u_r[:6] = vcm * (W[:, 18:22] @ psi_r)
+            u_r[:6] = vcm * d_ref * (W[:, 18:22] @ psi_r)
         x = np.linalg.solve(M, B @ u_r)
         C[i] = s * x[8:14]
     return BaseResponses(f_hz=np.asarray(f_hz), transmissibility=T, compliance=C)

@@ -143,6 +143,30 @@ def test_the_closed_loop_follows_the_linearised_transmissibility_with_feedforwar
     assert np.max(np.abs(err_db[away])) < tol_db, err_db
 
 
+@pytest.mark.parametrize("f_hz", [60.0, 150.0])
+def test_the_reference_compliance_follows_the_delay_model(tmp_path, f_hz):
+    """Skyhook on, base feedforward off, stage PID+ and inversion feedforward on a sinusoidal reference:
+    the simulated a_i,x / r'' against base_responses' compliance, within 0.05 dB and 0.5 degrees.  The
+    stage feedforward reads the reference dac + 1/2 samples ahead and lands on time; the PID+ sees the
+    stage feedback path (2.5 samples).  (Both on the raw two-sample delay: 1.7 dB / 18 degrees off
+    at 150 Hz.)"""
+    model = AvisModel.default()
+    plant = Plant(model, FS)
+    plant.static_equilibrium()
+    amp = 1e-6
+    ctrl = AvisController(model, skyhook=True, base_ff=None, reference=Sinusoid(amp, f_hz, FS))
+    n_settle, n_meas = int(0.4 * FS), int(round(np.ceil(0.2 * f_hz) * FS / f_hz))
+    run_loop(SimulatedIO(plant, None, noise=False), ctrl, Sinusoid(amp, f_hz, FS), n_settle + n_meas,
+             RunLog(tmp_path / "c.h5", {"fs_hz": FS}))
+    data = read_log(tmp_path / "c.h5")
+    a, r2 = data["a_i_true"][n_settle:, 0], data["r"][n_settle:, 2]
+    phasor = np.exp(-2j * np.pi * f_hz * np.arange(n_meas) / FS)
+    c_sim = (a @ phasor) / (r2 @ phasor) / zoh(f_hz, FS)[0]  # a_i_true is the mean over the sample
+    c_pred = base_responses(model, np.array([f_hz]), skyhook=True).compliance[0, 0]
+    assert abs(20 * np.log10(abs(c_sim / c_pred))) < 0.05 and abs(np.degrees(np.angle(c_sim / c_pred))) < 0.5, (
+        c_sim, c_pred)
+
+
 def test_frequency_analysis_script_writes_its_figures(tmp_path, run_script):
     from pathlib import Path
 

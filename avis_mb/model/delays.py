@@ -25,13 +25,15 @@ skyhook                       adc + dac  2      3   (base accelerometer -> base 
 base secondary path           adc + dac  2      3   (base voltage -> measured a_i; = skyhook)
 stage feedback                adc + dac  1      2.5 (encoder -> stage force)
 stage secondary path          adc + dac  1      2.5 (stage current -> encoder)
+actuation                     dac        1      1.5 (command -> actuator)
 ============================  =========  =====  =======================================
 
 The base adaptation aligns the voltages with the measured acceleration they caused over the
 base secondary path, 3 whole samples (:attr:`IoDelays.base_adaptation_samples`), the base's
 identified P2 has the same structure (ZOH^2 and the transport, :meth:`PathDelay.response`),
-the stage feedforward previews the reference by ``dac + 1/2`` samples
-(:attr:`IoDelays.reference_lead_s`) and the PID+ compares the encoder with the reference of
+the feedforwards preview a known reference by ``dac + 1/2`` samples
+(:attr:`IoDelays.reference_lead_s`), the actuation path's mean delay, so that what is left of
+it is the hold's magnitude, ZOH(s) e^{sT/2} = sinc (:meth:`IoDelays.reference_feedforward`), and the PID+ compares the encoder with the reference of
 ``adc`` samples ago (:attr:`IoDelays.reference_lag_s`).
 """
 
@@ -184,6 +186,28 @@ class IoDelays:
     def stage_secondary(self) -> PathDelay:
         """Stage current to encoder, the structure of the identified stage P2: transport + ZOH (2.5 by default)."""
         return self._path(1)
+
+    @property
+    def actuation(self) -> PathDelay:
+        """Command to actuator: the DAC's delay and its hold (1.5 samples by default)."""
+        return PathDelay(self.dac_samples, 1, self.fs_hz)
+
+    def reference_feedforward(self, f_hz: NDArray[np.float64] | float) -> NDArray[np.complex128]:
+        """Response of a feedforward on a previewed reference: e^{s lead} times the actuation path.
+
+        Parameters
+        ----------
+        f_hz : float or ndarray
+            Frequencies [Hz].
+
+        Returns
+        -------
+        ndarray of complex
+            exp(s reference_lead_s) exp(-s dac T) ZOH(s); real, sin(pi f T) / (pi f T), with the
+            default lead.
+        """
+        f = np.atleast_1d(np.asarray(f_hz, dtype=float))
+        return np.exp(2j * np.pi * f * self.reference_lead_s) * self.actuation.response(f)
 
     @property
     def base_adaptation_samples(self) -> int:
