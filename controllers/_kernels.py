@@ -201,7 +201,7 @@ def filter_bank_step(P, T, X, wk, u, y):  # pragma: no cover - compiled
                 X[ox + r * c + j] = wk[r]
 
 
-@kernel(fastmath=False)
+@kernel(fastmath=False, inline="always")  # inlined into the two cores: no compilation of its own
 def controller_linear_part(P, T, X, wk, u, y, floor_acc, base_acc, encoder, rr, W, gain_v, mode, lead,
                            out):  # pragma: no cover - compiled
     """The filter bank, skyhook, predicted floor state psi and linear base feedforward of one controller sample.

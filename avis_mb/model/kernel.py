@@ -66,7 +66,7 @@ def pack_parameters(model, fs_hz: float = 9000.0, substeps: int = 1) -> np.ndarr
     return out
 
 
-@kernel
+@kernel(inline="always")  # inlined into its callers: one compilation less per caller
 def parameter_views(P):  # pragma: no cover - compiled
     """(masses, inertias, offsets, K_dd, D_dd, K_df, D_df, constants) as views into P."""
     return (P[_M0:_M1], P[_I0:_I1].reshape(_I_SHAPE), P[_O0:_O1], P[_KDD0:_KDD1].reshape(_KDD_SHAPE),
@@ -276,7 +276,7 @@ def rk4_sample_into(x, gen, f0, f1, f2, v_cmd, kf, Rc, Lc, dt, substeps, masses,
             x[16 + i] = i_ss + (x[16 + i] - i_ss) * e_full
 
 
-@kernel
+@kernel(inline="always")  # inlined into its callers: one compilation less per caller
 def floor_forces_into(floor, Kdf, Ddf, f):  # pragma: no cover - compiled
     """Suspension forces of the floor motion over a sample, f(s) = f[0] + s (f[1] + s f[2]).
 

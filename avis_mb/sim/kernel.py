@@ -32,7 +32,7 @@ _P_KF, _P_R, _P_L, _P_KFM, _P_VLIM, _P_ILIM, _P_DT, _P_SUB, _P_TS = (
 _T_AI, _T_AF, _T_QI, _T_XM = (TRUTH.offset(n) for n in ("a_i", "a_f", "q_i", "dx_m"))
 
 
-@kernel
+@kernel(inline="always")  # inlined into actuate_sample (compiled on its own where Plant.step calls it)
 def plant_sample(S, P, volts, current):  # pragma: no cover - compiled
     """One controller sample of the plant in S: command hold with limits, floor forces, RK4, floor advance.
 
