@@ -138,3 +138,35 @@ def test_an_edited_layout_reaches_the_kernels_that_read_it(tree):
     moved = _run(tree, CALLER_ROW)
     assert moved["columns"] == {"spare": [None, None], **EXPECTED_ROW}  # the spare channel stays NaN (None)
     assert moved["stats"][1] >= 1
+
+
+CALLER_LINEAR = r'''
+import json
+import numpy as np
+import controllers._ff_kernel as ffk
+from avis_mb.app.scenarios import SimulationConfig, build_controller
+from avis_mb.io.interface import Measurement
+
+meas = Measurement(floor_acc=np.full(6, 1e-3), base_acc=np.full(6, -1e-3), stage_position=1e-6, sample=9, time=0.001)
+out = {}
+for name in ("passive", "fb", "fb+ff-linear"):
+    ctrl = build_controller(SimulationConfig(scenario=name))
+    ctrl.step(meas, np.array(ctrl.reference.at(meas.time)))
+    out[name] = {k: len(getattr(ffk, k).signatures) for k in ("nonlinear_voltage", "subtree_tau_rate", "_evaluate")}
+print(json.dumps(out))
+'''
+
+
+def test_the_linear_scenarios_do_not_compile_the_nonlinear_feedforward(tmp_path):
+    """The controller of passive, fb and fb+ff-linear runs without compiling the nonlinear feedforward kernels.
+
+    On an empty cache: a cached caller loads without compiling its callees, so only a cold run shows it.
+    """
+    env = {k: v for k, v in os.environ.items() if not k.startswith(("NUMBA_", "AVIS_"))}
+    env["AVIS_CACHE_DIR"] = str(tmp_path / "cache")
+    done = subprocess.run([sys.executable, "-c", CALLER_LINEAR], env=env, cwd=ROOT, capture_output=True, text=True,
+                          timeout=600)
+    assert done.returncode == 0, done.stderr
+    compiled = json.loads(done.stdout.strip().splitlines()[-1])
+    assert compiled == {name: {"nonlinear_voltage": 0, "subtree_tau_rate": 0, "_evaluate": 0}
+                        for name in ("passive", "fb", "fb+ff-linear")}
