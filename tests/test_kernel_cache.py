@@ -170,3 +170,29 @@ def test_the_linear_scenarios_do_not_compile_the_nonlinear_feedforward(tmp_path)
     compiled = json.loads(done.stdout.strip().splitlines()[-1])
     assert compiled == {name: {"nonlinear_voltage": 0, "subtree_tau_rate": 0, "_evaluate": 0}
                         for name in ("passive", "fb", "fb+ff-linear")}
+
+
+def test_the_cache_root_follows_the_environment(monkeypatch, tmp_path):
+    """$AVIS_CACHE_DIR, else $NUMBA_CACHE_DIR/avis, else the user cache; numba's own setting untouched."""
+    import numba
+
+    from avis_mb.model import jit
+
+    before = numba.config.CACHE_DIR
+    monkeypatch.setenv("AVIS_CACHE_DIR", str(tmp_path / "a"))
+    monkeypatch.setenv("NUMBA_CACHE_DIR", str(tmp_path / "n"))
+    assert jit.cache_root() == tmp_path / "a"
+    monkeypatch.delenv("AVIS_CACHE_DIR")
+    assert jit.cache_root() == tmp_path / "n" / "avis"
+    monkeypatch.delenv("NUMBA_CACHE_DIR")
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "x"))
+    assert jit.cache_root() == tmp_path / "x" / "avis" / "numba"
+
+    def twice(x):
+        return 2.0 * x
+
+    monkeypatch.setenv("AVIS_CACHE_DIR", str(tmp_path / "a"))
+    compiled = jit.kernel(twice)
+    assert compiled(1.5) == 3.0
+    assert numba.config.CACHE_DIR == before
+    assert Path(compiled.stats.cache_path).is_relative_to(tmp_path / "a")

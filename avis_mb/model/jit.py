@@ -83,7 +83,8 @@ def _roots(module: str, path: Path) -> list[Path]:
     """Directories holding our top-level packages: first the one ``module`` was loaded from."""
     parts = module.split(".")
     depth = len(parts) if path.name == "__init__.py" else len(parts) - 1
-    roots = [path.resolve().parents[depth]]
+    resolved = path.resolve()
+    roots = [resolved.parents[depth]] if depth < len(resolved.parents) else []
     for top in PACKAGES:
         try:
             spec = importlib.util.find_spec(top)
