@@ -65,7 +65,8 @@ from .filters import FilterBank, tf_filter
 from .stage_adaptation import noise_shaping_tf
 from .tuning import BASE_ADAPTATION, FORM_ADAPTATION, LAW, NOISE_SHAPING
 
-__all__ = ["RESISTANCE_COLUMNS", "base_secondary_path", "local_modes", "BaseAdaptation"]
+__all__ = ["RESISTANCE_COLUMNS", "base_secondary_path", "local_modes", "BaseErrorFilter", "BaseAdaptation",
+           "FormAdaptation"]
 
 Array = NDArray[np.float64]
 
@@ -140,7 +141,9 @@ class BaseAdaptation:
                  f_low_hz: float = NOISE_SHAPING.f_low_hz, f_high_hz: float = NOISE_SHAPING.f_high_hz,
                  guards: Safeguards | None = None, p2: tuple[Array, Array, Array] | None = None,
                  law: str = "fekf", forgetting: float = LAW.rls_forgetting, mu: float = LAW.lms_step) -> None:
-        self._build_filters(model, 22, f_low_hz, f_high_hz, p2)
+        self.filter = BaseErrorFilter(model, 22, f_low_hz, f_high_hz, p2)
+        self.delay = self.filter.delay
+        self._pred = np.zeros(6)
         # the law runs on gains scaled per column (theta = W / scale, phi' = scale * phi): the columns of W
         # span some 20 orders of magnitude, too many for the covariance update in double precision
         sigma0 = np.array(np.broadcast_to(np.asarray(sigma0, dtype=float), (6, 22)))
@@ -158,14 +161,77 @@ class BaseAdaptation:
                                 upper=None if guards.upper is None else guards.upper / scale,
                                 divergence_ratio=guards.divergence_ratio, divergence_samples=guards.divergence_samples,
                                 freeze_outside_bounds=guards.freeze_outside_bounds)
-        self.law = block_law(law, W0 / scale, P0, R=self._r_noise(r_noise), Q=Q if np.any(Q) else None,
+        self.law = block_law(law, W0 / scale, P0, R=self.filter.r_noise(r_noise), Q=Q if np.any(Q) else None,
                              guards=guards, forgetting=forgetting, mu=mu)
         self._W = W0.copy()
         self._phi_scaled = np.zeros(22)
 
-    def _build_filters(self, model: AvisModel, n_regressor: int, f_low_hz: float, f_high_hz: float,
-                       p2: tuple | None) -> None:
-        """N P2_hat^-1 on a_i, N on the delayed base voltages and on the delayed regressor (n entries), in one bank."""
+    @property
+    def last_error(self) -> Array:
+        """The filtered error (innovation) of the last sample [V] (6)."""
+        return self.filter.last_error
+
+    def sensor_noise_variance(self) -> Array:
+        """Variance per axis [V^2] the accelerometers' noise leaves in the filtered error.
+
+        Returns
+        -------
+        ndarray, shape (6,)
+            See :meth:`BaseErrorFilter.sensor_noise_variance`.
+        """
+        return self.filter.sensor_noise_variance()
+
+    @property
+    def W(self) -> Array:
+        """Current gains (6, 22) [V per unit of each psi entry]; updated in place every adapted sample."""
+        return self._W
+
+    def step(self, base_acc: Array, v_base: Array, psi: Array, adapt: bool = True) -> Array:
+        """One sample.
+
+        Parameters
+        ----------
+        base_acc : ndarray, shape (6,)
+            Measured base acceleration of this sample [m/s^2, rad/s^2].
+        v_base : ndarray, shape (6,)
+            Base voltages the controller outputs this sample, feedback and feedforward [V] (as
+            commanded: a sample the amplifiers clip biases the error; the run reports them).
+        psi : ndarray, shape (22,)
+            The regressor the feedforward used this sample.
+        adapt : bool
+            Update the gains (the filters always run).
+        """
+        ef, phi = self.filter.step(base_acc, v_base, psi)
+        ef -= np.dot(self._W, phi, out=self._pred)
+        if adapt and self.filter.finite and not self.law.frozen:
+            np.multiply(phi, self.scale, out=self._phi_scaled)
+            np.multiply(self.law.update(self._phi_scaled, ef), self.scale, out=self._W)
+        return self._W
+
+
+class BaseErrorFilter:
+    """The filtered error of the base adaptation and its filtered regressor, one sample at a time.
+
+    N P2_hat^-1 on the measured base acceleration, N on the base voltages and on the regressor,
+    both delayed by the base secondary path's samples (:class:`avis_mb.model.delays.IoDelays`),
+    in one compiled filter bank; P2_hat^-1 = (L s + R) / k_f (M s^2 + D s + K) / s^2 (3.24)-(3.26)
+    with local modes.  Shared by :class:`BaseAdaptation` (one regressor row for all axes) and
+    :class:`FormAdaptation` (a full 6x22 regressor).
+
+    Parameters
+    ----------
+    model : AvisModel
+        The controller's model: the VCM constants, delays, noise density and (without ``p2``) P2_hat.
+    n_regressor : int
+        Entries of the regressor filtered alongside (22 or 132).
+    f_low_hz, f_high_hz : float
+        Pass band of the noise-shaping filter N [Hz].
+    p2 : (M, D, K) or (M, D, K, modes), optional
+        An identified P2_hat instead of the model's linearisation (see :class:`BaseAdaptation`).
+    """
+
+    def __init__(self, model: AvisModel, n_regressor: int, f_low_hz: float = NOISE_SHAPING.f_low_hz,
+                 f_high_hz: float = NOISE_SHAPING.f_high_hz, p2: tuple | None = None) -> None:
         p = model.params
         fs, vcm = p.io.fs_hz, p.vcm
         self._noise_density = p.io.accelerometer_noise_density
@@ -198,7 +264,8 @@ class BaseAdaptation:
         y = self._bank.y
         # N P2^-1 a = [K D M] [y0; y1; y2], the pieces N (Ls+R)/k_f s^k / s^2 a for k = 0, 1, 2
         self._kdm = np.hstack([self.K, self.D, self.M])
-        self._nfb = y[18:24]  # N V
+        self.filtered_voltage = y[18:24]
+        """N V of the delayed base voltages, this sample [V] (6): the error's first term."""
         self._phi = y[24:24 + n_regressor]
         self._ring = np.zeros((self.delay + 1, 6 + n_regressor))  # [V, regressor] of the last delay + 1 samples
         self._mode_axes = np.array(list(self.modes), dtype=np.int64)
@@ -206,7 +273,8 @@ class BaseAdaptation:
         self._ef = np.zeros(6)
         self.last_error = self._ef
         """The filtered error (innovation) of the last sample [V] (6)."""
-        self._pred = np.zeros(6)
+        self.finite = True
+        """Whether the last sample's filtered error was finite."""
 
     def sensor_noise_variance(self) -> Array:
         """Variance per axis [V^2] the accelerometers' white noise leaves in the filtered error.
@@ -230,7 +298,25 @@ class BaseAdaptation:
                 out[i] += x @ cov @ x
         return out * self._noise_sigma**2
 
-    def _r_noise(self, r_noise: float | Array | None) -> Array:
+    def r_noise(self, r_noise: float | Array | None = None) -> Array:
+        """R per axis [V^2]: the value given, checked, or by default a multiple of :meth:`sensor_noise_variance`.
+
+        Parameters
+        ----------
+        r_noise : float or ndarray, shape (6,), optional
+            Variance of the filtered error per axis [V^2]; default ``BASE_ADAPTATION.r_noise_factor``
+            (:mod:`controllers.tuning`) times the accelerometer noise's share.
+
+        Returns
+        -------
+        ndarray, shape (6,)
+            R [V^2].
+
+        Raises
+        ------
+        ConfigError
+            A non-positive or non-finite value, or the default without a sensor-noise density.
+        """
         if r_noise is None and not self._noise_sigma > 0:
             raise ConfigError("the default r_noise follows io.accelerometer_noise_density, which is "
                              f"{self._noise_density:g} in the controller's parameters: give r_noise [V^2] explicitly")
@@ -241,45 +327,36 @@ class BaseAdaptation:
             raise ConfigError(f"r_noise must be positive and finite [V^2] (one value or six), got {r_noise}")
         return r
 
-    def _filtered(self, base_acc: Array, v_base: Array, regressor: Array) -> tuple[Array, Array]:
-        """N [V - P2_hat^-1 a_i] (6) and the filtered, delayed regressor of this sample (buffers reused)."""
-        # the commands of adc + dac + 1 samples ago: the measurement reflects them through the DAC's
-        # zero-order hold and the accelerometers' mean over a sample, half a sample each
-        bank = self._bank
-        self._finite = base_error_step(bank.P, bank.T, bank.X, bank.wk, bank.u, bank.y, self._ring, self._k, base_acc,
-                                       v_base, regressor, self._kdm, self._mode_axes, self._ef)
-        self._k += 1
-        return self._ef, self._phi
-
-    @property
-    def W(self) -> Array:
-        """Current gains (6, 22) [V per unit of each psi entry]; updated in place every adapted sample."""
-        return self._W
-
-    def step(self, base_acc: Array, v_base: Array, psi: Array, adapt: bool = True) -> Array:
-        """One sample.
+    def step(self, base_acc: Array, v_base: Array, regressor: Array) -> tuple[Array, Array]:
+        """One sample: N [V - P2_hat^-1 a_i] and the filtered, delayed regressor (buffers reused).
 
         Parameters
         ----------
         base_acc : ndarray, shape (6,)
-            Measured base acceleration of this sample [m/s^2, rad/s^2].
+            Measured base acceleration [m/s^2, rad/s^2].
         v_base : ndarray, shape (6,)
-            Base voltages the controller outputs this sample, feedback and feedforward [V] (as
-            commanded: a sample the amplifiers clip biases the error; the run reports them).
-        psi : ndarray, shape (22,)
-            The regressor the feedforward used this sample.
-        adapt : bool
-            Update the gains (the filters always run).
+            Base voltages commanded this sample [V].
+        regressor : ndarray, shape (n_regressor,)
+            The regressor of this sample (delayed with the voltages before filtering).
+
+        Returns
+        -------
+        error : ndarray, shape (6,)
+            N [V - P2_hat^-1 a_i] of the delayed voltages [V] (:attr:`last_error`, which the caller
+            turns into the innovation by subtracting its prediction in place).
+        regressor : ndarray, shape (n_regressor,)
+            N applied to the delayed regressor.
         """
-        ef, phi = self._filtered(base_acc, v_base, psi)
-        ef -= np.dot(self._W, phi, out=self._pred)
-        if adapt and self._finite and not self.law.frozen:
-            np.multiply(self._phi, self.scale, out=self._phi_scaled)
-            np.multiply(self.law.update(self._phi_scaled, ef), self.scale, out=self._W)
-        return self._W
+        # the commands of adc + dac + 1 samples ago: the measurement reflects them through the DAC's
+        # zero-order hold and the accelerometers' mean over a sample, half a sample each
+        bank = self._bank
+        self.finite = base_error_step(bank.P, bank.T, bank.X, bank.wk, bank.u, bank.y, self._ring, self._k, base_acc,
+                                       v_base, regressor, self._kdm, self._mode_axes, self._ef)
+        self._k += 1
+        return self._ef, self._phi
 
 
-class FormAdaptation(BaseAdaptation):
+class FormAdaptation:
     """Filtered-error Kalman adaptation of the extended or nonlinear base feedforward through its regressor.
 
     Both forms are linear in theta = [pi_stage (10), k_s (6), d_s (6)] (the stage's inertial
@@ -317,7 +394,8 @@ class FormAdaptation(BaseAdaptation):
         self.nonlinear = not hasattr(form, "force_regressor")
         if not hasattr(form, "set_theta"):
             raise ValueError("FormAdaptation adapts the extended or the nonlinear feedforward")
-        self._build_filters(model, 132, f_low_hz, f_high_hz, p2)
+        self.filter = BaseErrorFilter(model, 132, f_low_hz, f_high_hz, p2)
+        self._pred = np.zeros(6)
         self.form = form
         self._fs = model.params.io.fs_hz
         self._phi_prev = None
@@ -328,7 +406,7 @@ class FormAdaptation(BaseAdaptation):
         self.scale = scale
         rel = np.asarray(sigma0, dtype=float) / scale
         q = np.diag((q_rel * rel) ** 2) if q_rel else None
-        self.law = FeKF(np.asarray(theta0, dtype=float) / scale, np.diag(rel**2), R=np.diag(self._r_noise(r_noise)), Q=q,
+        self.law = FeKF(np.asarray(theta0, dtype=float) / scale, np.diag(rel**2), R=np.diag(self.filter.r_noise(r_noise)), Q=q,
                         guards=guards)
         self._theta = np.array(theta0, dtype=float)
         self._phi_v = np.zeros((6, 22))
@@ -338,6 +416,11 @@ class FormAdaptation(BaseAdaptation):
     def theta(self) -> Array:
         """Current parameters [pi_stage, k_s, d_s] (22)."""
         return self._theta
+
+    @property
+    def last_error(self) -> Array:
+        """The filtered error (innovation) of the last sample [V] (6)."""
+        return self.filter.last_error
 
     def voltage_regressor(self, d: Array, dd: Array, q_b: Array | None = None, v_b: Array | None = None) -> Array:
         """Phi_V (6x22) of this sample, V = Phi_V theta (an internal buffer)."""
@@ -356,9 +439,9 @@ class FormAdaptation(BaseAdaptation):
     def step(self, base_acc: Array, v_base: Array, d: Array, dd: Array, adapt: bool = True,
              q_b: Array | None = None, v_b: Array | None = None) -> Array:
         """One sample (see :meth:`BaseAdaptation.step`); d, dd (and the base estimate) as the feedforward used them."""
-        ef, phi = self._filtered(base_acc, v_base, self.voltage_regressor(d, dd, q_b, v_b).ravel())
+        ef, phi = self.filter.step(base_acc, v_base, self.voltage_regressor(d, dd, q_b, v_b).ravel())
         ef -= np.dot(phi.reshape(6, 22), self._theta, out=self._pred)
-        if adapt and self._finite and not self.law.frozen:
+        if adapt and self.filter.finite and not self.law.frozen:
             w = self.law.update(phi.reshape(6, 22) * self.scale, ef)
             np.multiply(w, self.scale, out=self._theta)
         return self._theta

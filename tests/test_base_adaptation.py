@@ -33,7 +33,7 @@ def _model_error(model, rng, p2=None):
         meas = io.read()
         cmd.base_voltage[:] = volts[k]
         ba.step(meas.base_acc, volts[k], np.zeros(22), adapt=False)
-        n_fb[k] = ba._nfb
+        n_fb[k] = ba.filter.filtered_voltage
         p2_inv[k] = n_fb[k] - ba.last_error
         io.write(cmd)
     s = slice(n // 4, n)
