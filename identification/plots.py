@@ -54,7 +54,7 @@ def plot_stage(frf: FRF, fit: StageFit, fs_hz: float, path: Path) -> Path:
     ax[2].set_xlabel("frequency [Hz]")
     for a in ax:
         a.grid(True, which="both", alpha=0.3)
-    fig.suptitle("Stage secondary path, current to encoder (cf. thesis fig. 5.3)")
+    fig.suptitle("Stage secondary path, current to encoder (cf. thesis fig. 5.4)")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
@@ -105,7 +105,7 @@ def plot_base(frf: FRF, fit: BaseFit, fs_hz: float, path: Path, true: np.ndarray
     axs[1, 0].set_ylabel("phase [deg]")
     axs[2, 0].set_ylabel("coherence")
     axs[0, 0].legend(fontsize=7)
-    fig.suptitle("Base secondary path, diagonal entries, VCM voltage to base acceleration (cf. thesis fig. 5.4)")
+    fig.suptitle("Base secondary path, diagonal entries, VCM voltage to base acceleration (cf. thesis fig. 5.3)")
     fig.tight_layout()
     fig.savefig(path, dpi=100)
     plt.close(fig)

@@ -161,5 +161,5 @@ def test_identify_cli_writes_figures_and_files(tmp_path, run_script):
     res = run_script("scripts/identify.py", "--path", "stage", "--out", str(tmp_path))
     assert res.returncode == 0, res.stderr
     assert "stage: m_eq" in res.stdout and "delay 2 samples" in res.stdout
-    for name in ("fig5_3_stage_frf.png", "identified.toml", "identification.json", "stage_excitation.h5"):
+    for name in ("fig5_4_stage_frf.png", "identified.toml", "identification.json", "stage_excitation.h5"):
         assert (tmp_path / name).stat().st_size > 100, name

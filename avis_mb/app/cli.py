@@ -166,7 +166,7 @@ def _cmd_identify(args: argparse.Namespace) -> int:
         if args.path in ("stage", "both"):
             stage, frf = identify_stage(params, out, amplitude=args.stage_amplitude, seed=args.seed,
                                         noise=not args.no_noise)
-            plot_stage(frf, stage, fs, out / "fig5_3_stage_frf.png")
+            plot_stage(frf, stage, fs, out / "fig5_4_stage_frf.png")
             true = {"m_eq": params.stage.body.mass / params.stage.force_constant,
                     "d_eq": params.stage.damping / params.stage.force_constant,
                     "k_eq": params.stage.stiffness / params.stage.force_constant}
@@ -182,7 +182,7 @@ def _cmd_identify(args: argparse.Namespace) -> int:
             base, bfrf = identify_base(params, out, amplitude=args.base_amplitude, seed=args.seed,
                                        noise=not args.no_noise)
             true = true_base_p2(params, bfrf.f_hz)
-            plot_base(bfrf, base, fs, out / "fig5_4_base_frf.png", true)
+            plot_base(bfrf, base, fs, out / "fig5_3_base_frf.png", true)
             band = (bfrf.f_hz >= 5) & (bfrf.f_hz <= 500)
             fitted = base.model(bfrf.f_hz[band], fs)
             ratio = [fitted[:, i, i] / true[band, i, i] for i in range(6)]  # the diagonal (off-diagonals can be 0)
