@@ -171,7 +171,28 @@ class FeKF(_Law):
         self.P_d = None if P_d is None else np.array(P_d, dtype=float)
 
     def update(self, phi: Array, e: Array) -> Array:
-        """One sample: filtered regressor Phi (m x p) and filtered error e_f (m). Returns w."""
+        """One sample: filtered regressor Phi (m x p) and filtered error e_f (m). Returns w.
+
+        Implements (3.47)-(3.52): S = Phi P Phi^T + R, K = P Phi^T S^-1, w <- w + K e_f,
+        P <- (P - K Phi P) / lambda + Q; with ``P_d`` the Stenlund-Gustafsson update replaces
+        forgetting and Q.  A non-finite sample is skipped (counted in ``skipped``), a frozen law
+        does nothing; afterwards the divergence guard sees e_f^T S^-1 e_f / m and the bounds are
+        applied.
+
+        Parameters
+        ----------
+        phi : ndarray, shape (m, p) or (p,)
+            Filtered regressor Phi = N Psi_hat (3.47), in the units of the output per parameter
+            unit (a 1-D phi is one row).
+        e : ndarray, shape (m,) or float
+            Filtered error e_f = N P2_hat^-1 e (3.46), in the units of the feedforward output
+            (e.g. [V] for the base, [A] for the stage).
+
+        Returns
+        -------
+        ndarray, shape (p,)
+            The parameters w_hat(k|k) (the law's own array, updated in place).
+        """
         phi = np.atleast_2d(np.asarray(phi, dtype=float))
         e = np.atleast_1d(np.asarray(e, dtype=float))
         if not self._usable(phi, e):
@@ -262,7 +283,23 @@ class FeKFBlock(_Law):
         return self.w
 
     def kernel_args(self, phi: Array, e: Array) -> tuple:
-        """The arguments of :func:`controllers._kernels.fekf_block_update` for this law (its state buffer)."""
+        """The arguments of :func:`controllers._kernels.fekf_block_update` for this law (its state buffer).
+
+        For callers that run the compiled update themselves (e.g. inside a compiled controller
+        step); they then own the skip count and the divergence guard.
+
+        Parameters
+        ----------
+        phi : ndarray, shape (p,)
+            Shared filtered regressor (3.53).
+        e : ndarray, shape (m,)
+            Filtered errors e_f (3.46), one per row.
+
+        Returns
+        -------
+        tuple
+            (state buffer S, phi, e, forgetting factor, P_d or an empty (0, 0, 0) array).
+        """
         return self._S, phi, e, self._forget, self._pd
 
     def repeat(self, phi: Array, e: Array, n: int) -> tuple[float, int]:
@@ -296,6 +333,26 @@ class FeKFBlock(_Law):
 
         Runs the compiled kernel :func:`controllers._kernels.fekf_block_update`, which also
         checks the input and applies the bounds; the divergence guard is checked here.
+        Implements (3.47)-(3.53) row by row with scalar innovations s_i = phi^T P_i phi + R_i.
+        A non-finite sample is skipped (counted in ``skipped``); a frozen law does nothing.
+
+        Parameters
+        ----------
+        phi : ndarray, shape (p,)
+            Shared filtered regressor N psi_hat (3.53), in the units of the output per parameter unit.
+        e : ndarray, shape (m,)
+            Filtered errors e_f = N P2_hat^-1 e (3.46), one per row, in the units of the output
+            (e.g. [V] for the base VCMs).
+
+        Returns
+        -------
+        ndarray, shape (m, p)
+            The parameters W (the law's own array, updated in place).
+
+        Raises
+        ------
+        ValueError
+            When the sizes of phi and e do not fit the law's m rows of p parameters.
         """
         if self.frozen:
             return self.w
@@ -376,10 +433,28 @@ class FeLMS(_Law):
 
     @property
     def W(self) -> Array:
+        """The parameters, one row per output."""
         return self.w
 
     def update(self, phi: Array, e: Array) -> Array:
-        """One sample: shared filtered regressor phi (p) and filtered errors e_f (m). Returns W."""
+        """One sample: shared filtered regressor phi (p) and filtered errors e_f (m). Returns W.
+
+        W_i <- W_i + mu e_i g_i / (eps + phi^T g_i) with g_i = s_i^2 phi.  A non-finite sample
+        is skipped (counted in ``skipped``), a frozen law does nothing; afterwards the divergence
+        guard sees max_i e_i^2 / R_i (0 without ``R``) and the bounds are applied.
+
+        Parameters
+        ----------
+        phi : ndarray, shape (p,)
+            Shared filtered regressor, in the units of the output per parameter unit.
+        e : ndarray, shape (m,)
+            Filtered errors e_f = N P2_hat^-1 e (3.46), one per row, in the units of the output.
+
+        Returns
+        -------
+        ndarray, shape (m, p)
+            The parameters W (the law's own array, updated in place).
+        """
         if not self._usable(phi, e):
             return self.w
         self._w_before[...] = self.w
@@ -408,6 +483,37 @@ def block_law(kind: str, W0: Array, P0: Array, R: Array | float, Q: Array | None
     "fekf": :class:`FeKFBlock` (W0, P0, R, Q).  "ferls": :class:`FeRLS`, the Kalman form with
     Q = 0 and the forgetting factor, on the same P0 and R.  "felms": :class:`FeLMS` with the
     normalised step ``mu``, scaled by the standard deviations of P0, its guard on e^2 / R.
+
+    Parameters
+    ----------
+    kind : str
+        "fekf", "ferls" or "felms".
+    W0 : ndarray, shape (m, p)
+        Initial parameters, one row per output.
+    P0 : ndarray, shape (m, p, p) or (p, p)
+        Initial covariance (parameter uncertainty squared, in parameter units squared).
+    R : ndarray, shape (m,) or float
+        Variance of the filtered error per row (output units squared).
+    Q : ndarray, shape (m, p, p) or (p, p), optional
+        Diagonal process noise per sample (used by "fekf" only).
+    guards : Safeguards, optional
+        Bounds in the shape of W0 and the divergence guard's settings.
+    forgetting : float
+        RLS forgetting factor lambda in (0, 1] (used by "ferls" only).
+    mu : float
+        Normalised LMS step in (0, 2) (used by "felms" only).
+
+    Returns
+    -------
+    FeKFBlock, FeRLS or FeLMS
+        The law, with ``update(phi, e)`` and ``W``.
+
+    Raises
+    ------
+    ConfigError
+        For an unknown ``kind``, a forgetting factor outside (0, 1] or a step outside (0, 2).
+    ValueError
+        For a Q that is not diagonal per row ("fekf").
     """
     if kind == "fekf":
         return FeKFBlock(W0, P0, R=R, Q=Q, guards=guards)

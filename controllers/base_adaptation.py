@@ -78,6 +78,22 @@ def base_secondary_path(model: AvisModel) -> tuple[Array, Array, Array]:
     """M, D, K (6x6 each) of G = (M s^2 + D s + K)^-1 (3.25): the base block of the model linearised at rest.
 
     K includes the gravity stiffness of the stage and compliant masses (from the linearisation).
+    With the VCMs P_a (3.26) they make the base's secondary path P2 = s^2 G P_a (3.24).
+
+    Parameters
+    ----------
+    model : AvisModel
+        The controller's model, linearised at q = 0, v = 0 (the base and stage at rest).
+
+    Returns
+    -------
+    M : ndarray, shape (6, 6)
+        Mass matrix of the base block [kg, kg m, kg m^2] (the stage and compliant masses rigidly
+        attached).
+    D : ndarray, shape (6, 6)
+        Damping [N s/m, N s, N m s/rad].
+    K : ndarray, shape (6, 6)
+        Stiffness [N/m, N, N m/rad].
     """
     q0 = np.zeros(14)
     lin = model.linearize(q0, q0, model.bias_forces(q0, q0)[DYNAMIC])
@@ -92,6 +108,17 @@ def local_modes(model: AvisModel) -> dict[int, tuple[float, float, float]]:
     Eliminating its coordinate from the linearised model gives the base's dynamic stiffness
     G^-1_zz(s) = (M_zz - m) s^2 + D_zz s + K_zz + m s^2 (d s + k) / (m s^2 + d s + k), where
     M_zz of :func:`base_secondary_path` carries m rigidly; the mode couples to no other axis.
+
+    Parameters
+    ----------
+    model : AvisModel
+        The controller's model; its ``params.compliant`` gives the mode.
+
+    Returns
+    -------
+    dict of int to (float, float, float)
+        ``{2: (m, d, k)}``: axis index z, the compliant mass [kg], damping [N s/m] and stiffness
+        [N/m].
     """
     c = model.params.compliant
     return {2: (c.body.mass, c.damping, c.stiffness)}
@@ -130,6 +157,16 @@ class BaseAdaptation:
     law : str
         "fekf" (the Kalman form), or the baselines "ferls" (Q = 0, ``forgetting``) and "felms"
         (normalised step ``mu``), all on the same filtered error and regressor.
+    forgetting : float
+        RLS forgetting factor lambda in (0, 1] (``law="ferls"`` only).
+    mu : float
+        Normalised LMS step in (0, 2) (``law="felms"`` only).
+
+    Raises
+    ------
+    ConfigError
+        An unknown ``law``, a bad ``forgetting`` or ``mu``, or an invalid ``r_noise`` (see
+        :meth:`BaseErrorFilter.r_noise`).
 
     Notes
     -----
@@ -200,6 +237,13 @@ class BaseAdaptation:
             The regressor the feedforward used this sample.
         adapt : bool
             Update the gains (the filters always run).
+
+        Returns
+        -------
+        ndarray, shape (6, 22)
+            The current gains W [V per unit of each psi entry] (:attr:`W`, updated in place):
+            with ``adapt``, a finite filtered error and an unfrozen law, after one block-diagonal
+            Kalman update (3.47)-(3.53) on the innovation e_f = N [V - P2_hat^-1 a_i] - (N psi)^T W.
         """
         ef, phi = self.filter.step(base_acc, v_base, psi)
         ef -= np.dot(self._W, phi, out=self._pred)
@@ -281,6 +325,11 @@ class BaseErrorFilter:
 
         From the discrete N P2_hat^-1 (its controllability Gramian) and the noise density of
         the controller's parameter set, sigma^2 = density^2 fs / 2 per axis.
+
+        Returns
+        -------
+        ndarray, shape (6,)
+            Variance of the filtered error per axis [V^2] due to the accelerometer noise alone.
         """
         out = np.zeros(6)
         for j in range(6):  # the outputs one input axis drives: the K, D, M pieces and its local mode
@@ -375,14 +424,27 @@ class FormAdaptation:
     ----------
     model : AvisModel
         The controller's model.
-    form : ExtendedFeedforward
-        The feedforward to adapt (the controller's).
+    form : ExtendedFeedforward or NonlinearFeedforward
+        The feedforward to adapt (the controller's); it receives theta through :meth:`push`.
     theta0, sigma0 : ndarray, shape (22,)
         Initial parameters and their standard deviations.
     r_noise : float or ndarray, shape (6,), optional
         Variance R of each filtered error [V^2] (default as for :class:`BaseAdaptation`).
     q_rel : float
         Drift per sample relative to sigma0 (Q); 0: none.
+    f_low_hz, f_high_hz : float
+        Pass band of N [Hz].
+    guards : Safeguards, optional
+        Bounds and divergence guard, in the scaled units theta / sigma0.
+    p2 : (M, D, K) or (M, D, K, modes), optional
+        An identified P2_hat instead of the model's linearisation (see :class:`BaseAdaptation`).
+
+    Raises
+    ------
+    ValueError
+        When ``form`` has no ``set_theta`` (neither the extended nor the nonlinear feedforward).
+    ConfigError
+        An invalid ``r_noise`` (see :meth:`BaseErrorFilter.r_noise`).
     """
 
     def __init__(self, model: AvisModel, form, theta0: Array, sigma0: Array, r_noise: float | Array | None = None,
@@ -423,7 +485,29 @@ class FormAdaptation:
         return self.filter.last_error
 
     def voltage_regressor(self, d: Array, dd: Array, q_b: Array | None = None, v_b: Array | None = None) -> Array:
-        """Phi_V (6x22) of this sample, V = Phi_V theta (an internal buffer)."""
+        """Phi_V (6x22) of this sample, V = Phi_V theta (an internal buffer).
+
+        Phi_V = (R Phi + L dPhi/dt) / k_f: extended form Phi(d) and dPhi/dt = Phi(dd); nonlinear
+        form Phi at the base estimate and dPhi/dt its backward difference times fs (zero on the
+        first call).
+
+        Parameters
+        ----------
+        d : ndarray, shape (21,)
+            Disturbance ``[q_f, v_f, a_f, r, r', r'']`` [m, rad; m/s, rad/s; m/s^2, rad/s^2; m, m/s,
+            m/s^2], as the feedforward used it.
+        dd : ndarray, shape (21,)
+            Its time derivative (extended form only; unused by the nonlinear form).
+        q_b : ndarray, shape (6,), optional
+            Estimated base pose [m, rad] (nonlinear form only).
+        v_b : ndarray, shape (6,), optional
+            Estimated base velocity [m/s, rad/s] (nonlinear form only).
+
+        Returns
+        -------
+        ndarray, shape (6, 22)
+            Phi_V [V per unit of each theta entry] (an internal buffer the next call overwrites).
+        """
         if self.nonlinear:
             phi = self.form.regressor(d, q_b, v_b)
             prev = phi if self._phi_prev is None else self._phi_prev
@@ -438,7 +522,36 @@ class FormAdaptation:
 
     def step(self, base_acc: Array, v_base: Array, d: Array, dd: Array, adapt: bool = True,
              q_b: Array | None = None, v_b: Array | None = None) -> Array:
-        """One sample (see :meth:`BaseAdaptation.step`); d, dd (and the base estimate) as the feedforward used them."""
+        """One sample (see :meth:`BaseAdaptation.step`); d, dd (and the base estimate) as the feedforward used them.
+
+        Innovation e_f = N [V - P2_hat^-1 a_i] - (N Phi_V) theta (cf. 3.46), then one
+        full-covariance Kalman update (3.47)-(3.52) over the 22 scaled parameters.  The new theta
+        reaches the feedforward only through :meth:`push`.
+
+        Parameters
+        ----------
+        base_acc : ndarray, shape (6,)
+            Measured base acceleration of this sample [m/s^2, rad/s^2].
+        v_base : ndarray, shape (6,)
+            Base voltages the controller outputs this sample, feedback and feedforward [V].
+        d : ndarray, shape (21,)
+            Disturbance ``[q_f, v_f, a_f, r, r', r'']`` [m, rad; m/s, rad/s; m/s^2, rad/s^2; m, m/s,
+            m/s^2], as the feedforward used it.
+        dd : ndarray, shape (21,)
+            Its time derivative (extended form only).
+        adapt : bool
+            Update the parameters (the filters always run).
+        q_b : ndarray, shape (6,), optional
+            Estimated base pose [m, rad] (nonlinear form only).
+        v_b : ndarray, shape (6,), optional
+            Estimated base velocity [m/s, rad/s] (nonlinear form only).
+
+        Returns
+        -------
+        ndarray, shape (22,)
+            The current theta = [pi_stage (10), k_s (6), d_s (6)] [kg, kg m, kg m^2; N/m, N m/rad;
+            N s/m, N m s/rad] (:attr:`theta`, updated in place).
+        """
         ef, phi = self.filter.step(base_acc, v_base, self.voltage_regressor(d, dd, q_b, v_b).ravel())
         ef -= np.dot(phi.reshape(6, 22), self._theta, out=self._pred)
         if adapt and self.filter.finite and not self.law.frozen:

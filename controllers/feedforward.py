@@ -74,6 +74,13 @@ def disturbance(q_f: Array, v_f: Array, a_f: Array, r: Array) -> tuple[Array, Ar
         Floor pose, velocity, acceleration (measured a_f, integrated estimates or truth).
     r : ndarray, shape (4,)
         Stage reference [r, r', r'', r'''] [m, m/s, m/s^2, m/s^3].
+
+    Returns
+    -------
+    d : ndarray, shape (21,)
+        ``[q_f, v_f, a_f, r, r', r'']`` [m, rad; m/s, rad/s; m/s^2, rad/s^2; m, m/s, m/s^2].
+    dd : ndarray, shape (21,)
+        Its time derivative ``[v_f, a_f, 0, r', r'', r''']``; the floor-jerk slot is zero.
     """
     d = np.concatenate([q_f, v_f, a_f, r[:3]])
     dd = np.concatenate([v_f, a_f, np.zeros(6), r[1:4]])
@@ -90,6 +97,20 @@ def thesis_W(params: AvisParameters) -> Array:
         W = k_f^-1 [ -D_f L, -(K_f L + D_f R), -K_f R, L A2, R A2, L A0, R A0 ]
 
     acting on psi = [a_f, H a_f, H^2 a_f, r''', r'', r', r] (3.17).
+
+    Parameters
+    ----------
+    params : AvisParameters
+        Parameter set: suspension stiffness K_f [N/m, N m/rad] and damping D_f [N s/m, N m s/rad]
+        per axis, VCM inductance L [H], resistance R [Ohm] and force constant k_f [N/A], stage mass
+        m_m [kg], heights h_m, h_i [m] and gravity g [m/s^2].
+
+    Returns
+    -------
+    ndarray, shape (6, 22)
+        W, rows the six base axes, columns the entries of psi: 0:6 act on a_f [V s^2/m], 6:12 on
+        H a_f [V s/m], 12:18 on H^2 a_f [V/m], 18-21 on r''', r'', r', r [V s^3/m ... V/m]
+        (rad in place of m for the rotational axes).
     """
     k = np.diag(params.suspension.stiffness)
     c = np.diag(params.suspension.damping)
@@ -107,6 +128,19 @@ def psi(d: Array, dd: Array) -> Array:
     """psi of (3.17) from d and dd: [a_f, v_f, q_f, r''', r'', r', r] (22).
 
     With weak-integrator estimates in d, v_f = H a_f and q_f = H^2 a_f as in the thesis.
+
+    Parameters
+    ----------
+    d : ndarray, shape (21,)
+        Disturbance ``[q_f, v_f, a_f, r, r', r'']`` [m, rad; m/s, rad/s; m/s^2, rad/s^2; m, m/s,
+        m/s^2] (see :func:`disturbance`).
+    dd : ndarray, shape (21,)
+        Its time derivative; only the jerk r''' [m/s^3] (index 20) is used.
+
+    Returns
+    -------
+    ndarray, shape (22,)
+        psi = [a_f (6), v_f (6), q_f (6), r''', r'', r', r], a new array.
     """
     return np.concatenate([d[_AF], d[_VF], d[_QF], [dd[_RDD], d[_RDD], d[_RD], d[_R]]])
 
@@ -172,13 +206,42 @@ class LinearFeedforward(_Guard):
         self._J = _linear_jacobian(params)
 
     def force(self, d: Array) -> Array:
-        """F(0, 0; d) - F(0, 0; 0) [N, N m] from the parameters (no actuator dynamics)."""
+        """F(0, 0; d) - F(0, 0; 0) [N, N m] from the parameters (no actuator dynamics).
+
+        The force part of (3.11)-(3.12): -K_f q_f - D_f v_f plus the stage reaction m_m r''
+        (x), m_m (h_m - h_i) r'' - m_m g r (theta_y).
+
+        Parameters
+        ----------
+        d : ndarray, shape (21,)
+            Disturbance ``[q_f, v_f, a_f, r, r', r'']`` [m, rad; m/s, rad/s; m/s^2, rad/s^2; m, m/s,
+            m/s^2].
+
+        Returns
+        -------
+        ndarray, shape (6,)
+            Base actuator wrench [N, N, N, N m, N m, N m].
+        """
         return self._J @ d
 
     def voltage(self, d: Array, dd: Array) -> Array:
         """Feedforward VCM voltages V = W psi(d, dd) [V], (3.17).
 
-        Returns an internal buffer that the next call overwrites.
+        Returns an internal buffer that the next call overwrites.  psi is assembled into
+        :attr:`last_psi`; a non-finite psi holds the previous voltage (see :meth:`voltage_psi`).
+
+        Parameters
+        ----------
+        d : ndarray, shape (21,)
+            Disturbance ``[q_f, v_f, a_f, r, r', r'']`` [m, rad; m/s, rad/s; m/s^2, rad/s^2; m, m/s,
+            m/s^2].
+        dd : ndarray, shape (21,)
+            Its time derivative; only the jerk r''' [m/s^3] is used.
+
+        Returns
+        -------
+        ndarray, shape (6,)
+            Base VCM voltages [V] (an internal buffer).
         """
         p = self._psi
         p[0:6] = d[_AF]
@@ -188,7 +251,21 @@ class LinearFeedforward(_Guard):
         return self.voltage_psi(p)
 
     def voltage_psi(self, psi_k: Array) -> Array:
-        """V = W psi for an assembled psi (22) [V]; the per-sample fast path (an internal buffer)."""
+        """V = W psi for an assembled psi (22) [V]; the per-sample fast path (an internal buffer).
+
+        A non-finite psi holds the previous voltage and counts ``bad_samples``.
+
+        Parameters
+        ----------
+        psi_k : ndarray, shape (22,)
+            Regressor [a_f, H a_f, H^2 a_f, r''', r'', r', r] of (3.17) [m/s^2 ... m, rad for
+            rotations].
+
+        Returns
+        -------
+        ndarray, shape (6,)
+            Base VCM voltages [V] (an internal buffer the next call overwrites).
+        """
         if not math.isfinite(psi_k.sum()):
             self.bad_samples += 1
             return self._held
@@ -201,7 +278,21 @@ class LinearFeedforward(_Guard):
         return self.W.ravel()
 
     def regressor(self, d: Array, dd: Array) -> Array:
-        """The shared row regressor psi (22): V_i = W[i] @ psi for every axis i (3.53)."""
+        """The shared row regressor psi (22): V_i = W[i] @ psi for every axis i (3.53).
+
+        Parameters
+        ----------
+        d : ndarray, shape (21,)
+            Disturbance ``[q_f, v_f, a_f, r, r', r'']`` [m, rad; m/s, rad/s; m/s^2, rad/s^2; m, m/s,
+            m/s^2].
+        dd : ndarray, shape (21,)
+            Its time derivative; only the jerk r''' [m/s^3] is used.
+
+        Returns
+        -------
+        ndarray, shape (22,)
+            psi of (3.17), a new array (:func:`psi`).
+        """
         return psi(d, dd)
 
     @property
@@ -210,7 +301,23 @@ class LinearFeedforward(_Guard):
         return self._psi
 
     def regressor_matrix(self, d: Array, dd: Array) -> Array:
-        """Phi (6x132) with V = Phi theta = kron(I_6, psi^T) theta."""
+        """Phi (6x132) with V = Phi theta = kron(I_6, psi^T) theta.
+
+        The block-diagonal regressor Psi(k) of (3.40), with theta = W row-major (w(k)).
+
+        Parameters
+        ----------
+        d : ndarray, shape (21,)
+            Disturbance ``[q_f, v_f, a_f, r, r', r'']`` [m, rad; m/s, rad/s; m/s^2, rad/s^2; m, m/s,
+            m/s^2].
+        dd : ndarray, shape (21,)
+            Its time derivative; only the jerk r''' [m/s^3] is used.
+
+        Returns
+        -------
+        ndarray, shape (6, 132)
+            Phi, a new array; row i holds psi^T in columns 22 i : 22 (i + 1).
+        """
         return np.kron(np.eye(6), psi(d, dd)[None, :])
 
 
@@ -348,18 +455,79 @@ class NonlinearFeedforward(_Guard):
         return force, rate
 
     def force(self, d: Array, q_b: Array, v_b: Array) -> Array:
-        """Feedforward wrench [N, N m] at the estimated base state."""
+        """Feedforward wrench [N, N m] at the estimated base state.
+
+        F(q_b, v_b; d) - F(q_b, v_b; 0), always from Pinocchio (whatever the backend).
+
+        Parameters
+        ----------
+        d : ndarray, shape (21,)
+            Disturbance ``[q_f, v_f, a_f, r, r', r'']`` [m, rad; m/s, rad/s; m/s^2, rad/s^2; m, m/s,
+            m/s^2].
+        q_b : ndarray, shape (6,)
+            Estimated base pose [m, rad] (axes x, y, z, theta_x, theta_y, theta_z).
+        v_b : ndarray, shape (6,)
+            Estimated base velocity [m/s, rad/s].
+
+        Returns
+        -------
+        ndarray, shape (6,)
+            Base actuator wrench [N, N, N, N m, N m, N m].
+        """
         return self._parts(d, None, q_b, v_b, np.zeros(6))[0]
 
     def force_rate(self, d: Array, dd: Array, q_b: Array, v_b: Array, a_b: Array) -> Array:
-        """Exact dF/dt along the motion [N/s, N m/s]; ``a_b`` is the measured base acceleration."""
+        """Exact dF/dt along the motion [N/s, N m/s]; ``a_b`` is the measured base acceleration.
+
+        From Pinocchio's RNEA derivatives: dtau/dq v + dtau/dv vdot + M_bs r''' for the stage part,
+        -K_s v_f - D_s a_f for the suspension.
+
+        Parameters
+        ----------
+        d : ndarray, shape (21,)
+            Disturbance ``[q_f, v_f, a_f, r, r', r'']`` [m, rad; m/s, rad/s; m/s^2, rad/s^2; m, m/s,
+            m/s^2].
+        dd : ndarray, shape (21,)
+            Time derivative of d; only the jerk r''' [m/s^3] (index 20) is used.
+        q_b : ndarray, shape (6,)
+            Estimated base pose [m, rad] (axes x, y, z, theta_x, theta_y, theta_z).
+        v_b : ndarray, shape (6,)
+            Estimated base velocity [m/s, rad/s].
+        a_b : ndarray, shape (6,)
+            Measured base acceleration [m/s^2, rad/s^2], the rate of v_b.
+
+        Returns
+        -------
+        ndarray, shape (6,)
+            Rate of the feedforward wrench [N/s, N m/s].
+        """
         return self._parts(d, dd, q_b, v_b, a_b)[1]
 
     def voltage(self, d: Array, dd: Array, q_b: Array, v_b: Array, a_b: Array) -> Array:
         """VCM voltages (R F + L dF/dt) / k_f [V] (an internal buffer the next call overwrites).
 
         A non-finite result (from a NaN or Inf input) holds the previous
-        voltage and counts ``bad_samples``.
+        voltage and counts ``bad_samples``.  V = k_f^-1 (L s + R) F as in (3.13), F from
+        :meth:`force` and dF/dt from :meth:`force_rate` (compiled backend: :meth:`voltage_from`).
+
+        Parameters
+        ----------
+        d : ndarray, shape (21,)
+            Disturbance ``[q_f, v_f, a_f, r, r', r'']`` [m, rad; m/s, rad/s; m/s^2, rad/s^2; m, m/s,
+            m/s^2].
+        dd : ndarray, shape (21,)
+            Time derivative of d; only the jerk r''' [m/s^3] (index 20) is used.
+        q_b : ndarray, shape (6,)
+            Estimated base pose [m, rad] (axes x, y, z, theta_x, theta_y, theta_z).
+        v_b : ndarray, shape (6,)
+            Estimated base velocity [m/s, rad/s].
+        a_b : ndarray, shape (6,)
+            Measured base acceleration [m/s^2, rad/s^2], the rate of v_b.
+
+        Returns
+        -------
+        ndarray, shape (6,)
+            Base VCM voltages [V] (an internal buffer).
         """
         r4 = self._r4
         r4[:3] = d[_R:_RDD + 1]
@@ -393,6 +561,12 @@ class NonlinearFeedforward(_Guard):
         are evaluated by Pinocchio (the subtree's stage inertia is replaced, and the form runs
         on the "pinocchio" backend from then on, since the compiled one assumes the stage's
         centre of mass on its joint axis).
+
+        Parameters
+        ----------
+        theta : ndarray, shape (22,)
+            Stage inertial parameters (Pinocchio's order) [kg, kg m, kg m^2], suspension
+            stiffness [N/m, N m/rad] and damping [N s/m, N m s/rad] per axis.
         """
         theta = np.asarray(theta, dtype=float)
         pi = theta[:10]
@@ -416,14 +590,55 @@ class NonlinearFeedforward(_Guard):
 
     def voltage_from(self, q_f: Array, v_f: Array, a_f: Array, r: Array, q_b: Array, v_b: Array,
                      a_b: Array) -> Array:
-        """:meth:`voltage` from the signals (r: the reference and its first three derivatives), compiled."""
+        """:meth:`voltage` from the signals (r: the reference and its first three derivatives), compiled.
+
+        Calls :func:`controllers._ff_kernel.nonlinear_voltage`; a non-finite result holds the previous
+        voltage and counts ``bad_samples``.
+
+        Parameters
+        ----------
+        q_f, v_f, a_f : ndarray, shape (6,)
+            Floor pose [m, rad], velocity [m/s, rad/s] and acceleration [m/s^2, rad/s^2].
+        r : ndarray, shape (4,)
+            Stage reference [r, r', r'', r'''] [m, m/s, m/s^2, m/s^3].
+        q_b : ndarray, shape (6,)
+            Estimated base pose [m, rad] (axes x, y, z, theta_x, theta_y, theta_z).
+        v_b : ndarray, shape (6,)
+            Estimated base velocity [m/s, rad/s].
+        a_b : ndarray, shape (6,)
+            Measured base acceleration [m/s^2, rad/s^2], the rate of v_b.
+
+        Returns
+        -------
+        ndarray, shape (6,)
+            Base VCM voltages [V] (an internal buffer the next call overwrites).
+        """
         if not _ffk.nonlinear_voltage(self._P, self._gains, q_f, v_f, a_f, r, q_b, v_b, a_b, self._cw, self._rw,
                                       self._held):
             self.bad_samples += 1
         return self._held
 
     def regressor(self, d: Array, q_b: Array, v_b: Array) -> Array:
-        """Phi (6x22) with force = Phi theta, theta = [pi_stage, k_s, d_s]."""
+        """Phi (6x22) with force = Phi theta, theta = [pi_stage, k_s, d_s].
+
+        Pinocchio's joint-torque regressor of the base rows, disturbed minus undisturbed, in the
+        stage's 10 columns, and -diag(q_f), -diag(v_f) for the suspension.
+
+        Parameters
+        ----------
+        d : ndarray, shape (21,)
+            Disturbance ``[q_f, v_f, a_f, r, r', r'']`` [m, rad; m/s, rad/s; m/s^2, rad/s^2; m, m/s,
+            m/s^2].
+        q_b : ndarray, shape (6,)
+            Estimated base pose [m, rad] (axes x, y, z, theta_x, theta_y, theta_z).
+        v_b : ndarray, shape (6,)
+            Estimated base velocity [m/s, rad/s].
+
+        Returns
+        -------
+        ndarray, shape (6, 22)
+            Phi (an internal buffer the next call overwrites).
+        """
         sub, sub0, phi = self._sub, self._sub0, self._phi
         sub.load(q_b, v_b, d[_R], d[_RD], d[_RDD])
         y1 = pin.computeJointTorqueRegressor(sub.model, sub.data, sub.q, sub.v, sub.a)
@@ -509,7 +724,18 @@ class ExtendedFeedforward(_Guard):
         return np.column_stack([d.dtau_dq[b, s], d.dtau_dv[b, s], m_bs])
 
     def linearize(self, q_b: Array, v_b: Array) -> None:
-        """Recompute J (and W_psi) at the base estimate (q_b, v_b); the G_j follow when needed."""
+        """Recompute J (and W_psi) at the base estimate (q_b, v_b); the G_j follow when needed.
+
+        The stage columns come from :func:`controllers._ff_kernel.stage_jacobian` (compiled) or
+        Pinocchio's RNEA derivatives; counts ``relinearizations``.
+
+        Parameters
+        ----------
+        q_b : ndarray, shape (6,)
+            Estimated base pose [m, rad] (axes x, y, z, theta_x, theta_y, theta_z).
+        v_b : ndarray, shape (6,)
+            Estimated base velocity [m/s, rad/s].
+        """
         self._at[0][:], self._at[1][:] = q_b, v_b
         if self.backend == "compiled":
             _ffk.stage_jacobian(self._P, self._at[0], self._at[1], self._jr, self._cw)
@@ -520,7 +746,17 @@ class ExtendedFeedforward(_Guard):
         self.relinearizations += 1
 
     def maybe_relinearize(self, q_b: Array, v_b: Array) -> None:
-        """Count one sample; re-linearise at (q_b, v_b) every ``relinearize_every`` samples."""
+        """Count one sample; re-linearise at (q_b, v_b) every ``relinearize_every`` samples.
+
+        The first call (sample 0) re-linearises.
+
+        Parameters
+        ----------
+        q_b : ndarray, shape (6,)
+            Estimated base pose [m, rad] (axes x, y, z, theta_x, theta_y, theta_z).
+        v_b : ndarray, shape (6,)
+            Estimated base velocity [m/s, rad/s].
+        """
         if self._count % self.relinearize_every == 0:
             self.linearize(q_b, v_b)
         self._count += 1
@@ -569,11 +805,44 @@ class ExtendedFeedforward(_Guard):
         w /= self._kf
 
     def force(self, d: Array) -> Array:
-        """J d [N, N m] at the last linearisation."""
+        """J d [N, N m] at the last linearisation.
+
+        Parameters
+        ----------
+        d : ndarray, shape (21,)
+            Disturbance ``[q_f, v_f, a_f, r, r', r'']`` [m, rad; m/s, rad/s; m/s^2, rad/s^2; m, m/s,
+            m/s^2].
+
+        Returns
+        -------
+        ndarray, shape (6,)
+            Base actuator wrench [N, N, N, N m, N m, N m], a new array.
+        """
         return self.J @ d
 
     def voltage(self, d: Array, dd: Array, q_b: Array, v_b: Array) -> Array:
-        """(R J d + L J dd) / k_f [V]; re-linearises every ``relinearize_every`` calls."""
+        """(R J d + L J dd) / k_f [V]; re-linearises every ``relinearize_every`` calls.
+
+        V = k_f^-1 (L s + R) F as in (3.13) with F = J d.  A non-finite input holds the previous
+        voltage and counts ``bad_samples`` (that sample does not count towards re-linearisation).
+
+        Parameters
+        ----------
+        d : ndarray, shape (21,)
+            Disturbance ``[q_f, v_f, a_f, r, r', r'']`` [m, rad; m/s, rad/s; m/s^2, rad/s^2; m, m/s,
+            m/s^2].
+        dd : ndarray, shape (21,)
+            Time derivative of d [m/s, rad/s; m/s^2, rad/s^2; 0; m/s, m/s^2, m/s^3].
+        q_b : ndarray, shape (6,)
+            Estimated base pose [m, rad] (axes x, y, z, theta_x, theta_y, theta_z).
+        v_b : ndarray, shape (6,)
+            Estimated base velocity [m/s, rad/s].
+
+        Returns
+        -------
+        ndarray, shape (6,)
+            Base VCM voltages [V] (an internal buffer the next call overwrites).
+        """
         if not self._finite(d, dd, q_b, v_b):
             return self._held
         self.maybe_relinearize(q_b, v_b)
@@ -590,11 +859,38 @@ class ExtendedFeedforward(_Guard):
         return phi
 
     def force_regressor(self, d: Array) -> Array:
-        """Phi(d) (6x22) with J d = Phi(d) theta (an internal buffer)."""
+        """Phi(d) (6x22) with J d = Phi(d) theta (an internal buffer).
+
+        Parameters
+        ----------
+        d : ndarray, shape (21,)
+            Disturbance ``[q_f, v_f, a_f, r, r', r'']`` [m, rad; m/s, rad/s; m/s^2, rad/s^2; m, m/s,
+            m/s^2].
+
+        Returns
+        -------
+        ndarray, shape (6, 22)
+            Phi(d): columns 0:10 the G_j times (r, r', r''), 10:22 -diag(q_f), -diag(v_f); a view
+            of the buffer :meth:`regressor` also fills.
+        """
         return self._fill(self._phi[:, :22], d)
 
     def regressor(self, d: Array, dd: Array) -> Array:
-        """[Phi(d), Phi(dd)] (6x44), V = regressor @ voltage_theta (an internal buffer)."""
+        """[Phi(d), Phi(dd)] (6x44), V = regressor @ voltage_theta (an internal buffer).
+
+        Parameters
+        ----------
+        d : ndarray, shape (21,)
+            Disturbance ``[q_f, v_f, a_f, r, r', r'']`` [m, rad; m/s, rad/s; m/s^2, rad/s^2; m, m/s,
+            m/s^2].
+        dd : ndarray, shape (21,)
+            Time derivative of d [m/s, rad/s; m/s^2, rad/s^2; 0; m/s, m/s^2, m/s^3].
+
+        Returns
+        -------
+        ndarray, shape (6, 44)
+            [Phi(d), Phi(dd)] (an internal buffer the next call overwrites).
+        """
         self._fill(self._phi[:, :22], d)
         self._fill(self._phi[:, 22:], dd)
         return self._phi
@@ -623,10 +919,36 @@ class StageFeedforward:
 
     @staticmethod
     def regressor(r: Array) -> Array:
-        """[r'', r', r] from the reference [r, r', r'', r''']."""
+        """[r'', r', r] from the reference [r, r', r'', r'''].
+
+        The regressor psi of (3.21) / (3.39).
+
+        Parameters
+        ----------
+        r : ndarray, shape (4,)
+            Stage reference [r, r', r'', r'''] [m, m/s, m/s^2, m/s^3].
+
+        Returns
+        -------
+        ndarray, shape (3,)
+            [r'', r', r] [m/s^2, m/s, m], a new array.
+        """
         return np.array([r[2], r[1], r[0]])
 
     def current(self, r: Array) -> float:
-        """Feedforward current theta . [r'', r', r] [A]."""
+        """Feedforward current theta . [r'', r', r] [A].
+
+        Implements (3.21).
+
+        Parameters
+        ----------
+        r : ndarray, shape (4,)
+            Stage reference [r, r', r'', r'''] [m, m/s, m/s^2, m/s^3].
+
+        Returns
+        -------
+        float
+            Stage VCM current I_FF,m [A].
+        """
         th = self.theta
         return float(th[0] * r[2] + th[1] * r[1] + th[2] * r[0])
