@@ -151,7 +151,20 @@ class FilterBank:
         self.blocks = [f for f, _ in blocks]
 
     def step(self, u: Array) -> Array:
-        """Advance every block one sample on ``u``; returns the outputs ``y`` (a buffer reused every call)."""
+        """Advance every block one sample on ``u``; returns the outputs ``y`` (a buffer reused every call).
+
+        Unlike :meth:`ChannelFilter.step`, the input is not checked for finiteness.
+
+        Parameters
+        ----------
+        u : ndarray, shape (n_inputs,)
+            The shared input vector (each block reads its own slice), in the blocks' input units.
+
+        Returns
+        -------
+        ndarray, shape (sum of p * channels over the blocks,)
+            The outputs of every block, row-major, one block after the other (:attr:`y`).
+        """
         self.u[:] = u
         filter_bank_step(self.P, self.T, self.X, self.wk, self.u, self.y)
         return self.y
@@ -161,7 +174,26 @@ def tf_filter(num: Array, den: Array, fs_hz: float, channels: int = 1, method: s
     """A continuous transfer function (numerator rows share ``den``) discretised into a :class:`ChannelFilter`.
 
     Several numerator rows give a SIMO block (one output per row); leading zeros of the
-    lower-order rows are intended, so scipy's warning about them is silenced.
+    lower-order rows are intended, so scipy's warning about them is silenced.  The companion
+    form is balanced (a diagonal similarity) before the discretisation.
+
+    Parameters
+    ----------
+    num : array_like, shape (m + 1,) or (p, m + 1)
+        Numerator coefficients in s, highest power first; each row is one output.
+    den : array_like, shape (m + 1,)
+        Denominator coefficients in s, highest power first (proper: no row of ``num`` longer).
+    fs_hz : float
+        Sample rate [Hz]; the sample time is 1 / fs_hz [s].
+    channels : int
+        Parallel channels the same filter runs on.
+    method : str
+        ``scipy.signal.cont2discrete`` method ("bilinear", "zoh", ...).
+
+    Returns
+    -------
+    ChannelFilter
+        The discretised filter, state zero.
     """
     import warnings
 
@@ -183,6 +215,25 @@ def weak_integrator_tf(order: int, cutoff_rad_s: float) -> tuple[Array, Array]:
     Returns numerator and denominator polynomials (highest power first):
     ``H = ((s + alpha)^n - alpha^n) / (s (s + alpha)^n)``, the factor s cancelled.
     H approximates 1/s above alpha and has finite DC gain n/alpha.
+
+    Parameters
+    ----------
+    order : int
+        n of (3.16), >= 1.
+    cutoff_rad_s : float
+        alpha, the cut-off of the low-pass L_{a,n} [rad/s], > 0.
+
+    Returns
+    -------
+    num : ndarray, shape (order,)
+        Numerator ((s + alpha)^n - alpha^n) / s of H in s, highest power first.
+    den : ndarray, shape (order + 1,)
+        Denominator (s + alpha)^n in s, highest power first; H = num / den.
+
+    Raises
+    ------
+    ConfigError
+        If ``order < 1`` or ``cutoff_rad_s`` is not positive.
     """
     if order < 1:
         raise ConfigError(f"weak integrator order must be >= 1, got {order}")

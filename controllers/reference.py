@@ -76,7 +76,8 @@ class JerkSquareWave(_Sampled):
     frequency_hz : float
         Fundamental [Hz] (thesis: 6.25 Hz).
     fs_hz : float, optional
-        Sample rate of :meth:`step` [Hz] (default the nominal parameter set's ``io.fs_hz``, :func:`avis_mb.model.parameters.nominal_fs_hz`).
+        Sample rate of :meth:`step` [Hz] (default the nominal parameter set's ``io.fs_hz``,
+        :func:`avis_mb.model.parameters.nominal_fs_hz`).
     t_start : float
         Before this time the stage rests at +stroke/2 (or at 0 with a ramp) [s].
     ramp_s : float
@@ -111,7 +112,21 @@ class JerkSquareWave(_Sampled):
         self._buf = np.zeros(4)
 
     def at(self, t: float) -> tuple[float, float, float, float]:
-        """(r, r', r'', r''') at one time ``t`` [s]: the per-sample kernel (pure Python floats)."""
+        """(r, r', r'', r''') at one time ``t`` [s]: the per-sample kernel (pure Python floats).
+
+        Before ``t_start`` the stage rests at +stroke/2 (at 0 with a ramp); during the ramp the
+        profile is multiplied by the smoothstep w(t / ramp_s) with its derivatives by Leibniz's rule.
+
+        Parameters
+        ----------
+        t : float
+            Time [s].
+
+        Returns
+        -------
+        tuple of float
+            (r, r', r'', r''') [m, m/s, m/s^2, m/s^3].
+        """
         t = t - self.t_start
         if t < 0.0:
             return (0.0 if self.ramp_s > 0 else self.r_max), 0.0, 0.0, 0.0
@@ -156,7 +171,8 @@ class PointToPoint(_Sampled):
     v_max, a_max, j_max : float
         Limits [m/s, m/s^2, m/s^3].
     fs_hz : float, optional
-        Sample rate of :meth:`step` [Hz] (default the nominal parameter set's ``io.fs_hz``, :func:`avis_mb.model.parameters.nominal_fs_hz`).
+        Sample rate of :meth:`step` [Hz] (default the nominal parameter set's ``io.fs_hz``,
+        :func:`avis_mb.model.parameters.nominal_fs_hz`).
     t_start : float
         Start of the move [s].
     """
@@ -199,7 +215,21 @@ class PointToPoint(_Sampled):
         self._buf = np.zeros(4)
 
     def at(self, t: float) -> tuple[float, float, float, float]:
-        """(r, r', r'', r''') at one time ``t`` [s]."""
+        """(r, r', r'', r''') at one time ``t`` [s].
+
+        At rest at ``start`` before ``t_start`` and at ``end`` after the move; in between the
+        exact cubic of the current jerk segment.
+
+        Parameters
+        ----------
+        t : float
+            Time [s].
+
+        Returns
+        -------
+        tuple of float
+            (r, r', r'', r''') [m, m/s, m/s^2, m/s^3].
+        """
         t = t - self.t_start
         if t < 0.0:
             return self.start, 0.0, 0.0, 0.0
@@ -223,7 +253,8 @@ class Sinusoid(_Sampled):
     frequency_hz : float
         [Hz].
     fs_hz : float, optional
-        Sample rate of :meth:`step` [Hz] (default the nominal parameter set's ``io.fs_hz``, :func:`avis_mb.model.parameters.nominal_fs_hz`).
+        Sample rate of :meth:`step` [Hz] (default the nominal parameter set's ``io.fs_hz``,
+        :func:`avis_mb.model.parameters.nominal_fs_hz`).
     """
 
     def __init__(self, amplitude: float, frequency_hz: float, fs_hz: float | None = None) -> None:
@@ -235,7 +266,20 @@ class Sinusoid(_Sampled):
         self._buf = np.zeros(4)
 
     def at(self, t: float) -> tuple[float, float, float, float]:
-        """(r, r', r'', r''') at one time ``t`` [s]."""
+        """(r, r', r'', r''') at one time ``t`` [s].
+
+        A sin(w t), A w cos(w t), -A w^2 sin(w t), -A w^3 cos(w t) with w = 2 pi f.
+
+        Parameters
+        ----------
+        t : float
+            Time [s].
+
+        Returns
+        -------
+        tuple of float
+            (r, r', r'', r''') [m, m/s, m/s^2, m/s^3].
+        """
         a, w = self.amplitude, self._w
         s, c = math.sin(w * t), math.cos(w * t)
         return a * s, a * w * c, -a * w * w * s, -a * w * w * w * c
@@ -248,6 +292,23 @@ def check_stage_reference(reference: JerkSquareWave | PointToPoint, params, dura
     current of the inversion feedforward (3.21), (m r'' + d r' + k r) / k_f,
     against ``stage.current_limit``, sampled at the reference's rate over one
     period (or the whole move).
+
+    Parameters
+    ----------
+    reference : JerkSquareWave or PointToPoint
+        The reference; its ``fs_hz`` and ``t_start`` set the sampling.
+    params : AvisParameters
+        Parameter set whose ``stage`` gives the stroke [m], mass [kg], damping [N s/m],
+        stiffness [N/m], force constant [N/A] and current limit [A].
+    duration : float, optional
+        Time span to check from ``t_start`` [s]; default one period (:class:`JerkSquareWave`)
+        or the whole move (``reference.duration``); required for other references (e.g.
+        :class:`Sinusoid`).
+
+    Returns
+    -------
+    float
+        Peak feedforward current |I_FF,m| over the span [A].
 
     Raises
     ------

@@ -30,7 +30,20 @@ def skyhook_gains(model: AvisModel, zeta: float = SKYHOOK.zeta) -> Array:
     ``m_i`` is the base block of the mass matrix at rest (stage and compliant
     mode included), ``k_i``, ``d_i`` the suspension's.  A modal estimate; the
     damping it achieves on the coupled model is what :func:`closed_loop_damping`
-    reports.
+    reports.  Negative values (a suspension already damped beyond zeta) are set to zero.
+
+    Parameters
+    ----------
+    model : AvisModel
+        The controller's model (mass matrix at q = 0, suspension stiffness [N/m, N m/rad] and
+        damping [N s/m, N m s/rad]).
+    zeta : float
+        Target relative damping of each base mode [-] (thesis: about 0.7).
+
+    Returns
+    -------
+    ndarray, shape (6,)
+        Skyhook gains c (k_v of (3.19)) per base axis [N s/m, N m s/rad], >= 0.
     """
     m = np.diag(model.mass_matrix(np.zeros(14)))[BASE]
     k, d = model.params.suspension.stiffness, model.params.suspension.damping
@@ -40,7 +53,23 @@ def skyhook_gains(model: AvisModel, zeta: float = SKYHOOK.zeta) -> Array:
 def closed_loop_damping(model: AvisModel, gains: Array) -> tuple[Array, Array]:
     """Natural frequencies [Hz] and relative damping of the 8 modes with ideal skyhook (F = -c v_b).
 
-    From the linearised model at rest; returns the modes sorted by frequency.
+    From the linearised model at rest; returns the modes sorted by frequency.  The skyhook
+    force acts on the base velocity directly (no weak integrator, no VCM dynamics or delay).
+
+    Parameters
+    ----------
+    model : AvisModel
+        The model to linearise at q = 0, v = 0.
+    gains : ndarray, shape (6,)
+        Skyhook damping per base axis [N s/m, N m s/rad] (e.g. :func:`skyhook_gains`).
+
+    Returns
+    -------
+    f_n : ndarray, shape (n_modes,)
+        Natural frequencies |lambda| / (2 pi) of the closed-loop oscillatory modes (eigenvalues
+        with Im > 0; 8 when all are underdamped) [Hz], ascending.
+    zeta : ndarray, shape (n_modes,)
+        Their relative damping -Re(lambda) / |lambda| [-].
     """
     q0 = np.zeros(14)
     lin = model.linearize(q0, q0, model.bias_forces(q0, q0)[DYNAMIC])
@@ -78,6 +107,20 @@ class Skyhook:
         self._out = np.zeros(6)
 
     def step(self, base_acc: Array) -> Array:
-        """Voltages for this sample [V] (an internal buffer)."""
+        """Voltages for this sample [V] (an internal buffer).
+
+        V = -(R / k_f) c H a_i with the weak integrator H of (3.15) (n = 1), the feedback
+        C_FB,i of (3.19).
+
+        Parameters
+        ----------
+        base_acc : ndarray, shape (6,)
+            Measured base acceleration [m/s^2, rad/s^2].
+
+        Returns
+        -------
+        ndarray, shape (6,)
+            Skyhook VCM voltages [V] (an internal buffer the next call overwrites).
+        """
         np.multiply(self.gain_v, self.velocity.step(base_acc)[0], out=self._out)
         return self._out
