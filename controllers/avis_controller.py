@@ -82,6 +82,9 @@ class AvisController:
     stage_adaptation : StageAdaptation, optional
         Adapts the stage feedforward parameters online (its initial theta
         replaces the model's); updates start at ``adapt_from_s``.
+    adapt_from_s : float
+        Measurement time from which the adaptations update their parameters [s] (their filters
+        run from the start).
     base_adaptation : BaseAdaptation, optional
         Adapts the linear base feedforward's W online (its W replaces the
         model's, and it is the array the feedforward uses); from ``adapt_from_s``.
@@ -99,6 +102,12 @@ class AvisController:
         see, (adc_delay + dac_delay + 1/2) / fs; 0 is the thesis's (3.17), which
         leaves the floor forces late by that delay.  The nonlinear form combines the
         predicted floor state with the current base estimate.
+
+    Raises
+    ------
+    ConfigError
+        An unknown ``base_ff``, a negative or non-finite ``floor_lead_s``, or a base adaptation
+        without the linear base feedforward.
     """
 
     def __init__(self, model: AvisModel, skyhook: bool = True, base_ff: str | None = "linear",
@@ -184,8 +193,11 @@ class AvisController:
         Parameters
         ----------
         meas : Measurement
+            This sample's time [s], floor and base accelerations [m/s^2, rad/s^2] and stage
+            encoder position [m].
         r : ndarray, shape (4,)
-            Stage reference and its derivatives [m, m/s, m/s^2, m/s^3].
+            Stage reference and its derivatives [m, m/s, m/s^2, m/s^3] (unused with a
+            ``reference`` generator).
 
         Returns
         -------
@@ -251,6 +263,18 @@ class AvisController:
 
         With the nonlinear form the feedforward then runs in Python on its (adapted) parameters,
         not in the compiled core.
+
+        Parameters
+        ----------
+        adaptation : FormAdaptation
+            Built on this controller's feedforward (``self.base_ff``); it replaces any base
+            adaptation and updates from ``adapt_from_s`` on.  The extended form takes its theta at
+            each re-linearisation, the nonlinear form every 90 samples (:meth:`FormAdaptation.push`).
+
+        Raises
+        ------
+        ConfigError
+            If the base feedforward is not the extended or the nonlinear form.
         """
         if self.base_ff_form not in ("extended", "nonlinear"):
             raise ConfigError(f"form adaptation adapts the extended or nonlinear base feedforward, "

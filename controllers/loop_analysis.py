@@ -70,7 +70,20 @@ def stage_loop(params: AvisParameters, delay_samples: float | None = None) -> tu
 
 @dataclass(frozen=True)
 class StageMargins:
-    """Margins of the stage loop with its delay (frequencies in Hz, gains in dB)."""
+    """Margins of the stage loop with its delay (frequencies in Hz, gains in dB).
+
+    Attributes
+    ----------
+    phase_margin_deg : float
+        Phase margin at the first gain crossover [deg].
+    crossover_hz : float
+        That gain crossover frequency [Hz].
+    gain_margins_db : tuple of float
+        Gain margins -20 log10 |K P e^{-s T_d}| at every phase crossover of -180 deg on the grid [dB],
+        in the order of frequency.
+    gain_margin_hz : tuple of float
+        The phase crossover frequencies of ``gain_margins_db`` [Hz].
+    """
 
     phase_margin_deg: float
     crossover_hz: float
@@ -80,7 +93,31 @@ class StageMargins:
 
 def stage_margins(params: AvisParameters, delay_samples: float | None = None,
                   f_hz: NDArray[np.float64] | None = None) -> StageMargins:
-    """Phase margin and all gain margins of K P e^{-s T_d}, on a dense grid (the delay is exact)."""
+    """Phase margin and all gain margins of K P e^{-s T_d}, on a dense grid (the delay is exact).
+
+    The loop of P_nom (3.20) and the PID+ (3.22) from :func:`stage_loop` (thesis figures 3.4,
+    3.5).
+
+    Parameters
+    ----------
+    params : AvisParameters
+        The stage's m [kg], d [N s/m], k [N/m] and force constant [N/A], and the I/O rates.
+    delay_samples : float, optional
+        I/O delay in samples (default as in :func:`stage_loop`: ADC + DAC).
+    f_hz : ndarray, optional
+        Frequency grid [Hz] (default 200 000 points log-spaced from 1 Hz to 10^3.6 Hz, about
+        4 kHz).
+
+    Returns
+    -------
+    StageMargins
+        Phase margin at the first gain crossover and the gain margins at every phase crossover.
+
+    Raises
+    ------
+    ValueError
+        If |K P| does not cross 1 on the grid.
+    """
     P, K, td = stage_loop(params, delay_samples)
     f = np.logspace(0, 3.6, 200000) if f_hz is None else f_hz
     w = 2 * np.pi * f
@@ -102,6 +139,8 @@ class BaseResponses:
 
     Attributes
     ----------
+    f_hz : ndarray, shape (F,)
+        Frequencies [Hz].
     transmissibility : ndarray, shape (F, 6, 6)
         Base acceleration per floor acceleration, [out axis, in axis].
     compliance : ndarray, shape (F, 6)
@@ -137,6 +176,9 @@ def base_responses(model: AvisModel, f_hz: NDArray[np.float64], skyhook: bool = 
         skyhook's base accelerometer -> force path has the DAC's hold and the accelerometers'
         mean over a sample (3 samples in all by default), the floor feedforward's and the stage
         loop's the hold (2.5).
+    skyhook_zeta : float
+        Relative damping [-] the skyhook gains are tuned for (:func:`controllers.skyhook.skyhook_gains`
+        on the controller's parameters).
     stage_control : bool
         The stage runs its PID+ and inversion feedforward (3.21) (default); off:
         the stage hangs on its flexure (all controllers off).
@@ -154,6 +196,12 @@ def base_responses(model: AvisModel, f_hz: NDArray[np.float64], skyhook: bool = 
     (:meth:`avis_mb.model.delays.IoDelays.reference_feedforward`); the PID+ sees the error over
     the stage feedback path.  Each path's delay is its exact response exp(-s n T) ZOH^holds
     (:meth:`avis_mb.model.delays.PathDelay.response`).
+
+    Returns
+    -------
+    BaseResponses
+        ``transmissibility`` (F, 6, 6) [-] between like axes (m/rad, rad/m between translations
+        and rotations) and ``compliance`` (F, 6) [1, rad/m] on ``f_hz``, complex.
     """
     p = model.params
     cp = controller_params or p

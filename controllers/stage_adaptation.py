@@ -44,6 +44,29 @@ def noise_shaping_tf(f_low_hz: float = NOISE_SHAPING.f_low_hz, f_high_hz: float 
     ``low_order`` zeros at s = 0 (6 for the base, whose P2^-1 has 1/s^2: two cancel it and
     four leave a fourth-order high-pass), ``high_order`` poles at the upper corner (enough to
     make N P2^-1 proper).
+
+    Parameters
+    ----------
+    f_low_hz : float
+        Lower corner w_l / (2 pi) [Hz], > 0.
+    f_high_hz : float
+        Upper corner w_h / (2 pi) [Hz], > f_low_hz.
+    high_order : int
+        n, the poles at the upper corner.
+    low_order : int
+        l, the zeros at s = 0 and poles at the lower corner (the stage's default 1, the base's 6).
+
+    Returns
+    -------
+    num : ndarray, shape (low_order + 1,)
+        Numerator w_h^n s^l in s, highest power first.
+    den : ndarray, shape (low_order + high_order + 1,)
+        Denominator (s + w_l)^l (s + w_h)^n in s, highest power first.
+
+    Raises
+    ------
+    ConfigError
+        Unless 0 < f_low_hz < f_high_hz.
     """
     if not 0 < f_low_hz < f_high_hz:
         raise ConfigError(f"noise-shaping band must satisfy 0 < f_low < f_high, got {f_low_hz} and {f_high_hz} Hz")
@@ -74,6 +97,15 @@ class StageAdaptation:
     law : str
         "fekf" (the Kalman form), or the baselines "ferls" (Q = 0, ``forgetting``) and "felms"
         (normalised step ``mu``), all on the same filtered error and regressor.
+    forgetting : float
+        RLS forgetting factor lambda in (0, 1] (``law="ferls"`` only).
+    mu : float
+        Normalised LMS step in (0, 2) (``law="felms"`` only).
+
+    Raises
+    ------
+    ConfigError
+        An invalid pass band, an unknown ``law`` or a bad ``forgetting`` or ``mu``.
     """
 
     def __init__(self, params: AvisParameters, theta0: Array, sigma0: Array, r_noise: float = STAGE_ADAPTATION.r_noise,
@@ -116,6 +148,14 @@ class StageAdaptation:
             Reference at the time the encoder was read [r, r', r'', r'''].
         adapt : bool
             Update the parameters (the filters always run).
+
+        Returns
+        -------
+        ndarray, shape (3,)
+            The current theta = [m_eq, m_eq d/m, m_eq k/m] [A s^2/m, A s/m, A/m] (a view of the
+            law's parameters): after one update (3.47)-(3.52) on e_f = N [P2_hat^-1 e + I_fb] and
+            the filtered regressor N [r'', r', r] when ``adapt`` and e_f is finite, unchanged
+            otherwise.
         """
         n = len(self._fb)
         self._fb[self._k % n] = feedback_current
