@@ -144,6 +144,15 @@ class SimulationConfig:
     extra: dict[str, Any] = field(default_factory=dict)
 
     def validate(self) -> None:
+        """Check the scenario name, the duration, the base force and the floor level and axes.
+
+        Raises
+        ------
+        ScenarioError
+            An unknown scenario, a duration <= 0 s or a negative ``base_force_rms``.
+        ConfigError
+            A floor level or axis that :class:`avis_mb.sim.disturbances.FloorSpectrum` does not know.
+        """
         if self.scenario not in SCENARIOS:
             raise ScenarioError(f"unknown scenario '{self.scenario}'; choose one of {', '.join(SCENARIOS)}")
         if not self.duration > 0:
@@ -159,7 +168,29 @@ def build_controller(config: SimulationConfig, controller_params: AvisParameters
 
     The reference is the scenario's (a jerk square wave faded in over two
     periods); the ``adaptive`` scenario adapts the stage feedforward from
-    ``adapt_fraction`` of nominal, from ``adapt_start_s`` on.
+    ``adapt_fraction`` of nominal, from ``adapt_start_s`` on, and with ``adapt_base`` the base
+    feedforward too: the linear W by :class:`controllers.base_adaptation.BaseAdaptation` or the
+    extended or nonlinear form's 22 parameters by :class:`controllers.base_adaptation.FormAdaptation`
+    (initial uncertainties, drift and bounds from :mod:`controllers.tuning`).
+
+    Parameters
+    ----------
+    config : SimulationConfig
+        The scenario and its options (reference stroke [m] and frequency [Hz], adaptation
+        settings, floor prediction).
+    controller_params : AvisParameters, optional
+        The controller's parameter set (default :func:`avis_mb.model.parameters.nominal_parameters`);
+        its ``io.fs_hz`` is the reference's sample rate.
+
+    Returns
+    -------
+    controllers.avis_controller.AvisController
+        The controller, with its reference generator and any adaptations attached.
+
+    Raises
+    ------
+    ScenarioError
+        An unknown ``adapt_law`` or ``adapt_form`` (``adaptive`` scenario).
     """
     from controllers.avis_controller import AvisController
     from controllers.reference import JerkSquareWave
@@ -236,7 +267,9 @@ def simulate(config: SimulationConfig, out_dir: str | Path, plant_params: AvisPa
     Parameters
     ----------
     config : SimulationConfig
+        The run (validated first).
     out_dir : path
+        Directory for ``run.h5`` and ``summary.json`` (created if missing).
     plant_params, controller_params : AvisParameters, optional
         The simulated plant's true values and the controller's model (both
         nominal by default; differ for mismatch studies).
@@ -244,6 +277,22 @@ def simulate(config: SimulationConfig, out_dir: str | Path, plant_params: AvisPa
         Show a progress bar on standard error.
     on_sample : callable, optional
         Hook after each read (fault injection in tests).
+
+    Returns
+    -------
+    dict
+        The summary written to ``summary.json``: the figures of :func:`summarize` (RMS base
+        acceleration [m/s^2, rad/s^2], stage error [m], PSD of a_i,x at the odd harmonics
+        [(m/s^2)^2/Hz]), the run's counters (samples, bad and clipped samples, real-time factor),
+        the plant's final VCM resistance [Ohm], the skyhook gains [N s/m, N m s/rad] and closed-loop
+        modes, and for ``adaptive`` the adapted parameters relative to the plant's true ones.
+
+    Raises
+    ------
+    ScenarioError
+        A bad configuration (:meth:`SimulationConfig.validate`).
+    controllers.reference.ReferenceError
+        A reference beyond the plant's stage stroke or current limit.
     """
     from controllers.reference import JerkSquareWave, check_stage_reference
 
@@ -352,6 +401,23 @@ def summarize(log: dict[str, Any], frequency_hz: float = 6.25, settle_s: float =
 
     The first ``settle_s`` seconds (start-up transient) are left out when the
     run is long enough.
+
+    Parameters
+    ----------
+    log : dict
+        A run log as read by :func:`avis_mb.io.runlog.read_log` (``t``, ``a_i_true``,
+        ``stage_error``).
+    frequency_hz : float
+        Fundamental of the stage reference [Hz] (thesis: 6.25 Hz), for the harmonics.
+    settle_s : float
+        Start-up transient left out [s] (see :func:`avis_mb.app.analysis.settled_start`).
+
+    Returns
+    -------
+    dict
+        ``settle_s`` [s] actually left out; ``rms_a_i`` per axis [m/s^2, rad/s^2];
+        ``stage_error_max_m`` and ``stage_error_rms_m`` [m]; with at least two periods of data,
+        ``psd_a_i_x_harmonics``, the PSD of a_i,x at each odd harmonic [(m/s^2)^2/Hz].
     """
     from avis_mb.app.analysis import harmonic_psd, settled_start
 
