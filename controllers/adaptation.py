@@ -158,6 +158,7 @@ class FeKF(_Law):
         Stenlund-Gustafsson anti-windup target: if given, Q is not added and
         P <- P - P Phi^T S^-1 Phi P + P_d Phi^T (Phi P_d Phi^T + R)^-1 Phi P_d.
     guards : Safeguards, optional
+        Bounds in the shape of w and the divergence guard's settings (default: unbounded).
     """
 
     def __init__(self, w0: Array, P0: Array, R: Array, Q: Array | None = None, forgetting: float = 1.0,
@@ -229,14 +230,24 @@ class FeKFBlock(_Law):
     Parameters
     ----------
     W0 : ndarray, shape (m, p)
+        Initial parameters, row i those of output i.
     P0 : ndarray, shape (m, p, p) or (p, p) (same for every row)
+        Initial covariance per row (the parameter uncertainty squared).
     R : ndarray, shape (m,) or float
+        Variance of each row's filtered error (its scalar measurement noise).
     Q : ndarray, shape (m, p, p) or (p, p), optional
+        Process noise per sample; must be diagonal per row (the drift of each parameter).
     forgetting : float
+        lambda in (0, 1] (1: none); ignored with ``P_d``.
     P_d : ndarray, shape (m, p, p) or (p, p), optional
         Stenlund-Gustafsson anti-windup target (replaces Q).
     guards : Safeguards, optional
         Bounds in the shape of W.
+
+    Raises
+    ------
+    ValueError
+        For a Q that is not diagonal per row.
 
     Notes
     -----
@@ -379,13 +390,21 @@ class FeRLS(FeKFBlock):
     Parameters
     ----------
     W0 : ndarray, shape (m, p)
+        Initial parameters, one row per output.
     P0 : ndarray, shape (p, p) or (m, p, p)
+        Initial covariance per row.
     forgetting : float
         lambda in (0, 1] (default :data:`controllers.tuning.LAW`).
     guards : Safeguards, optional
+        Bounds in the shape of W and the divergence guard's settings.
     R : ndarray, shape (m,) or float, optional
         The error variance the information is weighted by (default lambda, the textbook
         normalisation); with R the law is the Kalman form with Q = 0 and forgetting.
+
+    Raises
+    ------
+    ConfigError
+        A forgetting factor outside (0, 1].
     """
 
     def __init__(self, W0: Array, P0: Array, forgetting: float = LAW.rls_forgetting, guards: Safeguards | None = None,
@@ -408,15 +427,22 @@ class FeLMS(_Law):
     Parameters
     ----------
     W0 : ndarray, shape (m, p)
+        Initial parameters, one row per output.
     mu : float
         Normalised step size in (0, 2) for stability (default :data:`controllers.tuning.LAW`).
     eps : float
         Regularisation of the normalisation [regressor units squared].
     guards : Safeguards, optional
+        Bounds in the shape of W and the divergence guard's settings.
     scale : ndarray, shape (p,) or (m, p), optional
         Parameter scales s (e.g. their initial standard deviations).
     R : ndarray, shape (m,) or float, optional
         Error variance per row for the divergence guard; None: the guard only checks bounds.
+
+    Raises
+    ------
+    ConfigError
+        A step size outside (0, 2).
     """
 
     def __init__(self, W0: Array, mu: float = LAW.lms_step, eps: float = LAW.lms_eps, guards: Safeguards | None = None,

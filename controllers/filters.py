@@ -67,6 +67,7 @@ class ChannelFilter:
         Parameters
         ----------
         u : ndarray, shape (channels,)
+            Input of every channel this sample, in the filter's input units.
 
         Returns
         -------
@@ -92,6 +93,7 @@ class ChannelFilter:
         Parameters
         ----------
         u : ndarray, shape (N, channels)
+            N samples of the channels' inputs.
 
         Returns
         -------
