@@ -254,7 +254,7 @@ class AvisParameters:
         """
         tree = _deepcopy(self.raw)
         for key, value in changes.items():
-            _set_dotted(tree, key, value, self.source)
+            _set_dotted(tree, key, value, f"change {key}={value!r} to {self.source}")
         return _from_tree(tree, f"{self.source} with {dict(changes)}")
 
     def to_dict(self) -> dict[str, Any]:
@@ -376,7 +376,9 @@ def _set_dotted(tree: dict[str, Any], key: str, value: Any, source: str) -> None
         (len(parts) == 1 and allowed is None) or (len(parts) == 2 and allowed and parts[1] in allowed)
     )
     if not known:
-        raise ParameterError(f"{source}: unknown parameter key '{key}'")
+        hint = (f"; [{parts[0]}] has {', '.join(sorted(allowed))}" if allowed else
+                f"; the sections are {', '.join(_SCHEMA)}" if parts[0] not in _SCHEMA else "")
+        raise ParameterError(f"{source}: unknown parameter key '{key}'{hint}")
     if len(parts) == 1:
         tree[key] = value
     else:
