@@ -42,7 +42,22 @@ _C0, _C1 = PARAMETERS.offset("k_f"), PARAMETERS["sample_time"].stop  # the const
 
 
 def pack_parameters(model, fs_hz: float = 9000.0, substeps: int = 1) -> np.ndarray:
-    """The parameter buffer P of an :class:`~avis_mb.model.multibody.AvisModel` (layout above)."""
+    """The parameter buffer P of an :class:`~avis_mb.model.multibody.AvisModel` (layout above).
+
+    Parameters
+    ----------
+    model : AvisModel
+        The model whose parameters and suspension matrices K, D fill the buffer.
+    fs_hz : float
+        Sample rate [Hz].
+    substeps : int
+        RK4 steps per sample.
+
+    Returns
+    -------
+    ndarray, shape (P_SIZE,)
+        P in the layout :data:`avis_mb.model.layout.PARAMETERS`.
+    """
     p = model.params
     dyn, fl = np.arange(6, 14), np.arange(0, 6)
     values = {
@@ -68,7 +83,18 @@ def pack_parameters(model, fs_hz: float = 9000.0, substeps: int = 1) -> np.ndarr
 
 @kernel(inline="always")  # inlined into its callers: one compilation less per caller
 def parameter_views(P):  # pragma: no cover - compiled
-    """(masses, inertias, offsets, K_dd, D_dd, K_df, D_df, constants) as views into P."""
+    """(masses, inertias, offsets, K_dd, D_dd, K_df, D_df, constants) as views into P.
+
+    Parameters
+    ----------
+    P : ndarray, shape (P_SIZE,)
+        A parameter buffer of :func:`pack_parameters`.
+
+    Returns
+    -------
+    tuple of ndarray
+        Views of shapes (3,), (3, 3, 3), (3,), (8, 8), (8, 8), (8, 6), (8, 6), (9,).
+    """
     return (P[_M0:_M1], P[_I0:_I1].reshape(_I_SHAPE), P[_O0:_O1], P[_KDD0:_KDD1].reshape(_KDD_SHAPE),
             P[_DDD0:_DDD1].reshape(_KDD_SHAPE), P[_KDF0:_KDF1].reshape(_KDF_SHAPE), P[_DDF0:_DDF1].reshape(_KDF_SHAPE),
             P[_C0:_C1])
@@ -79,9 +105,23 @@ def mass_bias_into(q, v, masses, inertias, offsets, M, h, w, mass_row=-1):  # pr
     """Rigid-body mass matrix (lower triangle) and bias forces h (gravity and velocity terms) into M, h.
 
     No springs or dampers: ``tau = M a + h`` is the inverse dynamics of the base subtree.  Written
-    with arithmetic, cos and sin only, so it also runs on complex arrays (complex-step derivatives);
-    w (64,) is work.  ``mass_row`` = 6 or 7 forms only that row of M (the stage's or the compliant
-    mode's coupling, all the feedforward needs); -1 the whole lower triangle.
+    with arithmetic, cos and sin only, so it also runs on complex arrays (complex-step derivatives).
+
+    Parameters
+    ----------
+    q, v : ndarray, shape (8,)
+        Coordinates and velocities of the dynamic coordinates (real or complex).
+    masses, inertias, offsets : ndarray
+        Views of P (:func:`parameter_views`): (3,), (3, 3, 3), (3,).
+    M : ndarray, shape (8, 8)
+        Out: the mass matrix, lower triangle (zeroed first).
+    h : ndarray, shape (8,)
+        Out: the bias forces.
+    w : ndarray, shape (64,)
+        Work.
+    mass_row : int
+        6 or 7: form only that row of M (the stage's or the compliant mode's coupling, all the
+        feedforward needs); -1: the whole lower triangle.
     """
     a, b, c = q[3], q[4], q[5]
     ca, sa, cb, sb, cc, sc = np.cos(a), np.sin(a), np.cos(b), np.sin(b), np.cos(c), np.sin(c)
@@ -201,8 +241,23 @@ def mass_bias_into(q, v, masses, inertias, offsets, M, h, w, mass_row=-1):  # pr
 def dynamics_into(q, v, tau, masses, inertias, offsets, K, D, out, M, h, w):  # pragma: no cover - compiled
     """Accelerations of the 8 dynamic coordinates, M a = tau - h - K q - D v, into ``out``.
 
-    Floor terms enter through ``tau``; M (8, 8), h (8,), w (64,) are work arrays (no allocation);
-    only the lower triangle of M is formed (and overwritten by its Cholesky factor).
+    Only the lower triangle of M is formed (and overwritten by its Cholesky factor); nothing is
+    allocated.
+
+    Parameters
+    ----------
+    q, v : ndarray, shape (8,)
+        Coordinates and velocities.
+    tau : ndarray, shape (8,)
+        Generalised forces, the floor's terms included.
+    masses, inertias, offsets : ndarray
+        Views of P (:func:`parameter_views`).
+    K, D : ndarray, shape (8, 8)
+        Suspension stiffness and damping of the dynamic coordinates.
+    out : ndarray, shape (8,)
+        Out: the accelerations.
+    M, h, w : ndarray, shapes (8, 8), (8,), (64,)
+        Work.
     """
     mass_bias_into(q, v, masses, inertias, offsets, M, h, w)
     # right-hand side and Cholesky solve
@@ -240,8 +295,30 @@ def rk4_sample_into(x, gen, f0, f1, f2, v_cmd, kf, Rc, Lc, dt, substeps, masses,
 
     The currents obey the linear L di/dt + R i = V with V held, so within a step
     i(s) = V/R + (i_0 - V/R) exp(-s R / L) exactly; RK4 evaluates the mechanics with
-    these currents at its stage times.  ``work`` (5, 22), ``acc`` (8), ``M`` (8, 8),
-    ``h`` (8), ``w`` (64), ``tau`` (8) are scratch.
+    these currents at its stage times.
+
+    Parameters
+    ----------
+    x : ndarray, shape (22,)
+        State [q (8), v (8), VCM currents (6)], advanced in place.
+    gen : ndarray, shape (8,)
+        Held generalised forces (wrench, stage force, 0).
+    f0, f1, f2 : ndarray, shape (8,)
+        Floor forces over the sample, f(s) = f0 + s (f1 + s f2) (:func:`floor_forces_into`).
+    v_cmd : ndarray, shape (6,)
+        Held VCM voltages.
+    kf, Rc, Lc : float
+        VCM force constant, resistance, inductance.
+    dt : float
+        RK4 step [s].
+    substeps : int
+        RK4 steps in the sample.
+    masses, inertias, offsets : ndarray
+        Views of P (:func:`parameter_views`).
+    K, D : ndarray, shape (8, 8)
+        Suspension stiffness and damping of the dynamic coordinates.
+    work, acc, M, h, w, tau : ndarray, shapes (5, 22), (8,), (8, 8), (8,), (64,), (8,)
+        Scratch.
     """
     e_half, e_full = np.exp(-0.5 * dt * Rc / Lc), np.exp(-dt * Rc / Lc)
     for sub in range(substeps):
@@ -280,8 +357,15 @@ def rk4_sample_into(x, gen, f0, f1, f2, v_cmd, kf, Rc, Lc, dt, substeps, masses,
 def floor_forces_into(floor, Kdf, Ddf, f):  # pragma: no cover - compiled
     """Suspension forces of the floor motion over a sample, f(s) = f[0] + s (f[1] + s f[2]).
 
-    ``floor`` (3, 6) holds the floor pose, velocity and acceleration at the
-    start of the sample (second-order Taylor expansion inside it).
+    Parameters
+    ----------
+    floor : ndarray, shape (3, 6)
+        Floor pose, velocity and acceleration at the start of the sample (second-order Taylor
+        expansion inside it).
+    Kdf, Ddf : ndarray, shape (8, 6)
+        Suspension stiffness and damping between the dynamic and the floor coordinates.
+    f : ndarray, shape (3, 8)
+        Out: the coefficients f[0], f[1], f[2].
     """
     for i in range(8):
         s0, s1, s2 = 0.0, 0.0, 0.0

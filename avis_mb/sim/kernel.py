@@ -36,8 +36,23 @@ _T_AI, _T_AF, _T_QI, _T_XM = (TRUTH.offset(n) for n in ("a_i", "a_f", "q_i", "dx
 def plant_sample(S, P, volts, current):  # pragma: no cover - compiled
     """One controller sample of the plant in S: command hold with limits, floor forces, RK4, floor advance.
 
-    The held (clipped) voltages and generalised forces (wrench, stage force, 0) stay in S; returns
-    True when a command was clipped.
+    The held (clipped) voltages and generalised forces (wrench, stage force, 0) stay in S.
+
+    Parameters
+    ----------
+    S : ndarray, shape (S_SIZE,)
+        The plant's state buffer (layout :data:`avis_mb.model.layout.PLANT_STATE`), advanced in place.
+    P : ndarray, shape (P_SIZE,)
+        The parameter buffer (:func:`avis_mb.model.kernel.pack_parameters`).
+    volts : ndarray, shape (6,)
+        Base VCM voltages [V].
+    current : float
+        Stage current [A].
+
+    Returns
+    -------
+    bool
+        True when a command was clipped to its limit.
     """
     masses, inertias, offsets, K, D, Kdf, Ddf, _ = parameter_views(P)
     x, floor, wrench = S[S_X:_E_X], S[S_FLOOR:_E_FLOOR].reshape(_SH_FLOOR), S[S_WRENCH:_E_WRENCH]
@@ -75,7 +90,20 @@ def plant_sample(S, P, volts, current):  # pragma: no cover - compiled
 
 @kernel
 def acceleration(S, P):  # pragma: no cover - compiled
-    """Accelerations of the 8 dynamic coordinates at the state, floor and held forces in S, into S[S_ACC:]."""
+    """Accelerations of the 8 dynamic coordinates at the state, floor and held forces in S, into S[S_ACC:].
+
+    Parameters
+    ----------
+    S : ndarray, shape (S_SIZE,)
+        The plant's state buffer.
+    P : ndarray, shape (P_SIZE,)
+        The parameter buffer.
+
+    Returns
+    -------
+    ndarray, shape (8,)
+        The accelerations: a view of S.
+    """
     masses, inertias, offsets, K, D, Kdf, Ddf, _ = parameter_views(P)
     x, floor, wrench = S[S_X:_E_X], S[S_FLOOR:_E_FLOOR].reshape(_SH_FLOOR), S[S_WRENCH:_E_WRENCH]
     f, tau, out = S[S_F:_E_F].reshape(_SH_F), S[S_TAU:_E_TAU], S[S_ACC:_E_ACC]
@@ -105,6 +133,27 @@ def sense_sample(S, P, floor_rows, k, adc, noise, resolution, truth, out):  # pr
     currents leave in the base acceleration: about (T / 2) (m_m / m_i) r''' of spurious base
     acceleration, 3e-5 m/s^2 at the fundamental of the thesis's profile, while the base does not
     move.  Before the first sample after the state was set, the instantaneous acceleration.
+
+    Parameters
+    ----------
+    S : ndarray, shape (S_SIZE,)
+        The plant's state buffer (its floor is loaded in place).
+    P : ndarray, shape (P_SIZE,)
+        The parameter buffer.
+    floor_rows : ndarray, shape (N, 3, 6)
+        The prescribed floor, or empty.
+    k : int
+        The sample.
+    adc : ndarray, shape (n, 13)
+        The ADC ring.
+    noise : ndarray, shape (12,)
+        Sensor noise of this sample (floor, base).
+    resolution : float
+        Encoder resolution [m]; 0: no quantisation.
+    truth : ndarray, shape (19,)
+        Out: the true signals (layout :data:`avis_mb.model.layout.TRUTH`).
+    out : ndarray, shape (13,)
+        Out: the delayed ADC row.
     """
     n_floor = floor_rows.shape[0]
     if n_floor > 0:
@@ -137,8 +186,28 @@ def sense_sample(S, P, floor_rows, k, adc, noise, resolution, truth, out):  # pr
 
 @kernel
 def actuate_sample(S, P, dac, k, volts, current):  # pragma: no cover - compiled
-    """Queue the command of sample k in the DAC ring ``dac`` (n, 7) and advance the plant one sample
-    with the command of sample k - n + 1.  Returns True if it was clipped."""
+    """Queue the command of sample k in the DAC ring and advance the plant one sample with that of k - n + 1.
+
+    Parameters
+    ----------
+    S : ndarray, shape (S_SIZE,)
+        The plant's state buffer, advanced in place (:func:`plant_sample`).
+    P : ndarray, shape (P_SIZE,)
+        The parameter buffer.
+    dac : ndarray, shape (n, 7)
+        The DAC ring: rows [voltages (6), current].
+    k : int
+        The sample.
+    volts : ndarray, shape (6,)
+        Base VCM voltages of sample k [V].
+    current : float
+        Stage current of sample k [A].
+
+    Returns
+    -------
+    bool
+        True when the applied command was clipped.
+    """
     n = dac.shape[0]
     slot = dac[k % n]
     for i in range(6):
