@@ -120,12 +120,14 @@ def test_watchdog_trips_when_the_target_dies_and_the_log_survives(tmp_path):
         if k == 3000:
             server.proc.kill()
             server.proc.wait()
-            killed["t"] = time.perf_counter()
+            killed["t"] = time.time()
 
     with pytest.raises(WatchdogTrip, match="no measurement of sample 3001"):
         run_loop(io, ctrl, ref, 9000, RunLog(tmp_path / "run.h5", {"fs_hz": FS}), on_sample=kill)
-    tripped = time.perf_counter()
-    assert tripped - killed["t"] < 0.05 + 0.05  # within the deadline (plus this test's own bookkeeping)
+    # the trip as the interface logged it: the 50 ms deadline, plus at most the one 2 ms resend
+    # wait in progress and the scheduler's latency on a loaded machine
+    tripped = io.events[-1].time
+    assert 0.05 <= tripped - killed["t"] < 0.05 + 0.05, tripped - killed["t"]
     assert np.all(io._last_cmd == 0.0) and io.fault and "watchdog" in io.events[-1].what
     log = read_log(tmp_path / "run.h5")
     assert log["attrs"]["n_samples"] == 3001 and not log["attrs"]["complete"] and "watchdog" in log["attrs"]["error"]
