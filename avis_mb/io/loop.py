@@ -34,13 +34,36 @@ class Controller(Protocol):
     bad_samples: int
     last_bad: bool
 
-    def step(self, meas: Measurement, r: Array) -> Command: ...
+    def step(self, meas: Measurement, r: Array) -> Command:
+        """One controller sample.
+
+        Parameters
+        ----------
+        meas : Measurement
+            The measurement of the sample.
+        r : ndarray, shape (4,)
+            Stage reference and derivatives.
+
+        Returns
+        -------
+        Command
+            The command to write.
+        """
+        ...
 
 
 class Reference(Protocol):
     """A reference generator with a per-sample ``step`` returning [r, r', r'', r''']."""
 
-    def step(self) -> Array: ...
+    def step(self) -> Array:
+        """The reference of the next sample.
+
+        Returns
+        -------
+        ndarray, shape (4,)
+            The reference and its first three derivatives.
+        """
+        ...
 
 
 @dataclass
@@ -69,7 +92,17 @@ class LoopResult:
 
 
 class Progress:
-    """A minimal progress bar on standard error (updates every 2 %)."""
+    """A minimal progress bar on standard error (updates every 2 %).
+
+    Parameters
+    ----------
+    total : int
+        Samples of the run.
+    label : str
+        Text before the bar.
+    stream : file-like, optional
+        Where to write (default: standard error).
+    """
 
     def __init__(self, total: int, label: str = "", stream: Any = None) -> None:
         self.total, self.label = total, label
@@ -93,8 +126,31 @@ class Progress:
 
 @kernel
 def fill_row(row, t, a_i, a_f, x_m, r, u_base, u_stage, bad, theta, e_filt, truth):  # pragma: no cover - compiled
-    """One log row in the layout :data:`avis_mb.model.layout.LOG_ROW` (:data:`avis_mb.io.runlog.COLUMNS`); empty
-    ``theta``, ``e_filt`` or ``truth`` stay NaN."""
+    """One log row in the layout :data:`avis_mb.model.layout.LOG_ROW` (:data:`avis_mb.io.runlog.COLUMNS`).
+
+    Parameters
+    ----------
+    row : ndarray, shape (ROW_WIDTH,)
+        Out: the row (:meth:`avis_mb.io.runlog.RunLog.row`); channels not given stay as they are (NaN).
+    t : float
+        Time of the sample [s].
+    a_i, a_f : ndarray, shape (6,)
+        Base and floor accelerometers as the controller saw them.
+    x_m : float
+        Stage encoder [m].
+    r : ndarray, shape (4,)
+        Stage reference and derivatives.
+    u_base : ndarray, shape (6,)
+        Base VCM voltages [V].
+    u_stage : float
+        Stage current [A].
+    bad : bool
+        The sample's measurement was not finite.
+    theta, e_filt : ndarray, shape (3,) and (6,), or empty
+        Stage feedforward parameters, the base adaptation's filtered error; empty: left NaN.
+    truth : ndarray, shape (19,), or empty
+        The true signals (layout :data:`avis_mb.model.layout.TRUTH`); empty: left NaN.
+    """
     row[_T] = t
     for i in range(6):
         row[_AI + i] = a_i[i]
@@ -143,6 +199,11 @@ def run_loop(io: PlantIO, controller: Controller, reference: Reference, n_sample
         attribute ``every``, only every ``every``-th sample (a display hook costs nothing in between).
     before_sample : callable, optional
         Called with k before each read (the paced runner waits there for the sample's time).
+
+    Returns
+    -------
+    LoopResult
+        Samples run, whether interrupted, wall time, bad samples, real-time factor.
     """
     truth = getattr(io, "truth", None)
     no_truth, no_theta = np.zeros(0), np.zeros(0)

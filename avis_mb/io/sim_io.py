@@ -92,17 +92,25 @@ class SimulatedIO(PlantIO):
             fs[0], fs[1:] = rows[-1, 0], 0.0
 
     def activate(self) -> None:
+        """Start the run: the DAC ring emptied, the floor at its first sample."""
         self._dac[:] = 0.0
         self.plant.floor_state[:] = 0.0
         self._load_floor(0)
         super().activate()
 
     def deactivate(self) -> None:
+        """End the run: the DAC ring emptied (the actuators get zero from now on)."""
         self._dac[:] = 0.0
         super().deactivate()
 
     def read(self) -> Measurement:
-        """The measurement of this sample, ``adc_delay_samples`` old (a buffer reused every call)."""
+        """The measurement of this sample, ``adc_delay_samples`` old.
+
+        Returns
+        -------
+        Measurement
+            A buffer reused every call.
+        """
         k, plant = self.k, self.plant
         j = k % NOISE_BLOCK
         if self._sigma and j == 0:
@@ -130,7 +138,13 @@ class SimulatedIO(PlantIO):
         return self.plant.q_into(out)
 
     def write(self, command: Command) -> None:
-        """Queue ``command`` and advance the plant by one sample."""
+        """Queue ``command`` and advance the plant by one sample.
+
+        Parameters
+        ----------
+        command : Command
+            Base voltages and stage current of this sample (applied ``dac_delay_samples`` later).
+        """
         k, plant = self.k, self.plant
         if self.base_force is not None:
             plant.wrench[:] = self.base_force[k] if k < self.base_force.shape[0] else 0.0
