@@ -41,15 +41,15 @@ _I_SHAPE, _KDD_SHAPE, _KDF_SHAPE = PARAMETERS["inertias"].shape, PARAMETERS["K_d
 _C0, _C1 = PARAMETERS.offset("k_f"), PARAMETERS["sample_time"].stop  # the constants, contiguous
 
 
-def pack_parameters(model, fs_hz: float = 9000.0, substeps: int = 1) -> np.ndarray:
+def pack_parameters(model, fs_hz: float | None = None, substeps: int = 1) -> np.ndarray:
     """The parameter buffer P of an :class:`~avis_mb.model.multibody.AvisModel` (layout above).
 
     Parameters
     ----------
     model : AvisModel
         The model whose parameters and suspension matrices K, D fill the buffer.
-    fs_hz : float
-        Sample rate [Hz].
+    fs_hz : float, optional
+        Sample rate [Hz]; default the model's ``io.fs_hz``.
     substeps : int
         RK4 steps per sample.
 
@@ -59,6 +59,7 @@ def pack_parameters(model, fs_hz: float = 9000.0, substeps: int = 1) -> np.ndarr
         P in the layout :data:`avis_mb.model.layout.PARAMETERS`.
     """
     p = model.params
+    fs_hz = p.io.fs_hz if fs_hz is None else fs_hz
     dyn, fl = np.arange(6, 14), np.arange(0, 6)
     values = {
         "masses": [p.base.mass, p.stage.body.mass, p.compliant.body.mass],
