@@ -12,34 +12,7 @@ The model's public API is re-exported here, with the error family (:class:`AvisE
 every error raised for bad input, and :class:`ConfigError`).
 """
 
-from avis_mb.model import (
-    DEFAULT_URDF,
-    AvisError,
-    AvisModel,
-    AvisParameters,
-    ConfigError,
-    Linearization,
-    ParameterError,
-    Q_NAMES,
-    UrdfError,
-    load_parameters,
-    nominal_parameters,
-    urdf_from_parameters,
-    validate_urdf,
-)
+from avis_mb import model as _model
+from avis_mb.model import *  # noqa: F401,F403 - the model's public API, listed once in avis_mb.model
 
-__all__ = [
-    "AvisError",
-    "AvisModel",
-    "AvisParameters",
-    "ConfigError",
-    "DEFAULT_URDF",
-    "Linearization",
-    "ParameterError",
-    "Q_NAMES",
-    "UrdfError",
-    "load_parameters",
-    "nominal_parameters",
-    "urdf_from_parameters",
-    "validate_urdf",
-]
+__all__ = list(_model.__all__)
