@@ -120,3 +120,27 @@ def test_compiled_and_pinocchio_backends_give_the_same_trajectory(model, rng):
     assert np.max(np.abs(a.acceleration() - b.acceleration())) < 1e-9 * np.max(np.abs(b.acceleration()))
     with pytest.raises(ValueError, match="unknown plant backend 'mujoco'"):
         Plant(model, FS, backend="mujoco")
+
+
+def test_the_simulated_pose_the_live_view_reads_is_the_floor_given_and_the_integrated_base(model, rng):
+    """SimulatedIO.pose_into: the floor pose of the prescribed motion at this sample, the base and stage as
+    integrated (against the plant's state vector and the floor record, not against q_into itself)."""
+    from avis_mb.io.interface import Command
+    from avis_mb.io.sim_io import SimulatedIO
+    from avis_mb.sim.disturbances import FloorSpectrum, floor_motion
+
+    plant = Plant(model, FS)
+    plant.static_equilibrium()
+    floor = floor_motion(FloorSpectrum(level="VC-A"), 400, FS, seed=3)
+    io = SimulatedIO(plant, floor, noise=False)
+    cmd, out = Command(), np.full(14, np.nan)
+    with io:
+        for k in range(300):
+            io.read()
+            cmd.base_voltage[:] = rng.normal(scale=0.5, size=6)
+            io.write(cmd)
+        io.read()  # sample 300: the floor of that sample is loaded, the base as integrated to it
+        io.pose_into(out)
+    assert np.array_equal(out[:6], floor.q[300])
+    assert np.array_equal(out[6:], plant.x[:8]) and np.all(np.isfinite(out))
+    assert np.max(np.abs(out[6:12])) > 0  # the base moved
