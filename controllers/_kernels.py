@@ -13,7 +13,7 @@ from __future__ import annotations
 import numpy as np
 
 from avis_mb.model.jit import kernel
-from avis_mb.model.layout import fekf_block, fekf_block_terms
+from avis_mb.model.layout import CONTROLLER_BANK, CONTROLLER_IN, CONTROLLER_OUT, PSI, fekf_block, fekf_block_terms
 
 from ._ff_kernel import nonlinear_voltage
 
@@ -24,6 +24,16 @@ __all__ = ["fekf_block_layout", "fekf_block_update", "fekf_block_run", "base_err
 (_FK_W, _FK_WB, _FK_LO, _FK_HI, _FK_Q, _FK_PPHI, _FK_R, _FK_S, _FK_SIZE) = (
     fekf_block_terms(n) for n in ("W", "W_before", "lo", "hi", "Q", "pphi", "R", "s", "size"))
 assert fekf_block_terms("P") == (0, 0, 0)  # P first: the kernel takes S[0:m p^2]
+
+# the controller core's buffers (avis_mb.model.layout): compile-time constants of the kernels below
+_U_ERR, _U_BASE, _U_FLOOR = (CONTROLLER_IN.offset(n) for n in ("error", "base_acc", "floor_acc"))
+_Y_PID, _Y_VEL, _Y_FV, _Y_FQ, _Y_BV, _Y_BQ = (
+    CONTROLLER_BANK.offset(n) for n in ("pid", "velocity", "floor_v", "floor_q", "base_v", "base_q"))
+_O_V, _O_I, _O_PID, _O_PSI, _O_NL = (
+    CONTROLLER_OUT.offset(n) for n in ("volts", "stage_current", "pid_current", "psi", "nonlinear_ff"))
+_E_PSI, _E_NL = CONTROLLER_OUT["psi"].stop, CONTROLLER_OUT["nonlinear_ff"].stop
+_P_A, _P_V, _P_Q, _P_R3, _P_R2, _P_R1, _P_R0 = (PSI.offset(n) for n in ("a_f", "v_f", "q_f", "r3", "r2", "r1", "r0"))
+_N_PSI = PSI.size
 
 
 def fekf_block_layout(m: int, p: int) -> dict[str, tuple[int, tuple[int, ...]]]:
@@ -207,8 +217,8 @@ def controller_linear_part(P, T, X, wk, u, y, floor_acc, base_acc, encoder, rr, 
     """The filter bank, skyhook, predicted floor state psi and linear base feedforward of one controller sample.
 
     The part :func:`controller_core_step` and :func:`controller_core_nl_step` share (arguments as
-    there): writes the bank's input u and outputs y, ``out[0:6]`` = skyhook (mode bit 1) + W psi
-    (mode bit 2), ``out[7]`` = the PID+ current and psi into ``out[8:30]``.  Returns False, with
+    there): writes the bank's input u and outputs y, and into ``out`` (:data:`avis_mb.model.layout.CONTROLLER_OUT`)
+    the voltages = skyhook (mode bit 1) + W psi (mode bit 2), the PID+ current and psi.  Returns False, with
     nothing touched, when a measurement or the reference is not finite.
     """
     s = encoder
@@ -218,28 +228,28 @@ def controller_linear_part(P, T, X, wk, u, y, floor_acc, base_acc, encoder, rr, 
         s += rr[0, i] + rr[1, i]
     if not np.isfinite(s):
         return False
-    u[0] = rr[1, 0] - encoder
+    u[_U_ERR] = rr[1, 0] - encoder
     for i in range(6):
-        u[1 + i] = base_acc[i]
-        u[7 + i] = floor_acc[i]
+        u[_U_BASE + i] = base_acc[i]
+        u[_U_FLOOR + i] = floor_acc[i]
     filter_bank_step(P, T, X, wk, u, y)
-    out[7] = y[0]
+    out[_O_PID] = y[_Y_PID]
     for i in range(6):
-        out[i] = gain_v[i] * y[1 + i] if mode & 1 else 0.0
-    psi = out[8:30]  # every sample: the adapted extended and nonlinear forms read the predicted floor here
+        out[_O_V + i] = gain_v[i] * y[_Y_VEL + i] if mode & 1 else 0.0
+    psi = out[_O_PSI:_E_PSI]  # every sample: the adapted extended and nonlinear forms read the predicted floor here
     half = 0.5 * lead * lead
     for i in range(6):
-        a, v = floor_acc[i], y[7 + i]
-        psi[i] = a
-        psi[6 + i] = v + lead * a
-        psi[12 + i] = y[13 + i] + lead * v + half * a
-    psi[18], psi[19], psi[20], psi[21] = rr[0, 3], rr[0, 2], rr[0, 1], rr[0, 0]
+        a, v = floor_acc[i], y[_Y_FV + i]
+        psi[_P_A + i] = a
+        psi[_P_V + i] = v + lead * a
+        psi[_P_Q + i] = y[_Y_FQ + i] + lead * v + half * a
+    psi[_P_R3], psi[_P_R2], psi[_P_R1], psi[_P_R0] = rr[0, 3], rr[0, 2], rr[0, 1], rr[0, 0]
     if mode & 2:
         for i in range(6):
             t = 0.0
-            for k in range(22):
+            for k in range(_N_PSI):
                 t += W[i, k] * psi[k]
-            out[i] += t
+            out[_O_V + i] += t
     return True
 
 
@@ -261,9 +271,9 @@ def controller_core_step(P, T, X, wk, u, y, floor_acc, base_acc, encoder, rr, W,
     """
     if not controller_linear_part(P, T, X, wk, u, y, floor_acc, base_acc, encoder, rr, W, gain_v, mode, lead, out):
         return False
-    out[6] = out[7]
+    out[_O_I] = out[_O_PID]
     if mode & 4:
-        out[6] += theta[0] * rr[0, 2] + theta[1] * rr[0, 1] + theta[2] * rr[0, 0]
+        out[_O_I] += theta[0] * rr[0, 2] + theta[1] * rr[0, 1] + theta[2] * rr[0, 0]
     return True
 
 
@@ -273,20 +283,21 @@ def controller_core_nl_step(P, T, X, wk, u, y, floor_acc, base_acc, encoder, rr,
     """:func:`controller_core_step` with the nonlinear base feedforward (mode bit 8) added to the voltages.
 
     :func:`controllers._ff_kernel.nonlinear_voltage` with P_ff, g_ff, cw, rw, at the predicted
-    floor state in psi and the base estimate of the bank (its outputs 19..30), into ``out[30:36]``;
-    a non-finite result is left out (``out[30:36]`` untouched).
+    floor state in psi and the base estimate of the bank (``base_v``, ``base_q`` of
+    :data:`avis_mb.model.layout.CONTROLLER_BANK`), into ``out``'s ``nonlinear_ff``; a non-finite result is
+    left out (``nonlinear_ff`` untouched).
     """
     if not controller_linear_part(P, T, X, wk, u, y, floor_acc, base_acc, encoder, rr, W, gain_v, mode, lead, out):
         return False
     if mode & 8:
-        psi, ff = out[8:30], out[30:36]
-        if nonlinear_voltage(P_ff, g_ff, psi[12:18], psi[6:12], floor_acc, rr[0], y[25:31], y[19:25], base_acc, cw,
-                             rw, ff):
+        psi, ff = out[_O_PSI:_E_PSI], out[_O_NL:_E_NL]
+        if nonlinear_voltage(P_ff, g_ff, psi[_P_Q:_P_Q + 6], psi[_P_V:_P_V + 6], floor_acc, rr[0],
+                             y[_Y_BQ:_Y_BQ + 6], y[_Y_BV:_Y_BV + 6], base_acc, cw, rw, ff):
             for i in range(6):
-                out[i] += ff[i]
-    out[6] = out[7]
+                out[_O_V + i] += ff[i]
+    out[_O_I] = out[_O_PID]
     if mode & 4:
-        out[6] += theta[0] * rr[0, 2] + theta[1] * rr[0, 1] + theta[2] * rr[0, 0]
+        out[_O_I] += theta[0] * rr[0, 2] + theta[1] * rr[0, 1] + theta[2] * rr[0, 0]
     return True
 
 

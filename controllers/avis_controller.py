@@ -26,6 +26,7 @@ from numpy.typing import NDArray
 from avis_mb.io.interface import Command, Measurement
 from avis_mb.model.errors import ConfigError
 from avis_mb.model.delays import IoDelays
+from avis_mb.model.layout import CONTROLLER_BANK, CONTROLLER_IN, CONTROLLER_OUT, PSI
 from avis_mb.model.multibody import AvisModel
 from avis_mb.model.parameters import AvisParameters
 
@@ -37,6 +38,10 @@ from .skyhook import Skyhook, skyhook_gains
 from .tuning import FEEDFORWARD, SKYHOOK
 
 __all__ = ["AvisController", "BASE_FF_FORMS", "io_delay_s"]
+
+_U_ERR, _U_BASE = CONTROLLER_IN.offset("error"), CONTROLLER_IN["base_acc"].slice
+_O_I, _O_PID = CONTROLLER_OUT.offset("stage_current"), CONTROLLER_OUT.offset("pid_current")
+_PSI_V, _PSI_Q = PSI["v_f"].slice, PSI["q_f"].slice
 
 Array = NDArray[np.float64]
 BASE_FF_FORMS = ("linear", "extended", "nonlinear")
@@ -150,12 +155,17 @@ class AvisController:
         # every filter of the controller in one bank on u = [e, base_acc, floor_acc]: PID+, skyhook
         # velocity, floor weak integrators, and for the extended/nonlinear forms the base estimate
         velocity = (self.skyhook or Skyhook(self.skyhook_gains, p.vcm.force_constant, p.vcm.resistance, fs)).velocity
-        blocks = [(self.pid, 0), (velocity, 1), (self.floor_integrator, 7)]
+        u_at = CONTROLLER_IN.offset
+        blocks = [(self.pid, u_at("error")), (velocity, u_at("base_acc")), (self.floor_integrator, u_at("floor_acc"))]
         if base_ff in ("extended", "nonlinear"):
-            blocks.append((self.base_integrator, 1))
-        self.bank = FilterBank(blocks, 13)
+            blocks.append((self.base_integrator, u_at("base_acc")))
+        self.bank = FilterBank(blocks, CONTROLLER_IN.size)
         y = self.bank.y
-        self._est = y[19:31].reshape(2, 6) if len(blocks) == 4 else None  # H a_b, H^2 a_b
+        last = CONTROLLER_BANK["base_q" if len(blocks) == 4 else "floor_q"]
+        if y.size != last.stop:  # the bank's outputs in the order of the layout the compiled core reads
+            raise RuntimeError(f"controller filter bank: {y.size} outputs, the layout expects {last.stop}")
+        est = slice(CONTROLLER_BANK.offset("base_v"), CONTROLLER_BANK["base_q"].stop)
+        self._est = y[est].reshape(2, 6) if len(blocks) == 4 else None  # H a_b, H^2 a_b
         self._mode = ((1 if skyhook else 0) | (2 if base_ff in ("linear", "extended") else 0)
                       | (4 if stage_ff and stage_adaptation is None else 0) | (8 if base_ff == "nonlinear" else 0))
         # the nonlinear form's core kernel only where it runs (the others never compile the nonlinear feedforward)
@@ -166,10 +176,12 @@ class AvisController:
             base_ff, lambda: np.zeros((6, 22)))()
         self._gain_v = self.skyhook.gain_v if skyhook else np.zeros(6)
         self._theta = self.stage_ff.theta if self.stage_ff is not None else np.zeros(3)
-        self._out = np.zeros(36)
+        self._out = np.zeros(CONTROLLER_OUT.size)
+        self._volts = self._out[CONTROLLER_OUT["volts"].slice]
+        self._psi = self._out[CONTROLLER_OUT["psi"].slice]
         self._form_adaptation = False
         self._d, self._dd = np.zeros(21), np.zeros(21)
-        self.command = Command(base_voltage=self._out[:6])
+        self.command = Command(base_voltage=self._volts)
         self.bad_samples = 0
         self.last_bad = False
         self.reference = reference
@@ -222,41 +234,41 @@ class AvisController:
             self.bad_samples += 1
             self.last_bad = True
             if self.stage_adaptation is not None:  # keep its delay line aligned; no update
-                self.stage_adaptation.step(bank.u[0], out[7], rr[1], adapt=False)
+                self.stage_adaptation.step(bank.u[_U_ERR], out[_O_PID], rr[1], adapt=False)
             if self.base_adaptation is not None:  # the last finite base acceleration
-                self._adapt_base(bank.u[1:7], rr, adapt=False)
+                self._adapt_base(bank.u[_U_BASE], rr, adapt=False)
             return self.command
         self.last_bad = False
         cmd = self.command
         if self.stage_adaptation is not None:
-            theta = self.stage_adaptation.step(bank.u[0], out[7], rr[1], adapt=meas.time >= self.adapt_from_s)
+            theta = self.stage_adaptation.step(bank.u[_U_ERR], out[_O_PID], rr[1], adapt=meas.time >= self.adapt_from_s)
             self.stage_ff.theta[:] = theta
-            out[6] += theta[0] * rr[0, 2] + theta[1] * rr[0, 1] + theta[2] * rr[0, 0]
-        cmd.stage_current = out[6]
+            out[_O_I] += theta[0] * rr[0, 2] + theta[1] * rr[0, 1] + theta[2] * rr[0, 0]
+        cmd.stage_current = out[_O_I]
         if self.base_adaptation is not None:
             self._adapt_base(meas.base_acc, rr, adapt=meas.time >= self.adapt_from_s, floor_acc=meas.floor_acc)
         return cmd
 
     def _adapt_base(self, base_acc: Array, rr: Array, adapt: bool, floor_acc: Array | None = None) -> None:
         if not self._form_adaptation:
-            self.base_adaptation.step(base_acc, self._out[:6], self._out[8:30], adapt=adapt)
+            self.base_adaptation.step(base_acc, self._volts, self._psi, adapt=adapt)
             return
         d, dd, est = self._d, self._dd, self._est  # d and dd as the feedforward used them
-        psi = self._out[8:30]  # the predicted floor state: [a_f, v_f, q_f] in psi
+        psi = self._psi  # the predicted floor state: [a_f, v_f, q_f] in psi
         if floor_acc is not None:
             d[12:18] = floor_acc
             dd[6:12] = floor_acc
-        d[0:6], d[6:12], d[18:21] = psi[12:18], psi[6:12], rr[0, :3]
-        dd[0:6], dd[18:21] = psi[6:12], rr[0, 1:4]
+        d[0:6], d[6:12], d[18:21] = psi[_PSI_Q], psi[_PSI_V], rr[0, :3]
+        dd[0:6], dd[18:21] = psi[_PSI_V], rr[0, 1:4]
         if self.base_ff_form == "nonlinear":
             if floor_acc is not None:  # the feedforward itself, on the current (adapted) parameters
-                self._out[0:6] += self.base_ff.voltage(d, dd, est[1], est[0], base_acc)
-            self.base_adaptation.step(base_acc, self._out[:6], d, dd, adapt=adapt, q_b=est[1], v_b=est[0])
+                self._volts += self.base_ff.voltage(d, dd, est[1], est[0], base_acc)
+            self.base_adaptation.step(base_acc, self._volts, d, dd, adapt=adapt, q_b=est[1], v_b=est[0])
             self._nl_count += 1
             if self._nl_count % 90 == 0:  # the adapted parameters enter every 90 samples
                 self.base_adaptation.push()
             return
-        self.base_adaptation.step(base_acc, self._out[:6], d, dd, adapt=adapt)
+        self.base_adaptation.step(base_acc, self._volts, d, dd, adapt=adapt)
 
     def attach_form_adaptation(self, adaptation) -> None:
         """Adapt the extended or nonlinear base feedforward with a :class:`controllers.base_adaptation.FormAdaptation`.

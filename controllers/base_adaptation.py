@@ -57,6 +57,7 @@ from numpy.typing import NDArray
 from avis_mb.model.coordinates import DYNAMIC
 from avis_mb.model.delays import IoDelays
 from avis_mb.model.errors import ConfigError
+from avis_mb.model.layout import PSI
 from avis_mb.model.multibody import AvisModel
 
 from ._kernels import base_error_step
@@ -70,7 +71,7 @@ __all__ = ["RESISTANCE_COLUMNS", "base_secondary_path", "local_modes", "BaseErro
 
 Array = NDArray[np.float64]
 
-RESISTANCE_COLUMNS = np.r_[6:18, 19, 21]
+RESISTANCE_COLUMNS = np.r_[PSI.offset("v_f"):PSI["q_f"].stop, PSI.offset("r2"), PSI.offset("r0")]
 """Columns of W whose gains contain the VCM resistance R (thesis_W: H a_f, H^2 a_f, r'', r)."""
 
 

@@ -17,6 +17,10 @@ layout              buffer
 :data:`LOG_ROW`     a row of the run log (:mod:`avis_mb.io.runlog`, :func:`avis_mb.io.loop.fill_row`)
 :data:`FF_WORK`     the complex work of the compiled nonlinear feedforward (:mod:`controllers._ff_kernel`)
 :func:`fekf_block`  the state of the block-diagonal filtered-error Kalman law (m rows, p parameters)
+:data:`PSI`         the base feedforward's regressor psi (3.17): the predicted floor state, the reference
+:data:`CONTROLLER_IN`   the input u of the controller's filter bank
+:data:`CONTROLLER_BANK` the outputs y of the controller's filter bank
+:data:`CONTROLLER_OUT`  the per-sample outputs of the controller's compiled core
 =================== =================================================================
 
 This module imports only numpy: it sits at the bottom of the model layer.
@@ -30,7 +34,7 @@ from typing import Iterable, Iterator
 import numpy as np
 
 __all__ = ["Field", "Layout", "PARAMETERS", "PLANT_STATE", "TRUTH", "LOG_CHANNELS", "LOG_ROW", "FF_WORK", "FEKF_BLOCK",
-           "fekf_block", "fekf_block_terms"]
+           "fekf_block", "fekf_block_terms", "PSI", "CONTROLLER_IN", "CONTROLLER_BANK", "CONTROLLER_OUT"]
 
 
 @dataclass(frozen=True)
@@ -268,3 +272,24 @@ def fekf_block_terms(name: str) -> tuple[int, int, int]:
     if name == "size":
         return counts[0], counts[1], counts[2]
     raise KeyError(f"FEKF_BLOCK has no field '{name}'")
+
+
+PSI = Layout("base feedforward regressor psi", [
+    ("a_f", (6,)), ("v_f", (6,)), ("q_f", (6,)), ("r3", ()), ("r2", ()), ("r1", ()), ("r0", ())])
+"""psi of (3.17): the floor acceleration, velocity and pose (the last two predicted over the I/O delay)
+[m/s^2, m/s, m; rad/s^2, rad/s, rad], then the stage reference's third to zeroth derivative
+[m/s^3, m/s^2, m/s, m]."""
+
+CONTROLLER_IN = Layout("controller filter-bank input u", [("error", ()), ("base_acc", (6,)), ("floor_acc", (6,))])
+"""u of the controller's filter bank: the stage error r - encoder [m], base and floor accelerations."""
+
+CONTROLLER_BANK = Layout("controller filter-bank outputs y", [
+    ("pid", ()), ("velocity", (6,)), ("floor_v", (6,)), ("floor_q", (6,)), ("base_v", (6,)), ("base_q", (6,))])
+"""y of the controller's filter bank, block by block: the PID+ current [A], the skyhook's base velocity
+estimate, the floor weak integrators' H a_f and H^2 a_f, and (extended and nonlinear forms) the
+base estimate H a_b and H^2 a_b [m/s, m; rad/s, rad]."""
+
+CONTROLLER_OUT = Layout("controller core outputs", [
+    ("volts", (6,)), ("stage_current", ()), ("pid_current", ()), ("psi", (PSI.size,)), ("nonlinear_ff", (6,))])
+"""Outputs of the controller's compiled core: base VCM voltages [V], the stage current and its PID+ part
+[A], psi (:data:`PSI`) and the nonlinear feedforward's voltages [V]."""
