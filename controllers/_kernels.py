@@ -13,7 +13,8 @@ from __future__ import annotations
 import numpy as np
 
 from avis_mb.model.jit import kernel
-from avis_mb.model.layout import CONTROLLER_BANK, CONTROLLER_IN, CONTROLLER_OUT, PSI, fekf_block, fekf_block_terms
+from avis_mb.model.layout import (BASE_ERROR_BANK, BASE_ERROR_IN, CONTROLLER_BANK, CONTROLLER_IN, CONTROLLER_OUT, PSI,
+                                  fekf_block, fekf_block_terms)
 
 from ._ff_kernel import nonlinear_voltage
 
@@ -34,6 +35,10 @@ _O_V, _O_I, _O_PID, _O_PSI, _O_NL = (
 _E_PSI, _E_NL = CONTROLLER_OUT["psi"].stop, CONTROLLER_OUT["nonlinear_ff"].stop
 _P_A, _P_V, _P_Q, _P_R3, _P_R2, _P_R1, _P_R0 = (PSI.offset(n) for n in ("a_f", "v_f", "q_f", "r3", "r2", "r1", "r0"))
 _N_PSI = PSI.size
+# the base adaptation's bank: input [a_i, V, regressor], outputs [K D M pieces, N V, regressor, local modes]
+_BU_ACC, _BU_V, _BU_REG = BASE_ERROR_IN.offset("base_acc"), BASE_ERROR_IN.offset("voltage"), BASE_ERROR_IN.size
+_BY_KDM, _BY_NV, _BY_REG = BASE_ERROR_BANK.offset("kdm"), BASE_ERROR_BANK.offset("filtered_voltage"), BASE_ERROR_BANK.size
+_N_KDM = BASE_ERROR_BANK["kdm"].size
 
 
 def fekf_block_layout(m: int, p: int) -> dict[str, tuple[int, tuple[int, ...]]]:
@@ -306,9 +311,9 @@ def base_error_step(P, T, X, wk, u, y, ring, k, base_acc, v_base, regressor, kdm
     """The base adaptation's filters for one sample (:class:`controllers.base_adaptation.BaseAdaptation`).
 
     Queues [v_base, regressor] in row k of ``ring`` (delay + 1 rows), feeds the bank u = [base_acc,
-    the row of k - delay], steps it, and writes ef = N V - [K D M] y[0:18] - (local modes) into ``ef``:
-    the bank's outputs are the K, D, M pieces (18), N V (6), the regressor (n) and one output per local
-    mode, on the axes ``mode_axes``.  Returns False (after stepping) if ef is not finite.
+    the row of k - delay], steps it, and writes ef = N V - [K D M] (pieces) - (local modes) into ``ef``:
+    the bank's outputs are :data:`avis_mb.model.layout.BASE_ERROR_BANK` (the K, D, M pieces, N V), then
+    the regressor (n) and one output per local mode, on the axes ``mode_axes``.  Returns False (after stepping) if ef is not finite.
     """
     n = ring.shape[0]
     row = ring[k % n]
@@ -319,18 +324,18 @@ def base_error_step(P, T, X, wk, u, y, ring, k, base_acc, v_base, regressor, kdm
         row[6 + i] = regressor[i]
     old = ring[(k + 1) % n]
     for i in range(6):
-        u[i] = base_acc[i]
-    for i in range(6 + nr):
-        u[6 + i] = old[i]
+        u[_BU_ACC + i] = base_acc[i]
+    for i in range(6 + nr):  # the delayed [V, regressor]
+        u[_BU_V + i] = old[i]
     filter_bank_step(P, T, X, wk, u, y)
     total = 0.0
     for i in range(6):
-        t = y[18 + i]
-        for j in range(18):
-            t -= kdm[i, j] * y[j]
+        t = y[_BY_NV + i]
+        for j in range(_N_KDM):
+            t -= kdm[i, j] * y[_BY_KDM + j]
         ef[i] = t
     for m in range(mode_axes.size):
-        ef[mode_axes[m]] -= y[24 + nr + m]
+        ef[mode_axes[m]] -= y[_BY_REG + nr + m]
     for i in range(6):
         total += ef[i]
     return np.isfinite(total)

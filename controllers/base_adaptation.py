@@ -57,7 +57,7 @@ from numpy.typing import NDArray
 from avis_mb.model.coordinates import DYNAMIC
 from avis_mb.model.delays import IoDelays
 from avis_mb.model.errors import ConfigError
-from avis_mb.model.layout import PSI
+from avis_mb.model.layout import BASE_ERROR_BANK, BASE_ERROR_IN, PSI
 from avis_mb.model.multibody import AvisModel
 
 from ._kernels import base_error_step
@@ -304,14 +304,20 @@ class BaseErrorFilter:
         # each local mode: N (Ls+R)/k_f m (d s + k) / (m s^2 + d s + k) on its axis's acceleration
         self.mode_filters = {j: tf_filter(np.polymul(base, m * np.array([d, k])), np.polymul(den_n, [m, d, k]), fs, 1)
                              for j, (m, d, k) in self.modes.items()}
-        self._bank = FilterBank([(self.error_filter, 0), (self.fb_filter, 6), (self.regressor_filter, 12)]
-                                + [(f, j) for j, f in self.mode_filters.items()], 12 + n_regressor)
+        u_at = BASE_ERROR_IN.offset
+        self._bank = FilterBank([(self.error_filter, u_at("base_acc")), (self.fb_filter, u_at("voltage")),
+                                 (self.regressor_filter, BASE_ERROR_IN.size)]
+                                + [(f, u_at("base_acc") + j) for j, f in self.mode_filters.items()],
+                                BASE_ERROR_IN.size + n_regressor)
         y = self._bank.y
+        if y.size != BASE_ERROR_BANK.size + n_regressor + len(self.modes):
+            raise RuntimeError(f"base error filter bank: {y.size} outputs, the layout expects "
+                               f"{BASE_ERROR_BANK.size + n_regressor + len(self.modes)}")
         # N P2^-1 a = [K D M] [y0; y1; y2], the pieces N (Ls+R)/k_f s^k / s^2 a for k = 0, 1, 2
         self._kdm = np.hstack([self.K, self.D, self.M])
-        self.filtered_voltage = y[18:24]
+        self.filtered_voltage = y[BASE_ERROR_BANK["filtered_voltage"].slice]
         """N V of the delayed base voltages, this sample [V] (6): the error's first term."""
-        self._phi = y[24:24 + n_regressor]
+        self._phi = y[BASE_ERROR_BANK.size:BASE_ERROR_BANK.size + n_regressor]
         self._ring = np.zeros((self.delay + 1, 6 + n_regressor))  # [V, regressor] of the last delay + 1 samples
         self._mode_axes = np.array(list(self.modes), dtype=np.int64)
         self._k = 0

@@ -21,6 +21,7 @@ layout              buffer
 :data:`CONTROLLER_IN`   the input u of the controller's filter bank
 :data:`CONTROLLER_BANK` the outputs y of the controller's filter bank
 :data:`CONTROLLER_OUT`  the per-sample outputs of the controller's compiled core
+:data:`BASE_ERROR_IN`, :data:`BASE_ERROR_BANK`  the fixed head of the base adaptation's filter-bank input and outputs
 =================== =================================================================
 
 This module imports only numpy: it sits at the bottom of the model layer.
@@ -34,7 +35,8 @@ from typing import Iterable, Iterator
 import numpy as np
 
 __all__ = ["Field", "Layout", "PARAMETERS", "PLANT_STATE", "TRUTH", "LOG_CHANNELS", "LOG_ROW", "FF_WORK", "FEKF_BLOCK",
-           "fekf_block", "fekf_block_terms", "PSI", "CONTROLLER_IN", "CONTROLLER_BANK", "CONTROLLER_OUT"]
+           "fekf_block", "fekf_block_terms", "PSI", "CONTROLLER_IN", "CONTROLLER_BANK", "CONTROLLER_OUT",
+           "BASE_ERROR_IN", "BASE_ERROR_BANK"]
 
 
 @dataclass(frozen=True)
@@ -293,3 +295,12 @@ CONTROLLER_OUT = Layout("controller core outputs", [
     ("volts", (6,)), ("stage_current", ()), ("pid_current", ()), ("psi", (PSI.size,)), ("nonlinear_ff", (6,))])
 """Outputs of the controller's compiled core: base VCM voltages [V], the stage current and its PID+ part
 [A], psi (:data:`PSI`) and the nonlinear feedforward's voltages [V]."""
+
+BASE_ERROR_IN = Layout("base error filter-bank input (head)", [("base_acc", (6,)), ("voltage", (6,))])
+"""The input of the base adaptation's filter bank up to the regressor, which follows it: the measured
+base acceleration and the delayed base voltages [V]."""
+
+BASE_ERROR_BANK = Layout("base error filter-bank outputs (head)", [("kdm", (3, 6)), ("filtered_voltage", (6,))])
+"""The outputs of the base adaptation's filter bank up to the filtered regressor, which follows them
+(then one output per local mode): the pieces N (L s + R) / k_f s^k / s^2 a_i for k = 0, 1, 2 per axis
+(row k), which [K D M] combines into N P2_hat^-1 a_i, and N V [V]."""
