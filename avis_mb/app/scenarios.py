@@ -11,8 +11,10 @@ feedforward):
   physical parameters) starting at ``adapt_fraction`` of nominal and adapted online
   (filtered-error Kalman) from ``adapt_start_s`` on.
 
-This module is where the plant side (``avis_mb``) and the controller side
-(``controllers``) are put together; neither imports the other.
+This module belongs to the application layer, the one place where the plant side
+(``avis_mb.sim``, ``avis_mb.io``) and the controller side (``controllers``) are put
+together: controllers never import the plant and the plant never imports a controller
+(``tests/test_architecture.py`` holds this).
 """
 
 from __future__ import annotations
