@@ -313,6 +313,30 @@ class FeKFBlock(_Law):
         """
         return self._S, phi, e, self._forget, self._pd
 
+    def limit_variance(self, var_max: Array) -> int:
+        """Limit the variance of each parameter to ``var_max``, keeping the correlations: P_i <- D P_i D.
+
+        D = diag(min(1, sqrt(var_max_ij / P_i,jj))) per row i, so P stays positive definite and a
+        parameter already within its limit keeps its row and column.
+
+        Parameters
+        ----------
+        var_max : ndarray, shape (m, p) or (p,)
+            Largest variance of each parameter (in the law's units); inf: no limit.
+
+        Returns
+        -------
+        int
+            Number of parameters whose variance was reduced.
+        """
+        P = self.P
+        diag = np.einsum("ijj->ij", P)
+        lim = np.broadcast_to(np.asarray(var_max, dtype=float), diag.shape)
+        d = np.where((diag > lim) & (diag > 0), np.sqrt(lim / np.where(diag > 0, diag, 1.0)), 1.0)
+        P *= d[:, :, None]
+        P *= d[:, None, :]
+        return int(np.count_nonzero(d < 1.0))
+
     def repeat(self, phi: Array, e: Array, n: int) -> tuple[float, int]:
         """``n`` compiled updates with the same phi and e in one call (zero-excitation studies, benchmarks).
 

@@ -162,6 +162,13 @@ class BaseAdaptation:
         RLS forgetting factor lambda in (0, 1] (``law="ferls"`` only).
     mu : float
         Normalised LMS step in (0, 2) (``law="felms"`` only).
+    p0_voltage : float, optional
+        Switch-on limit [V]: at the first update the prior standard deviation of each gain W_ij
+        is reduced, where larger, to ``p0_voltage / rms(psi_j)``, with rms(psi_j) the running RMS
+        (time constant ``BASE_ADAPTATION.p0_window_s``) of the regressor column before switch-on;
+        so no gain's prior uncertainty moves the command by more than ``p0_voltage``.  Default
+        ``BASE_ADAPTATION.p0_voltage_rel`` times the VCM voltage limit; 0: no limit.  Kalman and
+        RLS laws only (FeLMS has no covariance).
 
     Raises
     ------
@@ -172,14 +179,31 @@ class BaseAdaptation:
     Notes
     -----
     The law's ``W`` and ``P`` are in scaled units (``theta = W / scale``).
+
+    Why the switch-on limit: the filtered regressor N psi the update learns from is far smaller
+    than the regressor psi the gains act on wherever psi's power lies below N's band, most of all
+    for the floor-position columns (160-330x on the x axis); a first update sized by the filtered
+    error then moves the command by volts (seed 11 of the adaptive scenario left the 10 V range
+    3 ms after switch-on, and the clipping closed a runaway loop).
     """
 
     def __init__(self, model: AvisModel, W0: Array, sigma0: Array, r_noise: float | Array | None = None,
                  q_resistance: float = BASE_ADAPTATION.q_resistance, q_other: float = BASE_ADAPTATION.q_other,
                  f_low_hz: float = NOISE_SHAPING.f_low_hz, f_high_hz: float = NOISE_SHAPING.f_high_hz,
                  guards: Safeguards | None = None, p2: tuple[Array, Array, Array] | None = None,
-                 law: str = "fekf", forgetting: float = LAW.rls_forgetting, mu: float = LAW.lms_step) -> None:
+                 law: str = "fekf", forgetting: float = LAW.rls_forgetting, mu: float = LAW.lms_step,
+                 p0_voltage: float | None = None) -> None:
         self.filter = BaseErrorFilter(model, 22, f_low_hz, f_high_hz, p2)
+        p = model.params
+        self.p0_voltage = (BASE_ADAPTATION.p0_voltage_rel * p.vcm.voltage_limit if p0_voltage is None
+                           else float(p0_voltage))
+        if not (math.isfinite(self.p0_voltage) and self.p0_voltage >= 0):
+            raise ConfigError(f"p0_voltage must be a finite voltage >= 0 [V], got {p0_voltage}")
+        self._ms_psi = np.zeros(22)  # running mean square of psi before switch-on
+        self._ms_alpha = 1.0 / (BASE_ADAPTATION.p0_window_s * p.io.fs_hz)
+        self._switched_on = False
+        self.p0_limited = 0
+        """Gains whose prior variance the switch-on limit reduced (set at the first update)."""
         self.delay = self.filter.delay
         self._pred = np.zeros(6)
         # the law runs on gains scaled per column (theta = W / scale, phi' = scale * phi): the columns of W
@@ -208,6 +232,16 @@ class BaseAdaptation:
     def last_error(self) -> Array:
         """The filtered error (innovation) of the last sample [V] (6)."""
         return self.filter.last_error
+
+    def _switch_on(self) -> None:
+        """At the first update: limit each gain's prior so it moves the command by at most p0_voltage."""
+        self._switched_on = True
+        if self.p0_voltage == 0 or not hasattr(self.law, "limit_variance"):
+            return
+        rms = np.sqrt(self._ms_psi)
+        with np.errstate(divide="ignore"):
+            sigma_max = np.where(rms > 0, self.p0_voltage / rms, np.inf)  # [V per unit of psi_j]
+        self.p0_limited = self.law.limit_variance((sigma_max / self.scale) ** 2)
 
     def sensor_noise_variance(self) -> Array:
         """Variance per axis [V^2] the accelerometers' noise leaves in the filtered error.
@@ -248,6 +282,12 @@ class BaseAdaptation:
         """
         ef, phi = self.filter.step(base_acc, v_base, psi)
         ef -= np.dot(self._W, phi, out=self._pred)
+        if not self._switched_on:
+            if not adapt:
+                if np.all(np.isfinite(psi)):
+                    self._ms_psi += self._ms_alpha * (psi * psi - self._ms_psi)
+                return self._W
+            self._switch_on()
         if adapt and self.filter.finite and not self.law.frozen:
             np.multiply(phi, self.scale, out=self._phi_scaled)
             np.multiply(self.law.update(self._phi_scaled, ef), self.scale, out=self._W)

@@ -154,6 +154,12 @@ class BaseAdaptationTuning:
         relative to their sigma0 (Q); 0: none.
     bound_rel : float
         Bounds +-bound_rel |W_nom|.
+    p0_voltage_rel : float
+        At switch-on, the prior standard deviation of each gain W_ij is limited so that it moves
+        the command by at most this fraction of the VCM voltage limit at the RMS its regressor
+        column psi_j had before switch-on; 0: no limit.
+    p0_window_s : float
+        Time constant of the running mean square of psi measured before switch-on [s].
     """
 
     r_noise_factor: float = _t(1000.0, "1", "chosen: the exact gains leave about 25x the sensor-noise variance "
@@ -165,6 +171,12 @@ class BaseAdaptationTuning:
                                                   "(SimulationConfig.base_q_resistance sets it)")
     q_other: float = _t(0.0, "1 per sample", "chosen: the mechanical gains do not drift (thesis 3.5 after (3.52))")
     bound_rel: float = _t(10.0, "1", "chosen: an order of magnitude about nominal, reached only by a runaway update")
+    p0_voltage_rel: float = _t(0.05, "1", "chosen: the floor-position gains act on a regressor whose power lies "
+                                         "mostly below N's band, 160-330x their filtered one (seed 11 ran away "
+                                         "at switch-on); one prior sigma may then move the command by 5 % of "
+                                         "the 10 V limit (0.5 V)")
+    p0_window_s: float = _t(0.2, "s", "chosen: longer than a reference period (0.16 s), shorter than the "
+                                      "1 s before the default switch-on")
 
 
 @dataclass(frozen=True)

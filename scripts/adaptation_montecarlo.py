@@ -20,7 +20,8 @@ in parallel over ``--jobs`` processes.  Per seed the table gives:
 
 A seed's floor motion is synthesised over the whole run (random phases per FFT bin of ``duration``
 seconds), so it depends on ``--duration`` too: seed 11 of a 3 s run is another floor than seed 11
-of a 40 s run (only the latter runs away at switch-on with the defaults of this revision).
+of a 40 s run (``SimulationConfig.floor_duration_s`` rebuilds a long run's floor for a short rerun;
+seed 11 of a 40 s run ran away at switch-on before the switch-on limit of the base adaptation's prior).
 
 It writes ``montecarlo.md`` (the table), ``montecarlo.csv``, ``montecarlo.png`` and
 ``summary.txt`` (the one-line summary, also printed last) into ``--out``, and

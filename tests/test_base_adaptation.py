@@ -172,3 +172,46 @@ def test_the_baselines_run_in_the_same_loop(tmp_path):
     assert np.all(out["felms"][1:] > 0.3) and np.all(np.abs(out["felms"] - 1) > np.abs(out["ferls"] - 1)), out
     with pytest.raises(ScenarioError, match="adapt_law"):
         simulate(SimulationConfig(scenario="adaptive", duration=0.1, adapt_law="sgd"), tmp_path / "bad", progress=False)
+
+
+def test_the_switch_on_limit_keeps_seed_11_within_the_actuator_limits(tmp_path, monkeypatch):
+    """Seed 11 of a 40 s adaptive run (its floor rebuilt, the first 1.15 s run): without the switch-on limit
+    of the prior the first updates leave the 10 V range within milliseconds; with it the commands stay
+    below half the limit and nothing is clipped."""
+    import dataclasses
+
+    import controllers.base_adaptation as base_adaptation
+
+    cfg = SimulationConfig(scenario="adaptive", duration=1.15, seed=11, floor_duration_s=40.0)
+    peaks = {}
+    for name, rel in (("limited", None), ("unlimited", 0.0)):
+        if rel is not None:
+            monkeypatch.setattr(base_adaptation, "BASE_ADAPTATION",
+                                dataclasses.replace(base_adaptation.BASE_ADAPTATION, p0_voltage_rel=rel))
+        summary = simulate(cfg, tmp_path / name, progress=False)
+        log = read_log(tmp_path / name / "run.h5")
+        limit = log["attrs"]["parameters"]["vcm"]["voltage_limit"]
+        after = log["t"] >= cfg.adapt_start_s
+        peaks[name] = (float(np.max(np.abs(log["u_base"][after]))), summary["clipped_samples"])
+    assert peaks["unlimited"][0] > limit and peaks["unlimited"][1] > 0, peaks
+    assert peaks["limited"][0] < 0.5 * limit and peaks["limited"][1] == 0, peaks
+
+
+def test_limit_variance_caps_each_variance_and_keeps_the_correlations(rng):
+    """P_i <- D P_i D with D = diag(min(1, sqrt(var_max / P_jj))), against the matrices built here."""
+    from controllers.adaptation import FeKFBlock
+
+    m, p = 3, 5
+    A = rng.normal(size=(m, p, p))
+    P0 = A @ A.transpose(0, 2, 1) + 0.1 * np.eye(p)
+    var_max = np.abs(rng.normal(size=(m, p))) * np.einsum("ijj->ij", P0)
+    var_max[:, 0] = np.inf  # no limit on the first parameter
+    law = FeKFBlock(np.zeros((m, p)), P0, R=1.0)
+    n = law.limit_variance(var_max)
+    for i in range(m):
+        d = np.minimum(1.0, np.sqrt(var_max[i] / np.diag(P0[i])))
+        expected = np.diag(d) @ P0[i] @ np.diag(d)
+        assert np.allclose(law.P[i], expected, rtol=1e-14, atol=0)
+        assert np.all(np.linalg.eigvalsh(law.P[i]) > 0)
+    assert np.allclose(np.einsum("ijj->ij", law.P), np.minimum(np.einsum("ijj->ij", P0), var_max))
+    assert n == int(np.sum(var_max < np.einsum("ijj->ij", P0)))

@@ -112,6 +112,10 @@ class SimulationConfig:
     floor_prediction : bool
         The base feedforward acts on the floor state predicted over the I/O delay (default);
         False: the thesis's psi of (3.17), whose floor forces arrive 2.5 samples late.
+    floor_duration_s : float, optional
+        Length of the synthesised floor record [s] (default: ``duration``).  A seed's floor
+        depends on it (random phases per FFT bin of the record), so the first seconds of a
+        long run can be rerun alone with the long run's floor.
     adapt_law : str
         ``adaptive`` scenario, stage and linear base: "fekf" (filtered-error Kalman), or the
         baselines "ferls" (Q = 0 with ``rls_forgetting``) and "felms" (normalised step ``lms_step``).
@@ -140,6 +144,7 @@ class SimulationConfig:
     p2_base: str | None = None
     adapt_form: str = "linear"
     floor_prediction: bool = True
+    floor_duration_s: float | None = None
     adapt_law: str = "fekf"
     rls_forgetting: float = LAW.rls_forgetting
     lms_step: float = LAW.lms_step
@@ -151,7 +156,7 @@ class SimulationConfig:
         Raises
         ------
         ScenarioError
-            An unknown scenario, a duration <= 0 s or a negative ``base_force_rms``.
+            An unknown scenario, a duration or floor duration <= 0 s or a negative ``base_force_rms``.
         ConfigError
             A floor level or axis that :class:`avis_mb.sim.disturbances.FloorSpectrum` does not know.
         """
@@ -159,6 +164,8 @@ class SimulationConfig:
             raise ScenarioError(f"unknown scenario '{self.scenario}'; choose one of {', '.join(SCENARIOS)}")
         if not self.duration > 0:
             raise ScenarioError(f"duration must be > 0 s, got {self.duration}")
+        if self.floor_duration_s is not None and not self.floor_duration_s > 0:
+            raise ScenarioError(f"floor_duration_s must be > 0 s, got {self.floor_duration_s}")
         if not self.base_force_rms >= 0:
             raise ScenarioError(f"base_force_rms must be >= 0, got {self.base_force_rms}")
         if self.floor_level != "none":
@@ -313,7 +320,8 @@ def simulate(config: SimulationConfig, out_dir: str | Path, plant_params: AvisPa
     plant.static_equilibrium()
     floor = None
     if config.floor_level != "none":
-        floor = floor_motion(FloorSpectrum(level=config.floor_level, axes=tuple(config.floor_axes)), n, fs,
+        n_floor = n if config.floor_duration_s is None else int(round(config.floor_duration_s * fs))
+        floor = floor_motion(FloorSpectrum(level=config.floor_level, axes=tuple(config.floor_axes)), n_floor, fs,
                              seed=config.seed)
     drift = (config.resistance_drift / 60.0, config.adapt_start_s) if config.resistance_drift else None
     io = SimulatedIO(plant, floor, seed=config.seed + 1, noise=config.noise,
