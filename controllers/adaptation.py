@@ -65,6 +65,14 @@ class Safeguards:
         The guard's memory [samples].
     freeze_outside_bounds : bool
         Trip the guard (instead of clipping silently) when an update leaves the bounds.
+    checkpoint_updates : int, optional
+        Take a checkpoint of the parameters (and covariance) every this many updates while the
+        guard is quiet; None: no checkpoints (a trip then reverts to the parameters before the
+        alarm began and holds them).
+    recover : bool
+        With checkpoints: a trip restores the older of the last two checkpoints, multiplies its
+        covariance by ``GUARDS.recover_p_shrink`` and resumes (at most ``GUARDS.max_recoveries``
+        times); False: it restores and holds.
     """
 
     lower: Array | None = None
@@ -72,6 +80,8 @@ class Safeguards:
     divergence_ratio: float = GUARDS.divergence_ratio
     divergence_samples: int = GUARDS.divergence_samples
     freeze_outside_bounds: bool = False
+    checkpoint_updates: int | None = None
+    recover: bool = True
 
 
 class _Law:
@@ -88,6 +98,61 @@ class _Law:
         self._strikes = 0  # 1 while an alarm episode lasts (the parameters before it are kept)
         self._w_good = self.w.copy()
         self._w_before = self.w.copy()
+        self.events: list[tuple[int, str, str]] = []
+        """What the guard did: (updates so far, cause, action), in order."""
+        self.recoveries = 0
+        self._checkpoints: list[tuple[int, Array, Array | None]] = []  # (updates, w, P): older first
+        self._every = self.guards.checkpoint_updates or 0
+
+    def _covariance(self) -> Array | None:
+        """The law's covariance array (updated in place by the law), or None (a law without one)."""
+        return getattr(self, "P", None)
+
+    def checkpoint(self) -> None:
+        """Take a checkpoint of the parameters and covariance now, as the only one (e.g. at switch-on)."""
+        P = self._covariance()
+        self._checkpoints = [(self.updates, self.w.copy(), None if P is None else P.copy())]
+
+    def _maybe_checkpoint(self) -> None:
+        """Every ``checkpoint_updates`` updates while the guard is quiet: keep (w, P) as the newest checkpoint."""
+        every = self.guards.checkpoint_updates
+        if every and self.updates % every == 0 and not self._strikes and self._alarm < GUARDS.reset_share:
+            P = self._covariance()
+            self._checkpoints = self._checkpoints[-1:] + [(self.updates, self.w.copy(),
+                                                           None if P is None else P.copy())]
+
+    def trip(self, cause: str) -> None:
+        """The guard trips: recover from the older checkpoint and resume, or (without one, or once
+        ``GUARDS.max_recoveries`` are used, or with ``recover`` off) hold.
+
+        Parameters
+        ----------
+        cause : str
+            Why (recorded in :attr:`events` and, on a hold, in ``freeze_reason``).
+        """
+        if self.frozen:
+            return
+        g = self.guards
+        if g.checkpoint_updates and self._checkpoints and g.recover and self.recoveries < GUARDS.max_recoveries:
+            at, w, P = self._checkpoints[0]
+            self.w[...] = w
+            cov = self._covariance()
+            if P is not None and cov is not None:
+                cov[...] = P * GUARDS.recover_p_shrink
+            self._checkpoints = [(at, self.w.copy(), None if cov is None else cov.copy())]
+            self._alarm, self._strikes = 0.0, 0
+            self.recoveries += 1
+            self.events.append((self.updates, cause, f"recovered: the checkpoint of update {at} restored, "
+                                                     f"covariance x{GUARDS.recover_p_shrink:g}, adapting on"))
+            return
+        if g.checkpoint_updates and self._checkpoints:
+            at, w, _ = self._checkpoints[0]
+            self.w[...] = w
+            self.frozen, self.freeze_reason = True, cause
+            self.events.append((self.updates, cause, f"held: the checkpoint of update {at} restored and kept"))
+            return
+        self.freeze(cause, revert=True)
+        self.events.append((self.updates, cause, "held: parameters before the alarm restored and kept"))
 
     def _usable(self, phi: Array, e: Array) -> bool:
         if self.frozen:
@@ -107,14 +172,14 @@ class _Law:
             self._w_good[...] = self._w_before
             self._strikes = 1
         if self._alarm > GUARDS.trip_share:
-            self.freeze(f"normalised innovation e^2/S > {g.divergence_ratio:g} in most of the last "
-                        f"{g.divergence_samples} samples", revert=True)
+            self.trip(f"normalised innovation e^2/S > {g.divergence_ratio:g} in most of the last "
+                      f"{g.divergence_samples} samples")
         elif self._alarm < GUARDS.reset_share and not above:
             self._alarm, self._strikes = 0.0, 0
         if clipped > 0 and g.freeze_outside_bounds:
-            self.freeze(f"{clipped} parameter(s) left their bounds", revert=True)
+            self.trip(f"{clipped} parameter(s) left their bounds")
         elif clipped < 0:
-            self.freeze("non-finite parameters", revert=True)
+            self.trip("non-finite parameters")
 
     def _check(self, ratio: float) -> None:
         g = self.guards
@@ -125,10 +190,10 @@ class _Law:
             outside = (self.w < lo) | (self.w > hi)
             if np.any(outside):
                 if g.freeze_outside_bounds:
-                    self.freeze(f"{int(outside.sum())} parameter(s) left their bounds", revert=True)
+                    self.trip(f"{int(outside.sum())} parameter(s) left their bounds")
                 np.clip(self.w, lo, hi, out=self.w)
         if not math.isfinite(self.w.sum()):
-            self.freeze("non-finite parameters", revert=True)
+            self.trip("non-finite parameters")
 
     def freeze(self, reason: str, revert: bool = False) -> None:
         """Stop adapting; the parameters keep their last value, or with ``revert`` the last plausible one."""
@@ -170,6 +235,8 @@ class FeKF(_Law):
         self.Q = np.zeros((p, p)) if Q is None else np.array(Q, dtype=float)
         self.forgetting = forgetting
         self.P_d = None if P_d is None else np.array(P_d, dtype=float)
+        if self._every:
+            self.checkpoint()
 
     def update(self, phi: Array, e: Array) -> Array:
         """One sample: filtered regressor Phi (m x p) and filtered error e_f (m). Returns w.
@@ -216,6 +283,7 @@ class FeKF(_Law):
             P += pdt @ np.linalg.solve(Sd, pdt.T)
         self.updates += 1
         self._check(float(e @ np.linalg.solve(S, e)) / max(len(e), 1))
+        self._maybe_checkpoint()
         return self.w
 
 
@@ -287,6 +355,8 @@ class FeKFBlock(_Law):
         self._w_before = self._W_before
         self._ratio = g.divergence_ratio
         self._forget, self._pd = (forgetting, _NO_PD) if self.P_d is None else (1.0, self.P_d)
+        if self._every:
+            self.checkpoint()
 
     @property
     def W(self) -> Array:
@@ -402,6 +472,8 @@ class FeKFBlock(_Law):
         self.updates += 1
         if worst > self._ratio or clipped or self._strikes:  # the guard only has work after an alarm
             self._guard(worst, clipped)
+        if self._every and self.updates % self._every == 0:
+            self._maybe_checkpoint()
         return self.w
 
 
@@ -480,6 +552,8 @@ class FeLMS(_Law):
         self._g = np.zeros_like(self.w)
         self._n = np.zeros(self.w.shape[0])
         self._inv_r = None if R is None else 1.0 / np.broadcast_to(np.asarray(R, dtype=float), self._n.shape)
+        if self._every:
+            self.checkpoint()
 
     @property
     def W(self) -> Array:
@@ -518,6 +592,7 @@ class FeLMS(_Law):
         self.w += g
         self.updates += 1
         self._check(0.0 if self._inv_r is None else float(np.max(e * e * self._inv_r)))
+        self._maybe_checkpoint()
         return self.w
 
 

@@ -48,6 +48,7 @@ resistance (it drifts with temperature, 3.52) than for the purely inductive ones
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -64,7 +65,7 @@ from ._kernels import base_error_step
 from .adaptation import Safeguards, block_law
 from .filters import FilterBank, tf_filter
 from .stage_adaptation import noise_shaping_tf
-from .tuning import BASE_ADAPTATION, FORM_ADAPTATION, LAW, NOISE_SHAPING
+from .tuning import GUARDS, BASE_ADAPTATION, FORM_ADAPTATION, LAW, NOISE_SHAPING
 
 __all__ = ["RESISTANCE_COLUMNS", "base_secondary_path", "local_modes", "BaseErrorFilter", "BaseAdaptation",
            "FormAdaptation"]
@@ -202,6 +203,11 @@ class BaseAdaptation:
         self._ms_psi = np.zeros(22)  # running mean square of psi before switch-on
         self._ms_alpha = 1.0 / (BASE_ADAPTATION.p0_window_s * p.io.fs_hz)
         self._switched_on = False
+        self._v_limit, self._over = p.vcm.voltage_limit, 0
+        self._n_over = max(int(round(GUARDS.over_limit_s * p.io.fs_hz)), 1)
+        self._fs = p.io.fs_hz
+        self.events: list[dict] = []
+        """The guard's events: {"t_s": time since the start [s], "cause", "action"} in order."""
         self.p0_limited = 0
         """Gains whose prior variance the switch-on limit reduced (set at the first update)."""
         self.delay = self.filter.delay
@@ -218,11 +224,11 @@ class BaseAdaptation:
         q_rel[RESISTANCE_COLUMNS] = q_resistance
         P0 = np.stack([np.diag(rel[i] ** 2) for i in range(6)])
         Q = np.stack([np.diag((q_rel * rel[i]) ** 2) for i in range(6)])
-        if guards is not None:
-            guards = Safeguards(lower=None if guards.lower is None else guards.lower / scale,
-                                upper=None if guards.upper is None else guards.upper / scale,
-                                divergence_ratio=guards.divergence_ratio, divergence_samples=guards.divergence_samples,
-                                freeze_outside_bounds=guards.freeze_outside_bounds)
+        guards = guards or Safeguards()
+        every = guards.checkpoint_updates or max(int(round(GUARDS.checkpoint_s * p.io.fs_hz)), 1)
+        guards = dataclasses.replace(guards, lower=None if guards.lower is None else guards.lower / scale,
+                                     upper=None if guards.upper is None else guards.upper / scale,
+                                     checkpoint_updates=every)
         self.law = block_law(law, W0 / scale, P0, R=self.filter.r_noise(r_noise), Q=Q if np.any(Q) else None,
                              guards=guards, forgetting=forgetting, mu=mu)
         self._W = W0.copy()
@@ -242,6 +248,7 @@ class BaseAdaptation:
         with np.errstate(divide="ignore"):
             sigma_max = np.where(rms > 0, self.p0_voltage / rms, np.inf)  # [V per unit of psi_j]
         self.p0_limited = self.law.limit_variance((sigma_max / self.scale) ** 2)
+        self.law.checkpoint()  # the limited prior is what a recovery restores
 
     def sensor_noise_variance(self) -> Array:
         """Variance per axis [V^2] the accelerometers' noise leaves in the filtered error.
@@ -290,7 +297,19 @@ class BaseAdaptation:
             self._switch_on()
         if adapt and self.filter.finite and not self.law.frozen:
             np.multiply(phi, self.scale, out=self._phi_scaled)
-            np.multiply(self.law.update(self._phi_scaled, ef), self.scale, out=self._W)
+            self.law.update(self._phi_scaled, ef)
+            if v_base.max() > self._v_limit or v_base.min() < -self._v_limit:
+                self._over += 1
+                if self._over >= self._n_over:  # the amplifier clips: the filtered error is wrong from here
+                    self._over = 0
+                    self.law.trip(f"base voltage command beyond the {self._v_limit:g} V limit for "
+                                  f"{self._n_over} samples")
+            else:
+                self._over = 0
+            np.multiply(self.law.w, self.scale, out=self._W)
+            if len(self.law.events) > len(self.events):
+                t = self.filter.samples / self._fs
+                self.events += [{"t_s": t, "cause": c, "action": a} for _, c, a in self.law.events[len(self.events):]]
         return self._W
 
 
@@ -450,6 +469,11 @@ class BaseErrorFilter:
                                        v_base, regressor, self._kdm, self._mode_axes, self._ef)
         self._k += 1
         return self._ef, self._phi
+
+    @property
+    def samples(self) -> int:
+        """Samples stepped so far."""
+        return self._k
 
 
 class FormAdaptation:

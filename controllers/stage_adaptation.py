@@ -17,6 +17,7 @@ off this is (3.46) itself.  The regressor is filtered by the same N (3.47).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -29,7 +30,7 @@ from avis_mb.model.parameters import AvisParameters
 from .adaptation import Safeguards, block_law
 from ._kernels import filter_bank_step
 from .filters import FilterBank, tf_filter
-from .tuning import LAW, NOISE_SHAPING, STAGE_ADAPTATION
+from .tuning import GUARDS, LAW, NOISE_SHAPING, STAGE_ADAPTATION
 
 __all__ = ["noise_shaping_tf", "StageAdaptation"]
 
@@ -121,6 +122,12 @@ class StageAdaptation:
         self.fb_filter = tf_filter(num_n, den_n, fs, 1)  # N on I_fb
         self.regressor_filter = tf_filter(num_n, den_n, fs, 3)  # N on psi
         q = None if q_drift is None else np.diag(np.asarray(q_drift, dtype=float) ** 2)
+        guards = guards or Safeguards()
+        guards = dataclasses.replace(guards, checkpoint_updates=guards.checkpoint_updates
+                                     or max(int(round(GUARDS.checkpoint_s * fs)), 1))
+        self._fs = fs
+        self.events: list[dict] = []
+        """The guard's events: {"t_s": time since the start [s], "cause", "action"} in order."""
         self.law = block_law(law, np.asarray(theta0, dtype=float)[None, :], np.diag(np.asarray(sigma0) ** 2),
                              R=r_noise, Q=q, guards=guards, forgetting=forgetting, mu=mu)
         self._fb = np.zeros(self.delay + 1)
@@ -169,4 +176,7 @@ class StageAdaptation:
         if adapt and math.isfinite(ef):
             self._ef[0] = ef
             self.law.update(self._phi, self._ef)
+            if len(self.law.events) > len(self.events):
+                self.events += [{"t_s": self._k / self._fs, "cause": c, "action": a}
+                                for _, c, a in self.law.events[len(self.events):]]
         return self.theta

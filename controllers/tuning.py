@@ -240,6 +240,16 @@ class GuardTuning:
         The guard trips (and reverts the parameters) when the running share exceeds this.
     reset_share : float
         An alarm episode ends when the share falls below this.
+    checkpoint_s : float
+        Interval of the checkpoints of parameters and covariance taken while the guard is quiet [s].
+    recover_p_shrink : float
+        On a trip the covariance of the restored checkpoint is multiplied by this.
+    max_recoveries : int
+        Trips that recover (restore, shrink, resume); the next one holds the restored parameters.
+    over_limit_s : float
+        The base adaptation trips its guard when a commanded voltage stays beyond the VCM limit
+        this long [s] (the amplifier clips it, and the filtered error, built on the command,
+        is then wrong).
     """
 
     divergence_ratio: float = _t(1e4, "1", "chosen: a 100-sigma innovation, far outside a consistent filter's "
@@ -250,6 +260,13 @@ class GuardTuning:
     trip_share: float = _t(0.5, "1", "chosen: most of the recent samples (a share, so that an oscillating "
                                      "divergence trips it too)")
     reset_share: float = _t(1e-3, "1", "chosen: the share has decayed for about 7 memories, exp(-7)")
+    checkpoint_s: float = _t(0.5, "s", "chosen: three reference periods; a trip restores the older of the last two "
+                                       "checkpoints, 0.5-1 s before it, longer than the 3 ms in which seed 11's "
+                                       "runaway reached the voltage limit")
+    recover_p_shrink: float = _t(0.1, "1", "chosen: the restored law adapts 10x more cautiously")
+    max_recoveries: int = _t(3, "1", "chosen: a fourth trip means the tuning, not a transient, is at fault")
+    over_limit_s: float = _t(1e-3, "s", "chosen: 9 samples at 9 kHz; a runaway crosses the limit within ms, a "
+                                        "transient peak of the exact feedforward does not stay there")
 
 
 PID_PLUS = PidPlusTuning()

@@ -91,12 +91,24 @@ def test_the_default_tuning_follows_the_sensor_noise(model):
 
 
 def test_an_unstable_tuning_trips_the_guards_and_the_loop_stays_stable(tmp_path):
-    """R far too small for stage and base: both divergence guards freeze their law, the loop stays bounded."""
+    """R far too small for stage and base: the guards trip, restore their checkpoints with a smaller
+    covariance and adapt on, and hold the checkpoint once their recoveries are used; no diverged parameters
+    stay in use (the base holds its switch-on gains), every event is in the summary and the log, and the
+    loop stays bounded."""
+    from controllers.tuning import GUARDS
+
     cfg = SimulationConfig(scenario="adaptive", duration=4.0, adapt_r=1e-6, base_adapt_r=1e-14)
     summary = simulate(cfg, tmp_path, progress=False)
-    assert "normalised innovation" in summary["adaptation_frozen"]
-    assert "normalised innovation" in summary["base_adaptation_frozen"]
+    events = summary["guard_events"]
+    assert "normalised innovation" in events["stage"][0]["cause"] and events["stage"][0]["action"].startswith("recovered")
+    base = events["base"]
+    assert [e["action"].split(":")[0] for e in base] == ["recovered"] * GUARDS.max_recoveries + ["held"], base
+    assert all(cfg.adapt_start_s <= e["t_s"] < cfg.adapt_start_s + 0.1 for e in base)
+    assert summary["base_adaptation_frozen"] and summary["guard_events_count"] == len(base) + len(events["stage"])
+    w = summary["base_w_over_true"]  # the checkpoint of switch-on: the initial gains, 10 % of nominal
+    assert abs(w["min"] - cfg.adapt_fraction) < 1e-9 and abs(w["max"] - cfg.adapt_fraction) < 1e-9, w
     log = read_log(tmp_path / "run.h5")
+    assert log["attrs"]["guard_events"] == events  # read_log parses the JSON attribute
     assert np.isfinite(log["u_base"]).all() and np.isfinite(log["u_stage"]).all()
     a, e = log["a_i_true"], log["stage_error"]
     third, fourth = slice(int(2 * FS), int(3 * FS)), slice(int(3 * FS), int(4 * FS))
@@ -215,3 +227,32 @@ def test_limit_variance_caps_each_variance_and_keeps_the_correlations(rng):
         assert np.all(np.linalg.eigvalsh(law.P[i]) > 0)
     assert np.allclose(np.einsum("ijj->ij", law.P), np.minimum(np.einsum("ijj->ij", P0), var_max))
     assert n == int(np.sum(var_max < np.einsum("ijj->ij", P0)))
+
+
+def test_the_guard_restores_the_older_checkpoint_shrinks_p_and_holds_after_its_recoveries(rng):
+    """A block Kalman law with checkpoints every 10 updates: a trip restores the older of the last two
+    checkpoints (W and P as they were there, P times the shrink factor) and adapts on; after
+    GUARDS.max_recoveries recoveries the next trip holds the checkpoint."""
+    from controllers.adaptation import FeKFBlock, Safeguards
+    from controllers.tuning import GUARDS
+
+    m, p = 2, 3
+    w_true = rng.normal(size=(m, p))
+    law = FeKFBlock(np.zeros((m, p)), np.eye(p), R=1e-2, guards=Safeguards(checkpoint_updates=10))
+    history = {}
+    for k in range(1, 26):
+        phi = rng.normal(size=p)
+        law.update(phi, w_true @ phi - law.W @ phi)
+        history[k] = (law.W.copy(), law.P.copy())
+    law.trip("planted")  # checkpoints at 10 and 20: the older one is restored
+    assert np.array_equal(law.W, history[10][0])
+    assert np.allclose(law.P, history[10][1] * GUARDS.recover_p_shrink, rtol=1e-15, atol=0)
+    assert law.events[-1][1] == "planted" and law.events[-1][2].startswith("recovered") and not law.frozen
+    phi = rng.normal(size=p)
+    before = law.W.copy()
+    law.update(phi, w_true @ phi - law.W @ phi)
+    assert not np.array_equal(law.W, before)  # it adapts on
+    for _ in range(GUARDS.max_recoveries):
+        law.trip("again")
+    assert law.frozen and law.events[-1][2].startswith("held") and law.recoveries == GUARDS.max_recoveries
+    assert np.array_equal(law.W, history[10][0])  # never a parameter set from after the checkpoint

@@ -108,3 +108,19 @@ def test_script_wrapper_runs():
                          text=True, cwd=ROOT, timeout=300)
     assert res.returncode == 0, res.stderr
     assert "cross-checks within tolerance" in res.stdout
+
+
+def test_strict_exits_3_when_an_adaptation_guard_acted(tmp_path):
+    """An unstable stage R makes the guard act: the events are printed, the last line says so, and
+    --strict turns it into exit status 3 (0 without --strict)."""
+    import subprocess
+    import sys
+
+    cmd = [sys.executable, "-m", "avis_mb.app.cli", "simulate", "--scenario", "adaptive", "--duration", "1.1",
+           "--adapt-r", "1e-6", "--quiet"]
+    strict = subprocess.run(cmd + ["--strict", "--out", str(tmp_path / "s")], capture_output=True, text=True,
+                            env={**__import__("os").environ, "MPLBACKEND": "Agg"})
+    assert strict.returncode == 3, strict.stderr
+    last = strict.stdout.strip().splitlines()[-1]
+    assert last.startswith("adaptation guard acted") and "exit status 3" in last
+    assert "stage adaptation guard at t = 1.0" in strict.stdout

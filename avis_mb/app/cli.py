@@ -22,7 +22,7 @@ from avis_mb.model.errors import AvisError
 from avis_mb.model.multibody import DEFAULT_URDF, AvisModel
 from avis_mb.model.parameters import NOMINAL_PATH, ParameterError, load_parameters
 from avis_mb.model.urdf import urdf_from_parameters
-from controllers.tuning import LAW, NOISE_SHAPING
+from controllers.tuning import LAW, NOISE_SHAPING, STAGE_ADAPTATION
 
 __all__ = ["main"]
 
@@ -103,7 +103,7 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
                               adapt_base=not args.no_base_adapt, resistance_drift=args.resistance_drift,
                               p2_base=None if args.p2_base is None else str(args.p2_base), adapt_form=args.adapt_form,
                               base_band_hz=_band(args.base_band), floor_prediction=not args.no_floor_prediction,
-                              adapt_law=args.law)
+                              adapt_law=args.law, adapt_r=args.adapt_r)
     summary = simulate(config, args.out, plant_params, controller_params, progress=not args.quiet)
     print(f"scenario {summary['scenario']}: {summary['samples']} samples "
           f"({summary['duration_s']:g} s at {base.io.fs_hz:g} Hz){' - INTERRUPTED' if summary['interrupted'] else ''}")
@@ -131,6 +131,13 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
               f"max {w['max']:.3f}" + (f" (frozen: {summary['base_adaptation_frozen']})"
                                        if summary["base_adaptation_frozen"] else ""))
     print(f"log {summary['log']} and {Path(args.out) / 'summary.json'}")
+    n_events = summary.get("guard_events_count", 0)
+    if n_events:
+        for who, events in summary["guard_events"].items():
+            for ev in events:
+                print(f"  {who} adaptation guard at t = {ev['t_s']:.4f} s: {ev['cause']}; {ev['action']}")
+        print(f"adaptation guard acted {n_events} time(s)" + (" (--strict: exit status 3)" if args.strict else ""))
+        return 3 if args.strict else 0
     return 0
 
 
@@ -328,6 +335,10 @@ def main(argv: list[str] | None = None) -> int:
                    help="excited floor axes, comma separated (the experiment: z,theta_x,theta_y)")
     p.add_argument("--stroke", type=float, default=2e-3, help="stage reference stroke, peak to peak [m]")
     p.add_argument("--no-noise", action="store_true", help="switch sensor noise and quantisation off")
+    p.add_argument("--adapt-r", type=float, default=STAGE_ADAPTATION.r_noise,
+                   help="R of the stage adaptation [A^2] (smaller adapts faster; 1e-6 is unstable on this loop)")
+    p.add_argument("--strict", action="store_true",
+                   help="exit with status 3 when an adaptation guard acted (recovered or held its parameters)")
     p.add_argument("--base-force", type=float, default=0.0,
                    help="RMS of a direct disturbance force on the base, white up to 500 Hz [N, N m] (default 0)")
     p.add_argument("--adapt-fraction", type=float, default=0.1,

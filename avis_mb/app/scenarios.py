@@ -380,8 +380,24 @@ def simulate(config: SimulationConfig, out_dir: str | Path, plant_params: AvisPa
     if skyhook:
         freq, zeta = closed_loop_damping(AvisModel(plant_params), controller.skyhook_gains)
         summary["skyhook_modes"] = [{"f_hz": float(f), "damping": float(z)} for f, z in zip(freq, zeta)]
+    events = {"stage": getattr(adaptation, "events", []), "base": getattr(controller.base_adaptation, "events", [])}
+    if adaptation is not None or controller.base_adaptation is not None:
+        summary["guard_events"] = {k: v for k, v in events.items() if v}
+        summary["guard_events_count"] = sum(len(v) for v in events.values())
+        _record_events(out_dir / "run.h5", summary["guard_events"])
     (out_dir / "summary.json").write_text(json.dumps(summary, indent=2))
     return summary
+
+
+def _record_events(log_path: Path, events: dict[str, list[dict]]) -> None:
+    """The adaptation guards' events (time, cause, action) as the log's ``guard_events`` attribute (JSON)."""
+    import h5py
+
+    try:
+        with h5py.File(log_path, "a") as f:
+            f.attrs["guard_events"] = json.dumps(events)
+    except OSError:  # the log is kept as it is; the summary still lists the events
+        pass
 
 
 def _base_force(config: SimulationConfig, n: int, fs: float) -> np.ndarray | None:
