@@ -233,6 +233,7 @@ def _adaptive_figures(summary: dict[str, Any], log_path: Path, residual_from: fl
         "base_frozen": summary.get("base_adaptation_frozen") or "",
         "stage_frozen": summary.get("adaptation_frozen") or "",
         "diverged": bool(summary.get("base_adaptation_frozen") or summary.get("adaptation_frozen")),
+        "guard_events": int(summary.get("guard_events_count", 0)),
         "clipped_total": int(summary["clipped_samples"]),
         "clipped_after_on": int(np.count_nonzero(over & after_on)),
         "clipped_after_settle": int(np.count_nonzero(over & late)),
@@ -273,19 +274,19 @@ def table(rows: list[dict[str, Any]], settings: dict[str, Any]) -> str:
              f"(limit {settings['voltage_limit']:g} V) in the first {SETTLE_ON_S:g} s after switch-on, after "
              f"switch-on (at the time given), and of `fb+ff-linear` on the same seed after switch-on; h1..h13: PSD of a_i,x at the odd harmonics "
              f"after {settings['residual_window_s']:g} s divided by `fb+ff-linear`'s on the same seed.", "",
-             f"| seed | status | diverged | clipped | clipped > on+{SETTLE_ON_S:g} s | first over [s] | max abs u_b on+{SETTLE_ON_S:g} s [V] "
+             f"| seed | status | diverged | guard events | clipped | clipped > on+{SETTLE_ON_S:g} s | first over [s] | max abs u_b on+{SETTLE_ON_S:g} s [V] "
              f"| max abs u_b [V] (at [s]) | ref max abs u_b [V] | RMS a_i,x [m/s^2] | stage err max [um] | W/true med | min | max | {harm} | max ratio |",
-             "| ---: | --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"
+             "| ---: | --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"
              + " ---: |" * len(HARMONICS) + " ---: |"]
     for r in rows:
         if r["status"] != "ok":
-            lines.append(f"| {r['seed']} | error: {r['error']} |" + " |" * (13 + len(HARMONICS)))
+            lines.append(f"| {r['seed']} | error: {r['error']} |" + " |" * (14 + len(HARMONICS)))
             continue
         div = "; ".join(f"{who}: {_short(why)}" for who, why in (("base", r["base_frozen"]), ("stage", r["stage_frozen"]))
                         if why) or "no"
         first = "-" if math.isnan(r["first_over_s"]) else f"{r['first_over_s']:.4f}"
         ratios = " | ".join(f"{r['harmonic_ratio'][k]:.3g}" for k in HARMONICS)
-        lines.append(f"| {r['seed']} | ok | {div} | {r['clipped_total']} | {r['clipped_after_settle']} | {first} "
+        lines.append(f"| {r['seed']} | ok | {div} | {r['guard_events']} | {r['clipped_total']} | {r['clipped_after_settle']} | {first} "
                      f"| {r['u_base_max_switch_on']:.2f} | {r['u_base_max_after_on']:.2f} ({r['t_u_base_max_s']:.3f}) "
                      f"| {r['ref_u_base_max_after_on']:.2f} | {r['rms_a_i_x']:.3g} | {r['stage_error_max_m'] * 1e6:.2f} "
                      f"| {r['w_median']:.3f} | {r['w_min']:.3f} | {r['w_max']:.3f} | {ratios} "
@@ -317,6 +318,8 @@ def one_line(rows: list[dict[str, Any]], settings: dict[str, Any]) -> str:
     if failed:
         parts.append(f"{len(failed)} failed ({', '.join(map(str, failed))})")
     parts.append(f"{len(div)} diverged" + (f" ({', '.join(map(str, div))})" if div else ""))
+    acted = [r["seed"] for r in ok if r.get("guard_events")]
+    parts.append(f"{len(acted)} with guard events" + (f" ({', '.join(map(str, acted))})" if acted else ""))
     parts.append(f"{len(clip)} with clipping after switch-on + {SETTLE_ON_S:g} s"
                  + (f" ({', '.join(map(str, clip))})" if clip else ""))
     if ok:
@@ -342,7 +345,7 @@ def write_csv(rows: list[dict[str, Any]], path: Path) -> None:
     path : Path
         The CSV file to write.
     """
-    cols = ["seed", "status", "error", "diverged", "base_frozen", "stage_frozen", "clipped_total", "clipped_after_on",
+    cols = ["seed", "status", "error", "diverged", "guard_events", "base_frozen", "stage_frozen", "clipped_total", "clipped_after_on",
             "clipped_after_settle", "first_over_s", "u_base_max_switch_on", "u_base_max_after_on", "t_u_base_max_s",
             "ref_u_base_max_after_on", "rms_a_i_x", "ref_rms_a_i_x",
             "stage_error_max_m", "w_median", "w_min", "w_max", "residual_from_s"]
