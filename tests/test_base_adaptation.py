@@ -256,3 +256,25 @@ def test_the_guard_restores_the_older_checkpoint_shrinks_p_and_holds_after_its_r
         law.trip("again")
     assert law.frozen and law.events[-1][2].startswith("held") and law.recoveries == GUARDS.max_recoveries
     assert np.array_equal(law.W, history[10][0])  # never a parameter set from after the checkpoint
+
+
+@pytest.mark.slow
+def test_sixteen_seeds_of_forty_seconds_never_diverge(tmp_path):
+    """The adaptation Monte Carlo over seeds 0-15 x 40 s (about 2.5 min on 2 cores): no divergence, no guard
+    event, no command beyond the limits after switch-on + 0.1 s, and the a_i,x PSD at the odd harmonics
+    1-13 after 30 s within 2x of the exact feedforward's on every seed."""
+    import csv
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parent.parent
+    res = subprocess.run([sys.executable, str(root / "scripts" / "adaptation_montecarlo.py"), "--out", str(tmp_path),
+                          "--seeds", "16", "--duration", "40", "--jobs", "2"], capture_output=True, text=True,
+                         env={**__import__("os").environ, "MPLBACKEND": "Agg"})
+    assert res.returncode == 0, res.stderr[-2000:]
+    rows = list(csv.DictReader(open(tmp_path / "montecarlo.csv")))
+    assert len(rows) == 16 and all(r["status"] == "ok" for r in rows)
+    for r in rows:
+        assert r["diverged"] == "False" and int(r["guard_events"]) == 0, r
+        assert int(r["clipped_after_settle"]) == 0 and float(r["max_ratio"]) <= 2.0, r
