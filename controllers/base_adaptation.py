@@ -200,8 +200,7 @@ class BaseAdaptation:
                            else float(p0_voltage))
         if not (math.isfinite(self.p0_voltage) and self.p0_voltage >= 0):
             raise ConfigError(f"p0_voltage must be a finite voltage >= 0 [V], got {p0_voltage}")
-        self._ms_psi = np.zeros(22)  # running mean square of psi before switch-on
-        self._ms_alpha = 1.0 / (BASE_ADAPTATION.p0_window_s * p.io.fs_hz)
+        self.filter.mean_square_alpha = 1.0 / (BASE_ADAPTATION.p0_window_s * p.io.fs_hz)  # psi's, until switch-on
         self._switched_on = False
         self._v_limit, self._over = p.vcm.voltage_limit, 0
         self._n_over = max(int(round(GUARDS.over_limit_s * p.io.fs_hz)), 1)
@@ -242,9 +241,10 @@ class BaseAdaptation:
     def _switch_on(self) -> None:
         """At the first update: limit each gain's prior so it moves the command by at most p0_voltage."""
         self._switched_on = True
+        self.filter.mean_square_alpha = 0.0
         if self.p0_voltage == 0 or not hasattr(self.law, "limit_variance"):
             return
-        rms = np.sqrt(self._ms_psi)
+        rms = np.sqrt(self.filter.mean_square)
         with np.errstate(divide="ignore"):
             sigma_max = np.where(rms > 0, self.p0_voltage / rms, np.inf)  # [V per unit of psi_j]
         self.p0_limited = self.law.limit_variance((sigma_max / self.scale) ** 2)
@@ -291,14 +291,12 @@ class BaseAdaptation:
         ef -= np.dot(self._W, phi, out=self._pred)
         if not self._switched_on:
             if not adapt:
-                if np.all(np.isfinite(psi)):
-                    self._ms_psi += self._ms_alpha * (psi * psi - self._ms_psi)
                 return self._W
             self._switch_on()
         if adapt and self.filter.finite and not self.law.frozen:
             np.multiply(phi, self.scale, out=self._phi_scaled)
             self.law.update(self._phi_scaled, ef)
-            if v_base.max() > self._v_limit or v_base.min() < -self._v_limit:
+            if self.filter.over_limit:
                 self._over += 1
                 if self._over >= self._n_over:  # the amplifier clips: the filtered error is wrong from here
                     self._over = 0
@@ -385,6 +383,12 @@ class BaseErrorFilter:
         """The filtered error (innovation) of the last sample [V] (6)."""
         self.finite = True
         """Whether the last sample's filtered error was finite."""
+        self.v_limit = p.vcm.voltage_limit
+        self.mean_square = np.zeros(n_regressor)
+        """Running mean square of the regressor while :attr:`mean_square_alpha` > 0 (the caller sets it)."""
+        self.mean_square_alpha = 0.0
+        self.over_limit = False
+        """Whether a base voltage of the last sample lay beyond the VCM limit +-``v_limit`` [V]."""
 
     def sensor_noise_variance(self) -> Array:
         """Variance per axis [V^2] the accelerometers' white noise leaves in the filtered error.
@@ -465,8 +469,10 @@ class BaseErrorFilter:
         # the commands of adc + dac + 1 samples ago: the measurement reflects them through the DAC's
         # zero-order hold and the accelerometers' mean over a sample, half a sample each
         bank = self._bank
-        self.finite = base_error_step(bank.P, bank.T, bank.X, bank.wk, bank.u, bank.y, self._ring, self._k, base_acc,
-                                       v_base, regressor, self._kdm, self._mode_axes, self._ef)
+        code = base_error_step(bank.P, bank.T, bank.X, bank.wk, bank.u, bank.y, self._ring, self._k, base_acc, v_base,
+                               regressor, self._kdm, self._mode_axes, self.v_limit, self.mean_square,
+                               self.mean_square_alpha, self._ef)
+        self.finite, self.over_limit = code > 0, code == 2
         self._k += 1
         return self._ef, self._phi
 
