@@ -242,6 +242,8 @@ class BaseAdaptation:
         """At the first update: limit each gain's prior so it moves the command by at most p0_voltage."""
         self._switched_on = True
         self.filter.mean_square_alpha = 0.0
+        P = getattr(self.law, "P", None)
+        self._p_switch_on = None if P is None else np.einsum("ijj->ij", P).copy()
         if self.p0_voltage == 0 or not hasattr(self.law, "limit_variance"):
             return
         rms = np.sqrt(self.filter.mean_square)
@@ -249,6 +251,7 @@ class BaseAdaptation:
             sigma_max = np.where(rms > 0, self.p0_voltage / rms, np.inf)  # [V per unit of psi_j]
         self.p0_limited = self.law.limit_variance((sigma_max / self.scale) ** 2)
         self.law.checkpoint()  # the limited prior is what a recovery restores
+        self._p_switch_on = np.einsum("ijj->ij", self.law.P).copy()
 
     def sensor_noise_variance(self) -> Array:
         """Variance per axis [V^2] the accelerometers' noise leaves in the filtered error.
@@ -259,6 +262,25 @@ class BaseAdaptation:
             See :meth:`BaseErrorFilter.sensor_noise_variance`.
         """
         return self.filter.sensor_noise_variance()
+
+    def sigma_ratio(self) -> Array | None:
+        """How far the excitation has reached each gain: its standard deviation now over that at switch-on.
+
+        About 1 for a gain the regressor has not excited (nothing learnt about it), well below 1
+        for one it has; NaN for the structural zeros of W (no uncertainty).
+
+        Returns
+        -------
+        ndarray, shape (6, 22) or None
+            sqrt(P_jj / P_jj(switch-on)) per gain (None for FeLMS, which has no covariance, or
+            before switch-on).
+        """
+        P = getattr(self.law, "P", None)
+        if P is None or getattr(self, "_p_switch_on", None) is None:
+            return None
+        p0 = self._p_switch_on
+        with np.errstate(invalid="ignore", divide="ignore"):
+            return np.where(p0 > 0, np.sqrt(np.einsum("ijj->ij", P) / np.where(p0 > 0, p0, 1.0)), np.nan)
 
     @property
     def W(self) -> Array:

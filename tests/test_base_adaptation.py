@@ -278,3 +278,19 @@ def test_sixteen_seeds_of_forty_seconds_never_diverge(tmp_path):
     for r in rows:
         assert r["diverged"] == "False" and int(r["guard_events"]) == 0, r
         assert int(r["clipped_after_settle"]) == 0 and float(r["max_ratio"]) <= 2.0, r
+
+
+def test_the_summary_reports_which_gains_the_excitation_reached(tmp_path):
+    """With the floor excited in z, theta_x and theta_y only (the experiment's piezos), the acceleration and
+    velocity gains of the other floor axes learn next to nothing (sigma ratio near 1, reported as weakly
+    excited), while the excited floor axes' position gains and the stage-reference gains are pinned down
+    (ratio far below 1).  (The position gains of the still axes do learn: their twice-integrated estimate
+    carries the accelerometer noise's drift into N's band.)"""
+    cfg = SimulationConfig(scenario="adaptive", duration=3.0, floor_axes=("z", "theta_x", "theta_y"))
+    summary = simulate(cfg, tmp_path, progress=False)
+    ratio, weak = summary["base_gain_sigma_ratio"], summary["base_weakly_excited_gains"]
+    unexcited = [k for k in ratio if k.split("/")[1] in (f"{c}_f,{a}" for c in "av" for a in ("x", "y", "theta_z"))]
+    assert len(unexcited) == 6 and all(ratio[k] > 0.97 and k in weak for k in unexcited), \
+        {k: ratio[k] for k in unexcited}
+    for k in ("z/q_f,z", "theta_x/v_f,theta_x", "x/r2", "theta_y/r2"):
+        assert ratio[k] < 0.1 and k not in weak, (k, ratio[k])

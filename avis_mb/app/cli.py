@@ -91,7 +91,7 @@ def _cmd_check(args: argparse.Namespace) -> int:
 
 
 def _cmd_simulate(args: argparse.Namespace) -> int:
-    from avis_mb.app.scenarios import SimulationConfig, simulate
+    from avis_mb.app.scenarios import WEAKLY_EXCITED, SimulationConfig, simulate
 
     base = load_parameters(args.params)
     controller_params = base.with_values(parse_changes(args.param)) if args.param else base
@@ -130,6 +130,10 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
         print(f"  base W / plant's true W (non-zero gains): min {w['min']:.3f}, median {w['median']:.3f}, "
               f"max {w['max']:.3f}" + (f" (frozen: {summary['base_adaptation_frozen']})"
                                        if summary["base_adaptation_frozen"] else ""))
+    if "base_weakly_excited_gains" in summary:
+        weak, n = summary["base_weakly_excited_gains"], len(summary["base_gain_sigma_ratio"])
+        print(f"  weakly excited base gains (sigma still > {WEAKLY_EXCITED:.0%} of its switch-on value): "
+              f"{len(weak)} of {n}" + (": " + ", ".join(weak) if weak else ""))
     print(f"log {summary['log']} and {Path(args.out) / 'summary.json'}")
     n_events = summary.get("guard_events_count", 0)
     if n_events:

@@ -377,6 +377,13 @@ def simulate(config: SimulationConfig, out_dir: str | Path, plant_params: AvisPa
                                        "max": float(np.max(w[nz] / w_true[nz]))}
         summary["base_adaptation_frozen"] = law.freeze_reason or False
         summary["base_adaptation_skipped"] = law.skipped
+        ratio = controller.base_adaptation.sigma_ratio()
+        if ratio is not None:  # identifiability: what the excitation reached
+            names = psi_names()
+            summary["base_gain_sigma_ratio"] = {f"{AXES[i]}/{names[j]}": round(float(ratio[i, j]), 4)
+                                                for i in range(6) for j in range(len(names)) if ratio[i, j] == ratio[i, j]}
+            weak = {k: v for k, v in summary["base_gain_sigma_ratio"].items() if v > WEAKLY_EXCITED}
+            summary["base_weakly_excited_gains"] = weak
     if skyhook:
         freq, zeta = closed_loop_damping(AvisModel(plant_params), controller.skyhook_gains)
         summary["skyhook_modes"] = [{"f_hz": float(f), "damping": float(z)} for f, z in zip(freq, zeta)]
@@ -387,6 +394,26 @@ def simulate(config: SimulationConfig, out_dir: str | Path, plant_params: AvisPa
         _record_events(out_dir / "run.h5", summary["guard_events"])
     (out_dir / "summary.json").write_text(json.dumps(summary, indent=2))
     return summary
+
+
+WEAKLY_EXCITED = 0.5
+"""A gain whose standard deviation is still above this fraction of its switch-on value is reported as
+weakly excited (the excitation has taught the law less than a factor 4 in variance about it)."""
+
+
+def psi_names() -> list[str]:
+    """Names of the 22 entries of psi (:data:`avis_mb.model.layout.PSI`): a_f,x ... q_f,theta_z, r3 ... r0.
+
+    Returns
+    -------
+    list of str
+    """
+    from avis_mb.model.layout import PSI
+
+    names = []
+    for f in PSI:
+        names += [f"{f.name},{a}" for a in AXES] if f.shape == (6,) else [f.name]
+    return names
 
 
 def _record_events(log_path: Path, events: dict[str, list[dict]]) -> None:
