@@ -202,7 +202,8 @@ class BaseAdaptation:
             raise ConfigError(f"p0_voltage must be a finite voltage >= 0 [V], got {p0_voltage}")
         self.filter.mean_square_alpha = 1.0 / (BASE_ADAPTATION.p0_window_s * p.io.fs_hz)  # psi's, until switch-on
         self._switched_on = False
-        self._v_limit, self._over = p.vcm.voltage_limit, 0
+        self._p_switch_on: Array | None = None  # diag(P) at switch-on, for sigma_ratio
+        self._over = 0
         self._n_over = max(int(round(GUARDS.over_limit_s * p.io.fs_hz)), 1)
         self._fs = p.io.fs_hz
         self.events: list[dict] = []
@@ -243,15 +244,15 @@ class BaseAdaptation:
         self._switched_on = True
         self.filter.mean_square_alpha = 0.0
         P = getattr(self.law, "P", None)
-        self._p_switch_on = None if P is None else np.einsum("ijj->ij", P).copy()
-        if self.p0_voltage == 0 or not hasattr(self.law, "limit_variance"):
+        if P is None:  # FeLMS: no covariance to limit or to report
             return
-        rms = np.sqrt(self.filter.mean_square)
-        with np.errstate(divide="ignore"):
-            sigma_max = np.where(rms > 0, self.p0_voltage / rms, np.inf)  # [V per unit of psi_j]
-        self.p0_limited = self.law.limit_variance((sigma_max / self.scale) ** 2)
-        self.law.checkpoint()  # the limited prior is what a recovery restores
-        self._p_switch_on = np.einsum("ijj->ij", self.law.P).copy()
+        if self.p0_voltage > 0:
+            rms = np.sqrt(self.filter.mean_square)
+            with np.errstate(divide="ignore"):
+                sigma_max = np.where(rms > 0, self.p0_voltage / rms, np.inf)  # [V per unit of psi_j]
+            self.p0_limited = self.law.limit_variance((sigma_max / self.scale) ** 2)
+            self.law.checkpoint()  # the limited prior is what a recovery restores
+        self._p_switch_on = np.einsum("ijj->ij", P).copy()
 
     def sensor_noise_variance(self) -> Array:
         """Variance per axis [V^2] the accelerometers' noise leaves in the filtered error.
@@ -276,7 +277,7 @@ class BaseAdaptation:
             before switch-on).
         """
         P = getattr(self.law, "P", None)
-        if P is None or getattr(self, "_p_switch_on", None) is None:
+        if P is None or self._p_switch_on is None:
             return None
         p0 = self._p_switch_on
         with np.errstate(invalid="ignore", divide="ignore"):
@@ -322,7 +323,7 @@ class BaseAdaptation:
                 self._over += 1
                 if self._over >= self._n_over:  # the amplifier clips: the filtered error is wrong from here
                     self._over = 0
-                    self.law.trip(f"base voltage command beyond the {self._v_limit:g} V limit for "
+                    self.law.trip(f"base voltage command beyond the {self.filter.v_limit:g} V limit for "
                                   f"{self._n_over} samples")
             else:
                 self._over = 0
