@@ -19,6 +19,9 @@ and writes into ``<out>``:
   of the runs, after the adaptation's transient (which the whole-run table 5.1 includes);
 - ``thesis_vs_here.md``: the reductions against passive of tables 4.1 (ideal plant) and 5.1
   (experiment plant) beside the thesis's, and why absolute values differ;
+- ``fig5_5_filtered_error.png`` (PSD of the base's filtered error (3.46) of passive, FB and FB+FF,
+  six axes) and ``fundamental.md``: the reference's fundamental against the noise floor per axis in
+  the filtered error, the measured and the true a_i (the thesis saw it in all six axes);
 - ``fig5_6_psd_a_i.png`` (PSD of a_i, six axes, per scenario), ``fig5_7_stage_error.png``, and
   copies of the identification's ``fig5_2_leg_frf.png``, ``fig5_3_base_frf.png``,
   ``fig5_4_stage_frf.png``;
@@ -44,10 +47,14 @@ from pathlib import Path
 import numpy as np
 
 from avis_mb.app import cli
-from avis_mb.app.analysis import HARMONICS, harmonic_psd, harmonic_table, plot_chapter4, psd, settled_start
-from avis_mb.app.scenarios import SimulationConfig, simulate
+from avis_mb.app.analysis import (HARMONICS, harmonic_psd, harmonic_table, line_prominence, plot_chapter4, psd,
+                                  settled_start)
+from avis_mb.app.scenarios import EXPERIMENT_PATH, SimulationConfig, simulate
 from avis_mb.io.runlog import log_fs_hz, read_log
 from avis_mb.model.coordinates import AXES
+from avis_mb.model.legs import leg_geometry, sensor_transform
+from avis_mb.model.multibody import AvisModel
+from avis_mb.model.parameters import load_parameters
 
 EXPERIMENT_SCENARIOS = ("passive", "fb", "fb+ff-linear", "fb+ff-extended", "fb+ff-nonlinear", "adaptive")
 """The scenarios run on the experiment plant, in table order."""
@@ -67,6 +74,10 @@ THESIS_5_1 = {
     "fb+ff-linear": (1.82e-6, 8.58e-6, 1.48e-7, 5.97e-7, 8.97e-7, 1.48e-6, 1.90e-8),
 }
 """Thesis table 5.1 (experiment): PSD of a_i,x at harmonics 1-13 [(m/s^2)^2/Hz]; its FB+FF is the linear form."""
+FIG_5_5_SCENARIOS = ("passive", "fb", "fb+ff-linear")
+"""The curves of thesis figures 5.5 and 5.6: passive, feedback, feedback + (linear) feedforward."""
+VISIBLE = 3.0
+"""A line counts as above the noise floor when its PSD is this many times its neighbourhood's median."""
 THESIS_STAGE_ERROR = {"passive": 3e-6, "adaptive": 300e-9}
 """Thesis chapter 5: max stage error with the passive base, and after adaptation [m]."""
 
@@ -266,6 +277,118 @@ def adaptation_table(last: dict[str, list[float]]) -> str:
     return "\n".join(lines) + "\n"
 
 
+def filtered_errors(logs: dict[str, dict], p2_path: Path | None) -> dict[str, np.ndarray]:
+    """The base's filtered error (3.46), N P2_hat^-1 e_i, of each run, as the adaptation would see it.
+
+    The twelve readings are turned into the base's axes with the controller's nominal geometry
+    (:class:`controllers.leg_frames.LegFrames`' matrix), and N P2_hat^-1 is the base adaptation's own
+    filter (:class:`controllers.base_adaptation.BaseErrorFilter`, with its delay), with the identified
+    P2_hat when there is one, else the controller's model.
+
+    Parameters
+    ----------
+    logs : dict of str to dict
+        Run logs of the experiment plant by scenario (``a_i_meas`` along the six legs).
+    p2_path : Path or None
+        ``p2_base.toml`` of the identification, or None for the model's P2.
+
+    Returns
+    -------
+    dict of str to ndarray, shape (N, 6)
+        N P2_hat^-1 e_i per run [V].
+    """
+    from controllers.base_adaptation import BaseErrorFilter
+    from identification.experiment import load_p2_base
+
+    params = load_parameters(EXPERIMENT_PATH)  # the controller's knowledge, as in the runs
+    model = AvisModel(params)
+    to_axes = sensor_transform(leg_geometry(params), "base").to_body
+    p2 = load_p2_base(p2_path) if p2_path is not None and p2_path.exists() else None
+    out = {}
+    for name, log in logs.items():
+        err = BaseErrorFilter(model, 1, p2=p2)
+        a = np.asarray(log["a_i_meas"]) @ to_axes.T
+        v, reg = np.zeros(6), np.zeros(1)
+        e = np.empty_like(a)
+        for k in range(len(a)):  # N [0 - P2_hat^-1 a_i]: the voltage term left out, as (3.46) has it
+            e[k] = -err.step(a[k], v, reg)[0]
+        out[name] = e
+    return out
+
+
+def fundamental_table(signals: dict[str, dict[str, np.ndarray]], fs_hz: float, f0_hz: float,
+                      settle_s: float = 1.0) -> tuple[str, dict]:
+    """The reference's fundamental against the noise floor per axis (thesis figure 5.5: "visible in all directions").
+
+    Parameters
+    ----------
+    signals : dict of str to dict of str to ndarray, shape (N, 6)
+        Per signal name (e.g. "a_i measured") the runs' arrays by scenario, in the base's axes.
+    fs_hz, f0_hz : float
+        Sample rate and the reference's fundamental [Hz].
+    settle_s : float, optional
+        Start-up transient left out [s].
+
+    Returns
+    -------
+    text : str
+        Markdown: :func:`avis_mb.app.analysis.line_prominence` per signal, scenario and axis, those
+        at or above :data:`VISIBLE` in bold.
+    values : dict
+        The same numbers, ``values[signal][scenario][axis]``.
+    """
+    start = int(settle_s * fs_hz)
+    values: dict = {}
+    lines = [f"The stage's fundamental ({f0_hz:g} Hz) against the noise floor around it: PSD at {f0_hz:g} Hz over "
+             f"the median PSD 3-10 bins either side (resolution {f0_hz / 16:g} Hz; about 1: no line; bold: "
+             f"at least {VISIBLE:g}, above the noise floor).", ""]
+    for sig_name, runs in signals.items():
+        values[sig_name] = {}
+        lines += [f"**{sig_name}**", "", "| run | " + " | ".join(AXES) + " |", "| --- |" + " --- |" * len(AXES)]
+        for name, x in runs.items():
+            try:
+                ratio, _ = line_prominence(x[start if len(x) > 2 * start else 0:], fs_hz, f0_hz)
+            except ValueError as exc:  # a run too short for the resolution: say so in the table
+                lines.append(f"| {name} | {exc} |" + " |" * (len(AXES) - 1))
+                continue
+            values[sig_name][name] = dict(zip(AXES, map(float, ratio)))
+            lines.append(f"| {name} | " + " | ".join(f"**{r:.3g}**" if r >= VISIBLE else f"{r:.3g}" for r in ratio)
+                         + " |")
+        lines.append("")
+    return "\n".join(lines), values
+
+
+def _plot_filtered_error(errors: dict[str, np.ndarray], fs_hz: float, out: Path, f0_hz: float, p2_name: str,
+                         settle_s: float = 1.0) -> Path:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    start = int(settle_s * fs_hz)
+    fig, axes = plt.subplots(3, 2, figsize=(12, 10), sharex=True)
+    for name, e in errors.items():
+        f, p = psd(e[start if len(e) > 2 * start else 0:], fs_hz)
+        for i, ax in enumerate(axes.T.ravel()):
+            ax.loglog(f[1:], p[1:, i], label=name, lw=0.7)
+    for i, ax in enumerate(axes.T.ravel()):
+        ax.set_title(f"filtered error, {AXES[i]}")
+        ax.set_ylabel("PSD [V$^2$/Hz]")
+        ax.axvline(f0_hz, color="k", lw=0.5, ls=":")
+        ax.set_xlim(1.0, 2000.0)
+        ax.grid(True, which="both", alpha=0.3)
+    for ax in axes[-1]:
+        ax.set_xlabel("frequency [Hz]")
+    axes[0, 0].legend(fontsize=8)
+    fig.suptitle("Experiment plant: PSD of the base's filtered error N P2_hat^-1 e_i (3.46), like thesis fig. 5.5\n"
+                 f"(P2_hat: {p2_name}; N: 5-500 Hz; vertical line: the reference's {f0_hz:g} Hz)")
+    fig.tight_layout()
+    path = out / "fig5_5_filtered_error.png"
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
 def _plot(logs: dict[str, dict], out: Path, f0_hz: float, settle_s: float = 1.0) -> list[Path]:
     import matplotlib
 
@@ -425,14 +548,29 @@ def main(argv: list[str] | None = None) -> int:
     comparison = thesis_vs_here(ideal_psd, exp_psd)
     (out / "thesis_vs_here.md").write_text(comparison)
     figures = _plot(exp_logs, out, f0) if exp_logs else []
+    fundamental: dict = {}
+    curves = {name: exp_logs[name] for name in FIG_5_5_SCENARIOS if name in exp_logs}
+    if curves:
+        fs = log_fs_hz(next(iter(curves.values())))
+        errors = filtered_errors(curves, p2 if p2.exists() else None)
+        figures.append(_plot_filtered_error(errors, fs, out, f0, "identified" if p2.exists() else "the model's"))
+        to_axes = sensor_transform(leg_geometry(load_parameters(EXPERIMENT_PATH)), "base").to_body
+        text_f, fundamental = fundamental_table(
+            {"filtered error N P2_hat^-1 e_i (fig. 5.5)": errors,
+             "a_i measured (the twelve readings in the base's axes, fig. 5.6)":
+                 {n: np.asarray(lg["a_i_meas"]) @ to_axes.T for n, lg in curves.items()},
+             "a_i true": {n: np.asarray(lg["a_i_true"]) for n, lg in curves.items()}}, fs, f0)
+        (out / "fundamental.md").write_text(text_f + "\n")
     wall["total"] = time.perf_counter() - t_start
     summary = {"duration_s": args.duration, "seed": args.seed, "floor": args.floor,
                "experiment_floor_axes": list(PIEZO_AXES), "p2_base": str(p2) if p2.exists() else None,
                "psd_a_i_x_harmonics": {"experiment": exp_psd, "ideal": ideal_psd},
                "psd_a_i_x_harmonics_last_quarter": {"experiment": last}, "stage_error": errs,
+               "fundamental_prominence": fundamental,
                "failed": failed, "figures": [str(p) for p in figures], "wall_time_s": wall}
     (out / "summary.json").write_text(json.dumps(summary, indent=2))
-    print(text, "", "\n".join(lines), "", adaptation, comparison, sep="\n")
+    print(text, "", "\n".join(lines), "", adaptation, comparison, (out / "fundamental.md").read_text()
+          if (out / "fundamental.md").exists() else "", sep="\n")
     print(f"wall time {wall['total']:.1f} s; files in {out}")
     if failed:
         print("failed: " + "; ".join(failed), file=sys.stderr)

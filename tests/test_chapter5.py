@@ -42,7 +42,7 @@ def _script():
 @pytest.fixture(scope="module")
 def chapter5(tmp_path_factory):
     out = tmp_path_factory.mktemp("chapter5") / "run"
-    status = _script().main(["--out", str(out), "--duration", "2.5", "--id-period", "0.5", "--id-periods", "4"])
+    status = _script().main(["--out", str(out), "--duration", "4", "--id-period", "0.5", "--id-periods", "4"])
     return out, status
 
 
@@ -51,7 +51,8 @@ def test_chapter5_writes_its_files(chapter5):
     out, status = chapter5
     assert status == 0
     for name in ("table_5_1.md", "table_5_1.csv", "stage_error.md", "adaptation.md", "thesis_vs_here.md", "summary.json",
-                 "fig5_2_leg_frf.png", "fig5_3_base_frf.png", "fig5_4_stage_frf.png", "fig5_6_psd_a_i.png",
+                 "fig5_2_leg_frf.png", "fig5_3_base_frf.png", "fig5_4_stage_frf.png", "fig5_5_filtered_error.png",
+                 "fundamental.md", "fig5_6_psd_a_i.png",
                  "fig5_7_stage_error.png", "identify/p2_base.toml", "ideal/fig4_4_psd_a_i.png"):
         assert (out / name).is_file(), name
     for sc in ("passive", "fb", "fb+ff-linear", "fb+ff-extended", "fb+ff-nonlinear", "adaptive"):
@@ -86,6 +87,15 @@ def test_feedforward_reduces_h1_against_passive_on_the_experiment_plant(chapter5
     psd = json.loads((out / "summary.json").read_text())["psd_a_i_x_harmonics"]["experiment"]
     assert psd["fb+ff-linear"][0] < 0.1 * psd["passive"][0]
     assert psd["fb+ff-linear"][1] < 0.1 * psd["passive"][1]
+
+
+@pytest.mark.slow
+def test_the_fundamental_stands_out_in_x_of_the_filtered_error(chapter5):
+    out, _ = chapter5
+    fund = json.loads((out / "summary.json").read_text())["fundamental_prominence"]
+    ef = next(v for k, v in fund.items() if k.startswith("filtered error"))
+    assert set(ef) == {"passive", "fb", "fb+ff-linear"}
+    assert ef["passive"]["x"] > 3 and ef["passive"]["theta_z"] > 3
 
 
 def test_chapter5_refuses_a_folder_with_files(tmp_path):
@@ -143,3 +153,56 @@ def test_plant_server_serves_the_experiment_plant(tmp_path):
     net, local = read_log(tmp_path / "net.h5"), read_log(tmp_path / "local.h5")
     assert np.array_equal(net["u_base"], local["u_base"])
     assert np.array_equal(net["a_i_meas"], local["a_i_meas"])
+
+
+def test_line_prominence_of_a_sine_in_white_noise():
+    """A sine of amplitude A in white noise of density S: 1 + A^2 / (2 S ENBW df) at its frequency, 1 without it."""
+    from avis_mb.app.analysis import line_prominence
+
+    fs, f0, sigma, amp = 1000.0, 6.25, 0.3, 0.05
+    t = np.arange(int(120 * fs)) / fs
+    noise = np.random.default_rng(4).normal(0.0, sigma, t.size)
+    x = np.column_stack([noise + amp * np.sin(2 * np.pi * f0 * t + 0.4), noise[::-1]])
+    ratio, df = line_prominence(x, fs, f0)
+    density = 2 * sigma**2 / fs  # one-sided
+    expected = 1 + amp**2 / (2 * density * 1.5 * df)  # Hann: an equivalent noise bandwidth of 1.5 bins
+    assert df == pytest.approx(f0 / 16)
+    assert ratio[0] == pytest.approx(expected, rel=0.15)
+    assert ratio[1] == pytest.approx(1.0, abs=0.45)  # one bin over a median: sigma 0.13 here
+    with pytest.raises(ValueError, match="needs 2560"):
+        line_prominence(x[:2000, 0], fs, f0)
+    with pytest.raises(ValueError, match="do not fit"):
+        line_prominence(x[:, 0], fs, 495.0)  # its upper neighbours beyond Nyquist
+
+
+def test_filtered_error_is_n_p2_inverse_of_the_base_readings():
+    """The chapter-5 filtered error of a sine on the base's x against N(jw) k_f^-1 (L jw + R)(M (jw)^2 + D jw + K)/(jw)^2."""
+    from avis_mb.model.legs import sensor_transform
+    from avis_mb.model.multibody import AvisModel
+    from controllers.base_adaptation import BaseErrorFilter
+    from controllers.stage_adaptation import noise_shaping_tf
+
+    mod = _script()
+    params = load_parameters(EXPERIMENT_PATH)
+    to_axes = sensor_transform(leg_geometry(params), "base").to_body
+    f_hz, amp = 40.0, 1e-3
+    t = np.arange(int(1.5 * FS)) / FS
+    a_axes = np.zeros((t.size, 6))
+    a_axes[:, 0] = amp * np.sin(2 * np.pi * f_hz * t)
+    log = {"a_i_meas": a_axes @ np.linalg.inv(to_axes).T}  # the six readings along the legs
+    e = mod.filtered_errors({"sine": log}, None)["sine"][int(0.75 * FS):]
+    ref = BaseErrorFilter(AvisModel(params), 1)  # for its M, D, K only
+    s = 2j * np.pi * f_hz
+    num, den = noise_shaping_tf(low_order=6)
+    vcm = params.vcm
+    n_gain = np.polyval(num, s) / np.polyval(den, s)
+    expected = n_gain * (vcm.inductance * s + vcm.resistance) / vcm.force_constant \
+        * (ref.M[:, 0] * s**2 + ref.D[:, 0] * s + ref.K[:, 0]) / s**2 * amp
+    tt = t[int(0.75 * FS):]
+    basis = np.column_stack([np.sin(2 * np.pi * f_hz * tt), np.cos(2 * np.pi * f_hz * tt)])
+    coef = np.linalg.lstsq(basis, e, rcond=None)[0]
+    measured = np.hypot(coef[0], coef[1])
+    big = np.abs(expected) > 1e-3 * np.abs(expected).max()
+    assert np.abs(expected[0]) > 0
+    np.testing.assert_allclose(measured[big], np.abs(expected[big]), rtol=0.02)
+    assert np.all(measured[~big] < 2e-3 * np.abs(expected).max())

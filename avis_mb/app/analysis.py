@@ -17,7 +17,7 @@ from numpy.typing import NDArray
 from avis_mb.io.runlog import log_fs_hz
 from avis_mb.model.coordinates import AXES
 
-__all__ = ["settled_start", "psd", "harmonic_psd", "harmonic_table", "plot_chapter4", "plot_identifiability",
+__all__ = ["settled_start", "psd", "harmonic_psd", "line_prominence", "harmonic_table", "plot_chapter4", "plot_identifiability",
            "HARMONICS"]
 
 Array = NDArray[np.float64]
@@ -100,6 +100,56 @@ def harmonic_psd(x: Array, fs_hz: float, f0_hz: float = 6.25,
     f, p = psd(x, fs_hz, res)
     df = f[1] - f[0]
     return {k: float(p[int(round(k * f0_hz / df))]) for k in harmonics}, float(df)
+
+
+def line_prominence(x: Array, fs_hz: float, f0_hz: float = 6.25, bins_per_f0: int = 16,
+                    near: tuple[int, int] = (3, 10)) -> tuple[Array, float]:
+    """How far a spectral line at ``f0_hz`` stands above the noise floor around it, per column.
+
+    The Welch PSD (Hann, 50 % overlap, resolution ``f0_hz / bins_per_f0``) at ``f0_hz`` over the
+    median of the PSD in the bins ``near[0]`` to ``near[1]`` away on either side (the line's own
+    Hann leakage, one bin either side, left out; by default 2.3-5.1 and 7.4-10.2 Hz around
+    6.25 Hz).  About 1 where there is no line; a sine of amplitude A in white noise of density S
+    gives 1 + A^2 / (2 S ENBW), ENBW = 1.5 bins.
+
+    Parameters
+    ----------
+    x : ndarray, shape (N,) or (N, m)
+        Signal(s), time along axis 0.
+    fs_hz : float
+        Sample rate [Hz].
+    f0_hz : float, optional
+        Frequency of the line [Hz] (default the reference's fundamental, 6.25 Hz).
+    bins_per_f0 : int, optional
+        Resolution: ``f0_hz / bins_per_f0`` [Hz], so the line falls on a bin.
+    near : (int, int), optional
+        Nearest and farthest bin, counted from the line's, of the noise floor's estimate.
+
+    Returns
+    -------
+    ratio : ndarray, shape (m,) or ()
+        PSD at ``f0_hz`` over the median PSD of its neighbourhood [1].
+    df : float
+        Bin spacing [Hz].
+
+    Raises
+    ------
+    ValueError
+        A signal shorter than one Welch segment, or a neighbourhood beyond the spectrum's ends.
+    """
+    nperseg = int(round(fs_hz * bins_per_f0 / f0_hz))
+    if len(x) < nperseg:
+        raise ValueError(f"line_prominence: {len(x)} samples, one segment at {f0_hz / bins_per_f0:g} Hz "
+                         f"resolution needs {nperseg} ({nperseg / fs_hz:g} s)")
+    f, p = psd(x, fs_hz, f0_hz / bins_per_f0)
+    df = float(f[1] - f[0])
+    k = int(round(f0_hz / df))
+    lo, hi = near
+    if not 1 <= lo <= hi or k - hi < 1 or k + hi >= len(f):
+        raise ValueError(f"line_prominence: bins {lo}-{hi} around {f0_hz:g} Hz do not fit the spectrum "
+                         f"(resolution {df:g} Hz, {len(f)} bins)")
+    neighbours = np.r_[k - hi:k - lo + 1, k + lo:k + hi + 1]
+    return p[k] / np.median(p[neighbours], axis=0), df
 
 
 def harmonic_table(logs: Mapping[str, Mapping[str, Any]], f0_hz: float = 6.25, signal: str = "a_i_true",
