@@ -67,7 +67,7 @@ def fekf_block_layout(m: int, p: int) -> dict[str, tuple[int, tuple[int, ...]]]:
 
 
 @kernel(fastmath={"nsz", "arcp", "contract", "reassoc"}, error_model="numpy")
-def fekf_block_update(S, phi, e, forgetting, Pd):  # pragma: no cover - compiled
+def fekf_block_update(S, phi, e, forgetting, Pd, step_max):  # pragma: no cover - compiled
     """Block-diagonal filtered-error Kalman update (3.47)-(3.53), in place on the state buffer S.
 
     S holds (layout :func:`fekf_block_layout`, m = e.size rows, p = phi.size parameters):
@@ -78,7 +78,10 @@ def fekf_block_update(S, phi, e, forgetting, Pd):  # pragma: no cover - compiled
     (a = 1: the random walk of (3.52), W untouched).  Pd (m, p, p) or empty: the Stenlund-Gustafsson
     anti-windup target, whose information in the excited direction is added back,
     P += P_d phi phi^T P_d / (phi^T P_d phi + R), instead of Q (pass forgetting 1 and a = 1 with it).
-    W is copied to W_before first and clipped to [lo, hi] after the update.
+    W is copied to W_before first and clipped to [lo, hi] after the update.  step_max in (0, 1]
+    caps the share of its innovation one update removes from a row's predicted error,
+    phi^T K_i = phi^T P_i phi / s_i <= step_max, by raising that sample's s_i to phi^T P_i phi / step_max
+    (an R of phi^T P_i phi (1 - step_max) / step_max, used in the covariance update too); 1: none.
 
     Returns (max_i e_i^2 / s_i, number of parameters clipped); (NaN, 0) with nothing touched
     when phi or e is not finite, (ratio, -1) when W became non-finite, and (NaN, -2) with
@@ -127,6 +130,8 @@ def fekf_block_update(S, phi, e, forgetting, Pd):  # pragma: no cover - compiled
             pphi[i, a] = t
             acc += t * phi[a]
         s[i] = acc + R[i]
+        if acc > step_max * s[i]:  # the step cap: R raised so this update removes at most step_max of e_i
+            s[i] = acc / step_max
         inv = 1.0 / s[i]
         for a in range(p):
             W[i, a] += pphi[i, a] * inv * e[i]
@@ -376,9 +381,9 @@ def base_error_step(P, T, X, wk, u, y, ring, k, base_acc, v_base, regressor, kdm
 
 
 @kernel
-def fekf_block_run(n, S, phi, e, forgetting, Pd):  # pragma: no cover - compiled
+def fekf_block_run(n, S, phi, e, forgetting, Pd, step_max):  # pragma: no cover - compiled
     """``n`` calls of :func:`fekf_block_update` with the same phi and e (long zero-excitation studies, benchmarks)."""
     worst, clipped = 0.0, 0
     for _ in range(n):
-        worst, clipped = fekf_block_update(S, phi, e, forgetting, Pd)
+        worst, clipped = fekf_block_update(S, phi, e, forgetting, Pd, step_max)
     return worst, clipped

@@ -330,11 +330,16 @@ class FeKFBlock(_Law):
         Stenlund-Gustafsson anti-windup target (replaces Q).
     guards : Safeguards, optional
         Bounds in the shape of W.
+    step_max : float
+        In (0, 1]: the largest share of its innovation one update may remove from a row's
+        predicted error, phi^T P_i phi / s_i; a sample where the prior alone would exceed it gets
+        its R raised to phi^T P_i phi (1 - step_max) / step_max (and its covariance update with
+        it).  1 (default): the plain law.
 
     Raises
     ------
     ValueError
-        For a Q that is not diagonal per row.
+        For a Q that is not diagonal per row, or a step_max outside (0, 1].
 
     Notes
     -----
@@ -344,8 +349,11 @@ class FeKFBlock(_Law):
     """
 
     def __init__(self, W0: Array, P0: Array, R: Array | float, Q: Array | None = None, forgetting: float = 1.0,
-                 P_d: Array | None = None, guards: Safeguards | None = None) -> None:
+                 P_d: Array | None = None, guards: Safeguards | None = None, step_max: float = 1.0) -> None:
+        if not 0.0 < step_max <= 1.0:
+            raise ValueError(f"FeKFBlock: step_max must lie in (0, 1], got {step_max}")
         super().__init__(W0, guards)
+        self.step_max = float(step_max)
         m, p = self.w.shape
         # the law's arrays are views into one buffer, handed to the compiled update as one argument
         layout = fekf_block_layout(m, p)
@@ -400,9 +408,9 @@ class FeKFBlock(_Law):
         Returns
         -------
         tuple
-            (state buffer S, phi, e, forgetting factor, P_d or an empty (0, 0, 0) array).
+            (state buffer S, phi, e, forgetting factor, P_d or an empty (0, 0, 0) array, step cap).
         """
-        return self._S, phi, e, self._forget, self._pd
+        return self._S, phi, e, self._forget, self._pd, self.step_max
 
     def limit_variance(self, var_max: Array) -> int:
         """Limit the variance of each parameter to ``var_max``, keeping the correlations: P_i <- D P_i D.
@@ -490,7 +498,7 @@ class FeKFBlock(_Law):
         -----
         The divergence guard is not checked in between.
         """
-        return fekf_block_run(n, self._S, phi, e, self._forget, self._pd)
+        return fekf_block_run(n, self._S, phi, e, self._forget, self._pd, self.step_max)
 
     def update(self, phi: Array, e: Array) -> Array:
         """One sample: shared filtered regressor phi (p) and filtered errors e_f (m). Returns W.
@@ -520,7 +528,7 @@ class FeKFBlock(_Law):
         """
         if self.frozen:
             return self.w
-        worst, clipped = fekf_block_update(self._S, phi, e, self._forget, self._pd)
+        worst, clipped = fekf_block_update(self._S, phi, e, self._forget, self._pd, self.step_max)
         if clipped == -2:
             m, p = self.w.shape
             raise ValueError(f"FeKFBlock with {m} rows of {p} parameters got phi of {np.size(phi)} and "
@@ -661,7 +669,7 @@ LAWS = ("fekf", "ferls", "felms")
 
 def block_law(kind: str, W0: Array, P0: Array, R: Array | float, Q: Array | None = None,
               guards: Safeguards | None = None, forgetting: float = LAW.rls_forgetting,
-              mu: float = LAW.lms_step) -> _Law:
+              mu: float = LAW.lms_step, step_max: float = 1.0) -> _Law:
     """A block law of the given ``kind`` (one of :data:`LAWS`) with the Kalman form's tuning.
 
     "fekf": :class:`FeKFBlock` (W0, P0, R, Q).  "ferls": :class:`FeRLS`, the Kalman form with
@@ -686,6 +694,9 @@ def block_law(kind: str, W0: Array, P0: Array, R: Array | float, Q: Array | None
         RLS forgetting factor lambda in (0, 1] (used by "ferls" only).
     mu : float
         Normalised LMS step in (0, 2) (used by "felms" only).
+    step_max : float
+        The Kalman form's step cap (:class:`FeKFBlock`; used by "fekf" only, the baselines run as
+        published).
 
     Returns
     -------
@@ -700,7 +711,7 @@ def block_law(kind: str, W0: Array, P0: Array, R: Array | float, Q: Array | None
         For a Q that is not diagonal per row ("fekf").
     """
     if kind == "fekf":
-        return FeKFBlock(W0, P0, R=R, Q=Q, guards=guards)
+        return FeKFBlock(W0, P0, R=R, Q=Q, guards=guards, step_max=step_max)
     if kind == "ferls":
         return FeRLS(W0, P0, forgetting=forgetting, guards=guards, R=R)
     if kind == "felms":  # the step in the coordinates the Kalman form's P0 makes equally uncertain

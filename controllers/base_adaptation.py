@@ -182,12 +182,10 @@ class BaseAdaptation:
         so no gain's prior uncertainty moves the command by more than ``p0_voltage``.  Default
         ``BASE_ADAPTATION.p0_voltage_rel`` times the VCM voltage limit; 0: no limit.  Kalman and
         RLS laws only (FeLMS has no covariance).
-    r_switch_on_factor : float, optional
-        R starts at this multiple of ``r_noise`` at switch-on and decays to it with the time
-        constant ``r_switch_on_tau_s`` [s] (defaults ``BASE_ADAPTATION``); 1: no ramp.  Kalman
-        and RLS laws only.
-    r_switch_on_tau_s : float, optional
-        Time constant of the decay [s].
+    step_max : float, optional
+        The Kalman law's step cap (:class:`controllers.adaptation.FeKFBlock`): one update removes
+        at most this share of a row's innovation from its predicted error (default
+        ``BASE_ADAPTATION.step_max``; 1: the plain law).  Kalman law only.
 
     Raises
     ------
@@ -205,11 +203,14 @@ class BaseAdaptation:
     error then moves the command by volts (seed 11 of the adaptive scenario left the 10 V range
     3 ms after switch-on, and the clipping closed a runaway loop).
 
-    Why the ramp of R: right after switch-on P is its prior and the Kalman steps are nearly
-    dead-beat; then an error of P2_hat feeds each step's voltage change back into the next
+    Why the step cap: right after switch-on P is its prior, phi^T P phi is many times R, and the
+    plain Kalman step is nearly dead-beat; then an error of P2_hat, or on the experiment plant the
+    compliant floor and the parasitic modes, feeds each step's voltage change back into the next
     innovations faster than the averaged analysis of :mod:`controllers.adaptation_stability`
-    covers, and P2_hat errors of 10-20 % already ran away on some seeds.  A larger R while P is
-    large keeps those first steps in the slow regime, where the +-90 deg condition decides.
+    covers (P2_hat errors of 10-20 % ran away on some seeds of the ideal plant; on the experiment
+    plant x and theta_y went into a 100 Hz oscillation within 20 ms).  Capping the share of the
+    innovation one sample removes keeps every step in the slow regime, where the +-90 deg
+    condition decides; once P has shrunk, phi^T P phi < step_max R / (1 - step_max) and the cap is idle.
     """
 
     def __init__(self, model: AvisModel, W0: Array, sigma0: Array, r_noise: float | Array | None = None,
@@ -218,12 +219,11 @@ class BaseAdaptation:
                  guards: Safeguards | None = None, p2: tuple[Array, Array, Array] | None = None,
                  law: str = "fekf", forgetting: float = LAW.rls_forgetting, mu: float = LAW.lms_step,
                  p0_voltage: float | None = None, drift_stationary_rel: float | None = None,
-                 r_switch_on_factor: float | None = None, r_switch_on_tau_s: float | None = None) -> None:
+                 step_max: float | None = None) -> None:
         self.filter = BaseErrorFilter(model, 22, f_low_hz, f_high_hz, p2)
-        ramp = BASE_ADAPTATION.r_switch_on_factor if r_switch_on_factor is None else float(r_switch_on_factor)
-        tau = BASE_ADAPTATION.r_switch_on_tau_s if r_switch_on_tau_s is None else float(r_switch_on_tau_s)
-        if not (math.isfinite(ramp) and ramp >= 1 and math.isfinite(tau) and tau > 0):
-            raise ConfigError(f"r_switch_on_factor must be >= 1 and r_switch_on_tau_s > 0 [s], got {ramp} and {tau}")
+        step_max = BASE_ADAPTATION.step_max if step_max is None else float(step_max)
+        if not 0.0 < step_max <= 1.0:
+            raise ConfigError(f"step_max must lie in (0, 1], got {step_max}")
         self.drift_stationary_rel = (BASE_ADAPTATION.drift_stationary_rel if drift_stationary_rel is None
                                      else float(drift_stationary_rel))
         if not self.drift_stationary_rel > 0:
@@ -265,26 +265,14 @@ class BaseAdaptation:
                                      upper=None if guards.upper is None else guards.upper / scale,
                                      checkpoint_updates=every)
         self.law = block_law(law, W0 / scale, P0, R=self.filter.r_noise(r_noise), Q=Q if np.any(Q) else None,
-                             guards=guards, forgetting=forgetting, mu=mu)
+                             guards=guards, forgetting=forgetting, mu=mu, step_max=step_max)
         self._W = W0.copy()
         self._phi_scaled = np.zeros(22)
-        r_law = getattr(self.law, "R", None)  # FeLMS has none
-        self._r_ramp = None if r_law is None or ramp == 1 else (r_law, r_law.copy(), ramp - 1.0)
-        self._decay, self._decay_step = 1.0, math.exp(-1.0 / (tau * p.io.fs_hz))
 
     @property
     def last_error(self) -> Array:
         """The filtered error (innovation) of the last sample [V] (6)."""
         return self.filter.last_error
-
-    def _ramp_r(self) -> None:
-        """R of this sample: R (1 + (factor - 1) exp(-t / tau)) since switch-on, exactly R once that is below 1e-9."""
-        r_law, r0, extra = self._r_ramp
-        np.multiply(r0, 1.0 + extra * self._decay, out=r_law)
-        self._decay *= self._decay_step
-        if self._decay * extra < 1e-9:
-            r_law[...] = r0
-            self._r_ramp = None
 
     def _switch_on(self) -> None:
         """At the first update: limit each gain's prior so it moves the command by at most p0_voltage, and
@@ -366,8 +354,6 @@ class BaseAdaptation:
             if not adapt:
                 return self._W
             self._switch_on()
-        if self._r_ramp is not None:
-            self._ramp_r()
         if adapt and self.filter.finite and not self.law.frozen:
             np.multiply(phi, self.scale, out=self._phi_scaled)
             self.law.update(self._phi_scaled, ef)

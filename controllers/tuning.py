@@ -168,11 +168,9 @@ class BaseAdaptationTuning:
         stationary variance is this multiple of each gain's prior variance there (after the
         switch-on limit): a gain the excitation does not reach keeps its prior variance and is
         drawn back to its prior mean instead of random-walking; inf: the random walk of (3.52).
-    r_switch_on_factor : float
-        At switch-on R starts at this multiple of its value and decays to it with the time
-        constant ``r_switch_on_tau_s``, R(t) = R (1 + (factor - 1) exp(-t / tau)); 1: no ramp.
-    r_switch_on_tau_s : float
-        Time constant of that decay [s].
+    step_max : float
+        The Kalman law's step cap (:class:`controllers.adaptation.FeKFBlock`): one update removes
+        at most this share of a row's innovation from its predicted error; 1: none.
     """
 
     r_noise_factor: float = _t(1000.0, "1", "chosen: the exact gains leave about 25x the sensor-noise variance "
@@ -194,12 +192,12 @@ class BaseAdaptationTuning:
                                                "drift without data should not leave it; in steady state an "
                                                "excited gain (sigma ratio s) is drawn towards its prior mean by "
                                                "about s^2 / 2 of its distance from it")
-    r_switch_on_factor: float = _t(100.0, "1", "measured (scripts/adaptation_stability.py --simulate): the first "
-                                               "Kalman steps from the prior are fast, and with R x 1 a P2_hat 0.8 "
-                                               "or 1.2 times the gain, or 0.9 or 1.3 times the mass, tripped the "
-                                               "guard at switch-on on seeds 3 or 11; R x 10-100 did not")
-    r_switch_on_tau_s: float = _t(0.5, "s", "chosen: the law has learnt most of W within 0.5 s of switch-on, "
-                                            "after which its steps are small at R x 1")
+    step_max: float = _t(1e-3, "1", "measured: on the experiment plant (identified P2_hat, compliant floor) the "
+                                    "prior's near dead-beat steps drove x and theta_y into a 100 Hz oscillation "
+                                    "within 20 ms of switch-on (seeds 0-2, even with R 100x at switch-on); a cap "
+                                    "of 1e-2 still let it grow 1.5 s later, 1e-3 did not; on the ideal plant it "
+                                    "halves the command's peak in the first 0.1 s (16 seeds) and replaces the "
+                                    "earlier ramp of R, which P2_hat errors of 10-20 % needed there")
 
 
 @dataclass(frozen=True)

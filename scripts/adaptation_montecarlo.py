@@ -30,6 +30,12 @@ results is refused unless ``--resume`` is given, which keeps every run whose
 ``summary.json`` exists (of a complete run) and redoes the others; the folder of a run that
 did not complete is kept, renamed ``<scenario>.partial-K``, never overwritten.
 
+``--plant experiment`` runs both scenarios on the experiment-like plant (the floor excited in z,
+theta_x, theta_y by its piezos, as in chapter 5), the adaptive one with ``--p2-base`` (the
+identified P2_hat of ``avis identify --plant experiment``) in its filtered error.  There
+``fb+ff-linear`` is the fixed nominal feedforward, no longer the exact one: the ratio then says
+how far the adaptation improved on it (below 1: better).
+
 Exit status 0 when every seed completed (diverged seeds included: they are results), 1 when a
 run raised (the error is in the table and in ``seed_NNN/error.txt``, which stays after a ``--resume`` that
 completes the seed) or the study was
@@ -67,6 +73,8 @@ from avis_mb.model.parameters import nominal_parameters  # noqa: E402
 
 SCENARIO = "adaptive"
 REFERENCE = "fb+ff-linear"
+EXPERIMENT_FLOOR_AXES = ("z", "theta_x", "theta_y")
+"""Floor axes on the experiment plant: its three piezos (thesis chapter 5)."""
 SETTINGS_FILE = "montecarlo.json"
 SETTLE_ON_S = 0.1  # s after switch-on from which a clipped sample counts against the goal
 MIN_RESIDUAL_S = 2.56  # s: two Welch segments at f0 / 8 resolution
@@ -133,19 +141,31 @@ def _complete_summary(run_dir: Path) -> dict[str, Any] | None:
     return summary
 
 
-def _run(scenario: str, seed: int, duration: float, run_dir: Path) -> dict[str, Any]:
+def _config(scenario: str, seed: int, duration: float, plant: str = "ideal", p2_base: str | None = None) -> SimulationConfig:
+    """The run of one seed: defaults on the ideal plant; on the experiment plant the floor in z, theta_x, theta_y
+    (its piezos, as in chapter 5) and the adaptation's filtered error through ``p2_base``."""
+    if plant == "experiment":
+        return SimulationConfig(scenario=scenario, duration=duration, seed=seed, plant=plant,
+                                floor_axes=EXPERIMENT_FLOOR_AXES, p2_base=p2_base if scenario == SCENARIO else None)
+    return SimulationConfig(scenario=scenario, duration=duration, seed=seed, p2_base=p2_base if scenario == SCENARIO
+                            else None)
+
+
+def _run(scenario: str, seed: int, duration: float, run_dir: Path, plant: str = "ideal",
+         p2_base: str | None = None) -> dict[str, Any]:
     """One run (or the summary of a completed earlier one); a folder without a complete run is moved aside."""
     summary = _complete_summary(run_dir)
     if summary is not None:
         return summary
     _keep_partial(run_dir)
-    summary = simulate(SimulationConfig(scenario=scenario, duration=duration, seed=seed), run_dir, progress=False)
+    summary = simulate(_config(scenario, seed, duration, plant, p2_base), run_dir, progress=False)
     if summary.get("interrupted"):
         raise KeyboardInterrupt(f"{scenario} seed {seed} interrupted after {summary.get('samples')} samples")
     return summary
 
 
-def seed_metrics(seed: int, duration: float, out: str, residual_from: float) -> dict[str, Any]:
+def seed_metrics(seed: int, duration: float, out: str, residual_from: float, plant: str = "ideal",
+                 p2_base: str | None = None) -> dict[str, Any]:
     """Run (or reuse) one seed's ``adaptive`` and ``fb+ff-linear`` runs and compute its row of the table.
 
     Parameters
@@ -158,6 +178,10 @@ def seed_metrics(seed: int, duration: float, out: str, residual_from: float) -> 
         The study's folder; the runs go into :func:`seed_dir`.
     residual_from : float
         Start of the harmonic residual's window [s] (see :func:`residual_window`).
+    plant : str
+        "ideal" or "experiment" (see :func:`_config`).
+    p2_base : str, optional
+        The adaptive runs' P2_hat (``p2_base.toml``); None: the controller's model.
 
     Returns
     -------
@@ -171,8 +195,8 @@ def seed_metrics(seed: int, duration: float, out: str, residual_from: float) -> 
     row: dict[str, Any] = {"seed": seed, "status": "ok", "error": ""}
     t0 = time.perf_counter()
     try:
-        summary = _run(SCENARIO, seed, duration, sdir / SCENARIO)
-        ref_summary = _run(REFERENCE, seed, duration, sdir / REFERENCE)
+        summary = _run(SCENARIO, seed, duration, sdir / SCENARIO, plant, p2_base)
+        ref_summary = _run(REFERENCE, seed, duration, sdir / REFERENCE, plant)
         row.update(_adaptive_figures(summary, sdir / SCENARIO / "run.h5", residual_from))
         ref, row["ref_u_base_max_after_on"] = _reference_figures(sdir / REFERENCE / "run.h5", residual_from,
                                                                 row["t_on_s"])
@@ -268,7 +292,8 @@ def table(rows: list[dict[str, Any]], settings: dict[str, Any]) -> str:
         Caption, the table (one line per seed) and the one-line summary.
     """
     harm = " | ".join(f"h{k}" for k in HARMONICS)
-    lines = [f"`adaptive` over {len(rows)} seeds x {settings['duration']:g} s (defaults; adaptation from "
+    lines = [f"`adaptive` over {len(rows)} seeds x {settings['duration']:g} s on the {settings.get('plant', 'ideal')} "
+             f"plant (defaults; P2_hat {settings.get('p2_base') or 'of the model'}; adaptation from "
              f"{settings['adapt_start_s']:g} s). Clipped: command samples over the limits (plant's count over the "
              f"run; from the log after switch-on + {SETTLE_ON_S:g} s); max abs u_b: max commanded base voltage [V] "
              f"(limit {settings['voltage_limit']:g} V) in the first {SETTLE_ON_S:g} s after switch-on, after "
@@ -314,7 +339,8 @@ def one_line(rows: list[dict[str, Any]], settings: dict[str, Any]) -> str:
     failed = [r["seed"] for r in rows if r["status"] != "ok"]
     div = [r["seed"] for r in ok if r["diverged"]]
     clip = [r["seed"] for r in ok if r["clipped_after_settle"]]
-    parts = [f"{len(ok)} of {settings['seeds_requested']} seeds x {settings['duration']:g} s run"]
+    parts = [f"{len(ok)} of {settings['seeds_requested']} seeds x {settings['duration']:g} s run on the "
+             f"{settings.get('plant', 'ideal')} plant"]
     if failed:
         parts.append(f"{len(failed)} failed ({', '.join(map(str, failed))})")
     parts.append(f"{len(div)} diverged" + (f" ({', '.join(map(str, div))})" if div else ""))
@@ -429,6 +455,9 @@ def main(argv: list[str] | None = None) -> int:
                              "uses its second half)")
     parser.add_argument("--jobs", type=int, default=len(os.sched_getaffinity(0)), help="processes (default: cores)")
     parser.add_argument("--resume", action="store_true", help="continue a study in --out: keep the completed runs")
+    parser.add_argument("--plant", choices=("ideal", "experiment"), default="ideal",
+                        help="the simulated plant (experiment: its floor excited in z, theta_x, theta_y)")
+    parser.add_argument("--p2-base", type=Path, help="the adaptive runs' P2_hat (p2_base.toml of avis identify)")
     args = parser.parse_args(argv)
     if args.seeds < 1 or args.jobs < 1 or not args.duration > 0 or args.first_seed < 0:
         parser.error("--seeds and --jobs must be >= 1, --duration > 0, --first-seed >= 0")
@@ -437,7 +466,10 @@ def main(argv: list[str] | None = None) -> int:
     settings = {"duration": args.duration, "residual_from": args.residual_from,
                 "residual_window_s": residual_window(args.duration, args.residual_from),
                 "adapt_start_s": cfg.adapt_start_s, "voltage_limit": nominal_parameters().vcm.voltage_limit,
-                "scenario": SCENARIO, "reference": REFERENCE}
+                "scenario": SCENARIO, "reference": REFERENCE, "plant": args.plant,
+                "p2_base": None if args.p2_base is None else str(args.p2_base.resolve())}
+    if args.p2_base is not None and not args.p2_base.is_file():
+        parser.error(f"--p2-base {args.p2_base}: no such file")
     if _has_results(out):
         if not args.resume:
             print(f"adaptation_montecarlo: error: {out} already holds results; give --resume to continue that study "
@@ -446,7 +478,8 @@ def main(argv: list[str] | None = None) -> int:
         old_path = out / SETTINGS_FILE
         if old_path.exists():
             old = json.loads(old_path.read_text())
-            differ = [k for k in ("duration", "residual_from", "scenario", "reference") if old.get(k) != settings[k]]
+            differ = [k for k in ("duration", "residual_from", "scenario", "reference", "plant", "p2_base")
+                      if old.get(k, {"plant": "ideal"}.get(k)) != settings[k]]
             if differ:
                 print(f"adaptation_montecarlo: error: {out} holds a study with other settings "
                       f"({', '.join(f'{k}: {old.get(k)} there, {settings[k]} here' for k in differ)}); "
@@ -478,7 +511,8 @@ def main(argv: list[str] | None = None) -> int:
               file=sys.stderr, flush=True)
 
     try:
-        pending.update({pool.submit(seed_metrics, s, args.duration, str(out), args.residual_from): s for s in seeds})
+        pending.update({pool.submit(seed_metrics, s, args.duration, str(out), args.residual_from, args.plant,
+                                    settings["p2_base"]): s for s in seeds})
         while pending:
             done, _ = wait(pending, return_when=FIRST_COMPLETED)
             for fut in done:

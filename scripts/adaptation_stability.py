@@ -18,9 +18,13 @@ model's, an identified ``p2_base.toml``, or the model's with a deliberate error)
 
 and writes ``stability.png`` (regressor power, phase and magnitude of Delta per axis and of its
 eigenvalues over frequency) and ``stability.json`` into ``--out`` (refused if it holds results).
+``--plant experiment`` takes T_v from the experiment plant's linearised loop
+(:func:`avis_mb.app.stability.experiment_responses`) and runs its simulations there, with the
+floor excited in z, theta_x, theta_y as in chapter 5; give it the identified P2_hat of
+``avis identify --plant experiment`` with ``--p2-base``.
 Exit status 0, 2 for bad arguments or a refused ``--out``, 1 when a simulation raised.
 
-    python scripts/adaptation_stability.py --out out/stability [--p2-base FILE | --flip-axis x
+    python scripts/adaptation_stability.py --out out/stability [--plant experiment] [--p2-base FILE | --flip-axis x
         --gain 1.2 --mass-scale 1.1 --mode-stiffness-scale 0.5] [--simulate 3 --r-factors 1,10,100]
 """
 
@@ -38,11 +42,11 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from avis_mb.app.scenarios import SimulationConfig, build_controller, simulate  # noqa: E402
+from avis_mb.app.scenarios import EXPERIMENT_PATH, SimulationConfig, build_controller, simulate  # noqa: E402
 from avis_mb.app.stability import adaptive_stability, p2_variant, write_p2_base  # noqa: E402
 from avis_mb.model.coordinates import AXES  # noqa: E402
 from avis_mb.model.errors import AvisError  # noqa: E402
-from avis_mb.model.parameters import nominal_parameters  # noqa: E402
+from avis_mb.model.parameters import load_parameters, nominal_parameters  # noqa: E402
 from controllers.tuning import BASE_ADAPTATION  # noqa: E402
 
 
@@ -90,6 +94,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--gain", type=float, default=1.0, help="factor on all of P2_hat^-1")
     ap.add_argument("--mass-scale", type=float, default=1.0, help="factor on P2_hat's mass matrix")
     ap.add_argument("--mode-stiffness-scale", type=float, default=1.0, help="factor on the local modes' stiffness")
+    ap.add_argument("--plant", choices=("ideal", "experiment"), default="ideal",
+                    help="the plant whose linearised closed loop holds T_v (experiment: its parameter file, floor "
+                         "excited in z, theta_x, theta_y as in chapter 5)")
     ap.add_argument("--seed", type=int, default=3)
     ap.add_argument("--simulate", type=float, default=0.0, metavar="T", help="simulate T seconds per R factor")
     ap.add_argument("--r-factors", default="1", help="comma-separated factors on the base adaptation's R")
@@ -107,7 +114,8 @@ def main(argv: list[str] | None = None) -> int:
               f"{args.lms_steps!r}", file=sys.stderr)
         return 2
     out.mkdir(parents=True, exist_ok=True)
-    params = nominal_parameters()
+    experiment = args.plant == "experiment"
+    params = load_parameters(EXPERIMENT_PATH) if experiment else nominal_parameters()
     variant = dict(flip_axes=tuple(AXES.index(a) for a in args.flip_axis), gain=args.gain,
                    mass_scale=args.mass_scale, mode_stiffness_scale=args.mode_stiffness_scale)
     if args.p2_base:
@@ -118,24 +126,26 @@ def main(argv: list[str] | None = None) -> int:
                           + [f"{k} {v:g}" for k, v in variant.items() if k != "flip_axes" and v != 1.0])
     else:
         p2, label = None, "the model's (exact)"
-    cfg = SimulationConfig(scenario="adaptive", duration=max(args.simulate, 2.0), seed=args.seed, p2_base=p2)
+    cfg = SimulationConfig(scenario="adaptive", duration=max(args.simulate, 2.0), seed=args.seed, p2_base=p2,
+                           plant=args.plant, **(dict(floor_axes=("z", "theta_x", "theta_y")) if experiment else {}))
     try:
         st = adaptive_stability(cfg, params)
     except AvisError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     lam = st.eigenvalues
-    print(f"P2_hat: {label}")
+    print(f"plant: {args.plant}; P2_hat: {label}")
     print(f"powered band {st.band_hz[0]:.2f}-{st.band_hz[1]:.1f} Hz; margin (6x6) {st.margin_deg:.1f} deg, "
           f"worst at {st.worst_hz:.1f} Hz")
     print("margin per axis [deg]: " + ", ".join(f"{a} {m:.1f}" for a, m in zip(AXES, st.axis_margin_deg)))
     print(f"averaged step at switch-on: {len(lam)} gains, min Re(lambda) {lam.real.min():.3g}, "
           f"max |lambda| {np.abs(lam).max():.3g} -> slow adaptation {'converges' if st.slow_stable else 'DIVERGES'}")
     print(f"averaged recursion (slow adaptation; the first steps after switch-on are not covered, check them "
-          f"with --simulate): stable for R above {st.r_factor_min:g} x the law's R (which starts at "
-          f"{BASE_ADAPTATION.r_switch_on_factor:g} x at switch-on); FeLMS step up to {st.lms_step_max:.3g}")
-    plot(st, label, out / "stability.png")
-    result = {"p2_hat": label, "band_hz": st.band_hz, "margin_deg": st.margin_deg,
+          f"with --simulate): stable for R above {st.r_factor_min:g} x the law's R (while the Kalman law's step "
+          f"cap, {BASE_ADAPTATION.step_max:g} of an innovation per sample, is idle); FeLMS step up to "
+          f"{st.lms_step_max:.3g}")
+    plot(st, f"{label} on the {args.plant} plant", out / "stability.png")
+    result = {"plant": args.plant, "p2_hat": label, "band_hz": st.band_hz, "margin_deg": st.margin_deg,
               "axis_margin_deg": dict(zip(AXES, map(float, st.axis_margin_deg))), "worst_hz": st.worst_hz,
               "min_re_lambda": float(lam.real.min()), "slow_stable": st.slow_stable,
               "r_factor_min": st.r_factor_min, "lms_step_max": st.lms_step_max, "simulations": []}

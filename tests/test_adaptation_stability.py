@@ -86,8 +86,8 @@ def test_prediction_and_simulation_agree(tmp_path, variant, stable, seed):
     """A P2_hat with a sign error on x (condition violated) diverges after switch-on; one with a 20 %
     gain error (condition met) converges, with the same, default tuning; the analysis says which.
 
-    Without the switch-on ramp of R (``BASE_ADAPTATION.r_switch_on_factor``) the first Kalman steps
-    are too fast for the averaged analysis, and the 20 % gain error trips the guard on seed 3."""
+    Without the Kalman law's step cap (``BASE_ADAPTATION.step_max``) the first steps after switch-on are
+    too fast for the averaged analysis, and the 20 % gain error trips the guard on seed 3."""
     path = write_p2_base(tmp_path / "p2.toml", p2_variant(nominal_parameters(), **variant))
     cfg = dataclasses.replace(CFG, duration=3.0, seed=seed, p2_base=str(path))
     st = adaptive_stability(cfg)

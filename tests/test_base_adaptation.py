@@ -91,13 +91,20 @@ def test_the_default_tuning_follows_the_sensor_noise(model):
     assert np.allclose(BaseAdaptation(model, W, np.abs(W)).law.R, 1000 * expected)
 
 
-def test_an_unstable_tuning_trips_the_guards_and_the_loop_stays_stable(tmp_path):
-    """R far too small for stage and base: the guards trip, restore their checkpoints with a smaller
+def test_an_unstable_tuning_trips_the_guards_and_the_loop_stays_stable(tmp_path, monkeypatch):
+    """R far too small for stage and base (and the base law without its step cap): the guards trip, restore their checkpoints with a smaller
     covariance and adapt on, and hold the checkpoint once their recoveries are used; no diverged parameters
     stay in use (the base holds its switch-on gains), every event is in the summary and the log, and the
     loop stays bounded."""
     from controllers.tuning import GUARDS
 
+    import dataclasses
+
+    import controllers.base_adaptation as base_adaptation
+
+    # the plain Kalman law: the step cap alone keeps this tuning from running away (it is what it is for)
+    monkeypatch.setattr(base_adaptation, "BASE_ADAPTATION",
+                        dataclasses.replace(base_adaptation.BASE_ADAPTATION, step_max=1.0))
     cfg = SimulationConfig(scenario="adaptive", duration=4.0, adapt_r=1e-8, base_adapt_r=1e-14)
     summary = simulate(cfg, tmp_path, progress=False)
     events = summary["guard_events"]
@@ -190,8 +197,8 @@ def test_the_baselines_run_in_the_same_loop(tmp_path):
 
 def test_the_switch_on_limit_keeps_seed_11_within_the_actuator_limits(tmp_path, monkeypatch):
     """Seed 11 of a 40 s adaptive run (its floor rebuilt, the first 1.15 s run): without the switch-on limit
-    of the prior and without the switch-on ramp of R the first updates leave the 10 V range within
-    milliseconds; with either one the commands stay below half the limit and nothing is clipped."""
+    of the prior and without the step cap the first updates leave the 10 V range within milliseconds;
+    with either one the commands stay below half the limit and nothing is clipped."""
     import dataclasses
 
     import controllers.base_adaptation as base_adaptation
@@ -199,17 +206,16 @@ def test_the_switch_on_limit_keeps_seed_11_within_the_actuator_limits(tmp_path, 
     cfg = SimulationConfig(scenario="adaptive", duration=1.15, seed=11, floor_duration_s=40.0)
     peaks = {}
     nominal = base_adaptation.BASE_ADAPTATION
-    for name, rel, ramp in (("neither", 0.0, 1.0), ("limit", nominal.p0_voltage_rel, 1.0),
-                            ("ramp", 0.0, nominal.r_switch_on_factor)):
-        monkeypatch.setattr(base_adaptation, "BASE_ADAPTATION",
-                            dataclasses.replace(nominal, p0_voltage_rel=rel, r_switch_on_factor=ramp))
+    for name, rel, cap in (("neither", 0.0, 1.0), ("limit", nominal.p0_voltage_rel, 1.0), ("cap", 0.0, nominal.step_max)):
+        monkeypatch.setattr(base_adaptation, "BASE_ADAPTATION", dataclasses.replace(nominal, p0_voltage_rel=rel,
+                                                                                     step_max=cap))
         summary = simulate(cfg, tmp_path / name, progress=False)
         log = read_log(tmp_path / name / "run.h5")
         limit = log["attrs"]["parameters"]["vcm"]["voltage_limit"]
         after = log["t"] >= cfg.adapt_start_s
         peaks[name] = (float(np.max(np.abs(log["u_base"][after]))), summary["clipped_samples"])
     assert peaks["neither"][0] > limit and peaks["neither"][1] > 0, peaks
-    for name in ("limit", "ramp"):
+    for name in ("limit", "cap"):
         assert peaks[name][0] < 0.5 * limit and peaks[name][1] == 0, peaks
 
 
@@ -296,8 +302,8 @@ def test_the_summary_reports_which_gains_the_excitation_reached(tmp_path):
     unexcited = [k for k in ratio if k.split("/")[1] in (f"{c}_f,{a}" for c in "av" for a in ("x", "y", "theta_z"))]
     assert len(unexcited) == 6 and all(ratio[k] > 0.97 and k in weak for k in unexcited), \
         {k: ratio[k] for k in unexcited}
-    for k in ("z/q_f,z", "theta_x/v_f,theta_x", "x/r2", "theta_y/r2"):
-        assert ratio[k] < 0.1 and k not in weak, (k, ratio[k])
+    for k in ("z/q_f,z", "theta_x/v_f,theta_x", "x/r2", "theta_y/r2"):  # 0.10 the slowest, with the step cap
+        assert ratio[k] < 0.2 and k not in weak, (k, ratio[k])
     figure = tmp_path / "identifiability.png"  # the two maps, next to the log
     assert summary["identifiability_figure"] == str(figure) and figure.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 

@@ -43,6 +43,8 @@ __all__ = ["SCENARIOS", "SimulationConfig", "build_controller", "simulate", "sum
 
 PLANTS = ("ideal", "experiment")
 """The simulated plants: the controller's own model, or the experiment-like plant of thesis chapter 5."""
+BASE_GAINS = ("auto", "model", "all")
+"""Which gains of W the linear base adaptation adapts (:attr:`SimulationConfig.base_gains`)."""
 EXPERIMENT_PATH = Path(str(resources.files("avis_mb.model") / "data" / "experiment.toml"))
 """The experiment plant's parameter file (extends the nominal set with legs, mounting errors, sensors)."""
 
@@ -127,6 +129,13 @@ class SimulationConfig:
         baselines "ferls" (Q = 0 with ``rls_forgetting``) and "felms" (normalised step ``lms_step``).
     rls_forgetting, lms_step : float
         The baselines' forgetting factor and normalised step size.
+    base_gains : str
+        ``adaptive`` scenario, linear base: which gains of W adapt.  "model": the non-zero gains of
+        the controller's W (24; its structural zeros stay zero, as on the ideal plant, whose
+        structure it is); "all": all 132 (the thesis's 6 x 22), the zeros with the prior and bounds
+        of their column's largest nominal gain, so that couplings the model lacks can be learnt
+        (the experiment plant's legs and compliant floor couple x with theta_y and y with
+        theta_x); "auto" (default): "all" on the experiment plant, "model" on the ideal one.
     plant : str
         "ideal" (the controller's model, :class:`avis_mb.sim.plant.Plant`) or "experiment" (six legs
         with local sensors and mounting errors, :class:`avis_mb.sim.experiment.ExperimentPlant`; its
@@ -159,6 +168,7 @@ class SimulationConfig:
     adapt_law: str = "fekf"
     rls_forgetting: float = LAW.rls_forgetting
     lms_step: float = LAW.lms_step
+    base_gains: str = "auto"
     plant: str = "ideal"
     extra: dict[str, Any] = field(default_factory=dict)
 
@@ -176,6 +186,8 @@ class SimulationConfig:
             raise ScenarioError(f"unknown scenario '{self.scenario}'; choose one of {', '.join(SCENARIOS)}")
         if self.plant not in PLANTS:
             raise ScenarioError(f"unknown plant '{self.plant}'; choose one of {', '.join(PLANTS)}")
+        if self.base_gains not in BASE_GAINS:
+            raise ScenarioError(f"unknown base_gains '{self.base_gains}'; choose one of {', '.join(BASE_GAINS)}")
         if not self.duration > 0:
             raise ScenarioError(f"duration must be > 0 s, got {self.duration}")
         if self.floor_duration_s is not None and not self.floor_duration_s > 0:
@@ -250,6 +262,8 @@ def build_controller(config: SimulationConfig, controller_params: AvisParameters
 
                 p2 = load_p2_base(Path(config.p2_base))
             scale, ba = np.abs(w_nom), BASE_ADAPTATION
+            if config.base_gains == "all" or (config.base_gains == "auto" and config.plant == "experiment"):
+                scale = np.broadcast_to(scale.max(axis=0), scale.shape).copy()  # each column's largest gain
             base_adaptation = BaseAdaptation(
                 AvisModel(controller_params), config.adapt_fraction * w_nom, sigma0=ba.sigma0_rel * scale,
                 r_noise=config.base_adapt_r, q_resistance=config.base_q_resistance, f_low_hz=config.base_band_hz[0],

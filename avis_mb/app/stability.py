@@ -18,17 +18,17 @@ import numpy as np
 from numpy.typing import NDArray
 
 from avis_mb.model.multibody import AvisModel
-from avis_mb.model.parameters import AvisParameters, nominal_parameters
+from avis_mb.model.parameters import AvisParameters, load_parameters, nominal_parameters
 from avis_mb.sim.disturbances import FloorSpectrum
 from controllers.adaptation_stability import AdaptiveLoopStability, adaptive_loop_stability, regressor_spectrum
 from controllers.base_adaptation import base_secondary_path, local_modes
 from controllers.filters import weak_integrator_tf
-from controllers.loop_analysis import base_responses
+from controllers.loop_analysis import BaseResponses, base_responses
 from controllers.tuning import FEEDFORWARD, LAW
 
-from .scenarios import SCENARIOS, SimulationConfig, build_controller
+from .scenarios import EXPERIMENT_PATH, SCENARIOS, SimulationConfig, build_controller
 
-__all__ = ["adaptive_stability", "p2_variant", "write_p2_base", "DEFAULT_GRID"]
+__all__ = ["adaptive_stability", "experiment_responses", "p2_variant", "write_p2_base", "DEFAULT_GRID"]
 
 Array = NDArray[np.float64]
 
@@ -46,8 +46,9 @@ def adaptive_stability(config: SimulationConfig, controller_params: AvisParamete
         The run: floor level and axes, reference stroke and frequency, noise, ``base_adapt_r``,
         ``base_band_hz``, ``p2_base`` (the P2_hat under test); the scenario is taken as ``adaptive``.
     controller_params, plant_params : AvisParameters, optional
-        The controller's and the plant's parameter sets (default nominal; the plant's default is
-        the controller's).
+        The controller's and the plant's parameter sets (default nominal, or ``experiment.toml``
+        for ``config.plant == "experiment"``; the plant's default is the controller's, and the
+        experiment plant adds its mounting errors and parasitic bodies to it, as in a run).
     f_hz : ndarray, optional
         Frequency grid [Hz] (default :data:`DEFAULT_GRID`).
 
@@ -57,7 +58,8 @@ def adaptive_stability(config: SimulationConfig, controller_params: AvisParamete
         The condition over frequency, its margin, and the averaged loop at switch-on (the gains'
         variances after the switch-on limit, computed from the regressor's RMS as the run would).
     """
-    cp = controller_params or nominal_parameters()
+    default = load_parameters(EXPERIMENT_PATH) if config.plant == "experiment" else nominal_parameters()
+    cp = controller_params or default
     pp = plant_params or cp
     config = dataclasses.replace(config, scenario="adaptive", adapt_base=True, adapt_form="linear")
     ctrl = build_controller(config, cp)
@@ -68,16 +70,58 @@ def adaptive_stability(config: SimulationConfig, controller_params: AvisParamete
     wi = weak_integrator_tf(FEEDFORWARD.weak_integrator_order, 2 * np.pi * FEEDFORWARD.weak_integrator_hz)
     spec = regressor_spectrum(f, floor, ctrl.floor_lead_s, wi, config.stroke, config.frequency_hz,
                               noise_density=pp.io.accelerometer_noise_density if config.noise else 0.0)
-    plant = AvisModel(pp)
     skyhook = SCENARIOS["adaptive"][0]
-    resp = base_responses(plant, f, skyhook=skyhook, controller_params=cp)
-    line_resp = base_responses(plant, spec.line_hz, skyhook=skyhook, controller_params=cp)
+    if config.plant == "experiment":
+        resp, line_resp = (experiment_responses(pp, cp, fr, skyhook) for fr in (f, spec.line_hz))
+    else:
+        plant = AvisModel(pp)
+        resp = base_responses(plant, f, skyhook=skyhook, controller_params=cp)
+        line_resp = base_responses(plant, spec.line_hz, skyhook=skyhook, controller_params=cp)
     var = np.einsum("ijj->ij", ba.law.P) * ba.scale**2  # the prior [V^2 per unit of psi_j^2]
     if ba.p0_voltage > 0:  # the switch-on limit, from the regressor's RMS as the run measures it
         rms = np.sqrt(spec.mean_square())
         with np.errstate(divide="ignore"):
             var = np.minimum(var, np.where(rms > 0, (ba.p0_voltage / rms) ** 2, np.inf))
     return adaptive_loop_stability(ba.filter, resp, line_resp, spec, var, np.array(ba.law.R), LAW.lms_eps)
+
+
+def experiment_responses(plant_params: AvisParameters, controller_params: AvisParameters, f_hz: Array,
+                         skyhook: bool = True) -> BaseResponses:
+    """The experiment plant's closed-loop secondary path T_v in the controller's axes, for the condition.
+
+    T_v = (I + P2 K_sky)^-1 P2 with P2 the experiment plant's linearised path from axis voltages
+    to measured base accelerations through the controller's nominal leg transforms
+    (:func:`identification.legs.true_leg_p2`: legs, coils, plate, guide, floor on its supports,
+    sensor dynamics and delays) and K_sky the controller's skyhook (diagonal).  The stage loop's
+    reaction, which :func:`controllers.loop_analysis.base_responses` includes on the ideal plant,
+    is left out here (the 0.17 kg stage on a 25 kg base); so is the path from the base voltages
+    through the compliant floor back into the measured floor accelerations, the regressor (the
+    condition takes the regressor as given).
+
+    Parameters
+    ----------
+    plant_params, controller_params : AvisParameters
+        The experiment plant's and the controller's parameter sets.
+    f_hz : ndarray, shape (F,)
+        Frequencies [Hz].
+    skyhook : bool
+        Close the skyhook (the ``adaptive`` scenario does).
+
+    Returns
+    -------
+    BaseResponses
+        ``voltage`` = T_v and ``feedback`` = the skyhook's gains on ``f_hz``; ``transmissibility``
+        and ``compliance`` are the controller's model's (not used by the condition).
+    """
+    from identification.legs import true_leg_p2
+
+    f_hz = np.asarray(f_hz, dtype=float)
+    model = base_responses(AvisModel(controller_params), f_hz, skyhook=skyhook, controller_params=controller_params)
+    _, p2 = true_leg_p2(plant_params, f_hz)
+    k_sky = np.einsum("fi,ij->fij", model.feedback, np.eye(6))
+    t_v = np.linalg.solve(np.eye(6)[None] + p2 @ k_sky, p2)
+    return BaseResponses(f_hz=f_hz, transmissibility=model.transmissibility, compliance=model.compliance,
+                         voltage=t_v, feedback=model.feedback)
 
 
 def p2_variant(params: AvisParameters, flip_axes: tuple[int, ...] = (), gain: float = 1.0, mass_scale: float = 1.0,
