@@ -87,6 +87,7 @@ from numpy.typing import NDArray
 
 from avis_mb.model.coordinates import BASE, DYNAMIC, FLOOR
 from avis_mb.model.errors import ConfigError
+from avis_mb.model.integrators import rk4_held_voltage
 from avis_mb.model.experiment_bodies import ExperimentBodies, bodies_from_model, experiment_bodies
 from avis_mb.model.experiment_urdf import load_experiment_model
 from avis_mb.model.floor_support import FloorSupport, floor_support
@@ -685,25 +686,8 @@ class ExperimentPlant:
         self._v_prev[6:] = self.x[N_Q + 16:N_Q + 22]
         self._point_velocities(self._pv_prev)
         self._have_prev = True
-        x, h = self.x[:2 * N_Q].copy(), self.dt
-        i_ss = self._v_cmd / self._R
-        e_half, e_full = np.exp(-0.5 * h * self._R / self._L), np.exp(-h * self._R / self._L)
-        for k in range(self.substeps):
-            t0 = k * h
-            i0 = self.x[2 * N_Q:].copy()
-            i_half = i_ss + (i0 - i_ss) * e_half
-            i_end = i_ss + (i0 - i_ss) * e_full
-            k1 = self._rhs(t0, x, i0).copy()
-            k2 = self._rhs(t0 + h / 2, x + (h / 2) * k1, i_half).copy()
-            k3 = self._rhs(t0 + h / 2, x + (h / 2) * k2, i_half).copy()
-            k4 = self._rhs(t0 + h, x + h * k3, i_end)
-            k2 += k3
-            k2 *= 2.0
-            k2 += k1
-            k2 += k4
-            x += (h / 6) * k2
-            self.x[2 * N_Q:] = i_end
-        self.x[:2 * N_Q] = x
+        self.x[:2 * N_Q], self.x[2 * N_Q:] = rk4_held_voltage(self._rhs, self.x[:2 * N_Q], self.x[2 * N_Q:],
+                                                              self._v_cmd, self._R, self._L, self.dt, self.substeps)
         qf, vf, af = self.floor_state
         ts = 1.0 / self.fs_hz
         qf += vf * ts + 0.5 * af * ts ** 2

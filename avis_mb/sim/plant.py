@@ -31,6 +31,7 @@ from numpy.typing import NDArray
 
 from avis_mb.model.coordinates import DYNAMIC, FLOOR
 from avis_mb.model.errors import ConfigError
+from avis_mb.model.integrators import rk4_held_voltage
 from avis_mb.model import kernel as model_kernel
 from avis_mb.sim import kernel
 from avis_mb.sim.kernel import actuate_sample, sense_sample
@@ -342,25 +343,8 @@ class Plant:
         self._prepare_floor()
         self._S[kernel.S_VPREV:kernel.S_VPREV + 6] = self.x[8:14]
         self._S[kernel.S_HAVE_PREV] = 1.0
-        x, h = self.x[:16].copy(), self.dt
-        i_ss = self._v_cmd / self._R
-        e_half, e_full = np.exp(-0.5 * h * self._R / self._L), np.exp(-h * self._R / self._L)
-        for k in range(self.substeps):
-            t0 = k * h
-            i0 = self.x[16:].copy()
-            i_half = i_ss + (i0 - i_ss) * e_half
-            i_end = i_ss + (i0 - i_ss) * e_full
-            k1 = self._rhs(t0, x, i0).copy()
-            k2 = self._rhs(t0 + h / 2, x + (h / 2) * k1, i_half).copy()
-            k3 = self._rhs(t0 + h / 2, x + (h / 2) * k2, i_half).copy()
-            k4 = self._rhs(t0 + h, x + h * k3, i_end)
-            k2 += k3
-            k2 *= 2.0
-            k2 += k1
-            k2 += k4
-            x = x + (h / 6) * k2
-            self.x[16:] = i_end
-        self.x[:16] = x
+        self.x[:16], self.x[16:] = rk4_held_voltage(self._rhs, self.x[:16], self.x[16:], self._v_cmd, self._R, self._L,
+                                                    self.dt, self.substeps)
         self._advance_floor()
 
     def sense_into(self, floor_rows: Array, k: int, adc: Array, noise: Array, resolution: float, truth: Array,
