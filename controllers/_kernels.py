@@ -332,15 +332,17 @@ def controller_core_nl_step(P, T, X, wk, u, y, floor_acc, base_acc, encoder, rr,
 
 
 @kernel(fastmath=False)
-def base_error_step(P, T, X, wk, u, y, ring, k, base_acc, v_base, regressor, kdm, mode_axes, v_limit, ms, alpha,
-                    ef):  # pragma: no cover
+def base_error_step(P, T, X, wk, u, y, ring, k, base_acc, v_base, regressor, kdm, mode_axes, v_limit, v_map, ms,
+                    alpha, ef):  # pragma: no cover
     """The base adaptation's filters for one sample (:class:`controllers.base_adaptation.BaseAdaptation`).
 
     Queues [v_base, regressor] in row k of ``ring`` (delay + 1 rows), feeds the bank u = [base_acc,
     the row of k - delay], steps it, and writes ef = N V - [K D M] (pieces) - (local modes) into ``ef``:
     the bank's outputs are :data:`avis_mb.model.layout.BASE_ERROR_BANK` (the K, D, M pieces, N V), then
     the regressor (n) and one output per local mode, on the axes ``mode_axes``.  Returns 0 (after
-    stepping) if ef is not finite, 2 if it is and a voltage of ``v_base`` lies beyond +-``v_limit``, else 1.
+    stepping) if ef is not finite, 2 if it is and an amplifier's voltage, ``v_map @ v_base`` (the axis
+    voltages mapped to the actuators: the identity, or the leg voltages J^-T V), lies beyond
+    +-``v_limit``, else 1.
     With ``alpha`` > 0 the running mean square ``ms`` of the regressor (its size) moves by alpha towards
     this sample's square, where that is finite.
     """
@@ -354,7 +356,10 @@ def base_error_step(P, T, X, wk, u, y, ring, k, base_acc, v_base, regressor, kdm
     over = False
     for i in range(6):
         row[i] = v_base[i]
-        if v_base[i] > v_limit or v_base[i] < -v_limit:
+        amp = 0.0
+        for j in range(6):
+            amp += v_map[i, j] * v_base[j]
+        if amp > v_limit or amp < -v_limit:
             over = True
     nr = regressor.size
     for i in range(nr):

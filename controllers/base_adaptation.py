@@ -292,6 +292,28 @@ class BaseAdaptation:
             self.drift_anchored = self.law.set_drift_prior(self.drift_stationary_rel * self._p_switch_on)
         self.law.checkpoint()  # the limited prior is what a recovery restores
 
+    def set_voltage_map(self, axes_to_amplifiers: Array) -> None:
+        """Check the voltage limit where the amplifiers clip: on ``axes_to_amplifiers @ V`` instead of V.
+
+        A controller in the base's axes that drives its plant per leg (:class:`controllers.leg_frames.LegFrames`)
+        commands leg voltages J^-T V; an axis voltage beyond the limit says nothing about them (a
+        rotation's voltage of 12 V may need 4 V per leg).
+
+        Parameters
+        ----------
+        axes_to_amplifiers : ndarray, shape (6, 6)
+            Axis voltages -> amplifier voltages [V/V].
+
+        Raises
+        ------
+        ConfigError
+            Unless a finite 6 x 6 matrix.
+        """
+        a = np.asarray(axes_to_amplifiers, dtype=float)
+        if a.shape != (6, 6) or not np.all(np.isfinite(a)):
+            raise ConfigError(f"the voltage map must be a finite 6 x 6 matrix, got shape {a.shape}")
+        self.filter.voltage_map[...] = a
+
     def sensor_noise_variance(self) -> Array:
         """Variance per axis [V^2] the accelerometers' noise leaves in the filtered error.
 
@@ -445,11 +467,15 @@ class BaseErrorFilter:
         self.finite = True
         """Whether the last sample's filtered error was finite."""
         self.v_limit = p.vcm.voltage_limit
+        self.voltage_map = np.eye(6)
+        """Axis voltages -> the amplifiers' voltages, which :attr:`v_limit` bounds (the identity; the leg
+        voltages J^-T on a plant driven per leg, set by :meth:`BaseAdaptation.set_voltage_map`)."""
         self.mean_square = np.zeros(n_regressor)
         """Running mean square of the regressor while :attr:`mean_square_alpha` > 0 (the caller sets it)."""
         self.mean_square_alpha = 0.0
         self.over_limit = False
-        """Whether a base voltage of the last sample lay beyond the VCM limit +-``v_limit`` [V]."""
+        """Whether an amplifier's voltage of the last sample (:attr:`voltage_map` of the base voltages) lay
+        beyond the VCM limit +-``v_limit`` [V]."""
 
     def sensor_noise_variance(self) -> Array:
         """Variance per axis [V^2] the accelerometers' white noise leaves in the filtered error.
@@ -531,7 +557,7 @@ class BaseErrorFilter:
         # zero-order hold and the accelerometers' mean over a sample, half a sample each
         bank = self._bank
         code = base_error_step(bank.P, bank.T, bank.X, bank.wk, bank.u, bank.y, self._ring, self._k, base_acc, v_base,
-                               regressor, self._kdm, self._mode_axes, self.v_limit, self.mean_square,
+                               regressor, self._kdm, self._mode_axes, self.v_limit, self.voltage_map, self.mean_square,
                                self.mean_square_alpha, self._ef)
         self.finite, self.over_limit = code > 0, code == 2
         self._k += 1

@@ -78,3 +78,28 @@ def test_the_models_gains_alone_end_at_their_bounds(tmp_path):
     s = _run(tmp_path, "model", base_gains="model", duration=12.0)
     assert any("bounds" in e["cause"] for e in s["guard_events"]["base"]), s["guard_events"]
     assert _run(tmp_path, "all", duration=12.0)["guard_events_count"] == 0
+
+
+def test_the_voltage_limit_is_checked_on_the_leg_voltages():
+    """On the experiment plant the base adaptation's over-limit check (the guard's 'voltage beyond the
+    limit') sees the leg voltages J^-T V the amplifiers get, not the axis voltages."""
+    from avis_mb.app.scenarios import EXPERIMENT_PATH, build_controller
+    from avis_mb.model.legs import leg_geometry
+    from avis_mb.model.parameters import load_parameters
+    from controllers.leg_frames import LegFrames
+
+    params = load_parameters(EXPERIMENT_PATH)
+    ba = build_controller(CFG, params).base_adaptation
+    to_legs = LegFrames(object(), leg_geometry(params)).axes_to_legs
+    limit = ba.filter.v_limit
+    rng = np.random.default_rng(3)
+    seen = {True: 0, False: 0}
+    axis_only = 0  # an axis voltage beyond the limit, every leg's within it: what the check in axes got wrong
+    for _ in range(400):
+        v = rng.normal(0.0, limit * np.array([1.2, 1.2, 1.2, 0.15, 0.15, 0.3]))  # J^-T shrinks the translations
+        over = bool(np.max(np.abs(to_legs @ v)) > limit)
+        ba.filter.step(np.zeros(6), v, np.zeros(22))
+        assert ba.filter.over_limit is over, (v, to_legs @ v)
+        seen[over] += 1
+        axis_only += (not over) and bool(np.max(np.abs(v)) > limit)
+    assert seen[True] > 10 and seen[False] > 10 and axis_only > 10, (seen, axis_only)

@@ -271,6 +271,10 @@ def build_controller(config: SimulationConfig, controller_params: AvisParameters
                 guards=Safeguards(lower=-ba.bound_rel * scale, upper=ba.bound_rel * scale, freeze_outside_bounds=True,
                                   bound_updates=max(int(round(GUARDS.at_bound_s * fs)), 1)),
                 p2=p2, **law)  # a gain held at +-10x nominal is a runaway: trip (and recover), not only clip
+            if config.plant == "experiment":  # the amplifiers clip leg voltages (LegFrames' J^-T), not axis voltages
+                from avis_mb.model.legs import actuator_transform, leg_geometry
+
+                base_adaptation.set_voltage_map(actuator_transform(leg_geometry(controller_params)).to_legs)
     reference = JerkSquareWave(stroke=config.stroke, frequency_hz=config.frequency_hz, fs_hz=fs,
                                ramp_s=2.0 / config.frequency_hz)
     lead = None if config.floor_prediction else 0.0  # None: the controller's I/O delay
