@@ -366,16 +366,22 @@ def _plot_filtered_error(errors: dict[str, np.ndarray], fs_hz: float, out: Path,
     import matplotlib.pyplot as plt
 
     start = int(settle_s * fs_hz)
+    band = (1.0, 2000.0)
     fig, axes = plt.subplots(3, 2, figsize=(12, 10), sharex=True)
+    lo, hi = np.full(6, np.inf), np.zeros(6)
     for name, e in errors.items():
         f, p = psd(e[start if len(e) > 2 * start else 0:], fs_hz)
+        shown = (f >= band[0]) & (f <= band[1])
+        lo, hi = np.minimum(lo, p[shown].min(axis=0)), np.maximum(hi, p[shown].max(axis=0))
         for i, ax in enumerate(axes.T.ravel()):
             ax.loglog(f[1:], p[1:, i], label=name, lw=0.7)
     for i, ax in enumerate(axes.T.ravel()):
         ax.set_title(f"filtered error, {AXES[i]}")
         ax.set_ylabel("PSD [V$^2$/Hz]")
         ax.axvline(f0_hz, color="k", lw=0.5, ls=":")
-        ax.set_xlim(1.0, 2000.0)
+        ax.set_xlim(*band)
+        if hi[i] > 0:
+            ax.set_ylim(max(lo[i], hi[i] * 1e-12) / 3, hi[i] * 3)
         ax.grid(True, which="both", alpha=0.3)
     for ax in axes[-1]:
         ax.set_xlabel("frequency [Hz]")
