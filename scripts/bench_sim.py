@@ -49,8 +49,8 @@ def _closed_loop(args: argparse.Namespace) -> None:
     with tempfile.TemporaryDirectory() as tmp:
         for name in SCENARIOS:
             rtf = {plant: max(simulate(SimulationConfig(scenario=name, duration=args.duration, plant=plant),
-                                       Path(tmp) / f"{name}-{plant}", progress=False)["real_time_factor"]
-                              for _ in range(args.repeat)) for plant in ("ideal", "experiment")}
+                                       Path(tmp) / f"{name}-{plant}-{i}", progress=False)["real_time_factor"]
+                              for i in range(args.repeat)) for plant in ("ideal", "experiment")}
             ctrl = build_controller(SimulationConfig(scenario=name))  # as the scenario builds it
             r = np.array(ctrl.reference.at(meas.time))
             rows.append((name, rtf["ideal"], rtf["experiment"], median_us(lambda: ctrl.step(meas, r), args.calls)))

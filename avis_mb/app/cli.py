@@ -5,8 +5,10 @@
 ``avis urdf``      write the URDF from a parameter set.
 
 An error in what was given (a parameter, a file, an option: an avis_mb.AvisError) prints one
-line, "avis: error: <message>", on standard error and exits with status 2; any other exception
-is a fault of the program and keeps its traceback.
+line, "avis: error: <message>", on standard error and exits with status 2 (1 for a log that
+cannot be written: a full disk, a read-only folder); any other exception is a fault of the
+program and keeps its traceback.  ``avis simulate`` stopped by SIGINT or SIGTERM keeps its rows
+and summary and exits with 130 or 143.
 """
 
 from __future__ import annotations
@@ -107,7 +109,11 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
                               p2_base=None if args.p2_base is None else str(args.p2_base), adapt_form=args.adapt_form,
                               base_band_hz=_band(args.base_band), floor_prediction=not args.no_floor_prediction,
                               adapt_law=args.law, adapt_r=args.adapt_r)
-    summary = simulate(config, args.out, plant_params, controller_params, progress=not args.quiet)
+    out = args.out if args.out is not None else _new_run_folder(config)
+    with StopSignals() as stop:
+        summary = simulate(config, out, plant_params, controller_params, progress=not args.quiet,
+                           overwrite=args.overwrite)
+    args.out = out
     print(f"scenario {summary['scenario']}: {summary['samples']} samples "
           f"({summary['duration_s']:g} s at {base.io.fs_hz:g} Hz){' - INTERRUPTED' if summary['interrupted'] else ''}")
     print(f"real-time factor {summary['real_time_factor']:.2f} (simulated s per wall s); "
@@ -145,9 +151,64 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
         for who, events in summary["guard_events"].items():
             for ev in events:
                 print(f"  {who} adaptation guard at t = {ev['t_s']:.4f} s: {ev['cause']}; {ev['action']}")
+    if summary["interrupted"]:
+        name = stop.name or "SIGINT"
+        print(f"INTERRUPTED by {name} after {summary['samples']} of "
+              f"{int(round(config.duration * plant_params.io.fs_hz))} samples; the log and the summary hold them "
+              f"(exit status {stop.status})")
+        return stop.status
+    if n_events:
         print(f"adaptation guard acted {n_events} time(s)" + (" (--strict: exit status 3)" if args.strict else ""))
         return 3 if args.strict else 0
     return 0
+
+
+def _new_run_folder(config) -> Path:
+    """``out/run-<UTC time>-<scenario>-seed<N>``, a new folder for a run given no ``--out`` (suffixed if taken)."""
+    import time
+
+    stem = f"run-{time.strftime('%Y%m%d-%H%M%S', time.gmtime())}-{config.scenario}-seed{config.seed}"
+    path, k = Path("out") / stem, 1
+    while path.exists():
+        k += 1
+        path = Path("out") / f"{stem}-{k}"
+    return path
+
+
+class StopSignals:
+    """SIGTERM handled like Ctrl-C while a run lasts: the loop stops at the next sample, keeps its rows and
+    its summary; :attr:`status` is then 128 + the signal's number (130 for SIGINT, 143 for SIGTERM)."""
+
+    def __init__(self) -> None:
+        self.signum: int | None = None
+
+    def _on_signal(self, signum: int, frame: object) -> None:
+        self.signum = signum
+        raise KeyboardInterrupt
+
+    def __enter__(self) -> "StopSignals":
+        import signal
+
+        self._old = {sig: signal.signal(sig, self._on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        import signal
+
+        for sig, handler in self._old.items():
+            signal.signal(sig, handler)
+
+    @property
+    def name(self) -> str | None:
+        """The signal's name, or None when none came."""
+        import signal
+
+        return None if self.signum is None else signal.Signals(self.signum).name
+
+    @property
+    def status(self) -> int:
+        """The exit status a shell expects of a process stopped by that signal (130 by default)."""
+        return 128 + (self.signum or 2)
 
 
 def _band(text: str) -> tuple[float, float]:
@@ -464,7 +525,10 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--scenario", default="fb+ff-linear", help=f"one of {', '.join(SCENARIOS)} (default fb+ff-linear)")
     p.add_argument("--duration", type=float, default=10.0, help="simulated time [s] (default 10)")
     p.add_argument("--seed", type=int, default=0, help="seed of floor motion and sensor noise")
-    p.add_argument("--out", type=Path, default=Path("out/run"), help="output folder (default out/run)")
+    p.add_argument("--out", type=Path, default=None,
+                   help="output folder, new or empty (default: a new out/run-<UTC time>-<scenario>-seed<N>)")
+    p.add_argument("--overwrite", action="store_true",
+                   help="replace an earlier run in --out (removes only its run.h5, summary.json, identifiability.png)")
     p.add_argument("--plant", choices=("ideal", "experiment"), default="ideal",
                    help="the simulated plant: the controller's own model (default), or the experiment-like one "
                         "of thesis chapter 5 (six legs, local sensors, mounting errors; parameters "
@@ -604,9 +668,11 @@ def main(argv: list[str] | None = None) -> int:
     try:
         return int(args.func(args))
     except AvisError as exc:  # bad input: one line; anything else is a bug and keeps its traceback
+        from avis_mb.io.runlog import StorageError
+
         message = "; ".join(line.strip() for line in str(exc).splitlines() if line.strip())
         print(f"avis: error: {message or type(exc).__name__}", file=sys.stderr)
-        return 2
+        return 1 if isinstance(exc, StorageError) else 2
 
 
 if __name__ == "__main__":

@@ -20,6 +20,7 @@ together: controllers never import the plant and the plant never imports a contr
 from __future__ import annotations
 
 import json
+import os
 from importlib import resources
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -31,7 +32,7 @@ from avis_mb.model.coordinates import AXES
 from avis_mb.sim.disturbances import FloorSpectrum, floor_motion
 from avis_mb.io.interface import Measurement
 from avis_mb.io.loop import LoopResult, Progress, run_loop
-from avis_mb.model.errors import AvisError
+from avis_mb.model.errors import AvisError, ConfigError
 from avis_mb.model.multibody import AvisModel
 from avis_mb.model.parameters import AvisParameters, load_parameters, nominal_parameters
 from avis_mb.sim.plant import Plant
@@ -39,7 +40,8 @@ from avis_mb.io.runlog import RunLog, git_revision, log_fs_hz, read_log
 from avis_mb.io.sim_io import SimulatedIO
 from controllers.tuning import BASE_ADAPTATION, FORM_ADAPTATION, GUARDS, LAW, NOISE_SHAPING, STAGE_ADAPTATION
 
-__all__ = ["SCENARIOS", "SimulationConfig", "build_controller", "simulate", "summarize", "ScenarioError"]
+__all__ = ["SCENARIOS", "SimulationConfig", "build_controller", "simulate", "summarize", "ScenarioError",
+           "prepare_run_folder", "write_json_atomic", "RUN_FILES"]
 
 PLANTS = ("ideal", "experiment")
 """The simulated plants: the controller's own model, or the experiment-like plant of thesis chapter 5."""
@@ -303,9 +305,84 @@ def build_controller(config: SimulationConfig, controller_params: AvisParameters
                           base_adaptation=base_adaptation, floor_lead_s=lead)
 
 
+RUN_FILES = ("run.h5", "summary.json", "identifiability.png")
+"""The files one run writes into its folder (what ``overwrite`` may remove)."""
+
+
+def prepare_run_folder(out_dir: str | Path, overwrite: bool = False) -> Path:
+    """The folder of a new run: created if missing, refused if it holds files, unless ``overwrite``.
+
+    A run never deletes or mixes with an earlier one: a folder that holds files is refused.  With
+    ``overwrite`` an earlier run's files (:data:`RUN_FILES`) are removed first; a folder holding any
+    other file is refused even then (nothing but a run's own files is ever deleted).
+
+    Parameters
+    ----------
+    out_dir : str or Path
+        The folder.
+    overwrite : bool
+        Replace an earlier run in it.
+
+    Returns
+    -------
+    Path
+        The folder, existing and empty.
+
+    Raises
+    ------
+    ConfigError
+        The path is a file, the folder holds files (without ``overwrite``, or other than a run's),
+        or it cannot be created (the message names it and the cause).
+    """
+    out = Path(out_dir)
+    if out.exists() and not out.is_dir():
+        raise ConfigError(f"--out {out}: is a file, not a folder")
+    held = sorted(p.name for p in out.iterdir()) if out.is_dir() else []
+    if held:
+        others = [n for n in held if n not in RUN_FILES]
+        if not overwrite or others:
+            shown = ", ".join((others or held)[:5]) + (" ..." if len(others or held) > 5 else "")
+            raise ConfigError(f"--out {out}: already holds {shown}; a run never replaces another: name a new folder"
+                              + (" (--overwrite removes only an earlier run's own files: "
+                                 f"{', '.join(RUN_FILES)})" if others else " or give --overwrite"))
+        for name in held:
+            (out / name).unlink()
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise ConfigError(f"--out {out}: cannot create the folder ({exc.strerror or exc})") from None
+    return out
+
+
+def write_json_atomic(path: Path, data: dict[str, Any]) -> None:
+    """Write ``data`` as JSON to ``path`` through a temporary file and a rename, so no reader ever sees half of it.
+
+    Parameters
+    ----------
+    path : Path
+        The file.
+    data : dict
+        JSON-serialisable content.
+
+    Raises
+    ------
+    avis_mb.io.runlog.StorageError
+        The file cannot be written (a full disk, a read-only folder); nothing is left behind.
+    """
+    tmp = path.with_name(path.name + ".tmp")
+    try:
+        tmp.write_text(json.dumps(data, indent=2))
+        os.replace(tmp, path)
+    except OSError as exc:
+        tmp.unlink(missing_ok=True)
+        from avis_mb.io.runlog import StorageError
+
+        raise StorageError(f"{path}: cannot write ({exc.strerror or exc})") from None
+
+
 def simulate(config: SimulationConfig, out_dir: str | Path, plant_params: AvisParameters | None = None,
              controller_params: AvisParameters | None = None, progress: bool = True,
-             on_sample: Callable[[int, Measurement], None] | None = None) -> dict[str, Any]:
+             on_sample: Callable[[int, Measurement], None] | None = None, overwrite: bool = False) -> dict[str, Any]:
     """Run one scenario; write ``run.h5`` and ``summary.json`` (and, adapting W, ``identifiability.png``) into ``out_dir``.
 
     Parameters
@@ -313,7 +390,7 @@ def simulate(config: SimulationConfig, out_dir: str | Path, plant_params: AvisPa
     config : SimulationConfig
         The run (validated first).
     out_dir : path
-        Directory for ``run.h5`` and ``summary.json`` (created if missing).
+        Directory for ``run.h5`` and ``summary.json``: new or empty (see :func:`prepare_run_folder`).
     plant_params, controller_params : AvisParameters, optional
         The simulated plant's true values and the controller's model (both
         nominal by default; differ for mismatch studies).
@@ -321,11 +398,14 @@ def simulate(config: SimulationConfig, out_dir: str | Path, plant_params: AvisPa
         Show a progress bar on standard error.
     on_sample : callable, optional
         Hook after each read (fault injection in tests).
+    overwrite : bool
+        Replace an earlier run's files in ``out_dir`` instead of refusing the folder.
 
     Returns
     -------
     dict
-        The summary written to ``summary.json``: the figures of :func:`summarize` (RMS base
+        The summary written to ``summary.json`` (atomically; a run that raises leaves a summary with
+        ``"status": "failed"``, the error and the samples run, then raises): the figures of :func:`summarize` (RMS base
         acceleration [m/s^2, rad/s^2], stage error [m], PSD of a_i,x at the odd harmonics
         [(m/s^2)^2/Hz]), the run's counters (samples, bad and clipped samples, real-time factor),
         the plant's final VCM resistance [Ohm], the skyhook gains [N s/m, N m s/rad] and closed-loop
@@ -349,8 +429,7 @@ def simulate(config: SimulationConfig, out_dir: str | Path, plant_params: AvisPa
         controller_params = controller_params or load_parameters(EXPERIMENT_PATH)
     plant_params = plant_params or nominal_parameters()
     controller_params = controller_params or plant_params
-    out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
+    out_dir = prepare_run_folder(out_dir, overwrite)
     fs = plant_params.io.fs_hz
     n = int(round(config.duration * fs))
     if experiment:
@@ -389,9 +468,20 @@ def simulate(config: SimulationConfig, out_dir: str | Path, plant_params: AvisPa
     }
     log = RunLog(out_dir / "run.h5", meta)
     bar = Progress(n, f"{config.scenario:<16}") if progress else None
-    result = run_loop(io, controller, reference, n, log, bar, on_sample)
+    try:
+        result = run_loop(io, controller, reference, n, log, bar, on_sample)
+    except BaseException as exc:  # the log holds the rows up to the failure: say so beside it, then raise
+        try:
+            write_json_atomic(out_dir / "summary.json", {
+                "status": "failed", "error": f"{type(exc).__name__}: {exc}", "scenario": config.scenario,
+                "duration_s": config.duration, "seed": config.seed, "samples": log.n_samples, "interrupted": False,
+                "log": str(out_dir / "run.h5")})
+        except AvisError:  # a full disk: the error raised says what happened
+            (out_dir / "summary.json.tmp").unlink(missing_ok=True)
+        raise
     summary = summarize(read_log(out_dir / "run.h5"), config.frequency_hz)
     summary.update({
+        "status": "interrupted" if result.interrupted else "complete",
         "scenario": config.scenario, "duration_s": config.duration, "seed": config.seed,
         "samples": result.samples, "interrupted": result.interrupted, "real_time_factor": result.real_time_factor,
         "bad_samples": result.bad_samples, "clipped_samples": plant.clipped_samples,
@@ -452,7 +542,7 @@ def simulate(config: SimulationConfig, out_dir: str | Path, plant_params: AvisPa
         summary["guard_events"] = {k: v for k, v in events.items() if v}
         summary["guard_events_count"] = sum(len(v) for v in events.values())
         _record_events(out_dir / "run.h5", summary["guard_events"])
-    (out_dir / "summary.json").write_text(json.dumps(summary, indent=2))
+    write_json_atomic(out_dir / "summary.json", summary)
     return summary
 
 

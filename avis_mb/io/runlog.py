@@ -36,6 +36,7 @@ File attributes: ``parameters`` (the plant's parameter set, JSON),
 from __future__ import annotations
 
 import json
+import shutil
 import subprocess
 from pathlib import Path
 from typing import Any
@@ -48,7 +49,7 @@ from avis_mb.model.errors import AvisError
 from avis_mb.model.parameters import nominal_fs_hz
 from avis_mb.model.layout import LOG_CHANNELS, LOG_ROW
 
-__all__ = ["CHANNELS", "COLUMNS", "RunLog", "read_log", "log_fs_hz", "git_revision", "LogError"]
+__all__ = ["CHANNELS", "COLUMNS", "RunLog", "read_log", "log_fs_hz", "git_revision", "LogError", "StorageError"]
 
 Array = NDArray[np.float64]
 
@@ -66,6 +67,15 @@ ROW_WIDTH = LOG_ROW.size
 
 class LogError(AvisError, ValueError):
     """A run log is missing, unreadable or not in this layout; the message names the file."""
+
+
+RESERVE_BYTES = 1 << 20
+"""Free space a run log keeps in hand beyond its rows: its attributes, chunk index and the closing records [B]."""
+
+
+class StorageError(LogError):
+    """A run log cannot be written (a full disk, a quota, a read-only folder); the message names the file
+    and the cause, and the rows written before stay readable."""
 
 
 def git_revision(path: Path | None = None) -> str:
@@ -130,21 +140,35 @@ class RunLog:
         if chunk is None:
             chunk = max(1, int(round(float(metadata.get("fs_hz") or nominal_fs_hz()))))
         self.path = Path(path)
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._file = h5py.File(self.path, "w")
-        for key, value in metadata.items():
-            self._file.attrs[key] = json.dumps(value) if isinstance(value, (dict, list)) else value
-        self._file.attrs["n_samples"] = 0
-        self._file.attrs["complete"] = False
-        self.chunk = chunk
-        self._buf = np.full((chunk, ROW_WIDTH), np.nan)
-        for name, (shape, unit, desc) in CHANNELS.items():
-            ds = self._file.create_dataset(name, shape=(0, *shape), maxshape=(None, *shape), dtype="f8",
-                                           chunks=(min(chunk, 4096), *shape))
-            ds.attrs["unit"], ds.attrs["description"] = unit, desc
+        self.failed: str | bool = False
+        """False, or the storage error that ended the writing (the rows on disk before it stay)."""
         self._fill = 0
         self.n_samples = 0
-        self._file.flush()
+        self.chunk = chunk
+        self._buf = np.full((chunk, ROW_WIDTH), np.nan)
+        try:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            free = shutil.disk_usage(self.path.parent).free
+            if free < RESERVE_BYTES:
+                raise StorageError(f"{self.path}: cannot create the run log (no space left on the device: "
+                                   f"{free / 1e6:.2f} MB free, {RESERVE_BYTES / 1e6:.2f} MB needed)")
+            self._file = h5py.File(self.path, "w")
+        except OSError as exc:
+            raise StorageError(f"{self.path}: cannot create the run log ({self._cause(exc)})") from None
+        try:
+            for key, value in metadata.items():
+                self._file.attrs[key] = json.dumps(value) if isinstance(value, (dict, list)) else value
+            self._file.attrs["n_samples"] = 0
+            self._file.attrs["complete"] = False
+            for name, (shape, unit, desc) in CHANNELS.items():
+                ds = self._file.create_dataset(name, shape=(0, *shape), maxshape=(None, *shape), dtype="f8",
+                                               chunks=(min(chunk, 4096), *shape))
+                ds.attrs["unit"], ds.attrs["description"] = unit, desc
+            self._file.flush()
+        except (OSError, RuntimeError) as exc:
+            self.failed = f"{type(exc).__name__}: {exc}".splitlines()[0]
+            self._abandon()
+            raise StorageError(f"{self.path}: cannot write the run log ({self._cause(exc)})") from None
 
     def row(self) -> Array:
         """The next row, a view to fill in place with the columns of :data:`COLUMNS` (then :meth:`commit`).
@@ -164,19 +188,69 @@ class RunLog:
         if self._fill == self.chunk:
             self._write()
 
+    def _room_for(self, n_rows: int) -> None:
+        """Refuse to write ``n_rows`` more unless the disk has room for them and a reserve.
+
+        HDF5 cannot be trusted once a write failed half-way (the file may not open again), so the free
+        space is checked first: twice the rows' bytes and :data:`RESERVE_BYTES` for the file's own
+        records.  Short of it the file is closed intact, marked incomplete with the reason, and a
+        :class:`StorageError` names it; the rows written before stay readable.
+        """
+        need = 2 * n_rows * ROW_WIDTH * 8 + RESERVE_BYTES
+        try:
+            free = shutil.disk_usage(self.path.parent).free
+        except OSError:  # cannot tell: let the write itself report
+            return
+        if free >= need:
+            return
+        self.failed = f"no space left on the device ({free / 1e6:.2f} MB free, {need / 1e6:.2f} MB needed)"
+        try:
+            self._file.attrs["complete"] = False
+            self._file.attrs["error"] = f"storage: {self.failed}"
+        except (OSError, RuntimeError):
+            pass
+        self._abandon()
+        raise StorageError(f"{self.path}: cannot write the run log ({self.failed}); the {self.n_samples} rows "
+                           "written before stay readable")
+
     def _write(self) -> None:
         n = self._fill
-        if n == 0:
+        if n == 0 or self.failed:
             return
-        for name, (shape, _, _) in CHANNELS.items():
-            ds = self._file[name]
-            ds.resize(self.n_samples + n, axis=0)
-            ds[self.n_samples:] = self._buf[:n, COLUMNS[name]].reshape(n, *shape)
+        self._room_for(n)
+        try:
+            for name, (shape, _, _) in CHANNELS.items():
+                ds = self._file[name]
+                ds.resize(self.n_samples + n, axis=0)
+                ds[self.n_samples:] = self._buf[:n, COLUMNS[name]].reshape(n, *shape)
+            self._file.attrs["n_samples"] = self.n_samples + n
+            self._file.flush()
+        except (OSError, RuntimeError) as exc:  # full disk, quota, a vanished or read-only folder
+            self.failed = f"{type(exc).__name__}: {exc}".splitlines()[0]
+            self._abandon()
+            raise StorageError(f"{self.path}: cannot write the run log ({self._cause(exc)}); the "
+                               f"{self.n_samples} rows written before stay readable") from None
         self.n_samples += n
         self._fill = 0
-        self._file.attrs["n_samples"] = self.n_samples
-        self._file.flush()
         self._buf[:n] = np.nan  # only after every channel is on disk
+
+    @staticmethod
+    def _cause(exc: BaseException) -> str:
+        """The operating system's reason in a few words (errno 28: no space left on the device)."""
+        text = str(exc)
+        for errno_name, words in (("errno = 28", "no space left on the device"), ("errno = 30", "read-only file system"),
+                                  ("errno = 122", "disk quota exceeded"), ("No space left", "no space left on the device"),
+                                  ("Read-only", "read-only file system")):
+            if errno_name in text:
+                return words
+        return text.splitlines()[0] if text else type(exc).__name__
+
+    def _abandon(self) -> None:
+        """Close the file without writing more (after a storage error); HDF5's complaints are swallowed."""
+        try:
+            self._file.close()
+        except Exception:  # noqa: BLE001 - the file is lost for writing; what is on disk stays as it was
+            pass
 
     def close(self, complete: bool = True, **attrs: Any) -> None:
         """Write what is buffered, record whether the run completed, close the file.
@@ -190,7 +264,7 @@ class RunLog:
         **attrs
             Further file attributes (e.g. counters of the run); dicts and lists are stored as JSON.
         """
-        if not self._file.id.valid:
+        if self.failed or not self._file.id.valid:
             return
         self._write()
         self._file.attrs["complete"] = complete

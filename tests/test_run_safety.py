@@ -1,0 +1,151 @@
+"""Runs that never lose data or lie (issue 16, parts 1-3): output folders, signals, a full disk.
+
+A run never replaces or mixes with an earlier one; SIGINT and SIGTERM stop it at the next sample
+with every row and a summary kept and an exit status a batch system understands; a full disk ends
+in one line naming the file, exit status 1, and the rows written before stay readable.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import h5py
+import numpy as np
+import pytest
+
+from avis_mb.app.scenarios import SimulationConfig, simulate
+from avis_mb.io.runlog import RunLog, StorageError, read_log
+from avis_mb.model.errors import ConfigError
+
+ROOT = Path(__file__).resolve().parent.parent
+CFG = SimulationConfig(scenario="fb+ff-linear", duration=0.2)
+
+
+def _avis(*args: str, cwd: Path | None = None, **kw) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "avis_mb.app.cli", *args], capture_output=True, text=True,
+                          cwd=cwd or ROOT, env={**os.environ, "MPLBACKEND": "Agg"}, **kw)
+
+
+def _digest(folder: Path) -> dict[str, str]:
+    return {p.name: hashlib.sha256(p.read_bytes()).hexdigest() for p in sorted(folder.iterdir())}
+
+
+def test_a_rerun_into_a_used_folder_is_refused_and_the_first_run_kept(tmp_path):
+    simulate(CFG, tmp_path / "run", progress=False)
+    before = _digest(tmp_path / "run")
+    with pytest.raises(ConfigError, match="already holds run.h5, summary.json.*--overwrite"):
+        simulate(CFG, tmp_path / "run", progress=False)
+    res = _avis("simulate", "--duration", "0.2", "--quiet", "--out", str(tmp_path / "run"))
+    assert res.returncode == 2 and res.stderr.count("\n") == 1 and str(tmp_path / "run") in res.stderr, res.stderr
+    assert _digest(tmp_path / "run") == before
+
+
+def test_overwrite_replaces_a_runs_own_files_and_nothing_else(tmp_path):
+    out = tmp_path / "run"
+    simulate(CFG, out, progress=False)
+    old = json.loads((out / "summary.json").read_text())
+    s = simulate(SimulationConfig(scenario="fb+ff-linear", duration=0.3), out, progress=False, overwrite=True)
+    assert s["samples"] == 2700 != old["samples"] and read_log(out / "run.h5")["t"].size == 2700
+    assert sorted(p.name for p in out.iterdir()) == ["run.h5", "summary.json"]
+    (out / "notes.txt").write_text("mine")
+    with pytest.raises(ConfigError, match="notes.txt.*removes only an earlier run's own files"):
+        simulate(CFG, out, progress=False, overwrite=True)
+    assert (out / "notes.txt").read_text() == "mine" and (out / "run.h5").exists()
+
+
+def test_without_out_each_run_gets_its_own_folder(tmp_path):
+    for _ in range(2):
+        res = _avis("simulate", "--duration", "0.05", "--quiet", cwd=tmp_path)
+        assert res.returncode == 0, res.stderr
+    runs = sorted((tmp_path / "out").iterdir())
+    assert len(runs) == 2 and all((r / "run.h5").is_file() and (r / "summary.json").is_file() for r in runs)
+    assert all(r.name.startswith("run-") and r.name.split("-")[3:5] == ["fb+ff", "linear"] for r in runs), runs
+
+
+def test_an_out_that_is_a_file_is_one_line(tmp_path):
+    (tmp_path / "f").write_text("x")
+    res = _avis("simulate", "--duration", "0.05", "--quiet", "--out", str(tmp_path / "f"))
+    assert res.returncode == 2 and "is a file, not a folder" in res.stderr and "Traceback" not in res.stderr
+
+
+def _n_rows(path: Path) -> int:
+    try:
+        with h5py.File(path, "r", locking=False) as f:
+            return int(f.attrs["n_samples"])
+    except (OSError, KeyError):
+        return 0
+
+
+@pytest.mark.parametrize("sig, status", [(signal.SIGTERM, 143), (signal.SIGINT, 130)])
+def test_a_signal_stops_the_run_keeps_every_row_and_writes_the_summary(tmp_path, sig, status):
+    out = tmp_path / "run"
+    proc = subprocess.Popen([sys.executable, "-m", "avis_mb.app.cli", "simulate", "--duration", "60", "--quiet",
+                             "--out", str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)
+    try:
+        deadline = time.monotonic() + 120
+        while _n_rows(out / "run.h5") < 9000 and time.monotonic() < deadline and proc.poll() is None:
+            time.sleep(0.2)  # at least one second of rows on disk (the kernels compile first)
+        assert proc.poll() is None, proc.communicate()
+        proc.send_signal(sig)
+        stdout, stderr = proc.communicate(timeout=60)
+    finally:
+        proc.kill()
+    assert proc.returncode == status, (stdout, stderr)
+    assert f"INTERRUPTED by {sig.name}" in stdout and "Traceback" not in stderr
+    summary = json.loads((out / "summary.json").read_text())
+    log = read_log(out / "run.h5")
+    assert summary["status"] == "interrupted" and summary["interrupted"] is True
+    assert log["attrs"]["complete"] == False and log["attrs"]["interrupted"] == True  # noqa: E712 - numpy bools
+    assert 9000 <= summary["samples"] == log["t"].size < 60 * 9000  # every sample run is in the log
+    assert np.all(np.diff(log["t"]) > 0) and np.isfinite(log["u_base"]).all()
+
+
+def test_a_full_disk_stops_the_log_cleanly_with_the_rows_before_readable(tmp_path, monkeypatch):
+    """RunLog on a disk that fills up: the free space is checked before each chunk, so HDF5 never writes half."""
+    path = tmp_path / "run.h5"
+    log = RunLog(path, {"fs_hz": 1000.0}, chunk=100)
+    free = {"bytes": 10 << 20}
+    monkeypatch.setattr(shutil, "disk_usage", lambda p: shutil._ntuple_diskusage(1 << 30, 0, free["bytes"]))
+    for k in range(250):
+        if k == 150:
+            free["bytes"] = 1 << 19  # 0.5 MB left
+        row = log.row()
+        row[:] = 0.0
+        row[0] = k / 1000.0
+        try:
+            log.commit()
+        except StorageError as exc:
+            assert str(path) in str(exc) and "no space left" in str(exc) and "100 rows" in str(exc)
+            break
+    else:
+        pytest.fail("the full disk was not reported")
+    log.close()  # nothing more to write; no error, no second report
+    back = read_log(path)
+    assert back["t"].size == 100 and back["attrs"]["complete"] == False  # noqa: E712
+    assert "storage" in back["attrs"]["error"]
+
+
+def test_avis_simulate_on_a_full_tmpfs_is_one_line_and_exit_1(tmp_path):
+    mnt = tmp_path / "tiny"
+    mnt.mkdir()
+    if subprocess.run(["mount", "-t", "tmpfs", "-o", "size=10m", "tmpfs", str(mnt)], capture_output=True).returncode:
+        pytest.skip("mounting a 10 MB tmpfs needs root (CAP_SYS_ADMIN); the RunLog test above covers the check")
+    try:
+        res = _avis("simulate", "--duration", "3", "--quiet", "--out", str(mnt / "run"))
+        assert res.returncode == 1, (res.stdout, res.stderr)
+        assert res.stderr.count("\n") == 1 and "no space left" in res.stderr and "Traceback" not in res.stderr
+        assert str(mnt / "run" / "run.h5") in res.stderr
+        log = read_log(mnt / "run" / "run.h5")
+        assert log["t"].size == 9000 and log["attrs"]["complete"] == False  # noqa: E712 - one second fitted
+        summary = json.loads((mnt / "run" / "summary.json").read_text())
+        assert summary["status"] == "failed" and "no space left" in summary["error"]
+    finally:
+        subprocess.run(["umount", str(mnt)], capture_output=True)
