@@ -16,7 +16,8 @@ ROOT = Path(__file__).resolve().parent.parent
 
 @pytest.mark.parametrize("scenario", list(SCENARIOS))
 def test_every_scenario_runs_and_logs_every_sample(tmp_path, scenario):
-    cfg = SimulationConfig(scenario=scenario, duration=0.2, seed=3)
+    cfg = SimulationConfig(scenario=scenario, duration=0.2, seed=3,
+                           **(dict(adapt_start_s=0.1) if scenario == "adaptive" else {}))  # within the run
     summary = simulate(cfg, tmp_path, progress=False)
     log = read_log(tmp_path / "run.h5")
     n = int(round(0.2 * 9000))
@@ -81,7 +82,7 @@ def test_nan_sensor_sample_is_held_counted_and_logged(tmp_path):
 def test_bad_requests_are_refused(tmp_path):
     with pytest.raises(ScenarioError, match=r"unknown scenario 'fb\+ff-quadratic'"):
         simulate(SimulationConfig(scenario="fb+ff-quadratic"), tmp_path, progress=False)
-    with pytest.raises(ScenarioError, match="duration must be > 0 s, got -1"):
+    with pytest.raises(ScenarioError, match="duration must be a finite number > 0 s, got -1"):
         simulate(SimulationConfig(duration=-1.0), tmp_path, progress=False)
     with pytest.raises(ValueError, match="unknown floor level 'VC-Z'"):
         simulate(SimulationConfig(floor_level="VC-Z"), tmp_path, progress=False)

@@ -139,7 +139,7 @@ def test_avis_simulate_on_a_full_tmpfs_is_one_line_and_exit_1(tmp_path):
     if subprocess.run(["mount", "-t", "tmpfs", "-o", "size=10m", "tmpfs", str(mnt)], capture_output=True).returncode:
         pytest.skip("mounting a 10 MB tmpfs needs root (CAP_SYS_ADMIN); the RunLog test above covers the check")
     try:
-        res = _avis("simulate", "--duration", "3", "--quiet", "--out", str(mnt / "run"))
+        res = _avis("simulate", "--duration", "2", "--quiet", "--out", str(mnt / "run"))  # 7.9 MB: fits up front
         assert res.returncode == 1, (res.stdout, res.stderr)
         assert res.stderr.count("\n") == 1 and "no space left" in res.stderr and "Traceback" not in res.stderr
         assert str(mnt / "run" / "run.h5") in res.stderr

@@ -20,9 +20,11 @@ together: controllers never import the plant and the plant never imports a contr
 from __future__ import annotations
 
 import json
+import math
 import os
+import shutil
 from importlib import resources
-from dataclasses import asdict, dataclass, field
+from dataclasses import MISSING, asdict, dataclass, field, fields
 from pathlib import Path
 from typing import Any, Callable
 
@@ -36,7 +38,7 @@ from avis_mb.model.errors import AvisError, ConfigError
 from avis_mb.model.multibody import AvisModel
 from avis_mb.model.parameters import AvisParameters, load_parameters, nominal_parameters
 from avis_mb.sim.plant import Plant
-from avis_mb.io.runlog import RunLog, git_revision, log_fs_hz, read_log
+from avis_mb.io.runlog import ROW_WIDTH, RunLog, git_revision, log_fs_hz, read_log
 from avis_mb.io.sim_io import SimulatedIO
 from controllers.tuning import BASE_ADAPTATION, FORM_ADAPTATION, GUARDS, LAW, NOISE_SHAPING, STAGE_ADAPTATION
 
@@ -45,6 +47,13 @@ __all__ = ["SCENARIOS", "SimulationConfig", "build_controller", "simulate", "sum
 
 PLANTS = ("ideal", "experiment")
 """The simulated plants: the controller's own model, or the experiment-like plant of thesis chapter 5."""
+ADAPTIVE_ONLY = ("adapt_fraction", "adapt_start_s", "adapt_r", "base_adapt_r", "base_q_resistance", "base_band_hz",
+                 "p2_base", "adapt_form", "adapt_law", "rls_forgetting", "lms_step", "base_gains")
+"""Options of the ``adaptive`` scenario; another scenario given one of them is refused, not silently run without it."""
+OPTION_NAMES = {"adapt_fraction": "--adapt-fraction", "adapt_start_s": "--adapt-start", "adapt_r": "--adapt-r",
+                "base_band_hz": "--base-band", "p2_base": "--p2-base", "adapt_form": "--adapt-form",
+                "adapt_law": "--law"}
+"""The ``avis simulate`` option of a configuration field, for messages."""
 BASE_GAINS = ("auto", "model", "all")
 """Which gains of W the linear base adaptation adapts (:attr:`SimulationConfig.base_gains`)."""
 EXPERIMENT_PATH = Path(str(resources.files("avis_mb.model") / "data" / "experiment.toml"))
@@ -175,12 +184,16 @@ class SimulationConfig:
     extra: dict[str, Any] = field(default_factory=dict)
 
     def validate(self) -> None:
-        """Check the scenario name, the duration, the base force and the floor level and axes.
+        """Check every option before a run starts (the message names the option and its allowed range).
 
         Raises
         ------
         ScenarioError
-            An unknown scenario, a duration or floor duration <= 0 s or a negative ``base_force_rms``.
+            An unknown scenario, plant or ``base_gains``; a duration or floor duration that is not a
+            finite number > 0 s; a stroke or frequency that is not > 0; for ``adaptive`` an
+            ``adapt_fraction`` < 0 or NaN or an ``adapt_start_s`` outside the run; for any other
+            scenario an option of :data:`ADAPTIVE_ONLY` away from its default; a base band not
+            0 < low < high; a negative ``base_force_rms``.
         ConfigError
             A floor level or axis that :class:`avis_mb.sim.disturbances.FloorSpectrum` does not know.
         """
@@ -190,8 +203,36 @@ class SimulationConfig:
             raise ScenarioError(f"unknown plant '{self.plant}'; choose one of {', '.join(PLANTS)}")
         if self.base_gains not in BASE_GAINS:
             raise ScenarioError(f"unknown base_gains '{self.base_gains}'; choose one of {', '.join(BASE_GAINS)}")
-        if not self.duration > 0:
-            raise ScenarioError(f"duration must be > 0 s, got {self.duration}")
+        if not (self.duration > 0 and math.isfinite(self.duration)):
+            raise ScenarioError(f"duration must be a finite number > 0 s, got {self.duration}")
+        for name, value, lowest in (("stroke", self.stroke, 0.0), ("frequency_hz", self.frequency_hz, 0.0)):
+            if not (value > lowest and math.isfinite(value)):
+                raise ScenarioError(f"{name} must be a finite number > {lowest:g}, got {value}")
+        if self.scenario == "adaptive":
+            from controllers.adaptation import LAWS
+
+            if self.adapt_law not in LAWS:
+                raise ScenarioError(f"adapt_law (--law) must be one of {', '.join(LAWS)}, got '{self.adapt_law}'")
+            if self.adapt_form not in ("linear", "extended", "nonlinear"):
+                raise ScenarioError(f"adapt_form (--adapt-form) must be 'linear', 'extended' or 'nonlinear', "
+                                    f"got '{self.adapt_form}'")
+            if not (self.adapt_fraction >= 0 and math.isfinite(self.adapt_fraction)):
+                raise ScenarioError(f"adapt_fraction (--adapt-fraction) must be a finite number >= 0 (the share of "
+                                    f"nominal the feedforward starts from), got {self.adapt_fraction}")
+            if not (0 <= self.adapt_start_s < self.duration):
+                raise ScenarioError(f"adapt_start_s (--adapt-start) must lie in [0, duration = {self.duration:g}) s: "
+                                    f"the adaptation would never start; got {self.adapt_start_s}")
+        else:
+            adaptive_only = [f.name for f in fields(self) if f.name in ADAPTIVE_ONLY
+                             and getattr(self, f.name) != (f.default if f.default is not MISSING else f.default_factory())]
+            if adaptive_only:
+                named = [f"{name} ({OPTION_NAMES[name]})" if name in OPTION_NAMES else name for name in adaptive_only]
+                raise ScenarioError(f"{', '.join(named)} appl{'ies' if len(adaptive_only) == 1 else 'y'} to the "
+                                    f"adaptive scenario only, not to '{self.scenario}' (nothing would use "
+                                    f"{'it' if len(adaptive_only) == 1 else 'them'})")
+        low, high = self.base_band_hz
+        if not (0 < low < high and math.isfinite(high)):
+            raise ScenarioError(f"base_band_hz (--base-band) must be 0 < low < high [Hz], got {low:g}, {high:g}")
         if self.floor_duration_s is not None and not self.floor_duration_s > 0:
             raise ScenarioError(f"floor_duration_s must be > 0 s, got {self.floor_duration_s}")
         if not self.base_force_rms >= 0:
@@ -429,9 +470,24 @@ def simulate(config: SimulationConfig, out_dir: str | Path, plant_params: AvisPa
         controller_params = controller_params or load_parameters(EXPERIMENT_PATH)
     plant_params = plant_params or nominal_parameters()
     controller_params = controller_params or plant_params
-    out_dir = prepare_run_folder(out_dir, overwrite)
     fs = plant_params.io.fs_hz
+    if controller_params.io.fs_hz != fs:
+        raise ScenarioError(f"io.fs_hz: the plant runs at {fs:g} Hz and the controller at {controller_params.io.fs_hz:g} "
+                            "Hz; one loop has one sample rate (set both, or neither)")
+    if config.scenario == "adaptive" and not config.base_band_hz[1] < fs / 2:
+        raise ScenarioError(f"base_band_hz (--base-band): the upper corner {config.base_band_hz[1]:g} Hz must lie "
+                            f"below the Nyquist frequency, {fs / 2:g} Hz")
     n = int(round(config.duration * fs))
+    log_bytes = n * ROW_WIDTH * 8
+    where = Path(out_dir).absolute()
+    while not where.exists():  # the nearest existing folder: nothing is created for a run that is refused
+        where = where.parent
+    free = shutil.disk_usage(where).free
+    if log_bytes > free:
+        raise ScenarioError(f"duration {config.duration:g} s: its log would take about {log_bytes / 1e9:.3g} GB "
+                            f"({ROW_WIDTH * 8 * fs / 1e6:.2f} MB per simulated second), {free / 1e9:.3g} GB are free "
+                            f"in {where}")
+    out_dir = prepare_run_folder(out_dir, overwrite)
     if experiment:
         from avis_mb.sim.experiment import ExperimentPlant
 
