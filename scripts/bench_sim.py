@@ -48,7 +48,8 @@ def _closed_loop(args: argparse.Namespace) -> None:
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         for name in SCENARIOS:
-            rtf = {plant: max(simulate(SimulationConfig(scenario=name, duration=args.duration, plant=plant),
+            start = dict(adapt_start_s=min(1.0, args.duration / 2)) if name == "adaptive" else {}  # within the run
+            rtf = {plant: max(simulate(SimulationConfig(scenario=name, duration=args.duration, plant=plant, **start),
                                        Path(tmp) / f"{name}-{plant}-{i}", progress=False)["real_time_factor"]
                               for i in range(args.repeat)) for plant in ("ideal", "experiment")}
             ctrl = build_controller(SimulationConfig(scenario=name))  # as the scenario builds it
