@@ -149,3 +149,38 @@ def test_avis_simulate_on_a_full_tmpfs_is_one_line_and_exit_1(tmp_path):
         assert summary["status"] == "failed" and "no space left" in summary["error"]
     finally:
         subprocess.run(["umount", str(mnt)], capture_output=True)
+
+
+def test_reproduce_chapter4_stops_at_a_signal_and_leaves_the_truncated_run_out_of_its_table(tmp_path):
+    out = tmp_path / "ch4"
+    script = ROOT / "scripts" / "reproduce_chapter4.py"
+    proc = subprocess.Popen([sys.executable, str(script), "--out", str(out), "--duration", "30", "--scenarios",
+                             "passive,fb,fb+ff-linear", "--quiet"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True, cwd=ROOT, env={**os.environ, "MPLBACKEND": "Agg"})
+    try:
+        deadline = time.monotonic() + 180
+        while _n_rows(out / "fb" / "run.h5") < 9000 and time.monotonic() < deadline and proc.poll() is None:
+            time.sleep(0.2)
+        assert proc.poll() is None, proc.communicate()
+        proc.send_signal(signal.SIGTERM)
+        stdout, stderr = proc.communicate(timeout=120)
+    finally:
+        proc.kill()
+    assert proc.returncode == 143, (stdout, stderr)
+    table = (out / "table_4_1.md").read_text()
+    assert "| passive |" in table and "| fb |" not in table and "| fb+ff-linear |" not in table
+    assert "INTERRUPTED by SIGTERM during 'fb'" in table and "fb+ff-linear" in table.split("INTERRUPTED")[1]
+    assert json.loads((out / "fb" / "summary.json").read_text())["interrupted"] is True
+    assert not (out / "fb+ff-linear").exists()
+
+
+def test_reproduce_chapter4_refuses_an_unknown_scenario_and_a_used_folder(tmp_path):
+    script = ROOT / "scripts" / "reproduce_chapter4.py"
+    res = subprocess.run([sys.executable, str(script), "--out", str(tmp_path / "a"), "--scenarios", "passive,foo"],
+                         capture_output=True, text=True, cwd=ROOT)
+    assert res.returncode == 2 and "unknown foo" in res.stderr and "Traceback" not in res.stderr
+    (tmp_path / "b").mkdir()
+    (tmp_path / "b" / "x").write_text("kept")
+    res = subprocess.run([sys.executable, str(script), "--out", str(tmp_path / "b"), "--duration", "0.1"],
+                         capture_output=True, text=True, cwd=ROOT)
+    assert res.returncode == 2 and "already holds files" in res.stderr and (tmp_path / "b" / "x").read_text() == "kept"
