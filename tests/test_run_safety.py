@@ -184,3 +184,45 @@ def test_reproduce_chapter4_refuses_an_unknown_scenario_and_a_used_folder(tmp_pa
     res = subprocess.run([sys.executable, str(script), "--out", str(tmp_path / "b"), "--duration", "0.1"],
                          capture_output=True, text=True, cwd=ROOT)
     assert res.returncode == 2 and "already holds files" in res.stderr and (tmp_path / "b" / "x").read_text() == "kept"
+
+
+def _port_free(port: int) -> bool:
+    import socket
+
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        try:
+            s.bind(("127.0.0.1", port))
+        except OSError:
+            return False
+    return True
+
+
+def test_sigterm_on_avis_view_stops_its_server_child_and_frees_the_port(tmp_path):
+    from avis_mb.viewer.server import free_port
+
+    port = free_port()
+    proc = subprocess.Popen([sys.executable, "-m", "avis_mb.app.cli", "view", "--port", str(port)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)
+    try:
+        line = proc.stdout.readline()
+        assert f":{port}" in line and "open http" in line, (line, proc.stderr.read() if proc.poll() is not None else "")
+        assert not _port_free(port)
+        proc.send_signal(signal.SIGTERM)
+        stdout, _ = proc.communicate(timeout=30)
+    finally:
+        proc.kill()
+    assert proc.returncode == 143 and "viewer stopped by SIGTERM" in stdout
+    deadline = time.monotonic() + 10
+    while not _port_free(port) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert _port_free(port)  # the next avis view can have it
+
+
+def test_avis_view_refuses_log_with_live_and_a_used_live_folder(tmp_path):
+    res = _avis("view", "--log", str(tmp_path / "x.h5"), "--live", "fb")
+    assert res.returncode == 2 and "give one of them" in res.stderr
+    (tmp_path / "live").mkdir()
+    (tmp_path / "live" / "run.h5").write_text("an earlier run")
+    res = _avis("view", "--live", "fb", "--duration", "0.1", "--out", str(tmp_path / "live"), "--exit-after", "0")
+    assert res.returncode == 2 and "already holds run.h5" in res.stderr and "open http" not in res.stdout
+    assert (tmp_path / "live" / "run.h5").read_text() == "an earlier run"

@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from avis_mb.model.coordinates import AXES
-from avis_mb.model.errors import AvisError
+from avis_mb.model.errors import AvisError, ConfigError
 from avis_mb.model.multibody import DEFAULT_URDF, AvisModel
 from avis_mb.model.parameters import NOMINAL_PATH, ParameterError, load_parameters
 from avis_mb.model.urdf import urdf_from_parameters
@@ -163,11 +163,11 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     return 0
 
 
-def _new_run_folder(config) -> Path:
-    """``out/run-<UTC time>-<scenario>-seed<N>``, a new folder for a run given no ``--out`` (suffixed if taken)."""
+def _new_run_folder(config, prefix: str = "run") -> Path:
+    """``out/<prefix>-<UTC time>-<scenario>-seed<N>``, a new folder for a run given no ``--out`` (suffixed if taken)."""
     import time
 
-    stem = f"run-{time.strftime('%Y%m%d-%H%M%S', time.gmtime())}-{config.scenario}-seed{config.seed}"
+    stem = f"{prefix}-{time.strftime('%Y%m%d-%H%M%S', time.gmtime())}-{config.scenario}-seed{config.seed}"
     path, k = Path("out") / stem, 1
     while path.exists():
         k += 1
@@ -403,67 +403,78 @@ def _cmd_view(args: argparse.Namespace) -> int:
 
     experiment = args.plant == "experiment"
     model = AvisModel(load_parameters(EXPERIMENT_PATH if experiment and args.params == NOMINAL_PATH else args.params))
-    with ViewerServer(host=args.host, port=args.port) as server:
-        if args.host not in ("127.0.0.1", "localhost", "::1"):
-            print(f"warning: the viewer is served on {args.host}: anyone who reaches this address can open it")
-        print(f"open {server.web_url} in a browser (Ctrl-C stops the viewer)", flush=True)
-        viewer = AvisViewer(model, server.zmq_url, magnification=args.magnification or 1.0)
-        if args.log is not None:
-            frames = viewer.replay(args.log, magnification=args.magnification)
-            print(f"replaying {args.log}: {frames} frames, magnification {viewer.magnification:g}x; use the "
-                  "Animations panel (Open Controls) to play, pause, change the speed and scrub the time", flush=True)
-        elif args.live is not None:
-            from avis_mb.io.loop import run_loop
-            from avis_mb.io.runlog import RunLog
-            from avis_mb.app.scenarios import SimulationConfig, build_controller
-            from avis_mb.sim.plant import Plant
-            from avis_mb.io.sim_io import SimulatedIO
-            from avis_mb.sim.disturbances import FloorSpectrum, floor_motion
+    if args.live is not None and args.log is not None:
+        raise ConfigError("--log replays a recorded run and --live runs one; give one of them")
+    if args.live is not None:  # checked before the server starts: a live run never replaces another
+        from avis_mb.app.scenarios import SimulationConfig, prepare_run_folder
 
-            params = model.params
-            fs = params.io.fs_hz
-            n = int(args.duration * fs)
-            config = SimulationConfig(scenario=args.live, duration=args.duration)
-            config.validate()
-            if experiment:  # the controller runs in the legs' frames on the file's nominal geometry
-                from avis_mb.model.legs import leg_geometry
-                from avis_mb.sim.experiment import ExperimentPlant
-                from controllers.leg_frames import LegFrames
-
-                plant = ExperimentPlant(params, fs)
-            else:
-                plant = Plant(AvisModel(params), fs)
-            plant.static_equilibrium()
-            io = SimulatedIO(plant, floor_motion(FloorSpectrum(), n, fs, seed=0))
-            controller = build_controller(config, params)
-            if experiment:
-                controller = LegFrames(controller, leg_geometry(params))
-            viewer.magnification = args.magnification or 1e4
-            viewer.set_label(f"live: {args.live}" + (" (experiment plant)" if experiment else ""))
-            live = LiveView(viewer, io)
-            out = Path(args.out)
-            out.mkdir(parents=True, exist_ok=True)
-            log = RunLog(out / "run.h5", {"scenario": args.live, "fs_hz": fs, "plant": args.plant,
-                                          "parameters": params.to_dict()})
-            with live:
-                if args.fast:
-                    res = run_loop(io, controller, controller.reference, n, log, on_sample=live)
-                else:  # at the pace of real time, so what the browser shows moves at its true speed
-                    from avis_mb.io.paced import run_paced
-
-                    res = run_paced(io, controller, controller.reference, n, log, fs_hz=fs, on_sample=live).loop
-            print(f"live run done: {res.samples} samples, real-time factor {res.real_time_factor:.2f}, "
-                  f"{live.frames} frames published; log {out / 'run.h5'}", flush=True)
+        SimulationConfig(scenario=args.live, duration=args.duration).validate()
+        live_out = prepare_run_folder(args.out if args.out is not None else _new_run_folder(
+            SimulationConfig(scenario=args.live), prefix="live"))
+    elif args.log is None and args.out is not None:
+        raise ConfigError("--out is the folder of a --live run's log; there is no --live run")
+    stop = StopSignals()
+    with stop, ViewerServer(host=args.host, port=args.port) as server:  # SIGTERM too ends the server child
         try:
+            if args.host not in ("127.0.0.1", "localhost", "::1"):
+                print(f"warning: the viewer is served on {args.host}: anyone who reaches this address can open it")
+            print(f"open {server.web_url} in a browser (Ctrl-C stops the viewer)", flush=True)
+            viewer = AvisViewer(model, server.zmq_url, magnification=args.magnification or 1.0)
+            if args.log is not None:
+                frames = viewer.replay(args.log, magnification=args.magnification)
+                print(f"replaying {args.log}: {frames} frames, magnification {viewer.magnification:g}x; use the "
+                      "Animations panel (Open Controls) to play, pause, change the speed and scrub the time", flush=True)
+            elif args.live is not None:
+                from avis_mb.io.loop import run_loop
+                from avis_mb.io.runlog import RunLog
+                from avis_mb.app.scenarios import SimulationConfig, build_controller
+                from avis_mb.sim.plant import Plant
+                from avis_mb.io.sim_io import SimulatedIO
+                from avis_mb.sim.disturbances import FloorSpectrum, floor_motion
+
+                params = model.params
+                fs = params.io.fs_hz
+                n = int(args.duration * fs)
+                config = SimulationConfig(scenario=args.live, duration=args.duration)
+                config.validate()
+                if experiment:  # the controller runs in the legs' frames on the file's nominal geometry
+                    from avis_mb.model.legs import leg_geometry
+                    from avis_mb.sim.experiment import ExperimentPlant
+                    from controllers.leg_frames import LegFrames
+
+                    plant = ExperimentPlant(params, fs)
+                else:
+                    plant = Plant(AvisModel(params), fs)
+                plant.static_equilibrium()
+                io = SimulatedIO(plant, floor_motion(FloorSpectrum(), n, fs, seed=0))
+                controller = build_controller(config, params)
+                if experiment:
+                    controller = LegFrames(controller, leg_geometry(params))
+                viewer.magnification = args.magnification or 1e4
+                viewer.set_label(f"live: {args.live}" + (" (experiment plant)" if experiment else ""))
+                live = LiveView(viewer, io)
+                out = live_out
+                log = RunLog(out / "run.h5", {"scenario": args.live, "fs_hz": fs, "plant": args.plant,
+                                              "parameters": params.to_dict()})
+                with live:
+                    if args.fast:
+                        res = run_loop(io, controller, controller.reference, n, log, on_sample=live)
+                    else:  # at the pace of real time, so what the browser shows moves at its true speed
+                        from avis_mb.io.paced import run_paced
+
+                        res = run_paced(io, controller, controller.reference, n, log, fs_hz=fs, on_sample=live).loop
+                print(f"live run done: {res.samples} samples, real-time factor {res.real_time_factor:.2f}, "
+                      f"{live.frames} frames published; log {out / 'run.h5'}", flush=True)
             if args.exit_after is not None:
                 time.sleep(args.exit_after)
             else:
                 while True:
                     time.sleep(3600)
-        except KeyboardInterrupt:
+
+        except KeyboardInterrupt:  # Ctrl-C, or SIGTERM through StopSignals, at any point
             pass
-    print("viewer stopped")
-    return 0
+    print("viewer stopped" + (f" by {stop.name}" if stop.signum is not None and stop.name != "SIGINT" else ""))
+    return stop.status if stop.name == "SIGTERM" else 0  # Ctrl-C is the viewer's way to stop
 
 
 def _cmd_plant_server(args: argparse.Namespace) -> int:
@@ -620,7 +631,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--live", default=None, metavar="SCENARIO", help="run this scenario and show it live")
     p.add_argument("--duration", type=float, default=10.0, help="--live: simulated time [s] (default 10)")
     p.add_argument("--fast", action="store_true", help="--live: run as fast as possible, not at real time")
-    p.add_argument("--out", type=Path, default=Path("out/live"), help="--live: folder of the run's log")
+    p.add_argument("--out", type=Path, default=None,
+                   help="--live: folder of the run's log, new or empty (default: a new out/live-<UTC time>-<scenario>-seed0)")
     p.add_argument("--params", type=Path, default=NOMINAL_PATH, help="parameter file of the model")
     p.add_argument("--plant", choices=("ideal", "experiment"), default="ideal",
                    help="--live: the simulated plant, the controller's own model (default) or the experiment-like "
