@@ -45,3 +45,33 @@ def test_the_library_refuses_the_same_before_creating_the_folder(tmp_path):
     with pytest.raises(ScenarioError, match="p2_base"):
         simulate(SimulationConfig(scenario="fb+ff-linear", p2_base="p2.toml"), tmp_path / "x", progress=False)
     assert not (tmp_path / "x").exists()
+
+
+OTHER_COMMANDS = [
+    (["urdf", "--out", "/nonexistent-avis-dir/x.urdf"], "--out /nonexistent-avis-dir/x.urdf: cannot write"),
+    (["check", "--n", "0"], "--n: the number of random states must be >= 1"),
+    (["check", "--tilt", "2"], "must lie in [0, suspension.tilt_limit"),
+    (["plant-server", "--port", "70000"], "--port must lie in 0-65535"),
+    (["plant-server", "--drop", "2"], "--drop is the fraction of packets lost each way"),
+    (["plant-server", "--floor", "VC-Q"], "unknown floor level 'VC-Q'"),
+    (["view", "--magnification", "-5", "--exit-after", "0"], "--magnification must be a finite number > 0"),
+]
+
+
+@pytest.mark.parametrize("args, message", OTHER_COMMANDS, ids=[" ".join(a) for a, _ in OTHER_COMMANDS])
+def test_other_commands_refuse_bad_options_in_one_line(tmp_path, args, message):
+    res = subprocess.run([sys.executable, "-m", "avis_mb.app.cli", *args], capture_output=True, text=True,
+                         cwd=tmp_path, env={**os.environ, "MPLBACKEND": "Agg"}, timeout=120)
+    assert res.returncode == 2, (res.stdout, res.stderr)
+    assert res.stderr.startswith("avis: error: ") and res.stderr.count("\n") == 1 and message in res.stderr, res.stderr
+    assert "open http" not in res.stdout and "plant server on" not in res.stdout  # refused before starting
+
+
+def test_a_reader_that_leaves_early_ends_the_command_quietly():
+    """``avis check | head -1``: exit status 141 (SIGPIPE's) and no BrokenPipeError traceback."""
+    proc = subprocess.Popen([sys.executable, "-m", "avis_mb.app.cli", "check"], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, cwd=ROOT)
+    first = proc.stdout.readline()
+    proc.stdout.close()
+    _, err = proc.communicate(timeout=120)
+    assert first.startswith("avis model:") and proc.returncode == 141 and "Traceback" not in err, err

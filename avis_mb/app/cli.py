@@ -14,6 +14,7 @@ and summary and exits with 130 or 143.
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 from pathlib import Path
 
@@ -76,7 +77,13 @@ def _model(args: argparse.Namespace) -> AvisModel:
 def _cmd_check(args: argparse.Namespace) -> int:
     from avis_mb.derivation.check import cross_check, feedforward_equations, format_table
 
+    if args.n < 1:
+        raise ConfigError(f"--n: the number of random states must be >= 1, got {args.n}")
     model = _model(args)
+    limit = model.params.suspension.tilt_limit
+    if not 0 <= args.tilt <= limit:
+        raise ConfigError(f"--tilt {args.tilt:g} rad: must lie in [0, suspension.tilt_limit = {limit:g} rad] of "
+                          f"{model.params.source} (the model is not checked beyond it)")
     print(f"avis model: URDF {model.urdf_source}, parameters {model.params.source}")
     freqs = model.natural_frequencies()
     print("Natural frequencies of the 8 dynamic coordinates at rest [Hz]: "
@@ -403,6 +410,8 @@ def _cmd_view(args: argparse.Namespace) -> int:
 
     experiment = args.plant == "experiment"
     model = AvisModel(load_parameters(EXPERIMENT_PATH if experiment and args.params == NOMINAL_PATH else args.params))
+    if args.magnification is not None and not (args.magnification > 0 and math.isfinite(args.magnification)):
+        raise ConfigError(f"--magnification must be a finite number > 0, got {args.magnification}")
     if args.live is not None and args.log is not None:
         raise ConfigError("--log replays a recorded run and --live runs one; give one of them")
     if args.live is not None:  # checked before the server starts: a live run never replaces another
@@ -484,6 +493,14 @@ def _cmd_plant_server(args: argparse.Namespace) -> int:
         print(f"warning: the plant server listens on {args.host}")
     from avis_mb.app.scenarios import EXPERIMENT_PATH
 
+    if not 0 <= args.port <= 65535:
+        raise ConfigError(f"--port must lie in 0-65535, got {args.port}")
+    if not 0 <= args.drop < 1:
+        raise ConfigError(f"--drop is the fraction of packets lost each way, in [0, 1), got {args.drop}")
+    if args.floor != "none":
+        from avis_mb.sim.disturbances import FloorSpectrum
+
+        FloorSpectrum(level=args.floor)  # raises on an unknown level, before any client is waiting
     path = EXPERIMENT_PATH if args.plant == "experiment" and args.params == NOMINAL_PATH else args.params
     return serve_main(load_parameters(path, parse_changes(args.plant_param)), args.host, args.port, args.floor,
                       args.floor_seconds, args.drop, args.spin, plant=args.plant)
@@ -500,7 +517,10 @@ def _cmd_urdf(args: argparse.Namespace) -> int:
     if args.out == "-":
         sys.stdout.write(text)
     else:
-        Path(args.out).write_text(text)
+        try:
+            Path(args.out).write_text(text)
+        except OSError as exc:
+            raise ConfigError(f"--out {args.out}: cannot write ({exc.strerror or exc})") from None
         print(f"wrote {args.out}")
     return 0
 
@@ -679,6 +699,11 @@ def main(argv: list[str] | None = None) -> int:
     np.set_printoptions(precision=4, linewidth=120)
     try:
         return int(args.func(args))
+    except BrokenPipeError:  # `avis check | head`: the reader left; stop quietly as a shell tool does
+        import os
+
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())  # no second error at exit's flush
+        return 141
     except AvisError as exc:  # bad input: one line; anything else is a bug and keeps its traceback
         from avis_mb.io.runlog import StorageError
 
