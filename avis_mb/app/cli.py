@@ -115,7 +115,7 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
                               adapt_base=not args.no_base_adapt, resistance_drift=args.resistance_drift,
                               p2_base=None if args.p2_base is None else str(args.p2_base), adapt_form=args.adapt_form,
                               base_band_hz=_band(args.base_band), floor_prediction=not args.no_floor_prediction,
-                              adapt_law=args.law, adapt_r=args.adapt_r)
+                              adapt_law=args.law, adapt_r=args.adapt_r, settle_s=args.settle)
     out = args.out if args.out is not None else _new_run_folder(config)
     with StopSignals() as stop:
         summary = simulate(config, out, plant_params, controller_params, progress=not args.quiet,
@@ -126,6 +126,9 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     print(f"real-time factor {summary['real_time_factor']:.2f} (simulated s per wall s); "
           f"bad sensor samples {summary['bad_samples']}; clipped command samples {summary['clipped_samples']}")
     print(f"measured from t = {summary['settle_s']:g} s:")
+    for key in ("settle_note", "psd_note"):
+        if key in summary:
+            print(f"  note: {summary[key]}")
     print("  RMS a_i [m/s^2, rad/s^2]: " + ", ".join(f"{k} {v:.3e}" for k, v in summary["rms_a_i"].items()))
     print(f"  stage error: max {summary['stage_error_max_m'] * 1e9:.1f} nm, RMS {summary['stage_error_rms_m'] * 1e9:.1f} nm")
     if "psd_a_i_x_harmonics" in summary:
@@ -576,6 +579,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--no-noise", action="store_true", help="switch sensor noise and quantisation off")
     p.add_argument("--adapt-r", type=float, default=STAGE_ADAPTATION.r_noise,
                    help="R of the stage adaptation [A^2] (smaller adapts faster; 1e-8 is unstable on this loop)")
+    p.add_argument("--settle", type=float, default=None, metavar="S",
+                   help="start-up transient left out of the printed figures and the summary [s] (default 1, or "
+                        "none for a run of 1 s or less, which the summary then says)")
     p.add_argument("--strict", action="store_true",
                    help="exit with status 3 when an adaptation guard acted (recovered or held its parameters)")
     p.add_argument("--base-force", type=float, default=0.0,

@@ -47,6 +47,9 @@ __all__ = ["SCENARIOS", "SimulationConfig", "build_controller", "simulate", "sum
 
 PLANTS = ("ideal", "experiment")
 """The simulated plants: the controller's own model, or the experiment-like plant of thesis chapter 5."""
+SETTLE_S = 1.0
+"""The start-up transient a summary leaves out by default [s] (the stroke fades in over 0.32 s, the skyhook's
+weak integrator and the floor filters settle within a second)."""
 ADAPTIVE_ONLY = ("adapt_fraction", "adapt_start_s", "adapt_r", "base_adapt_r", "base_q_resistance", "base_band_hz",
                  "p2_base", "adapt_form", "adapt_law", "rls_forgetting", "lms_step", "base_gains")
 """Options of the ``adaptive`` scenario; another scenario given one of them is refused, not silently run without it."""
@@ -147,6 +150,9 @@ class SimulationConfig:
         of their column's largest nominal gain, so that couplings the model lacks can be learnt
         (the experiment plant's legs and compliant floor couple x with theta_y and y with
         theta_x); "auto" (default): "all" on the experiment plant, "model" on the ideal one.
+    settle_s : float, optional
+        Start-up transient left out of the summary's figures [s]; None: :data:`SETTLE_S` where the run
+        is longer, else nothing (the summary then says its figures include the transient).
     plant : str
         "ideal" (the controller's model, :class:`avis_mb.sim.plant.Plant`) or "experiment" (six legs
         with local sensors and mounting errors, :class:`avis_mb.sim.experiment.ExperimentPlant`; its
@@ -180,6 +186,7 @@ class SimulationConfig:
     rls_forgetting: float = LAW.rls_forgetting
     lms_step: float = LAW.lms_step
     base_gains: str = "auto"
+    settle_s: float | None = None
     plant: str = "ideal"
     extra: dict[str, Any] = field(default_factory=dict)
 
@@ -230,6 +237,8 @@ class SimulationConfig:
                 raise ScenarioError(f"{', '.join(named)} appl{'ies' if len(adaptive_only) == 1 else 'y'} to the "
                                     f"adaptive scenario only, not to '{self.scenario}' (nothing would use "
                                     f"{'it' if len(adaptive_only) == 1 else 'them'})")
+        if self.settle_s is not None and not (0 <= self.settle_s < self.duration):
+            raise ScenarioError(f"settle_s (--settle) must lie in [0, duration = {self.duration:g}) s, got {self.settle_s}")
         low, high = self.base_band_hz
         if not (0 < low < high and math.isfinite(high)):
             raise ScenarioError(f"base_band_hz (--base-band) must be 0 < low < high [Hz], got {low:g}, {high:g}")
@@ -535,7 +544,7 @@ def simulate(config: SimulationConfig, out_dir: str | Path, plant_params: AvisPa
         except AvisError:  # a full disk: the error raised says what happened
             (out_dir / "summary.json.tmp").unlink(missing_ok=True)
         raise
-    summary = summarize(read_log(out_dir / "run.h5"), config.frequency_hz)
+    summary = summarize(read_log(out_dir / "run.h5"), config.frequency_hz, config.settle_s)
     summary.update({
         "status": "interrupted" if result.interrupted else "complete",
         "scenario": config.scenario, "duration_s": config.duration, "seed": config.seed,
@@ -655,11 +664,13 @@ def _jsonable(obj: Any) -> Any:
     return obj
 
 
-def summarize(log: dict[str, Any], frequency_hz: float = 6.25, settle_s: float = 1.0) -> dict[str, Any]:
+def summarize(log: dict[str, Any], frequency_hz: float = 6.25, settle_s: float | None = None) -> dict[str, Any]:
     """Figures of a run log: RMS of a_i per axis, stage error, PSD of a_i,x at the odd harmonics.
 
-    The first ``settle_s`` seconds (start-up transient) are left out when the
-    run is long enough.
+    The first ``settle_s`` seconds (start-up transient) are left out: as given, or by default
+    :data:`SETTLE_S` where the log is longer (else none, and ``settle_note`` says the figures
+    include the transient).  The harmonics' PSD needs one Welch segment at f0 / 8 resolution
+    (8 periods) after the settle time; a shorter window gets ``psd_note`` instead.
 
     Parameters
     ----------
@@ -668,20 +679,30 @@ def summarize(log: dict[str, Any], frequency_hz: float = 6.25, settle_s: float =
         ``stage_error``).
     frequency_hz : float
         Fundamental of the stage reference [Hz] (thesis: 6.25 Hz), for the harmonics.
-    settle_s : float
-        Start-up transient left out [s] (see :func:`avis_mb.app.analysis.settled_start`).
+    settle_s : float, optional
+        Start-up transient left out [s].
 
     Returns
     -------
     dict
         ``settle_s`` [s] actually left out; ``rms_a_i`` per axis [m/s^2, rad/s^2];
-        ``stage_error_max_m`` and ``stage_error_rms_m`` [m]; with at least two periods of data,
-        ``psd_a_i_x_harmonics``, the PSD of a_i,x at each odd harmonic [(m/s^2)^2/Hz].
+        ``stage_error_max_m`` and ``stage_error_rms_m`` [m]; with 8 periods of data after the
+        settle time, ``psd_a_i_x_harmonics``, the PSD of a_i,x at each odd harmonic
+        [(m/s^2)^2/Hz], else ``psd_note``; ``settle_note`` when the default settle time did not fit.
     """
-    from avis_mb.app.analysis import harmonic_psd, settled_start
+    from avis_mb.app.analysis import harmonic_psd
 
     fs = log_fs_hz(log)
-    start = settled_start(log, settle_s)
+    n_rows = len(log["t"])
+    notes = {}
+    if settle_s is None:
+        start = int(round(SETTLE_S * fs))
+        if start >= n_rows:
+            notes["settle_note"] = (f"the run ({n_rows / fs:g} s) is not longer than the default settle time "
+                                    f"({SETTLE_S:g} s): its figures include the start-up transient")
+            start = 0
+    else:
+        start = int(round(settle_s * fs))
     a = log["a_i_true"][start:]
     err = log["stage_error"][start:]
     out: dict[str, Any] = {
@@ -690,7 +711,12 @@ def summarize(log: dict[str, Any], frequency_hz: float = 6.25, settle_s: float =
         "stage_error_max_m": float(np.nanmax(np.abs(err))) if len(err) else float("nan"),
         "stage_error_rms_m": float(np.sqrt(np.nanmean(err**2))) if len(err) else float("nan"),
     }
-    if len(a) >= int(fs / frequency_hz) * 2:
+    need = int(round(8 * fs / frequency_hz))  # one Welch segment at f0 / 8: the harmonics fall on bins
+    if len(a) >= need:
         harm, _ = harmonic_psd(a[:, 0], fs, frequency_hz)
         out["psd_a_i_x_harmonics"] = {str(k): v for k, v in harm.items()}
+    else:
+        out["psd_note"] = (f"{len(a) / fs:g} s after the settle time: too short for the PSD at the harmonics "
+                           f"(needs {need / fs:g} s)")
+    out.update(notes)
     return out
