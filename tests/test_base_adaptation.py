@@ -141,8 +141,9 @@ def test_base_adaptation_converges_to_the_exact_feedforward_harmonics(tmp_path):
 @pytest.mark.slow
 def test_adaptation_follows_a_resistance_drift_the_fixed_feedforward_does_not(tmp_path):
     """The plant's VCM resistance rises 20 % over a minute; Q on the gains that contain R lets W follow."""
-    common = dict(duration=65.0, adapt_start_s=5.0, adapt_fraction=1.0, resistance_drift=0.2)
-    simulate(SimulationConfig(scenario="adaptive", base_q_resistance=1e-5, **common), tmp_path / "a", progress=False)
+    common = dict(duration=65.0, adapt_start_s=5.0, resistance_drift=0.2)  # the drift starts with the adaptation
+    simulate(SimulationConfig(scenario="adaptive", adapt_fraction=1.0, base_q_resistance=1e-5, **common),
+             tmp_path / "a", progress=False)
     simulate(SimulationConfig(scenario="fb+ff-linear", **common), tmp_path / "f", progress=False)
 
     def growth(path):

@@ -52,7 +52,8 @@ SETTLE_S = 1.0
 weak integrator and the floor filters settle within a second)."""
 ADAPTIVE_ONLY = ("adapt_fraction", "adapt_start_s", "adapt_r", "base_adapt_r", "base_q_resistance", "base_band_hz",
                  "p2_base", "adapt_form", "adapt_law", "rls_forgetting", "lms_step", "base_gains")
-"""Options of the ``adaptive`` scenario; another scenario given one of them is refused, not silently run without it."""
+"""Options of the ``adaptive`` scenario; another scenario given one of them is refused, not silently run without it
+(``adapt_start_s`` also starts a ``resistance_drift``, so it is allowed with one)."""
 OPTION_NAMES = {"adapt_fraction": "--adapt-fraction", "adapt_start_s": "--adapt-start", "adapt_r": "--adapt-r",
                 "base_band_hz": "--base-band", "p2_base": "--p2-base", "adapt_form": "--adapt-form",
                 "adapt_law": "--law"}
@@ -230,7 +231,8 @@ class SimulationConfig:
                 raise ScenarioError(f"adapt_start_s (--adapt-start) must lie in [0, duration = {self.duration:g}) s: "
                                     f"the adaptation would never start; got {self.adapt_start_s}")
         else:
-            adaptive_only = [f.name for f in fields(self) if f.name in ADAPTIVE_ONLY
+            used = {"adapt_start_s"} if self.resistance_drift else set()  # the drift starts at adapt_start_s too
+            adaptive_only = [f.name for f in fields(self) if f.name in ADAPTIVE_ONLY and f.name not in used
                              and getattr(self, f.name) != (f.default if f.default is not MISSING else f.default_factory())]
             if adaptive_only:
                 named = [f"{name} ({OPTION_NAMES[name]})" if name in OPTION_NAMES else name for name in adaptive_only]
