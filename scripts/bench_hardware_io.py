@@ -17,11 +17,13 @@ import socket
 import subprocess
 import sys
 import tempfile
+import time
 from pathlib import Path
 
+import h5py
 import numpy as np
 
-from avis_mb.io.net_io import NetworkIO
+from avis_mb.io.net_io import NetworkIO, WatchdogTrip
 from avis_mb.io.paced import run_paced
 from avis_mb.io.runlog import RunLog
 from avis_mb.model.parameters import nominal_fs_hz
@@ -29,7 +31,7 @@ from avis_mb.app.scenarios import SimulationConfig, build_controller
 from controllers.reference import JerkSquareWave
 
 
-def main() -> None:
+def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--seconds", type=float, default=10.0)
     parser.add_argument("--fs", type=float, default=nominal_fs_hz(), help="sample rate [Hz] (default the nominal io.fs_hz)")
@@ -44,15 +46,39 @@ def main() -> None:
                               stdout=subprocess.PIPE, text=True)
     server.stdout.readline()
     n = int(args.seconds * args.fs)
+    trip = None
     try:
         io = NetworkIO(port=port, fs_hz=args.fs, seed=0, spin=args.spin)
         ctrl = build_controller(SimulationConfig(scenario="fb+ff-linear"))
         with tempfile.TemporaryDirectory() as tmp:
-            res = run_paced(io, ctrl, JerkSquareWave(2e-3, ramp_s=0.32), n, RunLog(Path(tmp) / "run.h5", {"fs_hz": args.fs}))
+            log_path = Path(tmp) / "run.h5"
+            print(f"running {n} samples at {args.fs:g} Hz against the plant server on port {port}", file=sys.stderr,
+                  flush=True)
+            t0 = time.perf_counter()
+            try:
+                res = run_paced(io, ctrl, JerkSquareWave(2e-3, ramp_s=0.32), n, RunLog(log_path, {"fs_hz": args.fs}))
+            except WatchdogTrip as exc:  # a result of the benchmark (a loaded machine), not a crash
+                wall = time.perf_counter() - t0
+                with h5py.File(log_path, "r") as f:
+                    done = int(f.attrs["n_samples"])
+                trip = (exc, done, wall)
         rtt = io.round_trips()[1:] * 1e6
     finally:
         server.send_signal(signal.SIGTERM)
         server.communicate(timeout=20)
+    if trip is not None:
+        exc, done, wall = trip
+        print(f"Paced runner, {args.seconds:g} s at {args.fs:g} Hz, controller fb+ff-linear over UDP on 127.0.0.1"
+              f"{', busy-polling' if args.spin else ''}: THE WATCHDOG TRIPPED\n")
+        print("| figure | value |")
+        print("| --- | --- |")
+        print(f"| watchdog | tripped after {done} of {n} samples ({wall:.2f} s): {exc} |")
+        print(f"| achieved rate until then | {done / wall:.1f} Hz ({100 * done / wall / args.fs:.2f} % of fs) |")
+        print(f"| retries (measurement not within 2 ms) | {io.counters.retries} |")
+        if rtt.size:
+            print(f"| UDP round trip p50 / p99 / max | {np.percentile(rtt, 50):.1f} / {np.percentile(rtt, 99):.1f} / "
+                  f"{np.max(rtt):.1f} us |")
+        return 1
     j = res.jitter_us
     print(f"Paced runner, {args.seconds:g} s at {args.fs:g} Hz, controller fb+ff-linear over UDP on 127.0.0.1"
           f"{', busy-polling' if args.spin else ''}\n")
@@ -64,7 +90,8 @@ def main() -> None:
     print(f"| retries (measurement not within 2 ms) | {io.counters.retries} |")
     print(f"| UDP round trip p50 / p99 / max | {np.percentile(rtt, 50):.1f} / {np.percentile(rtt, 99):.1f} / "
           f"{np.max(rtt):.1f} us |")
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

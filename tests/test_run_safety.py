@@ -226,3 +226,31 @@ def test_avis_view_refuses_log_with_live_and_a_used_live_folder(tmp_path):
     res = _avis("view", "--live", "fb", "--duration", "0.1", "--out", str(tmp_path / "live"), "--exit-after", "0")
     assert res.returncode == 2 and "already holds run.h5" in res.stderr and "open http" not in res.stdout
     assert (tmp_path / "live" / "run.h5").read_text() == "an earlier run"
+
+
+def test_the_io_benchmark_reports_a_watchdog_trip_as_its_result():
+    """bench_hardware_io.py when its plant server stalls (SIGSTOP): the trip and the rate until then are printed,
+    exit status 1, no WatchdogTrip traceback."""
+    proc = subprocess.Popen([sys.executable, str(ROOT / "scripts" / "bench_hardware_io.py"), "--seconds", "20",
+                             "--no-spin"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)
+    try:
+        child = ""
+        deadline = time.monotonic() + 60
+        while not child and time.monotonic() < deadline:
+            child = subprocess.run(["pgrep", "-P", str(proc.pid)], capture_output=True, text=True).stdout.split()
+            time.sleep(0.2)
+        assert child, "no plant server started"
+        line = proc.stderr.readline()
+        while line and not line.startswith("running "):  # warnings may come first; then the paced loop starts
+            line = proc.stderr.readline()
+        assert line.startswith("running "), "the benchmark ended before its loop"
+        time.sleep(1.0)
+        os.kill(int(child[0]), signal.SIGSTOP)
+        time.sleep(1.0)  # well past the watchdog's deadline
+        os.kill(int(child[0]), signal.SIGCONT)  # so that the benchmark can stop it
+        stdout, stderr = proc.communicate(timeout=60)
+    finally:
+        proc.kill()
+    assert proc.returncode == 1, (stdout, stderr[-2000:])
+    assert "THE WATCHDOG TRIPPED" in stdout and "| achieved rate until then |" in stdout
+    assert "Traceback" not in stderr
