@@ -29,6 +29,7 @@ def _run_block(law, phi, w_true, noise, rng):
     return traj
 
 
+@pytest.mark.slow
 def test_block_diagonal_and_full_covariance_forms_agree(rng):
     phi, w_true, noise = _record(rng, 10000)
     scales = np.abs(phi).max(axis=0)
@@ -153,7 +154,7 @@ def test_zero_excitation_for_a_minute_keeps_p_bounded_and_parameters_put(rng):
     assert np.array_equal(sg.W, w0) and np.array_equal(plain.W, w0)
 
 
-@pytest.mark.parametrize("form", ["block", "full"])
+@pytest.mark.parametrize("form", ["block", pytest.param("full", marks=pytest.mark.slow)])
 def test_anti_windup_drives_p_to_the_target_in_excited_directions(form):
     """Stenlund-Gustafsson: P_d is the fixed point of P - P phi phi^T P / (phi^T P phi + R)
     + P_d phi phi^T P_d / (phi^T P_d phi + R); with two of six directions excited P tends to P_d

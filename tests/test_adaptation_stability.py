@@ -104,6 +104,7 @@ def test_prediction_and_simulation_agree(tmp_path, variant, stable, seed):
         assert s["rms_a_i"]["x"] > 1e-2
 
 
+@pytest.mark.slow
 def test_the_study_script_writes_its_figure_and_refuses_a_used_folder(tmp_path, capsys):
     import importlib.util
     import json

@@ -91,6 +91,7 @@ def test_the_default_tuning_follows_the_sensor_noise(model):
     assert np.allclose(BaseAdaptation(model, W, np.abs(W)).law.R, 1000 * expected)
 
 
+@pytest.mark.slow
 def test_an_unstable_tuning_trips_the_guards_and_the_loop_stays_stable(tmp_path, monkeypatch):
     """R far too small for stage and base (and the base law without its step cap): the guards trip, restore their checkpoints with a smaller
     covariance and adapt on, and hold the checkpoint once their recoveries are used; no diverged parameters
@@ -171,6 +172,7 @@ def test_extended_form_adapts_its_physical_parameters_through_its_regressor(tmp_
     _form_adapted(tmp_path, "extended")
 
 
+@pytest.mark.slow
 def test_nonlinear_form_adapts_its_inertial_parameters_through_pinocchios_regressor(tmp_path):
     """Pinocchio's joint-torque regressor (its backward difference for the inductance) drives the law."""
     _form_adapted(tmp_path, "nonlinear")
@@ -337,6 +339,7 @@ def _unexcited_gains(tmp_path, monkeypatch, q):
     return (var / np.where(gains, p0, 1.0))[gains], dist[gains]
 
 
+@pytest.mark.slow
 def test_gains_the_floor_does_not_reach_stay_within_their_prior(tmp_path, monkeypatch):
     """The floor still in x, y and theta_z: with a drift on the resistance columns (Q, 1e-2 of sigma0 per
     sample, fast enough to show in 2 s) the nine gains of those axes' floor columns end within their prior,

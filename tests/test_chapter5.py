@@ -122,6 +122,7 @@ def _controller(params):
     return LegFrames(ctrl, leg_geometry(params)), JerkSquareWave(2e-3, ramp_s=0.32)
 
 
+@pytest.mark.slow
 def test_plant_server_serves_the_experiment_plant(tmp_path):
     """Over UDP against ``avis plant-server --plant experiment``: the same log as the experiment plant in process."""
     n, seed = 1500, 2

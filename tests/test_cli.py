@@ -46,14 +46,37 @@ def test_bad_parameter_gives_one_clear_error(tmp_path):
     (["simulate", "--scenario", "nope"], "unknown scenario 'nope'"),
     (["simulate", "--base-band", "500,5"], "--base-band must satisfy 0 < LOW < HIGH"),
     (["simulate", "--params", "no/such/file.toml"], "no/such/file.toml: cannot read parameter file"),
+    # every option checked before the run starts (issue 16): nothing runs, no folder is made
+    (["simulate", "--duration", "inf"], "duration must be a finite number > 0 s"),
+    (["simulate", "--duration", "nan"], "duration must be a finite number > 0 s"),
+    (["simulate", "--duration", "1e9"], "its log would take about"),
+    (["simulate", "--scenario", "adaptive", "--adapt-fraction", "nan"], "--adapt-fraction"),
+    (["simulate", "--scenario", "adaptive", "--adapt-fraction", "-1"], "--adapt-fraction"),
+    (["simulate", "--scenario", "adaptive", "--adapt-start", "100", "--duration", "2"],
+     "the adaptation would never start"),
+    (["simulate", "--adapt-start", "3"], "--adapt-start) applies to the adaptive scenario only"),
+    (["simulate", "--scenario", "fb", "--law", "felms"], "--law) applies to the adaptive scenario only"),
+    (["simulate", "--scenario", "adaptive", "--base-band", "5,6000"], "below the Nyquist frequency, 4500 Hz"),
+    (["simulate", "--plant-param", "io.fs_hz=1000"], "the plant runs at 1000 Hz and the controller at 9000 Hz"),
+    (["simulate", "--stroke=-1e-3"], "stroke must be a finite number > 0"),
+    (["urdf", "--out", "/nonexistent-avis-dir/x.urdf"], "--out /nonexistent-avis-dir/x.urdf: cannot write"),
+    (["check", "--n", "0"], "--n: the number of random states must be >= 1"),
+    (["check", "--tilt", "2"], "must lie in [0, suspension.tilt_limit"),
+    (["plant-server", "--port", "70000"], "--port must lie in 0-65535"),
+    (["plant-server", "--drop", "2"], "--drop is the fraction of packets lost each way"),
+    (["plant-server", "--floor", "VC-Q"], "unknown floor level 'VC-Q'"),
+    (["view", "--magnification", "-5", "--exit-after", "0"], "--magnification must be a finite number > 0"),
 ])
 def test_bad_input_from_any_layer_is_one_line_and_status_2(argv, message, tmp_path, capsys):
-    """An AvisError raised anywhere below the CLI (parameters, floor, scenario, options) ends as one line."""
+    """An AvisError raised anywhere below the CLI (parameters, floor, scenario, options) ends as one line,
+    before anything starts (no run folder, no server)."""
     code = cli.main([*argv, *(["--out", str(tmp_path / "run"), "--quiet"] if argv[0] == "simulate" else [])])
-    err = capsys.readouterr().err
+    captured = capsys.readouterr()
+    err = captured.err
     assert code == 2
     assert len(err.splitlines()) == 1 and err.startswith("avis: error: ") and message in err, err
     assert not (tmp_path / "run" / "run.h5").exists()
+    assert not (tmp_path / "run").exists() and "open http" not in captured.out and "plant server on" not in captured.out
 
 
 def test_a_programming_error_is_not_taken_for_bad_input(monkeypatch):
@@ -110,6 +133,7 @@ def test_script_wrapper_runs():
     assert "cross-checks within tolerance" in res.stdout
 
 
+@pytest.mark.slow
 def test_strict_exits_3_when_an_adaptation_guard_acted(tmp_path):
     """An unstable stage R makes the guard act: the events are printed, the last line says so, and
     --strict turns it into exit status 3 (0 without --strict)."""

@@ -128,6 +128,7 @@ def test_a_crash_mid_run_leaves_an_incomplete_log(tmp_path):
     assert "sensor driver died" in log["attrs"]["error"]
 
 
+@pytest.mark.slow
 def test_predicting_the_floor_over_the_io_delay_cancels_the_floor_forces_in_time(tmp_path):
     """The floor forces of (3.17) reach the base 2.5 samples late; predicted over that delay they cancel
     the floor's transmission far better in the band where the suspension transmits it (10-200 Hz)."""

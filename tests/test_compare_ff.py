@@ -8,6 +8,7 @@ import pytest
 from controllers.feedforward import LinearFeedforward, NonlinearFeedforward, disturbance
 
 
+@pytest.mark.slow
 def test_quick_study_runs_and_orders_the_forms(tmp_path, run_script):
     out = tmp_path / "cff"
     res = run_script("scripts/compare_ff.py", "--quick", "--duration", "0.3", "--settle", "0.16", "--out", str(out))

@@ -48,20 +48,21 @@ def _run(tmp_path, name, monkeypatch=None, step_max=None, duration=6.0, **change
 
 def test_all_132_gains_adapt_without_a_guard_event(tmp_path):
     """Defaults on the experiment plant: every gain of W adapts (the structural zeros too), the switch-on
-    passes without a guard event, and after 4 s the base's rotations are well below the fixed nominal
+    passes without a guard event, and from 3.5 s on the base's rotations are well below the fixed nominal
     feedforward's."""
-    s = _run(tmp_path, "adaptive")
+    s = _run(tmp_path, "adaptive", duration=4.5)
     assert s["guard_events_count"] == 0, s["guard_events"]
     assert len(s["base_gain_sigma_ratio"]) == 132
-    ref = _run(tmp_path, "fixed", scenario="fb+ff-linear")
+    ref = _run(tmp_path, "fixed", scenario="fb+ff-linear", duration=4.5)
     from avis_mb.io.runlog import read_log
 
-    last = slice(int(4.0 * 9000), None)
+    last = slice(int(3.5 * 9000), None)
     a, b = (np.sqrt(np.mean(np.asarray(read_log(tmp_path / n / "run.h5")["a_i_true"])[last] ** 2, axis=0))
             for n in ("adaptive", "fixed"))
     assert np.all(a[3:5] < 0.5 * b[3:5]), (a, b)
 
 
+@pytest.mark.slow
 def test_the_plain_kalman_steps_run_away_at_switch_on(tmp_path, monkeypatch):
     """The same run with the step cap off: the first updates drive the base beyond the voltage limit or the
     innovations beyond the guard within 0.1 s of switch-on."""

@@ -159,6 +159,7 @@ def _rel(a, b):
     return np.max(np.abs(a - b)) / np.max(np.abs(b - b[0]) + 1e-300)
 
 
+@pytest.mark.slow
 def test_backends_agree_over_1000_samples(experiment, pair):
     """1000 samples of random leg voltages and stage current on a floor moving in all axes, with noise
     and one sample of ADC and DAC delay: every sample's positions, velocities and currents, the twelve

@@ -164,6 +164,7 @@ def _malformed(rng, n: int, valid: bytes, old: bytes) -> list[bytes]:
     return out
 
 
+@pytest.mark.slow
 def test_malformed_packets_are_rejected_and_counted_on_both_sides(tmp_path):
     rng = np.random.default_rng(0)
     n_bad = 3000

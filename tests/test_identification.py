@@ -83,6 +83,7 @@ def test_coherence_is_low_where_the_output_is_not_driven(stage_id):
     assert np.median(est.coherence[band, 1, 0]) < 0.5  # y does not
 
 
+@pytest.mark.slow
 def test_base_fit_matches_the_linearised_secondary_path(base_id):
     """Within 1 dB and 5 deg from 5 to 500 Hz on the diagonal; z needs the compliant mode added to (3.24)."""
     (fit, frf), _ = base_id

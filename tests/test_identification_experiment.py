@@ -109,6 +109,7 @@ def test_leg_frame_frfs_show_the_coil_and_plate_modes_at_the_plants_frequencies(
         assert h.max() > 1.3 * np.median(h), (coord, leg)
 
 
+@pytest.mark.slow
 def test_local_frame_is_coupled_and_the_com_frame_keeps_what_the_nominal_transforms_miss(legs, tmp_path):
     """Leg to leg the FRF is strongly coupled (geometry); in the CoM frame the entries that are zero on
     the ideal plant stay nonzero (mounting errors, the base's centre of mass off its nominal place),
@@ -173,6 +174,7 @@ def _run(capsys, *args):
     return code, capsys.readouterr()
 
 
+@pytest.mark.slow
 def test_identify_refuses_excitation_above_the_amplifiers_limit(tmp_path, capsys):
     code, out = _run(capsys, "--plant", "experiment", "--base-amplitude", 12, "--out", tmp_path / "a")
     assert code == 2 and "--base-amplitude = 12 exceeds the amplifier's limit vcm.voltage_limit = 10" in out.err

@@ -126,6 +126,7 @@ def test_an_edited_callee_reaches_its_cached_caller(tree):
     assert _run(tree, CALLER_FF) == {**edited, "stats": [1, 0]}  # and cached again
 
 
+@pytest.mark.slow
 def test_an_edited_layout_reaches_the_kernels_that_read_it(tree):
     """A channel inserted into the log row's layout (avis_mb.model.layout) under fill_row (avis_mb.io.loop)."""
     src, _ = tree

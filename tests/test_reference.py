@@ -9,6 +9,7 @@ from controllers.reference import JerkSquareWave, PointToPoint, ReferenceError, 
 FS = 9000.0
 
 
+@pytest.mark.slow
 def test_jerk_square_wave_matches_its_fourier_series():
     """Independent derivation: r = 4J/(pi w^3) sum_k odd cos(k w t)/k^4 and its derivatives."""
     ref = JerkSquareWave(stroke=2e-3, frequency_hz=6.25)

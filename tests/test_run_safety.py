@@ -7,7 +7,9 @@ in one line naming the file, exit status 1, and the rows written before stay rea
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
+import io
 import json
 import os
 import shutil
@@ -16,11 +18,13 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+from types import SimpleNamespace
 
 import h5py
 import numpy as np
 import pytest
 
+from avis_mb.app import cli
 from avis_mb.app.scenarios import SimulationConfig, simulate
 from avis_mb.io.runlog import RunLog, StorageError, read_log
 from avis_mb.model.errors import ConfigError
@@ -29,9 +33,19 @@ ROOT = Path(__file__).resolve().parent.parent
 CFG = SimulationConfig(scenario="fb+ff-linear", duration=0.2)
 
 
-def _avis(*args: str, cwd: Path | None = None, **kw) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "avis_mb.app.cli", *args], capture_output=True, text=True,
-                          cwd=cwd or ROOT, env={**os.environ, "MPLBACKEND": "Agg"}, **kw)
+def _avis(*args: str, cwd: Path | None = None) -> SimpleNamespace:
+    """``avis ARGS`` in this process (no interpreter start): its exit status and what it printed."""
+    out, err = io.StringIO(), io.StringIO()
+    here = Path.cwd()
+    try:
+        os.chdir(cwd or ROOT)
+        with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+            code = cli.main(list(args))
+    except SystemExit as exc:  # argparse's own errors
+        code = exc.code if isinstance(exc.code, int) else 1
+    finally:
+        os.chdir(here)
+    return SimpleNamespace(returncode=code, stdout=out.getvalue(), stderr=err.getvalue())
 
 
 def _digest(folder: Path) -> dict[str, str]:
@@ -84,7 +98,8 @@ def _n_rows(path: Path) -> int:
         return 0
 
 
-@pytest.mark.parametrize("sig, status", [(signal.SIGTERM, 143), (signal.SIGINT, 130)])
+@pytest.mark.parametrize("sig, status", [(signal.SIGTERM, 143),
+                                         pytest.param(signal.SIGINT, 130, marks=pytest.mark.slow)])
 def test_a_signal_stops_the_run_keeps_every_row_and_writes_the_summary(tmp_path, sig, status):
     out = tmp_path / "run"
     proc = subprocess.Popen([sys.executable, "-m", "avis_mb.app.cli", "simulate", "--duration", "60", "--quiet",
@@ -151,6 +166,7 @@ def test_avis_simulate_on_a_full_tmpfs_is_one_line_and_exit_1(tmp_path):
         subprocess.run(["umount", str(mnt)], capture_output=True)
 
 
+@pytest.mark.slow
 def test_reproduce_chapter4_stops_at_a_signal_and_leaves_the_truncated_run_out_of_its_table(tmp_path):
     out = tmp_path / "ch4"
     script = ROOT / "scripts" / "reproduce_chapter4.py"
@@ -174,15 +190,12 @@ def test_reproduce_chapter4_stops_at_a_signal_and_leaves_the_truncated_run_out_o
     assert not (out / "fb+ff-linear").exists()
 
 
-def test_reproduce_chapter4_refuses_an_unknown_scenario_and_a_used_folder(tmp_path):
-    script = ROOT / "scripts" / "reproduce_chapter4.py"
-    res = subprocess.run([sys.executable, str(script), "--out", str(tmp_path / "a"), "--scenarios", "passive,foo"],
-                         capture_output=True, text=True, cwd=ROOT)
-    assert res.returncode == 2 and "unknown foo" in res.stderr and "Traceback" not in res.stderr
+def test_reproduce_chapter4_refuses_an_unknown_scenario_and_a_used_folder(tmp_path, run_script):
+    res = run_script("scripts/reproduce_chapter4.py", "--out", tmp_path / "a", "--scenarios", "passive,foo")
+    assert res.returncode == 2 and "unknown foo" in res.stderr and not (tmp_path / "a").exists()
     (tmp_path / "b").mkdir()
     (tmp_path / "b" / "x").write_text("kept")
-    res = subprocess.run([sys.executable, str(script), "--out", str(tmp_path / "b"), "--duration", "0.1"],
-                         capture_output=True, text=True, cwd=ROOT)
+    res = run_script("scripts/reproduce_chapter4.py", "--out", tmp_path / "b", "--duration", "0.1")
     assert res.returncode == 2 and "already holds files" in res.stderr and (tmp_path / "b" / "x").read_text() == "kept"
 
 
@@ -228,6 +241,7 @@ def test_avis_view_refuses_log_with_live_and_a_used_live_folder(tmp_path):
     assert (tmp_path / "live" / "run.h5").read_text() == "an earlier run"
 
 
+@pytest.mark.slow
 def test_the_io_benchmark_reports_a_watchdog_trip_as_its_result():
     """bench_hardware_io.py when its plant server stalls (SIGSTOP): the trip and the rate until then are printed,
     exit status 1, no WatchdogTrip traceback."""

@@ -13,6 +13,7 @@ def _ratio(log, plant_params):
     return log["stage_theta"][-1] / StageFeedforward(plant_params).theta
 
 
+@pytest.mark.slow
 def test_adaptation_moves_the_stage_parameters_from_ten_percent_towards_the_truth(tmp_path):
     summary = simulate(SimulationConfig(scenario="adaptive", duration=3.0, adapt_start_s=1.0), tmp_path,
                        progress=False)

@@ -155,6 +155,7 @@ def test_bad_input_is_named(server, model, tmp_path):
             ViewerServer(port=port).start()
 
 
+@pytest.mark.slow
 def test_live_view_publishes_at_the_display_rate(server, model):
     from avis_mb.io.loop import run_loop
     from avis_mb.sim.plant import Plant

@@ -254,12 +254,14 @@ def integrate(avis: AvisModel, damping: bool, duration: float, dt: float) -> tup
     return energy, dissipated
 
 
+@pytest.mark.slow
 def test_energy_is_conserved_without_dampers(avis):
     energy, _ = integrate(avis, False, duration=0.05, dt=2e-5)
     drift = np.max(np.abs(energy - energy[0])) / energy[0]
     assert drift < 1e-11, f"relative energy drift {drift:.2e}"
 
 
+@pytest.mark.slow
 def test_energy_lost_is_the_damper_dissipation(avis):
     energy, dissipated = integrate(avis, True, duration=0.2, dt=4e-5)
     assert energy[-1] < 0.5 * energy[0], "the dampers should take a good part of the energy"
