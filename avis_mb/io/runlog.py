@@ -1,4 +1,4 @@
-"""Run logs: every sample of a run in one HDF5 file, written so that an interrupted run keeps what it had.
+"""Run logs: the samples of a run in one HDF5 file, written so that an interrupted run keeps what it had.
 
 Rows are buffered and appended to resizable datasets every ``chunk`` samples
 (and on close), each time flushed to disk; ``attrs["n_samples"]`` always
@@ -31,6 +31,31 @@ e_filt_base    (N, 6)  filtered error of the base adaptation [V] (NaN without it
 File attributes: ``parameters`` (the plant's parameter set, JSON),
 ``controller_parameters`` (JSON), ``git_revision``, ``scenario``, ``seed``,
 ``fs_hz``, ``n_samples``, ``complete`` and any others the caller passes.
+
+Compact logs
+------------
+A log may keep only every n-th sample, only some channels, and compress its datasets
+(:class:`RunLog` ``every``, ``channels``, ``compression``).  Its attributes say so:
+
+================== ==========================================================================
+attribute          meaning
+================== ==========================================================================
+``fs_hz``          rate of the rows in the file [Hz]: the loop's rate / ``log_every``
+``loop_fs_hz``     rate of the loop that produced them [Hz] (the caller's ``fs_hz``)
+``log_every``      rows kept: loop samples 0, n, 2n, ... (1: every sample)
+``log_channels``   the channels written (JSON list, row order; ``t`` always); the others are absent
+``compression``    ``"none"`` or ``"gzip-N"``: HDF5's deflate filter at level N after its shuffle
+                   filter, which every HDF5 reader decodes
+``n_samples``      rows on disk
+``loop_samples``   loop samples committed when the rows were last written (after a normal end:
+                   all); ``n_samples == ceil(loop_samples / log_every)``.  ``samples_run``, if the
+                   loop runner records it, counts the same loop samples.
+================== ==========================================================================
+
+Thinning drops samples without an anti-alias filter: spectra of a thinned log hold what lay
+above its Nyquist frequency folded back.  Logs written before these attributes existed have
+none of them and every channel at the loop's rate; :func:`read_log` and :func:`log_fs_hz` read
+both kinds alike.  :func:`iter_log` reads a long log in blocks of rows, in constant memory.
 """
 
 from __future__ import annotations
@@ -39,17 +64,18 @@ import json
 import shutil
 import subprocess
 from pathlib import Path
-from typing import Any
+from typing import Any, Iterator, Sequence
 
 import h5py
 import numpy as np
 from numpy.typing import NDArray
 
-from avis_mb.model.errors import AvisError
+from avis_mb.model.errors import AvisError, ConfigError
 from avis_mb.model.parameters import nominal_fs_hz
 from avis_mb.model.layout import LOG_CHANNELS, LOG_ROW
 
-__all__ = ["CHANNELS", "COLUMNS", "RunLog", "read_log", "log_fs_hz", "git_revision", "LogError", "StorageError"]
+__all__ = ["CHANNELS", "COLUMNS", "COMPRESSIONS", "RunLog", "read_log", "iter_log", "log_fs_hz", "git_revision",
+           "LogError", "StorageError"]
 
 Array = NDArray[np.float64]
 
@@ -122,30 +148,147 @@ def _installed_revision() -> str:
         return "unknown"
 
 
+COMPRESSIONS: tuple[str, ...] = ("none", "gzip", *(f"gzip-{level}" for level in range(1, 10)))
+"""Values of :class:`RunLog` ``compression``: none, or HDF5's deflate filter (``gzip``: level 1, ``gzip-N``:
+level N, 1 fastest to 9 smallest), always after the shuffle filter.  Only filters built into every HDF5
+library are offered, so that any HDF5 reader (MATLAB, h5py, HDFView, the C library) opens the file."""
+
+
+def _log_channels(channels: Sequence[str] | None, what: str) -> tuple[str, ...]:
+    """The channels to write or read, in row order: all of :data:`CHANNELS` for None.
+
+    Parameters
+    ----------
+    channels : sequence of str, optional
+        Channel names (any order, repeats allowed).
+    what : str
+        Who asks, for the message (e.g. the file).
+
+    Returns
+    -------
+    tuple of str
+        The names in the order of :data:`CHANNELS`.
+
+    Raises
+    ------
+    ConfigError
+        If a name is not a channel (a bare string, too); the message names it and the allowed ones.
+    """
+    if channels is None:
+        return tuple(CHANNELS)
+    if isinstance(channels, str):
+        raise ConfigError(f"{what}: channels must be a list of names, not the string {channels!r}")
+    unknown = [name for name in channels if name not in CHANNELS]
+    if unknown:
+        raise ConfigError(f"{what}: unknown log channel(s) {', '.join(map(repr, unknown))} "
+                          f"(allowed: {', '.join(CHANNELS)})")
+    wanted = set(channels)
+    return tuple(name for name in CHANNELS if name in wanted)
+
+
+def _compression(compression: str | None, what: str) -> tuple[str, dict[str, Any]]:
+    """The label recorded in ``attrs["compression"]`` and the h5py dataset options of a compression setting.
+
+    Parameters
+    ----------
+    compression : str, optional
+        One of :data:`COMPRESSIONS` (case-insensitive), or None for none.
+    what : str
+        Who asks, for the message.
+
+    Returns
+    -------
+    label : str
+        ``"none"`` or ``"gzip-N"``.
+    options : dict
+        Keyword arguments for :meth:`h5py.Group.create_dataset` (empty for none).
+
+    Raises
+    ------
+    ConfigError
+        If the setting is not one of :data:`COMPRESSIONS`.
+    """
+    name = "none" if compression is None else str(compression).strip().lower()
+    if name not in COMPRESSIONS:
+        raise ConfigError(f"{what}: unknown log compression {compression!r} (allowed: {', '.join(COMPRESSIONS)}; "
+                          "only filters every HDF5 reader has)")
+    if name == "none":
+        return name, {}
+    level = 1 if name == "gzip" else int(name.split("-")[1])
+    return f"gzip-{level}", {"compression": "gzip", "compression_opts": level, "shuffle": True}
+
+
+def _rate_hz(attrs: dict[str, Any]) -> float:
+    """``fs_hz`` of a file's (or a caller's) attributes, else the ``io.fs_hz`` of their ``parameters``, else
+    the nominal parameter set's rate [Hz]."""
+    if attrs.get("fs_hz"):
+        return float(attrs["fs_hz"])
+    params = attrs.get("parameters")
+    if isinstance(params, dict) and isinstance(params.get("io"), dict) and "fs_hz" in params["io"]:
+        return float(params["io"]["fs_hz"])
+    return nominal_fs_hz()
+
+
 class RunLog:
     """Append-only HDF5 log of one run.
+
+    The caller fills :meth:`row` and calls :meth:`commit` once per loop sample; with ``every`` > 1 only
+    loop samples 0, n, 2n, ... become rows (a skipped sample's row is written over by the next one).
 
     Parameters
     ----------
     path : Path
         File to create (overwritten).
     metadata : dict
-        File attributes; dicts and lists are stored as JSON.
+        File attributes; dicts and lists are stored as JSON.  Its ``fs_hz`` is the loop's rate [Hz]
+        (default: the ``io.fs_hz`` of its ``parameters``, else the nominal parameter set's rate); the
+        file records it as ``loop_fs_hz`` and the rate of its rows, ``fs_hz / every``, as ``fs_hz``.
     chunk : int, optional
-        Rows buffered between writes (default one second at the metadata's ``fs_hz``, or at the
-        nominal parameter set's rate).
+        Rows buffered between writes (default one second of rows: ``fs_hz / every``).
+    every : int, optional
+        Keep every n-th loop sample (default 1: all), recorded as ``log_every``.  The samples are
+        dropped, not filtered: a spectrum of the rows folds what lies above ``fs_hz / (2 every)`` back
+        below it, and RMS values and maxima are those of the kept samples.
+    channels : sequence of str, optional
+        The channels of :data:`CHANNELS` to write (default all; ``t`` is always written), recorded as
+        ``log_channels``.  The others get no dataset; their columns of :meth:`row` may still be filled.
+    compression : str, optional
+        One of :data:`COMPRESSIONS` (default None: none), recorded as ``compression``.
+
+    Raises
+    ------
+    ConfigError
+        For an unknown channel or compression, or ``every`` or ``chunk`` < 1 (before any file is made).
+    StorageError
+        If the file cannot be created or written.
     """
 
-    def __init__(self, path: str | Path, metadata: dict[str, Any], chunk: int | None = None) -> None:
-        if chunk is None:
-            chunk = max(1, int(round(float(metadata.get("fs_hz") or nominal_fs_hz()))))
+    def __init__(self, path: str | Path, metadata: dict[str, Any], chunk: int | None = None, *, every: int = 1,
+                 channels: Sequence[str] | None = None, compression: str | None = None) -> None:
         self.path = Path(path)
+        if isinstance(every, bool) or not isinstance(every, (int, np.integer)) or every < 1:
+            raise ConfigError(f"{self.path}: every must be a whole number >= 1 (got {every!r})")
+        self.every = int(every)
+        names = _log_channels(channels, str(self.path))
+        self.channels: tuple[str, ...] = names if "t" in names else _log_channels(("t", *names), str(self.path))
+        """The channels written, in row order."""
+        self.compression, filters = _compression(compression, str(self.path))
+        loop_fs = _rate_hz(metadata)
+        self.fs_hz = loop_fs / self.every
+        """Rate of the rows written [Hz]."""
+        if chunk is None:
+            chunk = max(1, int(round(self.fs_hz)))
+        if chunk < 1:
+            raise ConfigError(f"{self.path}: chunk must be >= 1 row (got {chunk!r})")
         self.failed: str | bool = False
         """False, or the storage error that ended the writing (the rows on disk before it stay)."""
         self._fill = 0
+        self._skip = 0  # loop samples still to drop before the next kept one
         self.n_samples = 0
+        """Rows on disk."""
         self.chunk = chunk
         self._buf = np.full((chunk, ROW_WIDTH), np.nan)
+        self._row_bytes = 8 * sum(COLUMNS[name].stop - COLUMNS[name].start for name in self.channels)
         try:
             self.path.parent.mkdir(parents=True, exist_ok=True)
             free = shutil.disk_usage(self.path.parent).free
@@ -158,17 +301,26 @@ class RunLog:
         try:
             for key, value in metadata.items():
                 self._file.attrs[key] = json.dumps(value) if isinstance(value, (dict, list)) else value
-            self._file.attrs["n_samples"] = 0
-            self._file.attrs["complete"] = False
-            for name, (shape, unit, desc) in CHANNELS.items():
+            self._file.attrs.update({
+                "fs_hz": self.fs_hz, "loop_fs_hz": loop_fs, "log_every": self.every,
+                "log_channels": json.dumps(list(self.channels)), "compression": self.compression,
+                "n_samples": 0, "loop_samples": 0, "complete": False})
+            for name in self.channels:
+                shape, unit, desc = CHANNELS[name]
                 ds = self._file.create_dataset(name, shape=(0, *shape), maxshape=(None, *shape), dtype="f8",
-                                               chunks=(min(chunk, 4096), *shape))
+                                               chunks=(min(chunk, 4096), *shape), **filters)
                 ds.attrs["unit"], ds.attrs["description"] = unit, desc
             self._file.flush()
         except (OSError, RuntimeError) as exc:
             self.failed = f"{type(exc).__name__}: {exc}".splitlines()[0]
             self._abandon()
             raise StorageError(f"{self.path}: cannot write the run log ({self._cause(exc)})") from None
+
+    @property
+    def loop_samples(self) -> int:
+        """Loop samples committed so far (kept and skipped)."""
+        kept = self.n_samples + self._fill
+        return kept * self.every - self._skip if kept else 0
 
     def row(self) -> Array:
         """The next row, a view to fill in place with the columns of :data:`COLUMNS` (then :meth:`commit`).
@@ -183,7 +335,13 @@ class RunLog:
         return self._buf[self._fill]
 
     def commit(self) -> None:
-        """Finish the current row; writes the buffer to disk when it is full."""
+        """Finish the current loop sample: keep its row (one in ``every``), write the buffer when it is full."""
+        if self._skip:
+            self._skip -= 1
+            if not self._skip:  # the next sample is kept: it starts from a blank row, not from the skipped ones
+                self._buf[self._fill] = np.nan
+            return
+        self._skip = self.every - 1
         self._fill += 1
         if self._fill == self.chunk:
             self._write()
@@ -192,11 +350,11 @@ class RunLog:
         """Refuse to write ``n_rows`` more unless the disk has room for them and a reserve.
 
         HDF5 cannot be trusted once a write failed half-way (the file may not open again), so the free
-        space is checked first: twice the rows' bytes and :data:`RESERVE_BYTES` for the file's own
-        records.  Short of it the file is closed intact, marked incomplete with the reason, and a
-        :class:`StorageError` names it; the rows written before stay readable.
+        space is checked first: twice the rows' bytes (uncompressed, of the channels written) and
+        :data:`RESERVE_BYTES` for the file's own records.  Short of it the file is closed intact, marked
+        incomplete with the reason, and a :class:`StorageError` names it; the rows written before stay readable.
         """
-        need = 2 * n_rows * ROW_WIDTH * 8 + RESERVE_BYTES
+        need = 2 * n_rows * self._row_bytes + RESERVE_BYTES
         try:
             free = shutil.disk_usage(self.path.parent).free
         except OSError:  # cannot tell: let the write itself report
@@ -215,15 +373,19 @@ class RunLog:
 
     def _write(self) -> None:
         n = self._fill
-        if n == 0 or self.failed:
+        if self.failed:
+            return
+        if n == 0:
+            self._file.attrs["loop_samples"] = self.loop_samples
             return
         self._room_for(n)
         try:
-            for name, (shape, _, _) in CHANNELS.items():
+            for name in self.channels:
                 ds = self._file[name]
                 ds.resize(self.n_samples + n, axis=0)
-                ds[self.n_samples:] = self._buf[:n, COLUMNS[name]].reshape(n, *shape)
+                ds[self.n_samples:] = self._buf[:n, COLUMNS[name]].reshape(n, *CHANNELS[name][0])
             self._file.attrs["n_samples"] = self.n_samples + n
+            self._file.attrs["loop_samples"] = self.loop_samples
             self._file.flush()
         except (OSError, RuntimeError) as exc:  # full disk, quota, a vanished or read-only folder
             self.failed = f"{type(exc).__name__}: {exc}".splitlines()[0]
@@ -280,7 +442,7 @@ class RunLog:
 
 
 def log_fs_hz(log: dict[str, Any]) -> float:
-    """The sample rate of a run log [Hz].
+    """The rate of the rows of a run log [Hz].
 
     Parameters
     ----------
@@ -290,56 +452,161 @@ def log_fs_hz(log: dict[str, Any]) -> float:
     Returns
     -------
     float
-        Its ``fs_hz`` attribute, else the ``io.fs_hz`` of its ``parameters`` attribute, else the
-        nominal parameter set's rate.
+        Its ``fs_hz`` attribute (a thinned log records its rows' rate there), else the ``io.fs_hz`` of
+        its ``parameters`` attribute, else the nominal parameter set's rate, divided by its
+        ``log_every`` (1 if absent).
     """
     attrs = log.get("attrs", {})
     if "fs_hz" in attrs:
         return float(attrs["fs_hz"])
-    params = attrs.get("parameters")
-    if isinstance(params, dict) and isinstance(params.get("io"), dict) and "fs_hz" in params["io"]:
-        return float(params["io"]["fs_hz"])
-    return nominal_fs_hz()
+    return _rate_hz(attrs) / int(attrs.get("log_every", 1))
 
 
-def read_log(path: str | Path) -> dict[str, Any]:
+def _decoded_attrs(f: h5py.File) -> dict[str, Any]:
+    """A file's attributes: strings starting with ``{`` or ``[`` decoded from JSON where they parse, numpy
+    scalars as Python scalars."""
+    attrs = {}
+    for key, value in f.attrs.items():
+        if isinstance(value, str) and value[:1] in "{[":
+            try:
+                value = json.loads(value)
+            except json.JSONDecodeError:
+                pass
+        attrs[key] = value.item() if isinstance(value, np.generic) else value
+    return attrs
+
+
+def _written_channels(f: h5py.File, path: Path) -> tuple[str, ...]:
+    """The channels a log holds: its ``log_channels`` attribute, else all of :data:`CHANNELS`.
+
+    Raises
+    ------
+    LogError
+        If one of them has no dataset, or ``log_channels`` is not a list of channel names.
+    """
+    listed = f.attrs.get("log_channels")
+    if listed is None:
+        names = tuple(CHANNELS)
+    else:
+        try:
+            decoded = json.loads(listed)
+            names = _log_channels(decoded, str(path)) if isinstance(decoded, list) else None
+        except (TypeError, json.JSONDecodeError, ConfigError):
+            names = None
+        if names is None:
+            raise LogError(f"{path}: not an avis run log (log_channels is {listed!r}, not a list of channels)")
+    missing = [name for name in names if name not in f]
+    if missing:
+        raise LogError(f"{path}: not an avis run log (missing channel(s) {', '.join(missing)})")
+    return names
+
+
+def _open_log(path: Path) -> h5py.File:
+    """Open a run log for reading; LogError if it is missing or not HDF5."""
+    if not path.exists():
+        raise LogError(f"{path}: no such run log")
+    try:
+        return h5py.File(path, "r")
+    except OSError as exc:
+        raise LogError(f"{path}: not readable as HDF5 ({exc})") from None
+
+
+def read_log(path: str | Path, channels: Sequence[str] | None = None) -> dict[str, Any]:
     """Read a run log: the datasets as arrays and ``attrs`` (JSON attributes decoded).
 
     Parameters
     ----------
     path : str or Path
-        HDF5 file written by :class:`RunLog` (possibly of an interrupted run).
+        HDF5 file written by :class:`RunLog` (possibly of an interrupted run, thinned, with some
+        channels or compressed).
+    channels : sequence of str, optional
+        Read only these channels of :data:`CHANNELS` (default: every channel the log has).
 
     Returns
     -------
     dict of str to object
-        Each channel of :data:`CHANNELS` as an ndarray of shape (N, ...) in its unit (SI), and
-        ``"attrs"``: the file attributes, strings starting with ``{`` or ``[`` decoded from JSON
-        where they parse, numpy scalars as Python scalars.
+        Each channel read as an ndarray of shape (N, ...) in its unit (SI), one row per row of the log
+        (at :func:`log_fs_hz`), and ``"attrs"``: the file attributes, strings starting with ``{`` or
+        ``[`` decoded from JSON where they parse, numpy scalars as Python scalars.  A channel its
+        writer left out (not in ``attrs["log_channels"]``) is absent.
 
     Raises
     ------
     LogError
-        If the file is missing, not HDF5, or lacks a channel of :data:`CHANNELS`.
+        If the file is missing, not HDF5, or lacks a channel it should have: one of its
+        ``log_channels``, or, for a log without that attribute, any of :data:`CHANNELS`.
+    ConfigError
+        If ``channels`` names something that is not a channel.
     """
     path = Path(path)
-    if not path.exists():
-        raise LogError(f"{path}: no such run log")
+    wanted = _log_channels(channels, str(path))
+    f = _open_log(path)
     try:
-        with h5py.File(path, "r") as f:
-            missing = [name for name in CHANNELS if name not in f]
-            if missing:
-                raise LogError(f"{path}: not an avis run log (missing channel(s) {', '.join(missing)})")
-            out: dict[str, Any] = {name: f[name][...] for name in CHANNELS}
-            attrs = {}
-            for key, value in f.attrs.items():
-                if isinstance(value, str) and value[:1] in "{[":
-                    try:
-                        value = json.loads(value)
-                    except json.JSONDecodeError:
-                        pass
-                attrs[key] = value.item() if isinstance(value, np.generic) else value
-            out["attrs"] = attrs
+        with f:
+            present = _written_channels(f, path)
+            out: dict[str, Any] = {name: f[name][...] for name in wanted if name in present}
+            out["attrs"] = _decoded_attrs(f)
             return out
     except OSError as exc:
         raise LogError(f"{path}: not readable as HDF5 ({exc})") from None
+
+
+def iter_log(path: str | Path, channels: Sequence[str] | None, start: int = 0,
+             chunk: int = 65536) -> Iterator[dict[str, Array]]:
+    """Read a run log in blocks of rows, for statistics over a long run in constant memory.
+
+    The file is checked when this is called (a missing file or channel raises at once, not on the
+    first block) and held open while the blocks are read.
+
+    Parameters
+    ----------
+    path : str or Path
+        HDF5 file written by :class:`RunLog`.
+    channels : sequence of str, optional
+        The channels of :data:`CHANNELS` to read; None: every channel the log has.  A channel its
+        writer left out (not in ``attrs["log_channels"]``) is absent from the blocks, as in :func:`read_log`.
+    start : int, optional
+        First row to read (rows are at :func:`log_fs_hz`, so row ``k`` is at ``t[k]`` [s]).
+    chunk : int, optional
+        Rows per block, at most (default 65536: 7.3 s at 9 kHz, 3.1 MB for a six-axis channel).
+
+    Yields
+    ------
+    dict of str to ndarray
+        The rows ``start + i*chunk`` up to ``start + (i+1)*chunk`` (fewer in the last block) of each
+        channel, shape (rows, ...), in the channel's unit (SI).  Concatenated, the blocks equal
+        ``read_log(path)[name][start:]``.
+
+    Raises
+    ------
+    LogError
+        As :func:`read_log`.
+    ConfigError
+        If ``channels`` names something that is not a channel, or ``start`` < 0 or ``chunk`` < 1.
+
+    Examples
+    --------
+    RMS of the true base acceleration over a run, block by block::
+
+        total, n = np.zeros(6), 0
+        for block in iter_log("run.h5", ["a_i_true"]):
+            total += np.sum(block["a_i_true"] ** 2, axis=0)
+            n += len(block["a_i_true"])
+        rms = np.sqrt(total / n)  # [m/s^2, rad/s^2]
+    """
+    path = Path(path)
+    wanted = _log_channels(channels, str(path))
+    if start < 0 or chunk < 1:
+        raise ConfigError(f"{path}: iter_log needs start >= 0 and chunk >= 1 (got start={start}, chunk={chunk})")
+    with _open_log(path) as f:
+        names = tuple(name for name in wanted if name in _written_channels(f, path))
+    return _blocks(path, names, int(start), int(chunk))
+
+
+def _blocks(path: Path, names: tuple[str, ...], start: int, chunk: int) -> Iterator[dict[str, Array]]:
+    """The blocks of :func:`iter_log` (the file opened on the first one, closed after the last)."""
+    with _open_log(path) as f:
+        rows = min((f[name].shape[0] for name in names), default=0)
+        for first in range(start, rows, chunk):
+            last = min(first + chunk, rows)
+            yield {name: f[name][first:last] for name in names}
