@@ -18,10 +18,8 @@ in parallel over ``--jobs`` processes.  Per seed the table gives:
   reference after ``--residual-from`` seconds, divided by the ``fb+ff-linear`` run's on the same
   seed, per harmonic, and its maximum.
 
-A seed's floor motion is synthesised over the whole run (random phases per FFT bin of ``duration``
-seconds), so it depends on ``--duration`` too: seed 11 of a 3 s run is another floor than seed 11
-of a 40 s run (``SimulationConfig.floor_duration_s`` rebuilds a long run's floor for a short rerun;
-seed 11 of a 40 s run ran away at switch-on before the switch-on limit of the base adaptation's prior).
+A seed's floor motion does not depend on ``--duration`` (:class:`avis_mb.sim.disturbances.FloorStream`):
+the first seconds of a 40 s run can be rerun alone.
 
 It writes ``montecarlo.md`` (the table), ``montecarlo.csv``, ``montecarlo.png`` and
 ``summary.txt`` (the one-line summary, also printed last) into ``--out``, and

@@ -42,7 +42,7 @@ def main() -> int:
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
     server = subprocess.Popen([sys.executable, "-m", "avis_mb.app.cli", "plant-server", "--port", str(port),
-                               "--floor-seconds", str(args.seconds + 1), *(["--spin"] if args.spin else [])],
+                               *(["--spin"] if args.spin else [])],
                               stdout=subprocess.PIPE, text=True)
     server.stdout.readline()
     n = int(args.seconds * args.fs)

@@ -5,9 +5,9 @@ adapted from 1 s on, defaults otherwise) twice per seed: with the stage adaptati
 judged by the plain filtered error of (3.46), N [P2_hat^-1 e + I_fb], which reflects
 the parameters in use when the encoder was read, and by the modified one,
 N [P2_hat^-1 e + I_fb + I_ff] - (N psi)^T theta, the error of the current parameters
-(the default, see :mod:`controllers.stage_adaptation`).  The floor is synthesised over
-``--floor-duration`` seconds (default 40: the first seconds of the 40 s runs of
-``scripts/adaptation_montecarlo.py``, see ``SimulationConfig.floor_duration_s``).
+(the default, see :mod:`controllers.stage_adaptation`).  A seed's floor does not depend on the run's
+length (:class:`avis_mb.sim.disturbances.FloorStream`): these are the first seconds of the 40 s runs of
+``scripts/adaptation_montecarlo.py``.
 
 Per seed and form the table gives the stage error's maximum |r - x_m| in the 0.5 s before
 switch-on and after it (with its time), the lowest m_eq / true and the highest m_eq k/m / true
@@ -54,7 +54,7 @@ START_S = 1.0
 PRE_S = 0.5  # the window before switch-on (the stroke is faded in over 0.32 s)
 
 
-def run(seed: int, form: str, duration: float, floor_duration: float, out: Path) -> dict:
+def run(seed: int, form: str, duration: float, out: Path) -> dict:
     """One adaptive run with the stage adaptation's error ``form``; its log read back.
 
     Parameters
@@ -63,8 +63,8 @@ def run(seed: int, form: str, duration: float, floor_duration: float, out: Path)
         Floor and sensor-noise seed.
     form : str
         "plain" or "modified".
-    duration, floor_duration : float
-        Simulated time and length of the synthesised floor record [s].
+    duration : float
+        Simulated time [s].
     out : Path
         Folder of the run (``run.h5``, ``summary.json``).
 
@@ -74,7 +74,7 @@ def run(seed: int, form: str, duration: float, floor_duration: float, out: Path)
         The log's channels (:func:`avis_mb.io.runlog.read_log`).
     """
     config = SimulationConfig(scenario="adaptive", duration=duration, seed=seed, adapt_start_s=START_S,
-                              floor_duration_s=max(floor_duration, duration), extra={"stage_error": form})
+                              extra={"stage_error": form})
     simulate(config, out, progress=False)
     return read_log(out / "run.h5")
 
@@ -209,7 +209,7 @@ def plot(logs: dict[str, dict], true: np.ndarray, seed: int, path: Path) -> None
     axes[3].set_ylabel("plain form, rebuilt\nfrom the log [mA]")
     for ax in axes:
         ax.set_xlabel(f"time after the adaptation's switch-on at {START_S:g} s [ms]", fontsize=8)
-    axes[0].set_title(f"Stage adaptation switch-on, adaptive scenario, seed {seed} (floor of a 40 s run)\n"
+    axes[0].set_title(f"Stage adaptation switch-on, adaptive scenario, seed {seed}\n"
                       "plain form: m_eq to its bound 0, m_eq k/m past the truth, the error doubles; "
                       "modified: no overshoot", fontsize=10)
     axes[3].set_title("why (zoom): the plain form's innovation keeps showing the old parameters' error for ~9 ms\n"
@@ -230,8 +230,6 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seeds", type=int, default=1, help="number of seeds (default 1)")
     parser.add_argument("--first-seed", type=int, default=11, help="first seed (default 11), the figure's")
     parser.add_argument("--duration", type=float, default=1.3, help="simulated time per run [s] (default 1.3)")
-    parser.add_argument("--floor-duration", type=float, default=40.0,
-                        help="length of the synthesised floor record [s] (default 40)")
     parser.add_argument("--quiet", action="store_true")
     args = parser.parse_args(argv)
     if args.seeds < 1 or not args.duration > START_S + 0.2:
@@ -242,7 +240,7 @@ def main(argv: list[str] | None = None) -> int:
     for seed in range(args.first_seed, args.first_seed + args.seeds):
         logs = {}
         for form in FORMS:
-            logs[form] = run(seed, form, args.duration, args.floor_duration, args.out / f"seed_{seed:03d}" / form)
+            logs[form] = run(seed, form, args.duration, args.out / f"seed_{seed:03d}" / form)
             rows.append({"seed": seed, "form": form, **figures(logs[form], true)})
             if not args.quiet:
                 r = rows[-1]

@@ -21,7 +21,7 @@ from avis_mb.io.sim_io import SimulatedIO
 from avis_mb.model.errors import ConfigError
 from avis_mb.model.legs import leg_geometry
 from avis_mb.model.parameters import load_parameters, nominal_parameters
-from avis_mb.sim.disturbances import FloorSpectrum, floor_motion
+from avis_mb.sim.disturbances import FloorSpectrum, FloorStream
 from avis_mb.sim.experiment import ExperimentPlant
 from avis_mb.sim.plant import Plant
 from controllers.leg_frames import LegFrames
@@ -29,7 +29,6 @@ from controllers.reference import JerkSquareWave
 
 ROOT = Path(__file__).resolve().parent.parent
 FS = 9000.0
-FLOOR_S = 2.0
 
 
 def _script():
@@ -128,7 +127,7 @@ def test_plant_server_serves_the_experiment_plant(tmp_path):
     n, seed = 1500, 2
     port = _free_udp_port()
     proc = subprocess.Popen([sys.executable, "-m", "avis_mb.app.cli", "plant-server", "--plant", "experiment",
-                             "--port", str(port), "--floor-seconds", str(FLOOR_S)], stdout=subprocess.PIPE,
+                             "--port", str(port)], stdout=subprocess.PIPE,
                             text=True, cwd=ROOT)
     try:
         line = proc.stdout.readline()
@@ -147,7 +146,7 @@ def test_plant_server_serves_the_experiment_plant(tmp_path):
     assert res.samples == n and not io.fault and counters["steps"] >= n
     plant = ExperimentPlant(params, FS)
     plant.static_equilibrium()
-    local_io = SimulatedIO(plant, floor_motion(FloorSpectrum(level="VC-D"), int(FLOOR_S * FS), FS, seed=seed),
+    local_io = SimulatedIO(plant, FloorStream(FloorSpectrum(level="VC-D"), FS, seed),
                            seed=seed + 1)
     ctrl, ref = _controller(params)
     run_loop(local_io, ctrl, ref, n, RunLog(tmp_path / "local.h5", {"fs_hz": FS}))

@@ -13,7 +13,7 @@ import scipy.signal as sig
 from scipy.integrate import cumulative_trapezoid
 
 from avis_mb.sim import disturbances
-from avis_mb.sim.disturbances import FloorSpectrum, floor_motion
+from avis_mb.sim.disturbances import FloorSpectrum, FloorStream, floor_motion
 
 FS = 500.0  # Hz: the criterion's band ends at 80 Hz, so 500 Hz resolves everything of interest
 T = 256.0  # s of floor motion
@@ -93,3 +93,41 @@ def test_the_level_scales_as_the_criterion_velocity_squared(monkeypatch):
     monkeypatch.setitem(disturbances.VC_CURVES, "VC-D", disturbances.VC_CURVES["VC-D"] * np.sqrt(2))
     two = _welch_band_power(floor_motion(FloorSpectrum(level="VC-D"), N, FS, seed=5).v[:, 0])
     np.testing.assert_allclose(two / base, 2.0, rtol=1e-9)
+
+
+def test_the_stream_has_the_criterion_per_band():
+    """FloorStream (filtered white noise, overlap-add): Welch per band within the Gaussian scatter of the
+    first test, translations and rotations, 256 s at 500 Hz (eight blocks)."""
+    motion = FloorStream(FloorSpectrum(level="VC-D"), FS, seed=3, block=1 << 14).motion(N)
+    v = VC_UM_S["VC-D"] * 1e-6
+    expected = _band_velocity_power(v)
+    tol = 3 / np.sqrt(0.2316 * CENTRES * T)
+    for axis, scale in ((0, 1.0), (2, 1.0), (3, 1 / ROTATION_LENGTH**2)):
+        got = _welch_band_power(motion.v[:, axis])
+        assert np.all(np.abs(got / (expected * scale) - 1) < tol), (axis, np.round(got / (expected * scale) - 1, 3))
+        assert abs(got.sum() / (expected.sum() * scale) - 1) < 0.05
+
+
+def test_a_streamed_sample_does_not_depend_on_the_run_length_or_the_order_asked():
+    """Sample k of a seed is one value: read in order, read out of order after a restart, read from a
+    second stream; another seed gives another floor."""
+    spectrum = FloorSpectrum(level="VC-D")
+    ref = FloorStream(spectrum, 9000.0, seed=4, block=4096).motion(20000)
+    other = FloorStream(spectrum, 9000.0, seed=4, block=4096)
+    for k in (15000, 3, 4095, 4096, 19999, 0, 8191):
+        np.testing.assert_array_equal(other.row(k), np.stack([ref.q[k], ref.v[k], ref.a[k]]))
+    assert not np.allclose(FloorStream(spectrum, 9000.0, seed=5, block=4096).motion(2000).a, ref.a[:2000])
+    only_z = FloorStream(FloorSpectrum(level="VC-D", axes=("z",)), 9000.0, seed=4, block=4096).motion(2000)
+    assert np.all(only_z.a[:, [0, 1, 3, 4, 5]] == 0) and np.all(only_z.a[:, 2] == ref.a[:2000, 2])
+
+
+def test_streamed_pose_velocity_and_acceleration_are_consistent_across_blocks():
+    """Central differences of the pose give the velocity, of the velocity the acceleration, at 9 kHz over
+    22 s (more than five blocks and their seams): to 0.1 % and 1 % of their RMS (the difference
+    quotient's own error, (w dt)^2 / 6 over the 80 Hz band and its roll-off)."""
+    m = FloorStream(FloorSpectrum(level="VC-D"), 9000.0, seed=1).motion(200000)
+    dt = 1 / 9000.0
+    for x, dx in ((m.q, m.v), (m.v, m.a)):
+        fd = (x[2:] - x[:-2]) / (2 * dt)
+        rel = np.std(fd - dx[1:-1], axis=0) / np.std(dx[1:-1], axis=0)
+        assert np.all(rel < (1e-3 if x is m.q else 1e-2)), rel

@@ -15,7 +15,7 @@ import pytest
 
 from avis_mb import AvisModel
 from avis_mb.io import protocol as proto
-from avis_mb.sim.disturbances import FloorSpectrum, floor_motion
+from avis_mb.sim.disturbances import FloorSpectrum, FloorStream
 from avis_mb.io.interface import Command
 from avis_mb.io.loop import run_loop
 from avis_mb.io.net_io import FaultError, NetworkIO, WatchdogTrip
@@ -30,7 +30,6 @@ from controllers.reference import JerkSquareWave
 
 ROOT = Path(__file__).resolve().parent.parent
 FS = 9000.0
-FLOOR_S = 3.0
 
 
 def _free_udp_port() -> int:
@@ -45,7 +44,7 @@ class Server:
     def __init__(self, *extra: str) -> None:
         self.port = _free_udp_port()
         self.proc = subprocess.Popen([sys.executable, "-m", "avis_mb.app.cli", "plant-server", "--port", str(self.port),
-                                      "--floor-seconds", str(FLOOR_S), *extra], stdout=subprocess.PIPE, text=True,
+                                      *extra], stdout=subprocess.PIPE, text=True,
                                      cwd=ROOT)
         assert "plant server on udp://127.0.0.1" in self.proc.stdout.readline()
 
@@ -72,7 +71,7 @@ def _in_process(n: int, seed: int, path: Path) -> dict:
     p = nominal_parameters()
     plant = Plant(AvisModel(p), FS)
     plant.static_equilibrium()
-    io = SimulatedIO(plant, floor_motion(FloorSpectrum(level="VC-D"), int(FLOOR_S * FS), FS, seed=seed), seed=seed + 1)
+    io = SimulatedIO(plant, FloorStream(FloorSpectrum(level="VC-D"), FS, seed), seed=seed + 1)
     ctrl, ref = _controller()
     run_loop(io, ctrl, ref, n, RunLog(path, {"fs_hz": FS}))
     return read_log(path)
@@ -321,3 +320,64 @@ def test_paced_runner_statistics_on_a_scripted_clock(monkeypatch):
         assert res.jitter_us[key] == pytest.approx(np.percentile(late, q) * 1e6, abs=0.3), key
     assert res.jitter_us["max"] == pytest.approx(late.max() * 1e6, abs=0.3)
     assert 15 < res.jitter_us["p99"] < 111  # the scripted lateness shows in the tail, within a period
+
+
+COMPARED = ("t", "a_i_meas", "a_f_meas", "x_m_meas", "u_base", "u_stage", "r", "stage_theta", "e_filt_base",
+            "bad_sample")
+"""The channels a target's log has too (the true signals are NaN there)."""
+
+
+def _control_against_simulate(tmp_path, scenario: str, seed: int, duration: str, *plant: str) -> tuple[dict, dict]:
+    from avis_mb.app import cli
+
+    with Server(*plant) as server:
+        status = cli.main(["control", "--target", f"127.0.0.1:{server.port}", "--scenario", scenario, "--seed",
+                           str(seed), "--duration", duration, "--out", str(tmp_path / "control"), "--quiet", *plant])
+        server.stop()
+    assert status == 0
+    assert cli.main(["simulate", "--scenario", scenario, "--seed", str(seed), "--duration", duration,
+                     "--out", str(tmp_path / "simulate"), "--quiet", *plant]) == 0
+    return read_log(tmp_path / "control" / "run.h5"), read_log(tmp_path / "simulate" / "run.h5")
+
+
+def test_avis_control_against_the_plant_server_gives_the_offline_log_bit_for_bit(tmp_path):
+    """``avis control --target`` against ``avis plant-server`` and ``avis simulate``, same seed, 2 s: every
+    measurement and command equal to the bit (floor motion, sensor noise, controller state), the same
+    clipping (none), and the summary's stage error from the encoder close to the true one."""
+    net, sim = _control_against_simulate(tmp_path, "fb+ff-linear", 3, "2")
+    assert net["attrs"]["n_samples"] == sim["attrs"]["n_samples"] == 18000
+    for name in COMPARED:
+        assert np.array_equal(net[name], sim[name], equal_nan=True), name
+    assert np.all(np.isnan(net["a_i_true"])) and np.all(np.isfinite(sim["a_i_true"]))
+    s_net = json.loads((tmp_path / "control" / "summary.json").read_text())
+    s_sim = json.loads((tmp_path / "simulate" / "summary.json").read_text())
+    assert s_net["status"] == "complete" and s_net["signals"] == "measured" and s_sim["signals"] == "true"
+    assert s_net["clipped_samples"] == s_sim["clipped_samples"] == 0
+    assert s_net["io"]["retries"] == 0 and s_net["target"].startswith("127.0.0.1:")
+    # the encoder's error: the true one plus the encoder's quantisation (1 nm) and the sensor noise
+    assert s_sim["stage_error_max_m"] < s_net["stage_error_max_m"] < s_sim["stage_error_max_m"] + 5e-9
+
+
+@pytest.mark.slow
+def test_avis_control_on_the_experiment_plant_adapting_gives_the_offline_log(tmp_path):
+    """The experiment plant (legs' frames) with the adaptive scenario, 1.5 s: bit for bit as offline."""
+    net, sim = _control_against_simulate(tmp_path, "adaptive", 1, "1.5", "--plant", "experiment")
+    for name in COMPARED:
+        assert np.array_equal(net[name], sim[name], equal_nan=True), name
+
+
+def test_avis_control_refuses_the_plant_side_options_and_reports_a_missing_target(tmp_path, capsys):
+    """The simulated plant's options are the target's; no answer within --start-timeout: one line, exit 1,
+    the summary says failed."""
+    from avis_mb.app import cli
+    from avis_mb.app.scenarios import ScenarioError, control
+
+    with pytest.raises(ScenarioError, match="--no-noise is an option of the simulated plant"):
+        control(SimulationConfig(noise=False), tmp_path / "a", "127.0.0.1", 9)
+    assert cli.main(["control", "--target", "127.0.0.1", "--out", str(tmp_path / "b")]) == 2
+    assert "HOST:PORT" in capsys.readouterr().err
+    status = cli.main(["control", "--target", f"127.0.0.1:{_free_udp_port()}", "--duration", "0.1",
+                       "--start-timeout", "0.3", "--out", str(tmp_path / "c"), "--quiet"])
+    assert status == 1
+    assert "target 127.0.0.1:" in capsys.readouterr().err
+    assert json.loads((tmp_path / "c" / "summary.json").read_text())["status"] == "failed"

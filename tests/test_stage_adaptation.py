@@ -62,8 +62,8 @@ def test_reproduce_adaptation_compares_the_laws(tmp_path, run_script):
 
 
 def _switch_on(tmp_path, stage_error):
-    """Seed 11 (the floor of a 40 s run) to 0.25 s after switch-on: the stage error before and after it."""
-    config = SimulationConfig(scenario="adaptive", duration=1.25, seed=11, floor_duration_s=40.0, adapt_start_s=1.0,
+    """Seed 11 to 0.25 s after switch-on: the stage error before and after it."""
+    config = SimulationConfig(scenario="adaptive", duration=1.25, seed=11, adapt_start_s=1.0,
                               extra={"stage_error": stage_error})
     simulate(config, tmp_path, progress=False)
     log = read_log(tmp_path / "run.h5")

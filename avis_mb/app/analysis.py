@@ -17,7 +17,7 @@ from numpy.typing import NDArray
 from avis_mb.io.runlog import log_fs_hz
 from avis_mb.model.coordinates import AXES
 
-__all__ = ["settled_start", "psd", "harmonic_psd", "line_prominence", "harmonic_table", "plot_chapter4", "plot_identifiability",
+__all__ = ["settled_start", "psd", "StreamingWelch", "harmonic_psd", "line_prominence", "harmonic_table", "plot_chapter4", "plot_identifiability",
            "HARMONICS"]
 
 Array = NDArray[np.float64]
@@ -70,6 +70,70 @@ def psd(x: Array, fs_hz: float, resolution_hz: float = 0.78125) -> tuple[Array, 
     nperseg = int(round(fs_hz / resolution_hz))
     nperseg = min(nperseg, len(x))
     return sig.welch(x, fs_hz, window="hann", nperseg=nperseg, noverlap=nperseg // 2, axis=0)
+
+
+class StreamingWelch:
+    """Welch's PSD (Hann window, 50 % overlap, mean removed per segment) of a signal fed in pieces.
+
+    Equal to :func:`psd` (``scipy.signal.welch``) of the whole signal, with memory of one segment:
+    a run of any length is summarised from its log in chunks.
+
+    Parameters
+    ----------
+    fs_hz : float
+        Sample rate [Hz].
+    nperseg : int
+        Samples per segment (resolution ``fs_hz / nperseg`` [Hz]), even.
+    width : int, optional
+        Columns of the signal (default 1).
+    """
+
+    def __init__(self, fs_hz: float, nperseg: int, width: int = 1) -> None:
+        if nperseg < 2 or nperseg % 2:
+            raise ValueError(f"StreamingWelch: nperseg must be even and >= 2, got {nperseg}")
+        self.fs_hz, self.nperseg, self.step = float(fs_hz), int(nperseg), int(nperseg) - int(nperseg) // 2
+        self._win = sig.get_window("hann", self.nperseg)
+        self._tail = np.zeros((0, width))
+        self._sum = np.zeros((self.nperseg // 2 + 1, width))
+        self.segments = 0
+
+    def update(self, x: Array) -> None:
+        """Feed the next samples.
+
+        Parameters
+        ----------
+        x : ndarray, shape (n,) or (n, width)
+            The signal's next samples [unit].
+        """
+        x = np.asarray(x, dtype=float).reshape(len(x), -1)
+        buf = np.concatenate([self._tail, x]) if len(self._tail) else x
+        n, i = self.nperseg, 0
+        while i + n <= len(buf):
+            seg = buf[i:i + n]
+            spec = np.fft.rfft((seg - seg.mean(axis=0)) * self._win[:, None], axis=0)
+            self._sum += spec.real**2 + spec.imag**2
+            self.segments += 1
+            i += self.step
+        self._tail = buf[i:].copy()
+
+    def result(self) -> tuple[Array, Array]:
+        """Frequencies [Hz] and the PSD [unit^2/Hz] of the samples fed so far (one-sided).
+
+        Returns
+        -------
+        f : ndarray, shape (nperseg // 2 + 1,)
+        p : ndarray, shape (nperseg // 2 + 1, width)
+
+        Raises
+        ------
+        ValueError
+            Fewer samples than one segment.
+        """
+        if self.segments == 0:
+            raise ValueError(f"StreamingWelch: fewer than one segment ({self.nperseg} samples) fed")
+        p = self._sum / (self.segments * self.fs_hz * np.sum(self._win**2))
+        p[1:-1] *= 2  # one-sided; DC and Nyquist (even nperseg) once
+        return np.fft.rfftfreq(self.nperseg, 1.0 / self.fs_hz), p
 
 
 def harmonic_psd(x: Array, fs_hz: float, f0_hz: float = 6.25,

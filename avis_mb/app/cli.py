@@ -99,34 +99,74 @@ def _cmd_check(args: argparse.Namespace) -> int:
     return 1 if failed else 0
 
 
-def _cmd_simulate(args: argparse.Namespace) -> int:
-    from avis_mb.app.scenarios import WEAKLY_EXCITED, SimulationConfig, simulate
+def _config(args: argparse.Namespace, **plant_side):
+    """The SimulationConfig of ``avis simulate`` / ``avis control`` from their options."""
+    from avis_mb.app.scenarios import SimulationConfig
 
-    from avis_mb.app.scenarios import EXPERIMENT_PATH
+    return SimulationConfig(scenario=args.scenario, plant=args.plant, duration=args.duration, seed=args.seed,
+                            stroke=args.stroke, adapt_fraction=args.adapt_fraction, adapt_start_s=args.adapt_start,
+                            adapt_base=not args.no_base_adapt,
+                            p2_base=None if args.p2_base is None else str(args.p2_base), adapt_form=args.adapt_form,
+                            base_band_hz=_band(args.base_band), floor_prediction=not args.no_floor_prediction,
+                            adapt_law=args.law, adapt_r=args.adapt_r, settle_s=args.settle, **plant_side)
+
+
+def _cmd_simulate(args: argparse.Namespace) -> int:
+    from avis_mb.app.scenarios import EXPERIMENT_PATH, simulate
 
     path = EXPERIMENT_PATH if args.plant == "experiment" and args.params == NOMINAL_PATH else args.params
     base = load_parameters(path)
     controller_params = base.with_values(parse_changes(args.param)) if args.param else base
     plant_params = base.with_values(parse_changes(args.plant_param)) if args.plant_param else base
-    config = SimulationConfig(scenario=args.scenario, plant=args.plant, duration=args.duration, seed=args.seed,
-                              floor_level=args.floor, floor_axes=tuple(a.strip() for a in args.floor_axes.split(",")),
-                              stroke=args.stroke, noise=not args.no_noise, base_force_rms=args.base_force,
-                              adapt_fraction=args.adapt_fraction, adapt_start_s=args.adapt_start,
-                              adapt_base=not args.no_base_adapt, resistance_drift=args.resistance_drift,
-                              p2_base=None if args.p2_base is None else str(args.p2_base), adapt_form=args.adapt_form,
-                              base_band_hz=_band(args.base_band), floor_prediction=not args.no_floor_prediction,
-                              adapt_law=args.law, adapt_r=args.adapt_r, settle_s=args.settle)
+    config = _config(args, floor_level=args.floor, floor_axes=tuple(a.strip() for a in args.floor_axes.split(",")),
+                     noise=not args.no_noise, base_force_rms=args.base_force, resistance_drift=args.resistance_drift)
     out = args.out if args.out is not None else _new_run_folder(config)
     with StopSignals() as stop:
         summary = simulate(config, out, plant_params, controller_params, progress=not args.quiet,
                            overwrite=args.overwrite)
-    args.out = out
-    print(f"scenario {summary['scenario']}: {summary['samples']} samples "
-          f"({summary['duration_s']:g} s at {base.io.fs_hz:g} Hz){' - INTERRUPTED' if summary['interrupted'] else ''}")
+    return _report(summary, config, base.io.fs_hz, out, stop, args.strict)
+
+
+def _cmd_control(args: argparse.Namespace) -> int:
+    from avis_mb.app.scenarios import EXPERIMENT_PATH, control
+
+    host, _, port = args.target.rpartition(":")
+    if not host or not port.isdigit() or not 0 <= int(port) <= 65535:
+        raise ConfigError(f"--target must be HOST:PORT with a port in 0-65535, got {args.target!r}")
+    path = EXPERIMENT_PATH if args.plant == "experiment" and args.params == NOMINAL_PATH else args.params
+    base = load_parameters(path)
+    controller_params = base.with_values(parse_changes(args.param)) if args.param else base
+    config = _config(args)
+    out = args.out if args.out is not None else _new_run_folder(config, prefix="control")
+    from avis_mb.io.net_io import FaultError, WatchdogTrip
+
+    with StopSignals() as stop:
+        try:
+            summary = control(config, out, host, int(port), controller_params, progress=not args.quiet,
+                              overwrite=args.overwrite, timeout_s=args.timeout, watchdog_s=args.watchdog,
+                              start_timeout_s=args.start_timeout)
+        except (WatchdogTrip, FaultError) as exc:  # the log and a failed summary hold the samples run
+            print(f"avis: error: target {args.target}: {exc}; the log and summary.json in {out} hold the samples "
+                  "run", file=sys.stderr)
+            return 1
+    return _report(summary, config, base.io.fs_hz, out, stop, args.strict)
+
+
+def _report(summary: dict, config, fs: float, out: Path, stop: "StopSignals", strict: bool) -> int:
+    """Print a run's summary; its exit status (interrupted: 130/143, a guard acted with ``strict``: 3)."""
+    from avis_mb.app.scenarios import WEAKLY_EXCITED
+
+    where = f" against {summary['target']}" if "target" in summary else ""
+    print(f"scenario {summary['scenario']}{where}: {summary['samples']} samples "
+          f"({summary['duration_s']:g} s at {fs:g} Hz){' - INTERRUPTED' if summary['interrupted'] else ''}")
     print(f"real-time factor {summary['real_time_factor']:.2f} (simulated s per wall s); "
           f"bad sensor samples {summary['bad_samples']}; clipped command samples {summary['clipped_samples']}")
-    print(f"measured from t = {summary['settle_s']:g} s:")
-    for key in ("settle_note", "psd_note"):
+    if "io" in summary:
+        io = summary["io"]
+        print("  network: " + ", ".join(f"{k} {v}" for k, v in io.items() if not isinstance(v, (list, dict))))
+    signals = "" if summary.get("signals", "true") == "true" else " (measured: a_i_meas, r - x_m_meas)"
+    print(f"measured from t = {summary['settle_s']:g} s{signals}:")
+    for key in ("settle_note", "psd_note", "stage_error_note"):
         if key in summary:
             print(f"  note: {summary[key]}")
     print("  RMS a_i [m/s^2, rad/s^2]: " + ", ".join(f"{k} {v:.3e}" for k, v in summary["rms_a_i"].items()))
@@ -137,25 +177,26 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     if "skyhook_modes" in summary:
         print("  modes with ideal skyhook (linearised): " + ", ".join(f"{m['f_hz']:.1f} Hz (zeta {m['damping']:.2f})"
                                               for m in summary["skyhook_modes"]))
+    against = "plant's true values" if "target" not in summary else "controller's nominal model"
     if "stage_theta_over_true" in summary:
-        print("  stage feedforward / plant's true values [m_eq, d, k]: "
+        print(f"  stage feedforward / {against} [m_eq, d, k]: "
               + ", ".join(f"{v:.4f}" for v in summary["stage_theta_over_true"])
               + (f" (adaptation frozen: {summary['adaptation_frozen']})" if summary["adaptation_frozen"] else ""))
     if "base_theta_over_true" in summary:
-        print("  extended feedforward parameters / plant's true values: "
+        print(f"  extended feedforward parameters / {against}: "
               + ", ".join(f"{k} {v:.3f}" for k, v in summary["base_theta_over_true"].items()))
     if "base_w_over_true" in summary:
         w = summary["base_w_over_true"]
-        print(f"  base W / plant's true W (non-zero gains): min {w['min']:.3f}, median {w['median']:.3f}, "
-              f"max {w['max']:.3f}" + (f" (frozen: {summary['base_adaptation_frozen']})"
-                                       if summary["base_adaptation_frozen"] else ""))
+        print(f"  base W / {against.replace('values', 'W')} (non-zero gains): min {w['min']:.3f}, median "
+              f"{w['median']:.3f}, max {w['max']:.3f}" + (f" (frozen: {summary['base_adaptation_frozen']})"
+                                                        if summary["base_adaptation_frozen"] else ""))
     if "base_weakly_excited_gains" in summary:
         weak, n = summary["base_weakly_excited_gains"], len(summary["base_gain_sigma_ratio"])
         print(f"  weakly excited base gains (sigma still > {WEAKLY_EXCITED:.0%} of its switch-on value): "
               f"{len(weak)} of {n}" + (": " + ", ".join(weak) if weak else ""))
     if "identifiability_figure" in summary:
         print(f"  identifiability per gain (sigma ratio and W / true): {summary['identifiability_figure']}")
-    print(f"log {summary['log']} and {Path(args.out) / 'summary.json'}")
+    print(f"log {summary['log']} and {Path(out) / 'summary.json'}")
     n_events = summary.get("guard_events_count", 0)
     if n_events:
         for who, events in summary["guard_events"].items():
@@ -163,13 +204,12 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
                 print(f"  {who} adaptation guard at t = {ev['t_s']:.4f} s: {ev['cause']}; {ev['action']}")
     if summary["interrupted"]:
         name = stop.name or "SIGINT"
-        print(f"INTERRUPTED by {name} after {summary['samples']} of "
-              f"{int(round(config.duration * plant_params.io.fs_hz))} samples; the log and the summary hold them "
-              f"(exit status {stop.status})")
+        print(f"INTERRUPTED by {name} after {summary['samples']} of {int(round(config.duration * fs))} samples; "
+              f"the log and the summary hold them (exit status {stop.status})")
         return stop.status
     if n_events:
-        print(f"adaptation guard acted {n_events} time(s)" + (" (--strict: exit status 3)" if args.strict else ""))
-        return 3 if args.strict else 0
+        print(f"adaptation guard acted {n_events} time(s)" + (" (--strict: exit status 3)" if strict else ""))
+        return 3 if strict else 0
     return 0
 
 
@@ -442,7 +482,7 @@ def _cmd_view(args: argparse.Namespace) -> int:
                 from avis_mb.app.scenarios import SimulationConfig, build_controller
                 from avis_mb.sim.plant import Plant
                 from avis_mb.io.sim_io import SimulatedIO
-                from avis_mb.sim.disturbances import FloorSpectrum, floor_motion
+                from avis_mb.sim.disturbances import FloorSpectrum, FloorStream
 
                 params = model.params
                 fs = params.io.fs_hz
@@ -458,7 +498,7 @@ def _cmd_view(args: argparse.Namespace) -> int:
                 else:
                     plant = Plant(AvisModel(params), fs)
                 plant.static_equilibrium()
-                io = SimulatedIO(plant, floor_motion(FloorSpectrum(), n, fs, seed=0))
+                io = SimulatedIO(plant, FloorStream(FloorSpectrum(), fs, seed=0))
                 controller = build_controller(config, params)
                 if experiment:
                     controller = LegFrames(controller, leg_geometry(params))
@@ -506,7 +546,7 @@ def _cmd_plant_server(args: argparse.Namespace) -> int:
         FloorSpectrum(level=args.floor)  # raises on an unknown level, before any client is waiting
     path = EXPERIMENT_PATH if args.plant == "experiment" and args.params == NOMINAL_PATH else args.params
     return serve_main(load_parameters(path, parse_changes(args.plant_param)), args.host, args.port, args.floor,
-                      args.floor_seconds, args.drop, args.spin, plant=args.plant)
+                      args.drop, args.spin, plant=args.plant)
 
 
 def _cmd_urdf(args: argparse.Namespace) -> int:
@@ -526,6 +566,49 @@ def _cmd_urdf(args: argparse.Namespace) -> int:
             raise ConfigError(f"--out {args.out}: cannot write ({exc.strerror or exc})") from None
         print(f"wrote {args.out}")
     return 0
+
+
+def _scenario_arguments(p: argparse.ArgumentParser, prefix: str) -> None:
+    """The options ``avis simulate`` and ``avis control`` share: scenario, run, controller and adaptation."""
+    from avis_mb.app.scenarios import SCENARIOS
+
+    p.add_argument("--scenario", default="fb+ff-linear", help=f"one of {', '.join(SCENARIOS)} (default fb+ff-linear)")
+    p.add_argument("--duration", type=float, default=10.0, help="simulated time [s] (default 10)")
+    p.add_argument("--seed", type=int, default=0, help="seed of floor motion and sensor noise")
+    p.add_argument("--out", type=Path, default=None,
+                   help=f"output folder, new or empty (default: a new out/{prefix}-<UTC time>-<scenario>-seed<N>)")
+    p.add_argument("--overwrite", action="store_true",
+                   help="replace an earlier run in --out (removes only its run.h5, summary.json, identifiability.png)")
+    p.add_argument("--params", type=Path, default=NOMINAL_PATH, help="parameter file of plant and controller")
+    p.add_argument("--param", action="append", default=[], metavar="KEY=VALUE",
+                   help="change a parameter of the controller's model (repeatable)")
+    p.add_argument("--stroke", type=float, default=2e-3, help="stage reference stroke, peak to peak [m]")
+    p.add_argument("--adapt-r", type=float, default=STAGE_ADAPTATION.r_noise,
+                   help="R of the stage adaptation [A^2] (smaller adapts faster; 1e-8 is unstable on this loop)")
+    p.add_argument("--settle", type=float, default=None, metavar="S",
+                   help="start-up transient left out of the printed figures and the summary [s] (default 1, or "
+                        "none for a run of 1 s or less, which the summary then says)")
+    p.add_argument("--strict", action="store_true",
+                   help="exit with status 3 when an adaptation guard acted (recovered or held its parameters)")
+    p.add_argument("--adapt-fraction", type=float, default=0.1,
+                   help="adaptive: feedforward parameters start at this fraction of nominal (default 0.1)")
+    p.add_argument("--adapt-start", type=float, default=1.0, help="adaptive: adaptation on from this time [s]")
+    p.add_argument("--no-base-adapt", action="store_true", help="adaptive: adapt the stage feedforward only")
+    p.add_argument("--no-floor-prediction", action="store_true",
+                   help="base feedforward on the floor state as estimated (the thesis's psi), not predicted "
+                        "over the I/O delay")
+    band = f"{NOISE_SHAPING.f_low_hz:g},{NOISE_SHAPING.f_high_hz:g}"
+    p.add_argument("--base-band", default=band, metavar="LOW,HIGH",
+                   help=f"adaptive: pass band of the base's noise-shaping filter N [Hz] (default {band})")
+    p.add_argument("--law", choices=("fekf", "ferls", "felms"), default="fekf",
+                   help="adaptive: the law for the stage and the linear W: filtered-error Kalman (default), "
+                        f"or the baselines RLS (forgetting {LAW.rls_forgetting:g}) and normalised LMS "
+                        f"(step {LAW.lms_step:g})")
+    p.add_argument("--adapt-form", choices=("linear", "extended", "nonlinear"), default="linear",
+                   help="adaptive: adapt the linear W (default) or the extended form's physical parameters")
+    p.add_argument("--p2-base", type=Path, default=None,
+                   help="adaptive: an identified base P2 (p2_base.toml of avis identify) for the filtered error")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -556,58 +639,36 @@ def main(argv: list[str] | None = None) -> int:
     from avis_mb.app.scenarios import SCENARIOS
 
     p = sub.add_parser("simulate", help="run a closed-loop scenario, write run.h5 and summary.json")
-    p.add_argument("--scenario", default="fb+ff-linear", help=f"one of {', '.join(SCENARIOS)} (default fb+ff-linear)")
-    p.add_argument("--duration", type=float, default=10.0, help="simulated time [s] (default 10)")
-    p.add_argument("--seed", type=int, default=0, help="seed of floor motion and sensor noise")
-    p.add_argument("--out", type=Path, default=None,
-                   help="output folder, new or empty (default: a new out/run-<UTC time>-<scenario>-seed<N>)")
-    p.add_argument("--overwrite", action="store_true",
-                   help="replace an earlier run in --out (removes only its run.h5, summary.json, identifiability.png)")
+    _scenario_arguments(p, "run")
     p.add_argument("--plant", choices=("ideal", "experiment"), default="ideal",
                    help="the simulated plant: the controller's own model (default), or the experiment-like one "
                         "of thesis chapter 5 (six legs, local sensors, mounting errors; parameters "
                         "experiment.toml unless --params names another file)")
-    p.add_argument("--params", type=Path, default=NOMINAL_PATH, help="parameter file of plant and controller")
-    p.add_argument("--param", action="append", default=[], metavar="KEY=VALUE",
-                   help="change a parameter of the controller's model (repeatable)")
     p.add_argument("--plant-param", action="append", default=[], metavar="KEY=VALUE",
                    help="change a parameter of the simulated plant only, for mismatch studies (repeatable)")
     p.add_argument("--floor", default="VC-D", help="floor criterion VC-A..VC-E, or none (default VC-D)")
     p.add_argument("--floor-axes", default=",".join(AXES),
                    help="excited floor axes, comma separated (the experiment: z,theta_x,theta_y)")
-    p.add_argument("--stroke", type=float, default=2e-3, help="stage reference stroke, peak to peak [m]")
     p.add_argument("--no-noise", action="store_true", help="switch sensor noise and quantisation off")
-    p.add_argument("--adapt-r", type=float, default=STAGE_ADAPTATION.r_noise,
-                   help="R of the stage adaptation [A^2] (smaller adapts faster; 1e-8 is unstable on this loop)")
-    p.add_argument("--settle", type=float, default=None, metavar="S",
-                   help="start-up transient left out of the printed figures and the summary [s] (default 1, or "
-                        "none for a run of 1 s or less, which the summary then says)")
-    p.add_argument("--strict", action="store_true",
-                   help="exit with status 3 when an adaptation guard acted (recovered or held its parameters)")
     p.add_argument("--base-force", type=float, default=0.0,
                    help="RMS of a direct disturbance force on the base, white up to 500 Hz [N, N m] (default 0)")
-    p.add_argument("--adapt-fraction", type=float, default=0.1,
-                   help="adaptive: feedforward parameters start at this fraction of nominal (default 0.1)")
-    p.add_argument("--adapt-start", type=float, default=1.0, help="adaptive: adaptation on from this time [s]")
-    p.add_argument("--no-base-adapt", action="store_true", help="adaptive: adapt the stage feedforward only")
-    p.add_argument("--no-floor-prediction", action="store_true",
-                   help="base feedforward on the floor state as estimated (the thesis's psi), not predicted "
-                        "over the I/O delay")
-    band = f"{NOISE_SHAPING.f_low_hz:g},{NOISE_SHAPING.f_high_hz:g}"
-    p.add_argument("--base-band", default=band, metavar="LOW,HIGH",
-                   help=f"adaptive: pass band of the base's noise-shaping filter N [Hz] (default {band})")
-    p.add_argument("--law", choices=("fekf", "ferls", "felms"), default="fekf",
-                   help="adaptive: the law for the stage and the linear W: filtered-error Kalman (default), "
-                        f"or the baselines RLS (forgetting {LAW.rls_forgetting:g}) and normalised LMS "
-                        f"(step {LAW.lms_step:g})")
-    p.add_argument("--adapt-form", choices=("linear", "extended", "nonlinear"), default="linear",
-                   help="adaptive: adapt the linear W (default) or the extended form's physical parameters")
     p.add_argument("--resistance-drift", type=float, default=0.0,
                    help="plant's VCM resistance change per minute from --adapt-start, e.g. 0.2 (+20 %%/min)")
-    p.add_argument("--p2-base", type=Path, default=None,
-                   help="adaptive: an identified base P2 (p2_base.toml of avis identify) for the filtered error")
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_simulate)
+
+    p = sub.add_parser("control", help="run a scenario's controller against a target over UDP (avis plant-server "
+                                       "or a real-time target), write run.h5 and summary.json")
+    p.add_argument("--target", required=True, metavar="HOST:PORT", help="the target's UDP address")
+    _scenario_arguments(p, "control")
+    p.add_argument("--plant", choices=("ideal", "experiment"), default="ideal",
+                   help="the target's kind: the controller as for the ideal plant (default), or in the legs' frames "
+                        "for the experiment-like one (parameters experiment.toml unless --params names another file)")
+    p.add_argument("--timeout", type=float, default=0.5, help="wait for a measurement before asking again [s]")
+    p.add_argument("--watchdog", type=float, default=5.0,
+                   help="no measurement for this long stops the run, outputs to zero [s] (default 5)")
+    p.add_argument("--start-timeout", type=float, default=30.0,
+                   help="wait this long for the target's first measurement after start [s] (default 30)")
+    p.set_defaults(func=_cmd_control)
 
     p = sub.add_parser("identify", help="identify the secondary paths of the simulated plant (multisines, FRF, fits)")
     p.add_argument("--plant", choices=("ideal", "experiment"), default="ideal",
@@ -682,7 +743,6 @@ def main(argv: list[str] | None = None) -> int:
                         "LegFrames; parameters experiment.toml unless --params names another file)")
     p.add_argument("--plant-param", action="append", default=[], metavar="KEY=VALUE")
     p.add_argument("--floor", default="VC-D", help="floor criterion VC-A..VC-E, or none (default VC-D)")
-    p.add_argument("--floor-seconds", type=float, default=60.0, help="length of the synthesised floor motion [s]")
     p.add_argument("--drop", type=float, default=0.0, help="lose this fraction of packets each way (tests)")
     p.add_argument("--spin", action="store_true", help="busy-poll the socket (lower latency, one busy core)")
     p.set_defaults(func=_cmd_plant_server)

@@ -31,14 +31,14 @@ from typing import Any, Callable
 import numpy as np
 
 from avis_mb.model.coordinates import AXES
-from avis_mb.sim.disturbances import FloorSpectrum, floor_motion
+from avis_mb.sim.disturbances import FloorSpectrum, FloorStream
 from avis_mb.io.interface import Measurement
 from avis_mb.io.loop import LoopResult, Progress, run_loop
 from avis_mb.model.errors import AvisError, ConfigError
 from avis_mb.model.multibody import AvisModel
 from avis_mb.model.parameters import AvisParameters, load_parameters, nominal_parameters
 from avis_mb.sim.plant import Plant
-from avis_mb.io.runlog import ROW_WIDTH, RunLog, git_revision, log_fs_hz, read_log
+from avis_mb.io.runlog import ROW_WIDTH, RunLog, git_revision, iter_log, log_fs_hz, read_log
 from avis_mb.io.sim_io import SimulatedIO
 from controllers.tuning import BASE_ADAPTATION, FORM_ADAPTATION, GUARDS, LAW, NOISE_SHAPING, STAGE_ADAPTATION
 
@@ -135,10 +135,6 @@ class SimulationConfig:
     floor_prediction : bool
         The base feedforward acts on the floor state predicted over the I/O delay (default);
         False: the thesis's psi of (3.17), whose floor forces arrive 2.5 samples late.
-    floor_duration_s : float, optional
-        Length of the synthesised floor record [s] (default: ``duration``).  A seed's floor
-        depends on it (random phases per FFT bin of the record), so the first seconds of a
-        long run can be rerun alone with the long run's floor.
     adapt_law : str
         ``adaptive`` scenario, stage and linear base: "fekf" (filtered-error Kalman), or the
         baselines "ferls" (Q = 0 with ``rls_forgetting``) and "felms" (normalised step ``lms_step``).
@@ -182,7 +178,6 @@ class SimulationConfig:
     p2_base: str | None = None
     adapt_form: str = "linear"
     floor_prediction: bool = True
-    floor_duration_s: float | None = None
     adapt_law: str = "fekf"
     rls_forgetting: float = LAW.rls_forgetting
     lms_step: float = LAW.lms_step
@@ -244,8 +239,6 @@ class SimulationConfig:
         low, high = self.base_band_hz
         if not (0 < low < high and math.isfinite(high)):
             raise ScenarioError(f"base_band_hz (--base-band) must be 0 < low < high [Hz], got {low:g}, {high:g}")
-        if self.floor_duration_s is not None and not self.floor_duration_s > 0:
-            raise ScenarioError(f"floor_duration_s must be > 0 s, got {self.floor_duration_s}")
         if not self.base_force_rms >= 0:
             raise ScenarioError(f"base_force_rms must be >= 0, got {self.base_force_rms}")
         if self.floor_level != "none":
@@ -472,8 +465,6 @@ def simulate(config: SimulationConfig, out_dir: str | Path, plant_params: AvisPa
     controllers.reference.ReferenceError
         A reference beyond the plant's stage stroke or current limit.
     """
-    from controllers.reference import JerkSquareWave, check_stage_reference
-
     config.validate()
     experiment = config.plant == "experiment"
     if experiment:  # the controller's knowledge comes from the file, never from the plant's values
@@ -485,6 +476,104 @@ def simulate(config: SimulationConfig, out_dir: str | Path, plant_params: AvisPa
     if controller_params.io.fs_hz != fs:
         raise ScenarioError(f"io.fs_hz: the plant runs at {fs:g} Hz and the controller at {controller_params.io.fs_hz:g} "
                             "Hz; one loop has one sample rate (set both, or neither)")
+    n = _check_run(config, fs, out_dir)
+    out_dir = prepare_run_folder(out_dir, overwrite)
+    if experiment:
+        from avis_mb.sim.experiment import ExperimentPlant
+
+        plant = ExperimentPlant(plant_params, fs, config.substeps)
+    else:
+        plant = Plant(AvisModel(plant_params), fs, config.substeps)
+    reference = _reference(config, fs, plant_params)
+    plant.static_equilibrium()
+    floor = None
+    if config.floor_level != "none":
+        floor = FloorStream(FloorSpectrum(level=config.floor_level, axes=tuple(config.floor_axes)), fs, config.seed)
+    drift = (config.resistance_drift / 60.0, config.adapt_start_s) if config.resistance_drift else None
+    io = SimulatedIO(plant, floor, seed=config.seed + 1, noise=config.noise,
+                     base_force=_base_force(config, n, fs), resistance_drift=drift)
+    return _run(config, out_dir, io, n, reference, controller_params, progress, on_sample, plant, plant_params)
+
+
+PLANT_OPTIONS = {"noise": "--no-noise", "base_force_rms": "--base-force", "resistance_drift": "--resistance-drift",
+                 "floor_level": "--floor", "floor_axes": "--floor-axes", "substeps": "substeps"}
+"""Options of the simulated plant (config field -> command-line option): a target has its own."""
+
+
+def control(config: SimulationConfig, out_dir: str | Path, host: str, port: int,
+            controller_params: AvisParameters | None = None, progress: bool = True, overwrite: bool = False,
+            timeout_s: float = 0.5, watchdog_s: float = 5.0, start_timeout_s: float = 30.0) -> dict[str, Any]:
+    """Run a scenario's controller against a target over UDP (``avis plant-server`` or a real-time target).
+
+    The same controller, reference, log and summary as :func:`simulate`, with
+    :class:`avis_mb.io.net_io.NetworkIO` as the plant: against ``avis plant-server`` started with
+    the same plant and floor, the same seed gives the same log as ``avis simulate``, sample for sample
+    (measurements and commands; the true signals are NaN, a target has none).
+
+    Parameters
+    ----------
+    config : SimulationConfig
+        The scenario, duration, seed (sent to the target with *start*) and controller options; its
+        plant-side options (:data:`PLANT_OPTIONS`) must keep their defaults: they are the target's.
+        ``plant`` says which controller runs ("experiment": in the legs' frames).
+    out_dir : path
+        Directory for ``run.h5`` and ``summary.json``: new or empty (see :func:`prepare_run_folder`).
+    host, port : str, int
+        The target's UDP address.
+    controller_params : AvisParameters, optional
+        The controller's model (default: nominal, or ``experiment.toml`` for the experiment plant).
+    progress : bool
+        Show a progress bar on standard error.
+    overwrite : bool
+        Replace an earlier run's files in ``out_dir`` instead of refusing the folder.
+    timeout_s, watchdog_s, start_timeout_s : float
+        Wait for a measurement before asking again, without one before the watchdog trips, and for
+        the first one after *start* [s].
+
+    Returns
+    -------
+    dict
+        The summary (:func:`simulate`), its figures from the measured signals (``"signals"``).
+
+    Raises
+    ------
+    ScenarioError
+        A bad configuration, or a plant-side option set.
+    avis_mb.io.net_io.WatchdogTrip
+        The target did not answer (the log and a failed summary hold the samples run).
+    """
+    from avis_mb.io.net_io import NetworkIO
+
+    config.validate()
+    defaults = SimulationConfig()
+    for name, option in PLANT_OPTIONS.items():
+        if getattr(config, name) != getattr(defaults, name):
+            raise ScenarioError(f"{option} is an option of the simulated plant; against a target it is the "
+                                f"target's (start avis plant-server with it)")
+    if not 0 <= int(port) <= 65535:
+        raise ScenarioError(f"target port must lie in 0-65535, got {port}")
+    for name, value in (("timeout", timeout_s), ("watchdog", watchdog_s), ("start-timeout", start_timeout_s)):
+        if not (value > 0 and math.isfinite(value)):
+            raise ScenarioError(f"--{name} must be a finite time > 0 s, got {value}")
+    if controller_params is None:
+        controller_params = load_parameters(EXPERIMENT_PATH) if config.plant == "experiment" else nominal_parameters()
+    fs = controller_params.io.fs_hz
+    n = _check_run(config, fs, out_dir)
+    out_dir = prepare_run_folder(out_dir, overwrite)
+    reference = _reference(config, fs, controller_params)
+    io = NetworkIO(host, int(port), fs_hz=fs, timeout_s=timeout_s, watchdog_s=watchdog_s,
+                   voltage_limit=controller_params.vcm.voltage_limit,
+                   current_limit=controller_params.stage.current_limit, seed=config.seed,
+                   start_timeout_s=start_timeout_s)
+    try:
+        return _run(config, out_dir, io, n, reference, controller_params, progress, None, None, None,
+                    target=f"{host}:{port}")
+    finally:
+        io.close()
+
+
+def _check_run(config: SimulationConfig, fs: float, out_dir: str | Path) -> int:
+    """Samples of the run; refuses a band above Nyquist and a log that would not fit the free disk."""
     if config.scenario == "adaptive" and not config.base_band_hz[1] < fs / 2:
         raise ScenarioError(f"base_band_hz (--base-band): the upper corner {config.base_band_hz[1]:g} Hz must lie "
                             f"below the Nyquist frequency, {fs / 2:g} Hz")
@@ -498,26 +587,25 @@ def simulate(config: SimulationConfig, out_dir: str | Path, plant_params: AvisPa
         raise ScenarioError(f"duration {config.duration:g} s: its log would take about {log_bytes / 1e9:.3g} GB "
                             f"({ROW_WIDTH * 8 * fs / 1e6:.2f} MB per simulated second), {free / 1e9:.3g} GB are free "
                             f"in {where}")
-    out_dir = prepare_run_folder(out_dir, overwrite)
-    if experiment:
-        from avis_mb.sim.experiment import ExperimentPlant
+    return n
 
-        plant = ExperimentPlant(plant_params, fs, config.substeps)
-    else:
-        plant = Plant(AvisModel(plant_params), fs, config.substeps)
-    # the stroke fades in over two periods from rest at r = 0: a start without steps
+
+def _reference(config: SimulationConfig, fs: float, params: AvisParameters):
+    """The stage reference, its stroke faded in over two periods from rest at r = 0 (a start without
+    steps), checked against the stage's stroke and current limit in ``params``."""
+    from controllers.reference import JerkSquareWave, check_stage_reference
+
     reference = JerkSquareWave(stroke=config.stroke, frequency_hz=config.frequency_hz, fs_hz=fs,
                                ramp_s=2.0 / config.frequency_hz)
-    check_stage_reference(reference, plant_params, duration=reference.ramp_s + 1.0 / config.frequency_hz)
-    plant.static_equilibrium()
-    floor = None
-    if config.floor_level != "none":
-        n_floor = n if config.floor_duration_s is None else int(round(config.floor_duration_s * fs))
-        floor = floor_motion(FloorSpectrum(level=config.floor_level, axes=tuple(config.floor_axes)), n_floor, fs,
-                             seed=config.seed)
-    drift = (config.resistance_drift / 60.0, config.adapt_start_s) if config.resistance_drift else None
-    io = SimulatedIO(plant, floor, seed=config.seed + 1, noise=config.noise,
-                     base_force=_base_force(config, n, fs), resistance_drift=drift)
+    check_stage_reference(reference, params, duration=reference.ramp_s + 1.0 / config.frequency_hz)
+    return reference
+
+
+def _run(config: SimulationConfig, out_dir: Path, io, n: int, reference, controller_params: AvisParameters,
+         progress: bool, on_sample, plant, plant_params: AvisParameters | None, target: str | None = None) -> dict:
+    """The scenario's controller against ``io`` for ``n`` samples: log, summary (see :func:`simulate`)."""
+    experiment = config.plant == "experiment"
+    fs = controller_params.io.fs_hz
     skyhook, form = SCENARIOS[config.scenario]
     from controllers.skyhook import closed_loop_damping
 
@@ -530,9 +618,11 @@ def simulate(config: SimulationConfig, out_dir: str | Path, plant_params: AvisPa
     adaptation = controller.stage_adaptation
     meta = {
         "scenario": config.scenario, "seed": config.seed, "fs_hz": fs, "config": _jsonable(asdict(config)),
-        "parameters": plant_params.to_dict(), "controller_parameters": controller_params.to_dict(),
+        "parameters": (plant_params or controller_params).to_dict(), "controller_parameters": controller_params.to_dict(),
         "git_revision": git_revision(), "skyhook_gains": controller.skyhook_gains.tolist(),
     }
+    if target is not None:
+        meta.update(target=target, parameters_source="the controller's model: the target's own values are not known")
     log = RunLog(out_dir / "run.h5", meta)
     bar = Progress(n, f"{config.scenario:<16}") if progress else None
     try:
@@ -541,20 +631,28 @@ def simulate(config: SimulationConfig, out_dir: str | Path, plant_params: AvisPa
         try:
             write_json_atomic(out_dir / "summary.json", {
                 "status": "failed", "error": f"{type(exc).__name__}: {exc}", "scenario": config.scenario,
-                "duration_s": config.duration, "seed": config.seed, "samples": log.n_samples, "interrupted": False,
+                "duration_s": config.duration, "seed": config.seed, "samples": log.loop_samples, "interrupted": False,
                 "log": str(out_dir / "run.h5")})
         except AvisError:  # a full disk: the error raised says what happened
             (out_dir / "summary.json.tmp").unlink(missing_ok=True)
         raise
-    summary = summarize(read_log(out_dir / "run.h5"), config.frequency_hz, config.settle_s)
+    summary = summarize(out_dir / "run.h5", config.frequency_hz, config.settle_s,
+                        signals="true" if target is None else "measured")
     summary.update({
         "status": "interrupted" if result.interrupted else "complete",
         "scenario": config.scenario, "duration_s": config.duration, "seed": config.seed,
         "samples": result.samples, "interrupted": result.interrupted, "real_time_factor": result.real_time_factor,
-        "bad_samples": result.bad_samples, "clipped_samples": plant.clipped_samples,
-        "plant_resistance_end_ohm": plant.resistance,
+        "bad_samples": result.bad_samples,
+        "clipped_samples": plant.clipped_samples if plant is not None else io.counters.clipped,
         "skyhook_gains": controller.skyhook_gains.tolist(), "log": str(out_dir / "run.h5"),
     })
+    if plant is not None:
+        summary["plant_resistance_end_ohm"] = plant.resistance
+    else:
+        summary.update(target=target, io=io.stats())
+    summary["ratios_against"] = ("the plant's true values" if plant_params is not None else
+                                 "the controller's nominal model (a target's true values are not known)")
+    plant_params = plant_params or controller_params
     if adaptation is not None:
         from controllers.feedforward import StageFeedforward
 
@@ -666,36 +764,61 @@ def _jsonable(obj: Any) -> Any:
     return obj
 
 
-def summarize(log: dict[str, Any], frequency_hz: float = 6.25, settle_s: float | None = None) -> dict[str, Any]:
+def summarize(log_path: str | Path, frequency_hz: float = 6.25, settle_s: float | None = None,
+              signals: str = "true") -> dict[str, Any]:
     """Figures of a run log: RMS of a_i per axis, stage error, PSD of a_i,x at the odd harmonics.
 
-    The first ``settle_s`` seconds (start-up transient) are left out: as given, or by default
-    :data:`SETTLE_S` where the log is longer (else none, and ``settle_note`` says the figures
-    include the transient).  The harmonics' PSD needs one Welch segment at f0 / 8 resolution
-    (8 periods) after the settle time; a shorter window gets ``psd_note`` instead.
+    Read block by block (:func:`avis_mb.io.runlog.iter_log`), so a run of any length is summarised
+    in constant memory.  The first ``settle_s`` seconds (start-up transient) are left out: as
+    given, or by default :data:`SETTLE_S` where the log is longer (else none, and ``settle_note``
+    says the figures include the transient).  The harmonics' PSD needs one Welch segment at f0 / 8
+    resolution (8 periods) after the settle time; a shorter window gets ``psd_note`` instead.
+    Channels a thinned log left out are left out of the figures.
 
     Parameters
     ----------
-    log : dict
-        A run log as read by :func:`avis_mb.io.runlog.read_log` (``t``, ``a_i_true``,
-        ``stage_error``).
+    log_path : str or Path
+        A run log (:class:`avis_mb.io.runlog.RunLog`) with ``t`` and, for the figures, ``a_i_true``
+        and ``stage_error``.
     frequency_hz : float
         Fundamental of the stage reference [Hz] (thesis: 6.25 Hz), for the harmonics.
     settle_s : float, optional
         Start-up transient left out [s].
+    signals : str, optional
+        "true": the figures of the true base acceleration ``a_i_true`` and stage error (a simulated
+        plant); "measured": of the base accelerometers ``a_i_meas`` and the reference minus the
+        encoder, r[k - d] - x_m_meas[k] with d the controller's ``io.adc_delay_samples`` (the
+        encoder's reading is d samples old; a target has no true signals).
 
     Returns
     -------
     dict
-        ``settle_s`` [s] actually left out; ``rms_a_i`` per axis [m/s^2, rad/s^2];
+        ``signals`` as given; ``settle_s`` [s] actually left out; ``rms_a_i`` per axis [m/s^2, rad/s^2];
         ``stage_error_max_m`` and ``stage_error_rms_m`` [m]; with 8 periods of data after the
         settle time, ``psd_a_i_x_harmonics``, the PSD of a_i,x at each odd harmonic
         [(m/s^2)^2/Hz], else ``psd_note``; ``settle_note`` when the default settle time did not fit.
     """
-    from avis_mb.app.analysis import harmonic_psd
+    from avis_mb.app.analysis import HARMONICS, StreamingWelch
 
-    fs = log_fs_hz(log)
-    n_rows = len(log["t"])
+    if signals not in ("true", "measured"):
+        raise ScenarioError(f"summarize: signals must be 'true' or 'measured', got {signals!r}")
+    head = read_log(log_path, channels=())
+    if signals == "true":
+        acc, err_of = "a_i_true", lambda b: b["stage_error"]
+    else:
+        ctrl = head["attrs"].get("controller_parameters")
+        delay = int(ctrl["io"]["adc_delay_samples"]) if isinstance(ctrl, dict) else 0
+        held = np.full(delay, np.nan)  # r of the last ``delay`` samples of the block before
+
+        def err_of(b: dict) -> np.ndarray:
+            nonlocal held
+            r = np.concatenate([held, b["r"][:, 0]])
+            held = r[len(r) - delay:]
+            return r[:len(r) - delay] - b["x_m_meas"]
+
+        acc = "a_i_meas"
+    fs = log_fs_hz(head)
+    n_rows = int(head["attrs"].get("n_samples", len(head.get("t", ()))))
     notes = {}
     if settle_s is None:
         start = int(round(SETTLE_S * fs))
@@ -705,20 +828,45 @@ def summarize(log: dict[str, Any], frequency_hz: float = 6.25, settle_s: float |
             start = 0
     else:
         start = int(round(settle_s * fs))
-    a = log["a_i_true"][start:]
-    err = log["stage_error"][start:]
-    out: dict[str, Any] = {
-        "settle_s": start / fs,
-        "rms_a_i": dict(zip(AXES, np.sqrt(np.nanmean(a**2, axis=0)).tolist())) if len(a) else {},
-        "stage_error_max_m": float(np.nanmax(np.abs(err))) if len(err) else float("nan"),
-        "stage_error_rms_m": float(np.sqrt(np.nanmean(err**2))) if len(err) else float("nan"),
-    }
-    need = int(round(8 * fs / frequency_hz))  # one Welch segment at f0 / 8: the harmonics fall on bins
-    if len(a) >= need:
-        harm, _ = harmonic_psd(a[:, 0], fs, frequency_hz)
-        out["psd_a_i_x_harmonics"] = {str(k): v for k, v in harm.items()}
+    res = frequency_hz / 8  # one Welch segment at f0 / 8: the harmonics fall on bins
+    need = int(round(fs / res))
+    welch = StreamingWelch(fs, need + need % 2)
+    sq, count, err_sq, err_n, err_max, rows = np.zeros(6), np.zeros(6), 0.0, 0, float("nan"), 0
+    has_a = has_e = False
+    names = (acc, "stage_error") if signals == "true" else (acc, "r", "x_m_meas")
+    for block in iter_log(log_path, names, start=start):
+        if acc in block:
+            a = block[acc]
+            has_a, rows = True, rows + len(a)
+            ok = np.isfinite(a)
+            sq += np.sum(np.where(ok, a, 0.0) ** 2, axis=0)
+            count += ok.sum(axis=0)
+            welch.update(a[:, 0])
+        if all(name in block for name in names[1:]):
+            e = err_of(block)
+            e = e[np.isfinite(e)]
+            has_e = True
+            if len(e):
+                err_sq, err_n = err_sq + float(np.sum(e**2)), err_n + len(e)
+                err_max = float(np.nanmax([err_max, np.max(np.abs(e))]))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        out: dict[str, Any] = {
+            "signals": signals,
+            "settle_s": start / fs,
+            "rms_a_i": dict(zip(AXES, np.sqrt(sq / count).tolist())) if has_a and rows else {},
+            "stage_error_max_m": err_max,
+            "stage_error_rms_m": float(np.sqrt(err_sq / err_n)) if err_n else float("nan"),
+        }
+    if not has_a:
+        out["psd_note"] = f"the log holds no {acc} (left out of a thinned log)"
+    elif welch.segments:
+        f, p = welch.result()
+        df = f[1] - f[0]
+        out["psd_a_i_x_harmonics"] = {str(k): float(p[int(round(k * frequency_hz / df)), 0]) for k in HARMONICS}
     else:
-        out["psd_note"] = (f"{len(a) / fs:g} s after the settle time: too short for the PSD at the harmonics "
+        out["psd_note"] = (f"{rows / fs:g} s after the settle time: too short for the PSD at the harmonics "
                            f"(needs {need / fs:g} s)")
+    if not has_e:
+        out["stage_error_note"] = f"the log holds no {' or '.join(names[1:])} (left out of a thinned log)"
     out.update(notes)
     return out

@@ -23,7 +23,7 @@ from collections import Counter
 import numpy as np
 
 from avis_mb.io import protocol as proto
-from avis_mb.sim.disturbances import FloorSpectrum, floor_motion
+from avis_mb.sim.disturbances import FloorSpectrum, FloorStream
 from avis_mb.io.interface import Command
 from avis_mb.model.errors import ConfigError
 from avis_mb.model.multibody import AvisModel
@@ -43,8 +43,6 @@ class PlantServer:
         Plant parameters; the sample rate is ``params.io.fs_hz`` [Hz].
     floor_level : str, optional
         VC criterion of the floor motion (e.g. "VC-D", see :class:`FloorSpectrum`), or "none" for a still floor.
-    floor_seconds : float, optional
-        Length of the generated floor record [s].
     drop : float, optional
         Fraction of the packets lost on purpose in each direction [-], 0 to 1.
     drop_seed : int, optional
@@ -63,13 +61,13 @@ class PlantServer:
     PLANTS = ("ideal", "experiment")
     """The plants the server can simulate."""
 
-    def __init__(self, params: AvisParameters, floor_level: str = "VC-D", floor_seconds: float = 60.0,
+    def __init__(self, params: AvisParameters, floor_level: str = "VC-D",
                  drop: float = 0.0, drop_seed: int = 12345, plant: str = "ideal") -> None:
         if plant not in self.PLANTS:
             raise ConfigError(f"plant server: unknown plant '{plant}'; choose one of {', '.join(self.PLANTS)}")
         self.params = params
         self.plant = plant
-        self.floor_level, self.floor_seconds = floor_level, floor_seconds
+        self.floor_level = floor_level
         self.drop = drop
         self._rng = np.random.default_rng(drop_seed)
         self.io: SimulatedIO | None = None
@@ -86,7 +84,7 @@ class PlantServer:
         plant.static_equilibrium()
         floor = None
         if self.floor_level != "none":
-            floor = floor_motion(FloorSpectrum(level=self.floor_level), int(self.floor_seconds * fs), fs, seed=seed)
+            floor = FloorStream(FloorSpectrum(level=self.floor_level), fs, seed)
         self.io = SimulatedIO(plant, floor, seed=seed + 1)
         self.io.activate()
         self.expected = 0
@@ -195,7 +193,7 @@ class PlantServer:
 
 
 def serve(params: AvisParameters, host: str = "127.0.0.1", port: int = 7300, floor_level: str = "VC-D",
-          floor_seconds: float = 60.0, drop: float = 0.0, ready=None, spin: bool = False,
+          drop: float = 0.0, ready=None, spin: bool = False,
           plant: str = "ideal") -> dict:
     """Run the server until SIGTERM/SIGINT; returns (and the CLI prints) its counters.
 
@@ -209,8 +207,6 @@ def serve(params: AvisParameters, host: str = "127.0.0.1", port: int = 7300, flo
         UDP port.
     floor_level : str, optional
         VC criterion of the floor motion, or "none".
-    floor_seconds : float, optional
-        Length of the generated floor record [s].
     drop : float, optional
         Fraction of the packets lost on purpose in each direction [-].
     ready : callable, optional
@@ -230,7 +226,7 @@ def serve(params: AvisParameters, host: str = "127.0.0.1", port: int = 7300, flo
     ConfigError
         If the address cannot be bound.
     """
-    server = PlantServer(params, floor_level, floor_seconds, drop, plant=plant)
+    server = PlantServer(params, floor_level, drop, plant=plant)
     server.warm_up()
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     try:
@@ -258,7 +254,7 @@ def serve(params: AvisParameters, host: str = "127.0.0.1", port: int = 7300, flo
     return dict(server.counters)
 
 
-def main(params: AvisParameters, host: str, port: int, floor_level: str, floor_seconds: float, drop: float,
+def main(params: AvisParameters, host: str, port: int, floor_level: str, drop: float,
          spin: bool = False, plant: str = "ideal") -> int:
     """``avis plant-server``: print the address, serve until SIGTERM/SIGINT, print the counters as JSON.
 
@@ -272,8 +268,6 @@ def main(params: AvisParameters, host: str, port: int, floor_level: str, floor_s
         UDP port.
     floor_level : str
         VC criterion of the floor motion, or "none".
-    floor_seconds : float
-        Length of the generated floor record [s].
     drop : float
         Fraction of the packets lost on purpose in each direction [-].
     spin : bool, optional
@@ -290,7 +284,7 @@ def main(params: AvisParameters, host: str, port: int, floor_level: str, floor_s
         print(f"plant server on udp://{addr[0]}:{addr[1]} (protocol version {proto.VERSION}, {plant} plant)",
               flush=True)
 
-    counters = serve(params, host, port, floor_level, floor_seconds, drop, ready, spin, plant)
+    counters = serve(params, host, port, floor_level, drop, ready, spin, plant)
     print(json.dumps({k: counters.get(k, 0) for k in PlantServer.STAT_KEYS}), flush=True)
     return 0
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from avis_mb.sim.disturbances import FloorMotion
+from avis_mb.sim.disturbances import FloorMotion, FloorStream
 from avis_mb.io.interface import Command, Measurement, PlantIO
 from avis_mb.model.layout import TRUTH
 from avis_mb.sim.plant import Plant
@@ -27,9 +27,9 @@ class SimulatedIO(PlantIO):
     ----------
     plant : Plant
         The plant (its model carries the true parameters, including ``io``).
-    floor : FloorMotion, optional
-        Prescribed floor motion, one row per sample; at rest if omitted (or
-        after its last sample).
+    floor : FloorMotion or FloorStream, optional
+        Prescribed floor motion: a record, one row per sample (the floor at rest after its last
+        sample), or a stream of any length in constant memory; at rest if omitted.
     seed : int
         Seed of the sensor noise.
     noise : bool
@@ -56,7 +56,7 @@ class SimulatedIO(PlantIO):
     1e-15; with ``Plant(backend="pinocchio")`` the integration stays Pinocchio's).
     """
 
-    def __init__(self, plant: Plant, floor: FloorMotion | None = None, seed: int = 0, noise: bool = True,
+    def __init__(self, plant: Plant, floor: FloorMotion | FloorStream | None = None, seed: int = 0, noise: bool = True,
                  base_force: Array | None = None, resistance_drift: tuple[float, float] | None = None) -> None:
         io = plant.model.params.io
         self.plant, self.floor, self.base_force = plant, floor, base_force
@@ -70,7 +70,8 @@ class SimulatedIO(PlantIO):
         self._dac = np.zeros((io.dac_delay_samples + 1, 7))
         self._drift = resistance_drift
         self._r0 = plant.resistance
-        self._floor_rows = (np.zeros((0, 3, 6)) if floor is None
+        self._stream = floor if isinstance(floor, FloorStream) else None
+        self._floor_rows = (np.zeros((0, 3, 6)) if floor is None or self._stream is not None
                             else np.ascontiguousarray(np.stack([floor.q, floor.v, floor.a], axis=1)))
         self.k = 0
         self._sensed = -1
@@ -82,6 +83,9 @@ class SimulatedIO(PlantIO):
 
     def _load_floor(self, k: int) -> None:
         """The plant's floor state at sample k (at rest at its last pose after the recorded motion)."""
+        if self._stream is not None:
+            self.plant.floor_state[:] = self._stream.row(k)
+            return
         rows = self._floor_rows
         if rows.shape[0] == 0:
             return
@@ -116,6 +120,8 @@ class SimulatedIO(PlantIO):
         if self._sigma and j == 0:
             self._rng.standard_normal(out=self._noise)
             self._noise *= self._sigma
+        if self._stream is not None:  # the kernel then leaves the floor state as loaded here
+            self.plant.floor_state[:] = self._stream.row(k)
         plant.sense_into(self._floor_rows, k, self._adc, self._noise[j], self._res, self.truth, self._read)
         self._sensed = k  # the plant already holds this sample's floor state
         out = self._out

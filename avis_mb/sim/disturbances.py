@@ -13,7 +13,11 @@ divided by ``rotation_length^2``: a rocking of a floor of that span.
 
 :func:`floor_motion` synthesises the acceleration by random-phase Fourier
 synthesis with exactly this PSD and integrates it in the frequency domain, so
-pose, velocity and acceleration are mutually consistent at every sample.
+pose, velocity and acceleration are mutually consistent at every sample; the
+record is periodic and its phases depend on its length.  :class:`FloorStream`
+gives the motion of a run of any length in constant memory, block by block, and
+the same seed gives the same motion whatever the run's length: white noise
+through the spectrum's filters.
 """
 
 from __future__ import annotations
@@ -26,7 +30,7 @@ from numpy.typing import NDArray
 from avis_mb.model.coordinates import AXES
 from avis_mb.model.errors import ConfigError
 
-__all__ = ["VC_CURVES", "FloorSpectrum", "FloorMotion", "floor_motion", "AXES"]
+__all__ = ["VC_CURVES", "FloorSpectrum", "FloorMotion", "floor_motion", "FloorStream", "AXES"]
 
 Array = NDArray[np.float64]
 
@@ -167,3 +171,120 @@ def floor_motion(spectrum: FloorSpectrum, n: int, fs_hz: float, seed: int) -> Fl
     spec_q[0] = 0.0
     return FloorMotion(q=np.fft.irfft(spec_q, n, axis=0), v=np.fft.irfft(spec_v, n, axis=0),
                        a=np.fft.irfft(spec_a, n, axis=0), fs_hz=fs_hz)
+
+
+class FloorStream:
+    """Floor motion of unbounded length with the spectrum's PSD, generated block by block.
+
+    Gaussian white noise, a new block of ``block`` samples for each of the six axes from
+    ``numpy.random.default_rng([seed, j])`` for block j (an axis's motion does not depend on which
+    others are excited), filtered by overlap-add through one FIR
+    filter per output: the pose filter h_q has the frequency response sqrt(S_a(f) fs / 2) / (2 pi f)^2
+    (its limit at DC), sampled at fs / block, made causal with a delay of block / 2 and tapered
+    by a Hann window of ``block`` taps; velocity and acceleration are its exact derivatives
+    (j w H_q and -w^2 H_q on the FFT grid of the convolution), so pose, velocity and acceleration
+    stay consistent at every sample.  Sample k is the same whatever the run's length and the order
+    in which the samples are asked for; memory stays a few blocks.
+
+    Parameters
+    ----------
+    spectrum : FloorSpectrum
+        Acceleration PSD per axis.
+    fs_hz : float
+        Sample rate [Hz].
+    seed : int
+        Seed of the noise.
+    block : int, optional
+        Samples per block, even (default 2^15: 3.6 s at 9 kHz, a 0.27 Hz grid for the filters).
+
+    Notes
+    -----
+    The PSD is the spectrum's, smoothed by the window over about 2 fs / block (0.55 Hz at the
+    default), which only the corners of the criterion at f_low and f_high notice.  Time k / fs_hz
+    of the output is the filters' output block / 2 samples after the noise entered them; the
+    pose has the spectrum's low-frequency plateau, not a zero mean.
+    """
+
+    def __init__(self, spectrum: FloorSpectrum, fs_hz: float, seed: int, block: int = 1 << 15) -> None:
+        if block < 2 or block % 2:
+            raise ConfigError(f"floor stream: block must be an even number of samples >= 2, got {block}")
+        self.spectrum, self.fs_hz, self.seed, self.block = spectrum, float(fs_hz), int(seed), int(block)
+        b = self.block
+        f = np.fft.rfftfreq(b, 1.0 / fs_hz)
+        w2 = (2 * np.pi * f) ** 2
+        h_q = np.sqrt(spectrum.acceleration_psd(f) * fs_hz / 2)  # |H_a|, then / w^2
+        h_q[1:] /= w2[1:, None]
+        h_q[0] = h_q[1] if len(f) > 1 else 0.0  # the low-frequency plateau (S_a ~ f^4 below f_low)
+        taps = np.roll(np.fft.irfft(h_q, b, axis=0), b // 2, axis=0) * np.hanning(b + 1)[:b, None]
+        jw = 2j * np.pi * np.fft.rfftfreq(2 * b, 1.0 / fs_hz)
+        H_q = np.fft.rfft(taps, 2 * b, axis=0)
+        H_v = jw[:, None] * H_q
+        H_v[-1] = 0.0  # the Nyquist bin of a real signal cannot carry a derivative's phase
+        self._H = np.stack([H_q, H_v, jw[:, None] * H_v])  # (3, b + 1, 6): pose, velocity, acceleration
+        self._axes = np.flatnonzero(np.any(h_q > 0, axis=0))
+        self._blocks: dict[int, Array] = {}
+        self._seg = np.zeros((b, 3, 6))
+        self._s = None
+
+    def _block(self, j: int) -> Array:
+        """Filter output of noise block j, shape (2 block, 3, 6): times (j - 1/2) block ... (j + 3/2) block."""
+        out = self._blocks.get(j)
+        if out is None:
+            b = self.block
+            out = np.zeros((2 * b, 3, 6))
+            if j >= 0 and len(self._axes):
+                noise = np.random.default_rng([self.seed, j]).standard_normal((b, 6))[:, self._axes]
+                spec = np.fft.rfft(noise, 2 * b, axis=0)
+                for r in range(3):
+                    out[:, r, self._axes] = np.fft.irfft(spec * self._H[r][:, self._axes], 2 * b, axis=0)
+            self._blocks[j] = out
+        return out
+
+    def _load(self, s: int) -> None:
+        """Segment s (samples s block ... (s + 1) block - 1) from blocks s - 1, s and s + 1."""
+        b, h = self.block, self.block // 2
+        for j in [j for j in self._blocks if not s - 1 <= j <= s + 1]:
+            del self._blocks[j]
+        prev, cur, nxt = self._block(s - 1), self._block(s), self._block(s + 1)
+        seg = self._seg
+        seg[:] = cur[h:h + b]
+        seg[:h] += prev[h + b:]
+        seg[h:] += nxt[:h]
+        self._s = s
+
+    def row(self, k: int) -> Array:
+        """Pose, velocity and acceleration of sample k.
+
+        Parameters
+        ----------
+        k : int
+            Sample, >= 0.
+
+        Returns
+        -------
+        ndarray, shape (3, 6)
+            [q, v, a] per axis of ``AXES`` [m, m/s, m/s^2; rad, rad/s, rad/s^2]; a view, valid
+            until a sample of another block is asked for.
+        """
+        s, i = divmod(k, self.block)
+        if s != self._s:
+            self._load(s)
+        return self._seg[i]
+
+    def motion(self, n: int, start: int = 0) -> FloorMotion:
+        """Samples ``start`` ... ``start + n - 1`` as a :class:`FloorMotion` (for analysis and tests).
+
+        Parameters
+        ----------
+        n, start : int
+            Number of samples and the first one.
+
+        Returns
+        -------
+        FloorMotion
+            Pose, velocity, acceleration, each (n, 6).
+        """
+        rows = np.empty((n, 3, 6))
+        for k in range(n):  # a segment at a time would be faster; this path is not per-sample
+            rows[k] = self.row(start + k)
+        return FloorMotion(q=rows[:, 0].copy(), v=rows[:, 1].copy(), a=rows[:, 2].copy(), fs_hz=self.fs_hz)
