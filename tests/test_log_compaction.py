@@ -200,3 +200,29 @@ def test_a_log_without_fs_hz_in_its_metadata_records_the_thinned_rate(tmp_path):
     back = read_log(tmp_path / "p.h5")
     assert log_fs_hz(back) == 1500.0 and back["attrs"]["loop_fs_hz"] == 6000.0
     assert log_fs_hz({"attrs": {"parameters": {"io": {"fs_hz": 6000.0}}, "log_every": 4}}) == 1500.0
+
+
+def test_avis_simulate_keeps_what_its_log_options_ask_and_summarises_the_same_run(tmp_path):
+    """``avis simulate --log-every 9 --log-channels ... --log-compression gzip``: the log holds every 9th row
+    of the full log of the same seed (bit for bit), only the channels asked, gzip-filtered, about 1/28 of
+    the full size; its summary's RMS agrees with the full log's to 0.5 %, its stage error maximum to 5 %."""
+    from avis_mb.app import cli
+
+    common = ["simulate", "--duration", "2", "--seed", "4", "--quiet"]
+    assert cli.main([*common, "--out", str(tmp_path / "full")]) == 0
+    assert cli.main([*common, "--out", str(tmp_path / "thin"), "--log-every", "9", "--log-compression", "gzip",
+                     "--log-channels", "a_i_true,stage_error,u_base"]) == 0
+    full, thin = read_log(tmp_path / "full" / "run.h5"), read_log(tmp_path / "thin" / "run.h5")
+    assert set(thin) - {"attrs"} == {"t", "a_i_true", "stage_error", "u_base"}
+    assert thin["attrs"]["log_every"] == 9 and thin["attrs"]["compression"] == "gzip-1"
+    assert log_fs_hz(thin) == pytest.approx(1000.0)
+    for name in ("t", "a_i_true", "stage_error", "u_base"):
+        np.testing.assert_array_equal(thin[name], full[name][::9])
+    with h5py.File(tmp_path / "thin" / "run.h5") as f:
+        assert f["a_i_true"].compression == "gzip"
+    size = [(tmp_path / d / "run.h5").stat().st_size for d in ("full", "thin")]
+    assert size[1] < size[0] / 20, size
+    s_full, s_thin = (json.loads((tmp_path / d / "summary.json").read_text()) for d in ("full", "thin"))
+    for axis, v in s_full["rms_a_i"].items():
+        assert s_thin["rms_a_i"][axis] == pytest.approx(v, rel=5e-3)
+    assert s_thin["stage_error_max_m"] == pytest.approx(s_full["stage_error_max_m"], rel=0.05)

@@ -108,7 +108,10 @@ def _config(args: argparse.Namespace, **plant_side):
                             adapt_base=not args.no_base_adapt,
                             p2_base=None if args.p2_base is None else str(args.p2_base), adapt_form=args.adapt_form,
                             base_band_hz=_band(args.base_band), floor_prediction=not args.no_floor_prediction,
-                            adapt_law=args.law, adapt_r=args.adapt_r, settle_s=args.settle, **plant_side)
+                            adapt_law=args.law, adapt_r=args.adapt_r, settle_s=args.settle,
+                            log_every=args.log_every, log_compression=args.log_compression,
+                            log_channels=None if args.log_channels is None else
+                            tuple(c.strip() for c in args.log_channels.split(",") if c.strip()), **plant_side)
 
 
 def _cmd_simulate(args: argparse.Namespace) -> int:
@@ -608,6 +611,14 @@ def _scenario_arguments(p: argparse.ArgumentParser, prefix: str) -> None:
                    help="adaptive: adapt the linear W (default) or the extended form's physical parameters")
     p.add_argument("--p2-base", type=Path, default=None,
                    help="adaptive: an identified base P2 (p2_base.toml of avis identify) for the filtered error")
+    p.add_argument("--log-every", type=int, default=1, metavar="N",
+                   help="keep every N-th sample in run.h5 (default 1; no anti-alias filter: spectra of the log "
+                        "above fs/(2N) fold back)")
+    p.add_argument("--log-channels", default=None, metavar="A,B,...",
+                   help="the channels run.h5 keeps (t always; default all, see README 'Run logs')")
+    p.add_argument("--log-compression", default="none", metavar="FILTER",
+                   help="HDF5 filter of run.h5: none (default), gzip (= gzip-1, with shuffle) ... gzip-9; "
+                        "gzip-1 stores 24 %% less and costs about 80 ms per simulated second")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
 

@@ -38,7 +38,7 @@ from avis_mb.model.errors import AvisError, ConfigError
 from avis_mb.model.multibody import AvisModel
 from avis_mb.model.parameters import AvisParameters, load_parameters, nominal_parameters
 from avis_mb.sim.plant import Plant
-from avis_mb.io.runlog import ROW_WIDTH, RunLog, git_revision, iter_log, log_fs_hz, read_log
+from avis_mb.io.runlog import CHANNELS, COMPRESSIONS, RunLog, git_revision, iter_log, log_fs_hz, read_log
 from avis_mb.io.sim_io import SimulatedIO
 from controllers.tuning import BASE_ADAPTATION, FORM_ADAPTATION, GUARDS, LAW, NOISE_SHAPING, STAGE_ADAPTATION
 
@@ -155,6 +155,10 @@ class SimulationConfig:
         with local sensors and mounting errors, :class:`avis_mb.sim.experiment.ExperimentPlant`; its
         parameters default to ``experiment.toml``, and the controller runs in the legs' frames
         through :class:`controllers.leg_frames.LegFrames` with the file's nominal geometry).
+    log_every, log_channels, log_compression : int, tuple of str or None, str
+        What the run log keeps (:class:`avis_mb.io.runlog.RunLog`): every n-th sample (no anti-alias
+        filter: PSDs of the log above fs / (2 n) fold back), the channels (None: all), and the HDF5
+        filter ("none", "gzip" = "gzip-1" ... "gzip-9"); recorded in the log's attributes.
     """
 
     scenario: str = "fb+ff-linear"
@@ -184,6 +188,9 @@ class SimulationConfig:
     base_gains: str = "auto"
     settle_s: float | None = None
     plant: str = "ideal"
+    log_every: int = 1
+    log_channels: tuple[str, ...] | None = None
+    log_compression: str = "none"
     extra: dict[str, Any] = field(default_factory=dict)
 
     def validate(self) -> None:
@@ -243,6 +250,15 @@ class SimulationConfig:
             raise ScenarioError(f"base_force_rms must be >= 0, got {self.base_force_rms}")
         if self.floor_level != "none":
             FloorSpectrum(level=self.floor_level, axes=tuple(self.floor_axes))  # raises on bad names
+        if isinstance(self.log_every, bool) or not isinstance(self.log_every, int) or self.log_every < 1:
+            raise ScenarioError(f"log_every (--log-every) must be an integer >= 1, got {self.log_every!r}")
+        unknown = [c for c in (self.log_channels or ()) if c not in CHANNELS]
+        if unknown:
+            raise ScenarioError(f"log_channels (--log-channels): unknown channel(s) {', '.join(unknown)}; "
+                                f"choose from {', '.join(CHANNELS)}")
+        if str(self.log_compression).lower() not in COMPRESSIONS:
+            raise ScenarioError(f"log_compression (--log-compression) must be one of {', '.join(COMPRESSIONS)}, "
+                                f"got {self.log_compression!r}")
 
 
 def build_controller(config: SimulationConfig, controller_params: AvisParameters | None = None):
@@ -578,14 +594,16 @@ def _check_run(config: SimulationConfig, fs: float, out_dir: str | Path) -> int:
         raise ScenarioError(f"base_band_hz (--base-band): the upper corner {config.base_band_hz[1]:g} Hz must lie "
                             f"below the Nyquist frequency, {fs / 2:g} Hz")
     n = int(round(config.duration * fs))
-    log_bytes = n * ROW_WIDTH * 8
+    kept = CHANNELS if config.log_channels is None else {"t", *config.log_channels}
+    row_bytes = 8 * sum(int(np.prod(CHANNELS[c][0], dtype=int)) for c in kept)
+    log_bytes = -(-n // config.log_every) * row_bytes  # uncompressed: an upper bound
     where = Path(out_dir).absolute()
     while not where.exists():  # the nearest existing folder: nothing is created for a run that is refused
         where = where.parent
     free = shutil.disk_usage(where).free
     if log_bytes > free:
         raise ScenarioError(f"duration {config.duration:g} s: its log would take about {log_bytes / 1e9:.3g} GB "
-                            f"({ROW_WIDTH * 8 * fs / 1e6:.2f} MB per simulated second), {free / 1e9:.3g} GB are free "
+                            f"({row_bytes * fs / config.log_every / 1e6:.2f} MB per simulated second), {free / 1e9:.3g} GB are free "
                             f"in {where}")
     return n
 
@@ -623,7 +641,8 @@ def _run(config: SimulationConfig, out_dir: Path, io, n: int, reference, control
     }
     if target is not None:
         meta.update(target=target, parameters_source="the controller's model: the target's own values are not known")
-    log = RunLog(out_dir / "run.h5", meta)
+    log = RunLog(out_dir / "run.h5", meta, every=config.log_every, channels=config.log_channels,
+                 compression=config.log_compression)
     bar = Progress(n, f"{config.scenario:<16}") if progress else None
     try:
         result = run_loop(io, controller, reference, n, log, bar, on_sample)
@@ -802,12 +821,18 @@ def summarize(log_path: str | Path, frequency_hz: float = 6.25, settle_s: float 
 
     if signals not in ("true", "measured"):
         raise ScenarioError(f"summarize: signals must be 'true' or 'measured', got {signals!r}")
+    err_note = None
     head = read_log(log_path, channels=())
     if signals == "true":
         acc, err_of = "a_i_true", lambda b: b["stage_error"]
     else:
         ctrl = head["attrs"].get("controller_parameters")
         delay = int(ctrl["io"]["adc_delay_samples"]) if isinstance(ctrl, dict) else 0
+        every = int(head["attrs"].get("log_every", 1))
+        if delay % every:  # the reference the encoder's reading belongs to is not in the log
+            err_note = (f"no stage error: the encoder reads {delay} sample(s) late and the log keeps every "
+                        f"{every}th sample, so the reference it belongs to is not in the log")
+        delay //= every
         held = np.full(delay, np.nan)  # r of the last ``delay`` samples of the block before
 
         def err_of(b: dict) -> np.ndarray:
@@ -834,6 +859,8 @@ def summarize(log_path: str | Path, frequency_hz: float = 6.25, settle_s: float 
     sq, count, err_sq, err_n, err_max, rows = np.zeros(6), np.zeros(6), 0.0, 0, float("nan"), 0
     has_a = has_e = False
     names = (acc, "stage_error") if signals == "true" else (acc, "r", "x_m_meas")
+    if err_note is not None:
+        names = (acc,)
     for block in iter_log(log_path, names, start=start):
         if acc in block:
             a = block[acc]
@@ -842,7 +869,7 @@ def summarize(log_path: str | Path, frequency_hz: float = 6.25, settle_s: float 
             sq += np.sum(np.where(ok, a, 0.0) ** 2, axis=0)
             count += ok.sum(axis=0)
             welch.update(a[:, 0])
-        if all(name in block for name in names[1:]):
+        if err_note is None and all(name in block for name in names[1:]):
             e = err_of(block)
             e = e[np.isfinite(e)]
             has_e = True
@@ -866,7 +893,9 @@ def summarize(log_path: str | Path, frequency_hz: float = 6.25, settle_s: float 
     else:
         out["psd_note"] = (f"{rows / fs:g} s after the settle time: too short for the PSD at the harmonics "
                            f"(needs {need / fs:g} s)")
-    if not has_e:
+    if err_note is not None:
+        out["stage_error_note"] = err_note
+    elif not has_e:
         out["stage_error_note"] = f"the log holds no {' or '.join(names[1:])} (left out of a thinned log)"
     out.update(notes)
     return out
