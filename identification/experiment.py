@@ -8,7 +8,9 @@ and works the same on files recorded on hardware.
 
 from __future__ import annotations
 
+import contextlib
 import json
+import os
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -21,7 +23,7 @@ from avis_mb.io.loop import run_loop
 from avis_mb.model.multibody import AvisModel
 from avis_mb.model.parameters import AvisParameters
 from avis_mb.sim.plant import Plant
-from avis_mb.io.runlog import RunLog, git_revision, read_log
+from avis_mb.io.runlog import RunLog, StorageError, git_revision, read_log
 from avis_mb.io.sim_io import SimulatedIO
 
 from .excitation import ExcitationController, Multisine, multisine
@@ -149,6 +151,12 @@ def run_excitation(params: AvisParameters, out: Path, base: Array | None = None,
     IdentificationError
         If a signal's peak exceeds the amplifier's limit (``vcm.voltage_limit``,
         ``stage.current_limit``): the plant would clip it.
+    avis_mb.io.runlog.StorageError
+        The log cannot be written (a read-only folder, a full disk); the message names it and the cause.
+    KeyboardInterrupt
+        Ctrl-C (or SIGTERM under :class:`avis_mb.app.cli.StopSignals`) stopped the excitation: the
+        log keeps the samples played, marked ``complete = False`` and ``interrupted``, and nothing
+        is estimated from it.
     """
     n = len(base) if base is not None else len(stage)
     if base is not None and np.size(base):
@@ -162,7 +170,9 @@ def run_excitation(params: AvisParameters, out: Path, base: Array | None = None,
     path = Path(out)
     meta = {"scenario": "identification", "seed": seed, "fs_hz": params.io.fs_hz, "parameters": params.to_dict(),
             "git_revision": git_revision(), "plant": plant}
-    run_loop(io, ExcitationController(base, stage), _Still(), n, RunLog(path, meta))
+    result = run_loop(io, ExcitationController(base, stage), _Still(), n, RunLog(path, meta))
+    if result.interrupted:  # the log says so (complete = False); no FRF or fit from a cut-short excitation
+        raise KeyboardInterrupt
     return path
 
 
@@ -355,9 +365,18 @@ def write_identified(out_dir: Path, params: AvisParameters, ident: Identified,
         ``out_dir / "identified.toml"``.
     p2_base : Path or None
         ``out_dir / "p2_base.toml"``, None without a base fit.
+
+    Raises
+    ------
+    avis_mb.io.runlog.StorageError
+        The folder or a file cannot be written (the message names it and the cause); then neither
+        file is written, so a reader never finds one without the other or half of one.
     """
     out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
+    try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise StorageError(f"{out_dir}: cannot create the folder ({exc.strerror or exc})") from None
     lines = ["# identified by avis identify", f"extends = {json.dumps(str(extends))}", ""]
     if ident.stage is not None:
         phys = ident.stage.physical(params.stage.force_constant)
@@ -366,15 +385,41 @@ def write_identified(out_dir: Path, params: AvisParameters, ident: Identified,
                   "# it is what the stage feedforward needs.",
                   "[stage]", f"mass = {phys['mass']:.8g}", f"damping = {phys['damping']:.8g}",
                   f"stiffness = {phys['stiffness']:.8g}", ""]
-    par = out_dir / "identified.toml"
-    par.write_text("\n".join(lines))
+    files = {out_dir / "identified.toml": "\n".join(lines)}
     p2 = None
     if ident.base is not None:
         b = ident.base
         p2 = out_dir / "p2_base.toml"
-        p2.write_text(p2_base_toml(b.M, b.D, b.K, b.resonators, delay_samples=b.delay_samples,
-                                   rel_residual=np.diag(b.rel_residual)))
-    return par, p2
+        files[p2] = p2_base_toml(b.M, b.D, b.K, b.resonators, delay_samples=b.delay_samples,
+                                 rel_residual=np.diag(b.rel_residual))
+    _write_all(files)
+    return out_dir / "identified.toml", p2
+
+
+def _write_all(files: dict[Path, str]) -> None:
+    """Write every file or none: each to a temporary file first, then all renamed into place.
+
+    Raises
+    ------
+    avis_mb.io.runlog.StorageError
+        A file cannot be written (a read-only folder, a full disk): the message names it and the
+        cause, and no file of ``files`` nor a temporary one is left behind.
+    """
+    tmp = {path: path.with_name(path.name + ".tmp") for path in files}
+    current, placed = None, []
+    try:
+        for path, text in files.items():
+            current = path
+            tmp[path].write_text(text)
+        for path in files:
+            current = path
+            os.replace(tmp[path], path)
+            placed.append(path)
+    except OSError as exc:
+        for t in [*tmp.values(), *placed]:
+            with contextlib.suppress(OSError):
+                t.unlink(missing_ok=True)
+        raise StorageError(f"{current}: cannot write ({exc.strerror or exc})") from None
 
 
 def poor_fits(ident: Identified, max_residual: float = MAX_RESIDUAL) -> list[str]:

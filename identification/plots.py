@@ -1,10 +1,13 @@
 """Figures of identified paths like the thesis's 5.2 (legs, local frames), 5.3 (base, P2,i) and 5.4 (stage, P2,m).
 
-FRF, fit and coherence; the coherence of a 6x6 FRF gets a figure of its own.
+FRF, fit and coherence; the coherence of a 6x6 FRF gets a figure of its own.  A figure that cannot
+be written (a read-only folder, a full disk) raises :class:`avis_mb.io.runlog.StorageError` naming
+the file and the cause, and leaves no partial file.
 """
 
 from __future__ import annotations
 
+import contextlib
 from pathlib import Path
 
 import matplotlib
@@ -15,12 +18,26 @@ import textwrap  # noqa: E402
 
 import numpy as np  # noqa: E402
 
+from avis_mb.io.runlog import StorageError  # noqa: E402
 from avis_mb.model.coordinates import AXES  # noqa: E402
 
 from .fit import BaseFit, StageFit  # noqa: E402
 from .frf import FRF  # noqa: E402
 
 __all__ = ["plot_stage", "plot_base", "plot_local", "plot_coherence"]
+
+
+def _save(fig: plt.Figure, path: Path, dpi: int) -> Path:
+    """Write ``fig`` as a PNG and close it; a file that cannot be written is one :class:`StorageError`."""
+    try:
+        fig.savefig(path, dpi=dpi)
+    except OSError as exc:
+        with contextlib.suppress(OSError):  # no half-written figure left behind
+            Path(path).unlink(missing_ok=True)
+        raise StorageError(f"{path}: cannot write the figure ({exc.strerror or exc})") from None
+    finally:
+        plt.close(fig)
+    return Path(path)
 
 
 def plot_stage(frf: FRF, fit: StageFit, fs_hz: float, path: Path) -> Path:
@@ -61,9 +78,7 @@ def plot_stage(frf: FRF, fit: StageFit, fs_hz: float, path: Path) -> Path:
         a.grid(True, which="both", alpha=0.3)
     fig.suptitle("Stage secondary path, current to encoder (cf. thesis fig. 5.4)")
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return Path(path)
+    return _save(fig, path, 110)
 
 
 def plot_base(frf: FRF, fit: BaseFit, fs_hz: float, path: Path, true: np.ndarray | None = None,
@@ -128,9 +143,7 @@ def plot_base(frf: FRF, fit: BaseFit, fs_hz: float, path: Path, true: np.ndarray
     fig.suptitle(textwrap.fill(title or "Base secondary path, diagonal entries, VCM voltage to base acceleration (cf. thesis fig. 5.3)"
                  + ("; shaded: fitted band, dotted: where the fit stops holding" if holds_hz is not None else ""), 150))
     fig.tight_layout()
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
-    return Path(path)
+    return _save(fig, path, 100)
 
 
 def plot_local(frf: FRF, path: Path, true: np.ndarray | None = None, title: str | None = None) -> Path:
@@ -171,9 +184,7 @@ def plot_local(frf: FRF, path: Path, true: np.ndarray | None = None, title: str 
                  "each leg (rows); dots measured" + (", line: linearised plant" if true is not None else "")
                  + " (cf. thesis fig. 5.2)", 150))
     fig.tight_layout()
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
-    return Path(path)
+    return _save(fig, path, 90)
 
 
 def plot_coherence(frf: FRF, path: Path, threshold: float = 0.9, fit_band_hz: tuple[float, float] | None = None,
@@ -223,6 +234,4 @@ def plot_coherence(frf: FRF, path: Path, threshold: float = 0.9, fit_band_hz: tu
                  f"periods / |mean|^2 at each multisine line; dashed {threshold:g}: lines below it are not used "
                  "to judge the fit" + ("; shaded: fitted band" if fit_band_hz is not None else ""), 150))
     fig.tight_layout()
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
-    return Path(path)
+    return _save(fig, path, 90)

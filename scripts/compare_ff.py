@@ -23,12 +23,19 @@ estimator: a static tilt is invisible to weak-integrated accelerometers).
 
 writes ``table.md``, ``results.csv`` and ``compare_ff.png`` and prints the table
 and a one-line summary.
+
+A ``--duration`` or ``--settle`` that is not finite, a ``--settle`` outside [0, duration) and an
+``--out`` that holds files are refused before any run (one line, exit status 2).  Ctrl-C or
+SIGTERM stops the study in the run it is in: no later run starts, the interrupted case (all its
+forms: each is compared with the nonlinear form of the same case) is left out of the table, the
+CSV and the figure, the table says so, and the exit status is 130 or 143.
 """
 
 from __future__ import annotations
 
 import argparse
 import csv
+import math
 import sys
 import time
 from dataclasses import dataclass, field
@@ -37,7 +44,11 @@ from pathlib import Path
 import numpy as np
 
 from avis_mb import AvisModel, nominal_parameters
+from avis_mb.app.cli import StopSignals
+from avis_mb.app.scenarios import prepare_run_folder
+from avis_mb.io.runlog import StorageError
 from avis_mb.model.coordinates import AXES
+from avis_mb.model.errors import AvisError
 from avis_mb.sim.plant import Plant
 from controllers.feedforward import ExtendedFeedforward, LinearFeedforward, NonlinearFeedforward, StageFeedforward, disturbance
 from controllers.pid_plus import pid_plus
@@ -193,7 +204,23 @@ def nl_rms(results: list[Result], r: Result) -> np.ndarray:
     return next(x.rms for x in results if x.case is r.case and x.form == "nonlinear")
 
 
-def write_outputs(results: list[Result], out: Path) -> str:
+def write_outputs(results: list[Result], out: Path, note: str = "") -> str:
+    """Write ``table.md``, ``results.csv`` and ``compare_ff.png`` into ``out``.
+
+    Parameters
+    ----------
+    results : list of Result
+        Every form of each case shown (each form is compared with the nonlinear one of its case).
+    out : Path
+        The output folder.
+    note : str, optional
+        A line that ends the table, e.g. which cases a signal left out.
+
+    Returns
+    -------
+    str
+        The table as markdown.
+    """
     out.mkdir(parents=True, exist_ok=True)
     pair_with_nonlinear(results)
     lines = ["Residual base acceleration, RMS [m/s^2, rad/s^2] and amplitude at the 1st/3rd harmonic; "
@@ -214,7 +241,7 @@ def write_outputs(results: list[Result], out: Path) -> str:
             lines.append(f"| {r.case.label} | {r.form} | {r.rms[0]:.3e} | {r.rms[2]:.3e} | {r.rms[4]:.3e} "
                          f"| {r.harmonics[0, 0]:.3e} | {r.harmonics[0, 1]:.3e} | {ratio:.1e} "
                          f"| {r.stage_error_max:.3e} |")
-    table = "\n".join(lines)
+    table = "\n".join(lines + (["", note] if note else []))
     (out / "table.md").write_text(table + "\n")
     plot(results, out / "compare_ff.png")
     return table
@@ -304,22 +331,51 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--settle", type=float, default=1.04, help="seconds discarded before measuring")
     parser.add_argument("--quick", action="store_true", help="a few cases only (for tests)")
     args = parser.parse_args(argv)
-    if args.settle >= args.duration:
-        parser.error("--settle must be shorter than --duration")
+    if not (math.isfinite(args.duration) and args.duration > 0):
+        print(f"compare_ff: error: --duration must be a finite number > 0 s, got {args.duration:g}", file=sys.stderr)
+        return 2
+    if not (math.isfinite(args.settle) and 0 <= args.settle < args.duration):
+        print(f"compare_ff: error: --settle {args.settle:g} s must lie in [0, --duration {args.duration:g} s): the "
+              "residual is measured after it", file=sys.stderr)
+        return 2
+    try:
+        prepare_run_folder(args.out)
+    except AvisError as exc:
+        print(f"compare_ff: error: {exc}", file=sys.stderr)
+        return 1 if isinstance(exc, StorageError) else 2
     results = []
     t0 = time.perf_counter()
     cases = build_cases(args.quick)
-    for case in cases:
-        for form in FORMS:
-            results.append(run_case(case, form, args.duration, args.settle))
-            print(f"  {case.label:<20} {form:<10} RMS a_x {results[-1].rms[0]:.3e} m/s^2", file=sys.stderr)
-    table = write_outputs(results, args.out)
+    stopped = running = None
+    with StopSignals() as stop:
+        for case in cases:
+            done = []
+            try:
+                for form in FORMS:
+                    running = case, form
+                    done.append(run_case(case, form, args.duration, args.settle))
+                    print(f"  {case.label:<20} {form:<10} RMS a_x {done[-1].rms[0]:.3e} m/s^2", file=sys.stderr)
+                results += done
+            except KeyboardInterrupt:  # the case is left out whole
+                stopped = running
+                break
+    note = ""
+    if stopped is not None:
+        case, form = stopped
+        later = cases[cases.index(case) + 1:]
+        note = (f"INTERRUPTED by {stop.name or 'SIGINT'} during '{case.label}' ({form}): that case (with its "
+                f"completed forms) and the {len(later)} after it ({', '.join(c.label for c in later) or 'none'}) "
+                "are not in this table.")
+        if not results:
+            print(f"compare_ff: {note} No table written.", file=sys.stderr)
+            return stop.status
+    table = write_outputs(results, args.out, note)
     print(table)
     print()
     print(summary(results))
     print(f"\n{len(results)} runs of {args.duration} s in {time.perf_counter() - t0:.0f} s; "
           f"outputs in {args.out}/ (table.md, results.csv, compare_ff.png)")
-    return 0
+    return stop.status if stopped is not None else 0
 
 
 if __name__ == "__main__":

@@ -8,7 +8,9 @@
   and FB + feedforward with 10 % parameter mismatch;
 - ``fig3_6_compliance.png``: reference compliance (a_i / r'', axes x and theta_y) for the same.
 
-Prints the stage margins.
+Prints the stage margins.  An ``--out`` that cannot be created or written into is one line naming
+it and the cause, exit status 1, before anything is computed; so is a figure that cannot be
+written.
 
     python scripts/frequency_analysis.py --out out/frequency
 """
@@ -16,6 +18,8 @@ Prints the stage margins.
 from __future__ import annotations
 
 import argparse
+import errno
+import os
 import sys
 from pathlib import Path
 
@@ -43,7 +47,18 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--out", type=Path, default=Path("out/frequency"))
     args = parser.parse_args(argv)
-    args.out.mkdir(parents=True, exist_ok=True)
+    try:
+        args.out.mkdir(parents=True, exist_ok=True)
+        if not os.access(args.out, os.W_OK | os.X_OK):
+            raise PermissionError(errno.EACCES, os.strerror(errno.EACCES), str(args.out))
+        return _figures(args.out)
+    except OSError as exc:  # the folder, a figure (or the model's files): the path and the cause
+        print(f"frequency_analysis: error: {exc.filename or args.out}: {exc.strerror or exc}", file=sys.stderr)
+        return 1
+
+
+def _figures(out: Path) -> int:
+    """Print the stage margins and write the figures into ``out``; returns the exit status."""
     model = AvisModel.default()
     p = model.params
     m = stage_margins(p)
@@ -75,7 +90,7 @@ def main(argv: list[str] | None = None) -> int:
                  + ", ".join(f"GM {g:.1f} dB @ {fr:.0f} Hz" for g, fr in zip(m.gain_margins_db, m.gain_margin_hz)
                              if 20 < fr < 1000))
     fig.tight_layout()
-    fig.savefig(args.out / "fig3_4_stage_bode.png", dpi=110)
+    fig.savefig(out / "fig3_4_stage_bode.png", dpi=110)
     plt.close(fig)
 
     fig, ax = plt.subplots(figsize=(7, 6))
@@ -90,7 +105,7 @@ def main(argv: list[str] | None = None) -> int:
     ax.grid(True, alpha=0.3)
     ax.legend()
     fig.tight_layout()
-    fig.savefig(args.out / "fig3_5_stage_nichols.png", dpi=110)
+    fig.savefig(out / "fig3_5_stage_nichols.png", dpi=110)
     plt.close(fig)
 
     fb = np.logspace(-0.5, np.log10(1000), 500)
@@ -116,9 +131,9 @@ def main(argv: list[str] | None = None) -> int:
             ax.grid(True, which="both", alpha=0.3)
         axes[0].legend(fontsize=8)
         fig.tight_layout()
-        fig.savefig(args.out / f"fig3_6_{kind}.png", dpi=110)
+        fig.savefig(out / f"fig3_6_{kind}.png", dpi=110)
         plt.close(fig)
-    print(f"figures in {args.out}/")
+    print(f"figures in {out}/")
     return 0
 
 

@@ -27,8 +27,14 @@ and writes into ``<out>``:
   ``fig5_4_stage_frf.png``;
 - ``summary.json``: the numbers above and the wall times.
 
-An ``--out`` that already holds files is refused (status 2).  Exit status 1 if the identification
-or a run raised (the tables hold the others), else 0.
+An ``--out`` that already holds files, a ``--duration`` too short for the PSD at the harmonics
+(1.28 s after the first second), an identification option outside its range and an unknown
+``--floor`` are refused before any work (one line, exit status 2).  Exit status 1 if the
+identification or a run raised (the tables hold the others), else 0.  Ctrl-C or SIGTERM stops the
+study at the next sample: the interrupted run keeps its rows and summary (marked interrupted), no
+later step starts, the tables and figures hold the runs that completed (the tables say which were
+left out), ``summary.json`` (written atomically) has ``"status": "interrupted"``, and the exit
+status is 130 or 143.
 
     python scripts/reproduce_chapter5.py --out out/chapter5 [--duration 20] [--seed 0]
 """
@@ -37,11 +43,12 @@ from __future__ import annotations
 
 import argparse
 import csv
-import json
+import math
 import shutil
 import sys
 import time
 import traceback
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -49,9 +56,11 @@ import numpy as np
 from avis_mb.app import cli
 from avis_mb.app.analysis import (HARMONICS, harmonic_psd, harmonic_table, line_prominence, plot_chapter4, psd,
                                   settled_start)
-from avis_mb.app.scenarios import EXPERIMENT_PATH, SimulationConfig, simulate
-from avis_mb.io.runlog import log_fs_hz, read_log
+from avis_mb.app.scenarios import (EXPERIMENT_PATH, SETTLE_S, SimulationConfig, prepare_run_folder, simulate,
+                                   write_json_atomic)
+from avis_mb.io.runlog import StorageError, log_fs_hz, read_log
 from avis_mb.model.coordinates import AXES
+from avis_mb.model.errors import AvisError
 from avis_mb.model.legs import leg_geometry, sensor_transform
 from avis_mb.model.multibody import AvisModel
 from avis_mb.model.parameters import load_parameters
@@ -463,47 +472,60 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--jobs", type=int, default=1, help="identification: processes for the six leg experiments")
     ap.add_argument("--no-ideal", action="store_true", help="skip the ideal-plant runs of table 4.1")
     args = ap.parse_args(argv)
-    if not args.duration > 0:
-        print(f"reproduce_chapter5: error: --duration must be > 0 s, got {args.duration}", file=sys.stderr)
-        return 2
-    if args.out.exists() and (not args.out.is_dir() or any(args.out.iterdir())):
+    f0 = SimulationConfig().frequency_hz
+    shortest = round(SETTLE_S + 8 / f0, 9)  # table 5.1: one Welch segment at f0 / 8 after the settle time
+    for refused, message in (
+            (not (math.isfinite(args.duration) and args.duration >= shortest),
+             f"--duration must be a finite number >= {shortest:g} s (the PSD at the harmonics needs {8 / f0:g} s, "
+             f"8 periods of {f0:g} Hz, after the first {SETTLE_S:g} s), got {args.duration:g}"),
+            (not (math.isfinite(args.id_period) and args.id_period > 0),
+             f"--id-period must be a finite number > 0 s, got {args.id_period:g}"),
+            (args.id_periods < 3, f"--id-periods must be >= 3 (one transient, two to average), got {args.id_periods}"),
+            (args.jobs < 1, f"--jobs must be >= 1, got {args.jobs}")):
+        if refused:
+            print(f"reproduce_chapter5: error: {message}", file=sys.stderr)
+            return 2
+    if args.out.is_dir() and any(args.out.iterdir()):  # a file: prepare_run_folder says so below
         print(f"reproduce_chapter5: error: --out {args.out} already holds files; name a new or empty folder",
               file=sys.stderr)
         return 2
     out = args.out
-    out.mkdir(parents=True, exist_ok=True)
+    plan = [("experiment", name, out / name, PIEZO_AXES) for name in EXPERIMENT_SCENARIOS]
+    if not args.no_ideal:
+        plan += [("ideal", name, out / "ideal" / name, AXES) for name in IDEAL_SCENARIOS]
+    configs = {(plant, name): SimulationConfig(scenario=name, duration=args.duration, seed=args.seed,
+                                               floor_level=args.floor, floor_axes=axes, plant=plant)
+               for plant, name, _, axes in plan}
+    try:
+        for cfg in configs.values():
+            cfg.validate()
+        prepare_run_folder(out)
+    except AvisError as exc:
+        print(f"reproduce_chapter5: error: {exc}", file=sys.stderr)
+        return 1 if isinstance(exc, StorageError) else 2
     t_start = time.perf_counter()
     wall: dict[str, float] = {}
     failed: list[str] = []
-    f0 = SimulationConfig().frequency_hz
-
-    t0 = time.perf_counter()
-    id_argv = ["identify", "--plant", "experiment", "--out", str(out / "identify"), "--seed", str(args.seed),
-               "--period", str(args.id_period), "--periods", str(args.id_periods), "--jobs", str(args.jobs)]
-    if args.id_force:
-        id_argv.append("--force")
-    try:
-        id_status = cli.main(id_argv)
-    except Exception:  # a bug in the identification: keep going with the runs, report it
-        traceback.print_exc()
-        id_status = 1
-    wall["identify"] = time.perf_counter() - t0
+    folders = {"identify": out / "identify", **{f"{plant}/{name}": folder for plant, name, folder, _ in plan}}
+    steps = list(folders)  # in the order they run
+    stopped: str | None = None  # the step a signal stopped
     p2 = out / "identify" / "p2_base.toml"
-    if id_status != 0 or not p2.exists():
-        failed.append(f"identify (status {id_status})")
-        print("reproduce_chapter5: the identification failed; adaptive runs with the controller's nominal P2",
-              file=sys.stderr)
-    for fig in ("fig5_2_leg_frf.png", "fig5_3_base_frf.png", "fig5_4_stage_frf.png"):
-        if (out / "identify" / fig).exists():
-            shutil.copyfile(out / "identify" / fig, out / fig)
+    exp_logs, ideal_logs = {}, {}
 
-    def run(name: str, plant: str, folder: Path, axes: tuple[str, ...]) -> dict | None:
-        cfg = SimulationConfig(scenario=name, duration=args.duration, seed=args.seed, floor_level=args.floor,
-                               floor_axes=axes, plant=plant,
-                               p2_base=str(p2) if name == "adaptive" and p2.exists() else None)
+    def run(plant: str, name: str, folder: Path) -> dict | None:
+        nonlocal stopped
+        cfg = configs[plant, name]
+        if name == "adaptive" and p2.exists():
+            cfg = replace(cfg, p2_base=str(p2))
         t1 = time.perf_counter()
         try:
-            simulate(cfg, folder, progress=False)
+            if simulate(cfg, folder, progress=False)["interrupted"]:
+                stopped = f"{plant}/{name}"
+                return None
+            log = read_log(folder / "run.h5")
+        except KeyboardInterrupt:  # before or after the run's loop: that run is left out as well
+            stopped = f"{plant}/{name}"
+            return None
         except Exception as exc:  # noqa: BLE001 - the table holds the others; the status says so
             traceback.print_exc()
             failed.append(f"{plant}/{name}: {type(exc).__name__}: {exc}")
@@ -511,26 +533,58 @@ def main(argv: list[str] | None = None) -> int:
         finally:
             wall[f"{plant}/{name}"] = time.perf_counter() - t1
         print(f"{plant:<10} {name:<16} {wall[f'{plant}/{name}']:.1f} s", flush=True)
-        return read_log(folder / "run.h5")
+        return log
 
-    exp_logs = {}
-    for name in EXPERIMENT_SCENARIOS:
-        log = run(name, "experiment", out / name, PIEZO_AXES)
-        if log is not None:
-            exp_logs[name] = log
-    ideal_logs = {}
-    if not args.no_ideal:
-        for name in IDEAL_SCENARIOS:
-            log = run(name, "ideal", out / "ideal" / name, AXES)
+    with cli.StopSignals() as stop:
+        t0 = time.perf_counter()
+        id_argv = ["identify", "--plant", "experiment", "--out", str(out / "identify"), "--seed", str(args.seed),
+                   "--period", str(args.id_period), "--periods", str(args.id_periods), "--jobs", str(args.jobs)]
+        if args.id_force:
+            id_argv.append("--force")
+        try:
+            id_status = cli.main(id_argv)
+        except KeyboardInterrupt:
+            id_status, stopped = stop.status, "identify"
+        except Exception:  # a bug in the identification: keep going with the runs, report it
+            traceback.print_exc()
+            id_status = 1
+        wall["identify"] = time.perf_counter() - t0
+        if id_status in (130, 143):  # stopped by a signal, whichever handler caught it
+            stopped = "identify"
+        elif id_status != 0 or not p2.exists():
+            failed.append(f"identify (status {id_status})")
+            print("reproduce_chapter5: the identification failed; adaptive runs with the controller's nominal P2",
+                  file=sys.stderr)
+        for plant, name, folder, _ in plan:
+            if stopped is not None:
+                break
+            log = run(plant, name, folder)
             if log is not None:
-                ideal_logs[name] = log
-        if ideal_logs:
-            plot_chapter4(ideal_logs, out / "ideal")
+                (exp_logs if plant == "experiment" else ideal_logs)[name] = log
+    signal_status = (stop.status if stop.signum is not None else id_status) if stopped is not None else None
+    for fig in ("fig5_2_leg_frf.png", "fig5_3_base_frf.png", "fig5_4_stage_frf.png"):
+        if (out / "identify" / fig).exists():
+            shutil.copyfile(out / "identify" / fig, out / fig)
+    note = ""
+    if stopped is not None:
+        by = stop.name or {130: "SIGINT", 143: "SIGTERM"}.get(id_status, "SIGINT")
+        later = steps[steps.index(stopped) + 1:]
+        note = (f"INTERRUPTED by {by} during {stopped}: that step (its files are in {folders[stopped]}, marked "
+                f"interrupted) and the ones after it ({', '.join(later) or 'none'}) are not in these tables.")
+        if not exp_logs and not ideal_logs:
+            write_json_atomic(out / "summary.json", {
+                "status": "interrupted", "interrupted": stopped, "not_run": later, "duration_s": args.duration,
+                "seed": args.seed, "failed": failed, "wall_time_s": wall})
+            print(f"reproduce_chapter5: {note} No table written; {out / 'summary.json'} says so.", file=sys.stderr)
+            return signal_status
+    if ideal_logs:
+        plot_chapter4(ideal_logs, out / "ideal")
 
     exp_psd = _harmonic_rows(exp_logs, f0)
     ideal_psd = _harmonic_rows(ideal_logs, f0)
     text, rows = table_5_1(exp_psd, f0)
-    (out / "table_5_1.md").write_text(text + "\n")
+    tail = f"\n\n{note}\n" if note else "\n"  # every table says which runs a signal left out
+    (out / "table_5_1.md").write_text(text + tail)
     with open(out / "table_5_1.csv", "w", newline="") as fh:
         csv.writer(fh).writerows(rows)
 
@@ -546,13 +600,13 @@ def main(argv: list[str] | None = None) -> int:
             lines.append(f"| {name} | {e['max_m'] * 1e9:.4g} | {e['rms_m'] * 1e9:.4g} | "
                          f"{e['last_quarter_max_m'] * 1e9:.4g} | {e['last_quarter_rms_m'] * 1e9:.4g} | "
                          + (f"{th * 1e9:.0f}" if th else "-") + " |")
-    (out / "stage_error.md").write_text("\n".join(lines) + "\n")
+    (out / "stage_error.md").write_text("\n".join(lines) + tail)
     last = last_quarter_harmonics(exp_logs, f0)
     adaptation = adaptation_table(last)
     if adaptation:
-        (out / "adaptation.md").write_text(adaptation)
+        (out / "adaptation.md").write_text(adaptation + tail[1:])
     comparison = thesis_vs_here(ideal_psd, exp_psd)
-    (out / "thesis_vs_here.md").write_text(comparison)
+    (out / "thesis_vs_here.md").write_text(comparison + tail[1:])
     figures = _plot(exp_logs, out, f0) if exp_logs else []
     fundamental: dict = {}
     curves = {name: exp_logs[name] for name in FIG_5_5_SCENARIOS if name in exp_logs}
@@ -566,22 +620,27 @@ def main(argv: list[str] | None = None) -> int:
              "a_i measured (the twelve readings in the base's axes, fig. 5.6)":
                  {n: np.asarray(lg["a_i_meas"]) @ to_axes.T for n, lg in curves.items()},
              "a_i true": {n: np.asarray(lg["a_i_true"]) for n, lg in curves.items()}}, fs, f0)
-        (out / "fundamental.md").write_text(text_f + "\n")
+        (out / "fundamental.md").write_text(text_f + tail)
     wall["total"] = time.perf_counter() - t_start
-    summary = {"duration_s": args.duration, "seed": args.seed, "floor": args.floor,
+    status = "interrupted" if stopped is not None else "failed" if failed else "complete"
+    summary = {"status": status, "interrupted": stopped,
+               "not_run": steps[steps.index(stopped) + 1:] if stopped is not None else [],
+               "duration_s": args.duration, "seed": args.seed, "floor": args.floor,
                "experiment_floor_axes": list(PIEZO_AXES), "p2_base": str(p2) if p2.exists() else None,
                "psd_a_i_x_harmonics": {"experiment": exp_psd, "ideal": ideal_psd},
                "psd_a_i_x_harmonics_last_quarter": {"experiment": last}, "stage_error": errs,
                "fundamental_prominence": fundamental,
                "failed": failed, "figures": [str(p) for p in figures], "wall_time_s": wall}
-    (out / "summary.json").write_text(json.dumps(summary, indent=2))
+    write_json_atomic(out / "summary.json", summary)
     print(text, "", "\n".join(lines), "", adaptation, comparison, (out / "fundamental.md").read_text()
           if (out / "fundamental.md").exists() else "", sep="\n")
     print(f"wall time {wall['total']:.1f} s; files in {out}")
     if failed:
         print("failed: " + "; ".join(failed), file=sys.stderr)
-        return 1
-    return 0
+    if stopped is not None:
+        print(f"reproduce_chapter5: {note}", file=sys.stderr)
+        return signal_status
+    return 1 if failed else 0
 
 
 if __name__ == "__main__":
