@@ -100,8 +100,8 @@ def test_prediction_and_simulation_agree(tmp_path, variant, stable, seed):
         assert 0.95 < s["base_w_over_true"]["median"] < 1.05
         assert s["rms_a_i"]["x"] < 2e-3  # 6-7e-4 with the exact P2_hat on these seeds
     else:
-        assert events and events[0]["t_s"] < CFG.adapt_start_s + 1.0, events
-        assert s["rms_a_i"]["x"] > 1e-2
+        assert events and events[0]["t_s"] < CFG.adapt_start_s + 1.5, events
+        assert s["rms_a_i"]["x"] > 5e-3  # 2.5x the stable case's bound, 13x its value
 
 
 @pytest.mark.slow

@@ -333,7 +333,10 @@ def _control_against_simulate(tmp_path, scenario: str, seed: int, duration: str,
     with Server(*plant) as server:
         status = cli.main(["control", "--target", f"127.0.0.1:{server.port}", "--scenario", scenario, "--seed",
                            str(seed), "--duration", duration, "--out", str(tmp_path / "control"), "--quiet", *plant])
-        server.stop()
+        counters = server.stop()
+        assert server.proc.returncode == 143 and counters["starts"] == 1  # stopped by SIGTERM, said so
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+            s.bind(("127.0.0.1", server.port))  # the port is free again
     assert status == 0
     assert cli.main(["simulate", "--scenario", scenario, "--seed", str(seed), "--duration", duration,
                      "--out", str(tmp_path / "simulate"), "--quiet", *plant]) == 0

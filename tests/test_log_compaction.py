@@ -226,3 +226,18 @@ def test_avis_simulate_keeps_what_its_log_options_ask_and_summarises_the_same_ru
     for axis, v in s_full["rms_a_i"].items():
         assert s_thin["rms_a_i"][axis] == pytest.approx(v, rel=5e-3)
     assert s_thin["stage_error_max_m"] == pytest.approx(s_full["stage_error_max_m"], rel=0.05)
+
+
+def test_a_replay_refuses_a_thinned_log_naming_what_is_missing(tmp_path, rows):
+    """ReplayIO needs every sample and the measurements; the viewer the true pose: one clear error each."""
+    from avis_mb.io.replay_io import ReplayIO
+    from avis_mb.viewer.view import AvisViewer, ViewerError
+
+    _write(tmp_path / "every.h5", rows[:90], every=9)
+    with pytest.raises(LogError, match="every 9th sample"):
+        ReplayIO(tmp_path / "every.h5")
+    _write(tmp_path / "few.h5", rows[:90], channels=["a_i_meas", "u_base"])
+    with pytest.raises(LogError, match="leaves out a_f_meas, x_m_meas"):
+        ReplayIO(tmp_path / "few.h5")
+    with pytest.raises(ViewerError, match="leaves out q_i_true, x_m_true"):
+        AvisViewer.replay(object.__new__(AvisViewer), tmp_path / "few.h5")

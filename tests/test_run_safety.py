@@ -268,3 +268,22 @@ def test_the_io_benchmark_reports_a_watchdog_trip_as_its_result():
     assert proc.returncode == 1, (stdout, stderr[-2000:])
     assert "THE WATCHDOG TRIPPED" in stdout and "| achieved rate until then |" in stdout
     assert "Traceback" not in stderr
+
+
+def test_memory_of_a_run_does_not_grow_with_its_length(tmp_path):
+    """Python's and numpy's allocations (tracemalloc) peak at the same size for a 0.6 s and a 1.2 s run:
+    the floor is generated block by block and the summary reads the log in blocks (a floor record of the
+    whole run and the whole log in memory would add 0.8 MB and 2.4 MB here; scripts/bench_memory.py
+    measures the process's peak RSS at 10 s against 300 s)."""
+    import tracemalloc
+
+    simulate(SimulationConfig(duration=0.05), tmp_path / "warm", progress=False)  # kernels and caches loaded
+    peaks = []
+    for duration in (0.6, 1.2):
+        tracemalloc.start()
+        try:
+            simulate(SimulationConfig(duration=duration), tmp_path / f"run{duration}", progress=False)
+            peaks.append(tracemalloc.get_traced_memory()[1])
+        finally:
+            tracemalloc.stop()
+    assert peaks[1] - peaks[0] < 0.3e6, peaks

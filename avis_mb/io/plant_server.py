@@ -219,7 +219,8 @@ def serve(params: AvisParameters, host: str = "127.0.0.1", port: int = 7300, flo
     Returns
     -------
     dict of str to int
-        Counters (steps, repeats, starts, dropped and rejected packets by reason).
+        Counters (steps, repeats, starts, dropped and rejected packets by reason) and ``signal``, the
+        number of the signal that stopped it.
 
     Raises
     ------
@@ -236,8 +237,8 @@ def serve(params: AvisParameters, host: str = "127.0.0.1", port: int = 7300, flo
     sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 22)
     sock.settimeout(0.0 if spin else 0.2)  # spin: non-blocking, polled in a loop
     stop = []
-    signal.signal(signal.SIGTERM, lambda *_: stop.append(1))
-    signal.signal(signal.SIGINT, lambda *_: stop.append(1))
+    signal.signal(signal.SIGTERM, lambda signum, _: stop.append(signum))
+    signal.signal(signal.SIGINT, lambda signum, _: stop.append(signum))
     if ready is not None:
         ready(sock.getsockname())
     while not stop:
@@ -251,7 +252,7 @@ def serve(params: AvisParameters, host: str = "127.0.0.1", port: int = 7300, flo
         if reply is not None:
             sock.sendto(reply, src)
     sock.close()
-    return dict(server.counters)
+    return {**server.counters, "signal": stop[0]}
 
 
 def main(params: AvisParameters, host: str, port: int, floor_level: str, drop: float,
@@ -278,7 +279,8 @@ def main(params: AvisParameters, host: str, port: int, floor_level: str, drop: f
     Returns
     -------
     int
-        Exit status, 0.
+        Exit status: 143 when stopped by SIGTERM (128 + 15, as a batch system expects), 0 by Ctrl-C
+        (its way to stop).
     """
     def ready(addr) -> None:
         print(f"plant server on udp://{addr[0]}:{addr[1]} (protocol version {proto.VERSION}, {plant} plant)",
@@ -286,10 +288,10 @@ def main(params: AvisParameters, host: str, port: int, floor_level: str, drop: f
 
     counters = serve(params, host, port, floor_level, drop, ready, spin, plant)
     print(json.dumps({k: counters.get(k, 0) for k in PlantServer.STAT_KEYS}), flush=True)
-    return 0
+    return 128 + signal.SIGTERM if counters["signal"] == signal.SIGTERM else 0
 
 
 if __name__ == "__main__":  # pragma: no cover
     from avis_mb.model.parameters import nominal_parameters
 
-    sys.exit(main(nominal_parameters(), "127.0.0.1", 7300, "VC-D", 60.0, 0.0))
+    sys.exit(main(nominal_parameters(), "127.0.0.1", 7300, "VC-D", 0.0))

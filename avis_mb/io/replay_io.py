@@ -35,12 +35,23 @@ class ReplayIO(PlantIO):
     Raises
     ------
     LogError
-        If the file is missing or not a run log.
+        If the file is missing or not a run log, or a thinned one (every n-th sample, or without the
+        measurements a controller reads).
     """
+
+    NEEDED = ("a_f_meas", "a_i_meas", "x_m_meas")
+    """The channels a replay hands to the controller."""
 
     def __init__(self, log_path: str | Path) -> None:
         self.path = Path(log_path)
         log = read_log(self.path)
+        every = int(log["attrs"].get("log_every", 1))
+        if every != 1:
+            raise LogError(f"{self.path}: the log keeps every {every}th sample (--log-every); a replay needs every one")
+        missing = [c for c in self.NEEDED if c not in log]
+        if missing:
+            raise LogError(f"{self.path}: the log leaves out {', '.join(missing)} (--log-channels); a replay needs "
+                           f"{', '.join(self.NEEDED)}")
         self.log = log
         self.fs_hz = log_fs_hz(log)
         self.n = len(log["t"])

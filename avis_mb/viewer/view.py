@@ -324,6 +324,10 @@ class AvisViewer:
             log = read_log(log_path)
         except LogError as exc:
             raise ViewerError(str(exc)) from None
+        missing = [c for c in ("q_i_true", "x_m_true") if c not in log]
+        if missing:
+            raise ViewerError(f"{log_path}: the log leaves out {', '.join(missing)} (--log-channels); a replay "
+                              "draws the base pose and the stage from them")
         q_i, x_m, t = log["q_i_true"], log["x_m_true"], log["t"]
         if q_i.ndim != 2 or q_i.shape[1] != len(BASE):
             raise ViewerError(f"{log_path}: 'q_i_true' has {q_i.shape[1] if q_i.ndim == 2 else 'no'} base coordinates; "
