@@ -67,7 +67,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"reproduce_adaptation: error: {refusal}", file=sys.stderr)
         return 2
     try:
-        plant = nominal_parameters().with_values(parse_changes(args.plant_param)) if args.plant_param \
+        plant = nominal_parameters().with_values(parse_changes(args.plant_param, "--plant-param")) if args.plant_param \
             else nominal_parameters()
         cfg = SimulationConfig(scenario="adaptive", duration=args.duration, adapt_start_s=args.start,
                                adapt_fraction=args.fraction, adapt_base=not args.no_base)

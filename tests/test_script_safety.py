@@ -24,9 +24,6 @@ from avis_mb.model.parameters import nominal_parameters
 from identification.experiment import Identified, run_excitation, write_identified
 from identification.fit import StageFit
 
-CLI_IDENTIFY_PATCH = ("avis identify creates --out with a bare mkdir in avis_mb/app/cli.py (_cmd_identify): an "
-                      "OSError there is a traceback until that handler raises StorageError (see the report)")
-
 
 def _one_line(text: str) -> bool:
     return text.count("\n") == 1 and "Traceback" not in text
@@ -93,7 +90,6 @@ def test_a_used_out_is_refused_and_kept(tmp_path, run_script):
 
 # ---- item 2: a folder that cannot be written --------------------------------------------------------
 
-@pytest.mark.xfail(strict=True, reason=CLI_IDENTIFY_PATCH)
 def test_identify_into_a_path_under_a_file_is_one_line_and_exit_1(tmp_path, run_script):
     (tmp_path / "f").write_text("x")
     res = run_script("scripts/identify.py", "--path", "stage", "--out", tmp_path / "f" / "sub")
@@ -109,7 +105,6 @@ def test_identify_into_a_read_only_folder_is_one_line_and_exit_1(tmp_path, run_s
     assert list(ro.iterdir()) == []
 
 
-@pytest.mark.xfail(strict=True, reason=CLI_IDENTIFY_PATCH)
 def test_identify_into_a_new_folder_in_a_read_only_one_is_one_line_and_exit_1(tmp_path, run_script,
                                                                              cleanup_read_only):
     ro = _read_only_folder(tmp_path)
@@ -246,3 +241,19 @@ def test_reproduce_adaptation_stopped_in_its_first_run_writes_no_table(tmp_path,
     assert not (out / "final_errors.md").exists() and not (out / "fig4_7_stage_parameters.png").exists()
     assert json.loads((out / "summary.json").read_text())["status"] == "interrupted"
 
+
+
+def test_identify_stopped_by_a_signal_says_so_and_writes_no_parameter_file(tmp_path, monkeypatch, capsys):
+    """Ctrl-C (or SIGTERM) during the experiments: exit 130, identification.json says interrupted, no
+    parameter file, one line on stderr."""
+    import identification.experiment as experiment
+    from avis_mb.app import cli
+
+    def stopped(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(experiment, "identify_stage", stopped)
+    assert cli.main(["identify", "--path", "stage", "--out", str(tmp_path / "id")]) == 130
+    assert json.loads((tmp_path / "id" / "identification.json").read_text())["status"] == "interrupted"
+    assert not list((tmp_path / "id").glob("*.toml"))
+    assert "INTERRUPTED by SIGINT" in capsys.readouterr().err

@@ -39,13 +39,15 @@ def _parse_value(text: str) -> object:
         return text
 
 
-def parse_changes(pairs: list[str]) -> dict[str, object]:
+def parse_changes(pairs: list[str], option: str = "--param") -> dict[str, object]:
     """Parameter changes from ``key=value`` command-line pairs.
 
     Parameters
     ----------
     pairs : list of str
         Each ``dotted.key=value``; the value is read as a TOML value (number, string, array).
+    option : str, optional
+        The command-line option they came from, for the error message.
 
     Returns
     -------
@@ -61,7 +63,7 @@ def parse_changes(pairs: list[str]) -> dict[str, object]:
     for pair in pairs:
         key, sep, value = pair.partition("=")
         if not sep:
-            raise ParameterError(f"--param '{pair}': expected key=value, e.g. stage.mass=0.2")
+            raise ParameterError(f"{option} '{pair}': expected key=value, e.g. stage.mass=0.2")
         out[key.strip()] = _parse_value(value.strip())
     return out
 
@@ -120,7 +122,7 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     path = EXPERIMENT_PATH if args.plant == "experiment" and args.params == NOMINAL_PATH else args.params
     base = load_parameters(path)
     controller_params = base.with_values(parse_changes(args.param)) if args.param else base
-    plant_params = base.with_values(parse_changes(args.plant_param)) if args.plant_param else base
+    plant_params = base.with_values(parse_changes(args.plant_param, "--plant-param")) if args.plant_param else base
     config = _config(args, floor_level=args.floor, floor_axes=tuple(a.strip() for a in args.floor_axes.split(",")),
                      noise=not args.no_noise, base_force_rms=args.base_force, resistance_drift=args.resistance_drift)
     out = args.out if args.out is not None else _new_run_folder(config)
@@ -277,19 +279,8 @@ def _band(text: str) -> tuple[float, float]:
 
 
 def _cmd_identify(args: argparse.Namespace) -> int:
-    import json
-    import time
-    import warnings
-
-    import numpy as np
-
     from avis_mb.app.scenarios import EXPERIMENT_PATH
-    from avis_mb.model.coordinates import DYNAMIC, STAGE
-    from identification.experiment import (Identified, identify_base, identify_stage, poor_fits, true_base_p2,
-                                           write_identified)
-    from identification.fit import fit_errors, fit_validity
     from identification.frf import IdentificationError
-    from identification.plots import plot_base, plot_coherence, plot_stage
 
     out = Path(args.out)
     if out.exists() and (not out.is_dir() or any(out.iterdir())):
@@ -297,7 +288,7 @@ def _cmd_identify(args: argparse.Namespace) -> int:
                                   "name a new or empty folder")
     experiment = args.plant == "experiment"
     path = EXPERIMENT_PATH if experiment and args.params == NOMINAL_PATH else args.params
-    params = load_parameters(path, parse_changes(args.plant_param))
+    params = load_parameters(path, parse_changes(args.plant_param, "--plant-param"))
     fit_band = args.fit_band or ("5,300" if experiment else "5,500")
     try:
         band = tuple(float(v) for v in fit_band.split(","))
@@ -309,11 +300,45 @@ def _cmd_identify(args: argparse.Namespace) -> int:
         raise IdentificationError("--fit-band applies to --plant experiment (the ideal plant's base is fitted "
                                   "from 5 to 500 Hz)")
     for option, value in (("--period", args.period), ("--max-residual", args.max_residual)):
-        if not value > 0:
-            raise IdentificationError(f"{option} must be > 0, got {value}")
+        if not (value > 0 and math.isfinite(value)):
+            raise IdentificationError(f"{option} must be a finite number > 0, got {value}")
     if args.periods < 3:
         raise IdentificationError(f"--periods must be >= 3 (one transient, two to average), got {args.periods}")
-    out.mkdir(parents=True, exist_ok=True)
+    if args.jobs < 1:
+        raise IdentificationError(f"--jobs must be >= 1, got {args.jobs}")
+    if not 0 < args.f_max < params.io.fs_hz / 2:
+        raise IdentificationError(f"--f-max must lie between 0 and the Nyquist frequency {params.io.fs_hz / 2:g} Hz, "
+                                  f"got {args.f_max}")
+    from avis_mb.app.scenarios import prepare_run_folder, write_json_atomic
+
+    prepare_run_folder(out)  # empty by now: created, or a storage error naming it
+    with StopSignals() as stop:
+        try:
+            return _identify(args, out, path, params, experiment, band)
+        except KeyboardInterrupt:
+            write_json_atomic(out / "identification.json", {"status": "interrupted", "signal": stop.name or "SIGINT",
+                                                            "plant": args.plant})
+            print(f"INTERRUPTED by {stop.name or 'SIGINT'}: no parameter file written; the logs so far are in {out} "
+                  f"(exit status {stop.status})", file=sys.stderr)
+            return stop.status
+
+
+def _identify(args: argparse.Namespace, out: Path, path: Path, params, experiment: bool,
+              band: tuple[float, float]) -> int:
+    """The experiments, fits, figures and files of ``avis identify`` (options checked by the caller)."""
+    import time
+    import warnings
+
+    import numpy as np
+
+    from avis_mb.app.scenarios import write_json_atomic
+    from avis_mb.model.coordinates import DYNAMIC, STAGE
+    from identification.experiment import (Identified, identify_base, identify_stage, poor_fits, true_base_p2,
+                                           write_identified)
+    from identification.fit import fit_errors, fit_validity
+    from identification.frf import IdentificationError
+    from identification.plots import plot_base, plot_coherence, plot_stage
+
     fs = params.io.fs_hz
     report: dict = {"plant": args.plant, "plant_parameters": str(path), "plant_param": args.plant_param,
                     "max_residual": args.max_residual, "wall_time_s": {}}
@@ -432,8 +457,9 @@ def _cmd_identify(args: argparse.Namespace) -> int:
     print("wall time: " + ", ".join(f"{k} {v:.1f} s" for k, v in report["wall_time_s"].items()))
     poor = poor_fits(Identified(stage, base), args.max_residual)
     report["poor_fits"] = poor
-    report["parameter_files_written"] = not poor or args.force
-    (out / "identification.json").write_text(json.dumps(report, indent=2))
+    report["parameter_files_written"] = False
+    report["status"] = "poor fit: parameter files not written" if poor and not args.force else "writing parameter files"
+    write_json_atomic(out / "identification.json", report)
     if poor and not args.force:
         raise IdentificationError("poor fit, parameter files not written (" + "; ".join(poor)
                                   + f"); figures and identification.json are in {out}; --force writes them anyway, "
@@ -442,6 +468,8 @@ def _cmd_identify(args: argparse.Namespace) -> int:
         print("warning: writing the parameter files from a poor fit (--force): " + "; ".join(poor))
     par, p2 = write_identified(out, params, Identified(stage, base),
                                extends=str(Path(path).resolve()) if experiment else "nominal")
+    report.update(parameter_files_written=True, status="complete")
+    write_json_atomic(out / "identification.json", report)
     print(f"parameter file {par}" + (f", base P2 {p2}" if p2 else "") + f"; figures and logs in {out}")
     return 0
 
@@ -548,7 +576,7 @@ def _cmd_plant_server(args: argparse.Namespace) -> int:
 
         FloorSpectrum(level=args.floor)  # raises on an unknown level, before any client is waiting
     path = EXPERIMENT_PATH if args.plant == "experiment" and args.params == NOMINAL_PATH else args.params
-    return serve_main(load_parameters(path, parse_changes(args.plant_param)), args.host, args.port, args.floor,
+    return serve_main(load_parameters(path, parse_changes(args.plant_param, "--plant-param")), args.host, args.port, args.floor,
                       args.drop, args.spin, plant=args.plant)
 
 

@@ -38,7 +38,7 @@ from avis_mb.model.errors import AvisError, ConfigError
 from avis_mb.model.multibody import AvisModel
 from avis_mb.model.parameters import AvisParameters, load_parameters, nominal_parameters
 from avis_mb.sim.plant import Plant
-from avis_mb.io.runlog import CHANNELS, COMPRESSIONS, RunLog, git_revision, iter_log, log_fs_hz, read_log
+from avis_mb.io.runlog import CHANNELS, COMPRESSIONS, RunLog, StorageError, git_revision, iter_log, log_fs_hz, read_log
 from avis_mb.io.sim_io import SimulatedIO
 from controllers.tuning import BASE_ADAPTATION, FORM_ADAPTATION, GUARDS, LAW, NOISE_SHAPING, STAGE_ADAPTATION
 
@@ -392,8 +392,9 @@ def prepare_run_folder(out_dir: str | Path, overwrite: bool = False) -> Path:
     Raises
     ------
     ConfigError
-        The path is a file, the folder holds files (without ``overwrite``, or other than a run's),
-        or it cannot be created (the message names it and the cause).
+        The path is a file, or the folder holds files (without ``overwrite``, or other than a run's).
+    avis_mb.io.runlog.StorageError
+        The folder cannot be created or written (the message names it and the cause; exit status 1).
     """
     out = Path(out_dir)
     if out.exists() and not out.is_dir():
@@ -411,7 +412,9 @@ def prepare_run_folder(out_dir: str | Path, overwrite: bool = False) -> Path:
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
-        raise ConfigError(f"--out {out}: cannot create the folder ({exc.strerror or exc})") from None
+        raise StorageError(f"--out {out}: cannot create the folder ({exc.strerror or exc})") from None
+    if not os.access(out, os.W_OK | os.X_OK):
+        raise StorageError(f"--out {out}: cannot write into the folder (permission denied)")
     return out
 
 
