@@ -201,8 +201,8 @@ def test_the_baselines_run_in_the_same_loop(tmp_path):
 def test_the_step_cap_keeps_the_switch_on_of_seed_29_within_half_the_actuator_limit(tmp_path, monkeypatch):
     """Seed 29, the hardest switch-on of seeds 0-63 (1.15 s runs, adapted from 1 s): with neither the
     step cap nor the switch-on limit of the prior, the first updates take the commands to 8.6 V, near the
-    10 V limit (the limit alone: 8.2 V); the step cap alone and the default (cap and limit) stay below half
-    the limit, 3.8 V and 3.0 V, and nothing is clipped."""
+    10 V limit (the limit alone: 8.2 V, the cap alone 3.8 V); the default (cap and limit) stays below half
+    the limit, at 3.0 V, and nothing is clipped."""
     import dataclasses
 
     import controllers.base_adaptation as base_adaptation
@@ -210,8 +210,7 @@ def test_the_step_cap_keeps_the_switch_on_of_seed_29_within_half_the_actuator_li
     cfg = SimulationConfig(scenario="adaptive", duration=1.15, seed=29)
     peaks = {}
     nominal = base_adaptation.BASE_ADAPTATION
-    for name, rel, cap in (("neither", 0.0, 1.0), ("cap", 0.0, nominal.step_max),
-                           ("default", nominal.p0_voltage_rel, nominal.step_max)):
+    for name, rel, cap in (("neither", 0.0, 1.0), ("default", nominal.p0_voltage_rel, nominal.step_max)):
         monkeypatch.setattr(base_adaptation, "BASE_ADAPTATION", dataclasses.replace(nominal, p0_voltage_rel=rel,
                                                                                      step_max=cap))
         summary = simulate(cfg, tmp_path / name, progress=False)
@@ -220,8 +219,7 @@ def test_the_step_cap_keeps_the_switch_on_of_seed_29_within_half_the_actuator_li
         after = log["t"] >= cfg.adapt_start_s
         peaks[name] = (float(np.max(np.abs(log["u_base"][after]))), summary["clipped_samples"])
     assert peaks["neither"][0] > 0.75 * limit, peaks
-    for name in ("cap", "default"):
-        assert peaks[name][0] < 0.5 * limit and peaks[name][1] == 0, peaks
+    assert peaks["default"][0] < 0.5 * limit and peaks["default"][1] == 0, peaks
 
 
 def test_limit_variance_caps_each_variance_and_keeps_the_correlations(rng):

@@ -77,8 +77,10 @@ def _in_process(n: int, seed: int, path: Path) -> dict:
     return read_log(path)
 
 
+@pytest.mark.slow
 def test_closed_loop_over_udp_equals_the_in_process_run(tmp_path):
-    """5000 samples lock-step: the protocol carries float64, so the logs agree bit for bit."""
+    """5000 samples lock-step with NetworkIO and run_loop by hand: the protocol carries float64, so the logs
+    agree bit for bit (the quick test does it through avis control)."""
     n = 5000
     with Server() as server:
         io = NetworkIO(port=server.port, seed=3)

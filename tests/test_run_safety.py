@@ -271,15 +271,15 @@ def test_the_io_benchmark_reports_a_watchdog_trip_as_its_result():
 
 
 def test_memory_of_a_run_does_not_grow_with_its_length(tmp_path):
-    """Python's and numpy's allocations (tracemalloc) peak at the same size for a 0.6 s and a 1.2 s run:
+    """Python's and numpy's allocations (tracemalloc) peak at the same size for a 0.3 s and a 0.6 s run:
     the floor is generated block by block and the summary reads the log in blocks (a floor record of the
-    whole run and the whole log in memory would add 0.8 MB and 2.4 MB here; scripts/bench_memory.py
+    whole run in memory would add 0.4 MB and more here; scripts/bench_memory.py
     measures the process's peak RSS at 10 s against 300 s)."""
     import tracemalloc
 
     simulate(SimulationConfig(duration=0.05), tmp_path / "warm", progress=False)  # kernels and caches loaded
     peaks = []
-    for duration in (0.6, 1.2):
+    for duration in (0.3, 0.6):
         tracemalloc.start()
         try:
             simulate(SimulationConfig(duration=duration), tmp_path / f"run{duration}", progress=False)
@@ -287,3 +287,41 @@ def test_memory_of_a_run_does_not_grow_with_its_length(tmp_path):
         finally:
             tracemalloc.stop()
     assert peaks[1] - peaks[0] < 0.3e6, peaks
+
+
+def test_the_summary_reads_a_long_log_in_constant_memory(tmp_path):
+    """summarize of a 20 s and a 60 s log (three channels at 9 kHz): tracemalloc's peaks within 0.5 MB (8.5 MB
+    each), where reading the logs whole would hold 23 MB more for the longer one; the figures are those of
+    the arrays."""
+    import tracemalloc
+
+    import h5py
+
+    from avis_mb.app.scenarios import summarize
+
+    rng = np.random.default_rng(0)
+    peaks = []
+    for seconds in (1, 20, 60):  # the first: imports and caches
+        n = int(9000 * seconds)
+        a, err = rng.normal(scale=1e-5, size=(n, 6)), rng.normal(scale=1e-9, size=n)
+        path = tmp_path / f"{len(peaks)}.h5"
+        RunLog(path, {"fs_hz": 9000.0}, channels=["a_i_true", "stage_error"]).close()
+        with h5py.File(path, "a") as f:  # the rows as RunLog appends them, written at once
+            for name, values in (("t", np.arange(n) / 9000.0), ("a_i_true", a), ("stage_error", err)):
+                f[name].resize(n, axis=0)
+                f[name][...] = values
+            f.attrs["n_samples"] = n
+        if seconds == 1:
+            s = summarize(path)
+            peaks.append(0)
+        else:
+            tracemalloc.start()
+            try:
+                s = summarize(path)
+                peaks.append(tracemalloc.get_traced_memory()[1])
+            finally:
+                tracemalloc.stop()
+        k = int(round(s["settle_s"] * 9000))
+        np.testing.assert_allclose(list(s["rms_a_i"].values()), np.sqrt(np.mean(a[k:] ** 2, axis=0)), rtol=1e-12)
+        assert s["stage_error_max_m"] == np.max(np.abs(err[k:]))
+    assert peaks[2] - peaks[1] < 0.5e6, peaks
