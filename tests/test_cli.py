@@ -75,6 +75,7 @@ def test_bad_parameter_gives_one_clear_error(tmp_path):
     (["plant-server", "--drop", "2"], "--drop is the fraction of packets lost each way"),
     (["plant-server", "--floor", "VC-Q"], "unknown floor level 'VC-Q'"),
     (["view", "--magnification", "-5", "--exit-after", "0"], "--magnification must be a finite number > 0"),
+    (["view", "--log", "no/such/run.h5", "--exit-after", "0"], "no/such/run.h5: no such run log"),
 ])
 def test_bad_input_from_any_layer_is_one_line_and_status_2(argv, message, tmp_path, capsys):
     """An AvisError raised anywhere below the CLI (parameters, floor, scenario, options) ends as one line,

@@ -496,6 +496,10 @@ def _cmd_view(args: argparse.Namespace) -> int:
             SimulationConfig(scenario=args.live), prefix="live"))
     elif args.log is None and args.out is not None:
         raise ConfigError("--out is the folder of a --live run's log; there is no --live run")
+    if args.log is not None:  # read before the server starts: a bad log is one line, no URL
+        from avis_mb.io.runlog import read_log
+
+        read_log(args.log, channels=())
     stop = StopSignals()
     with stop, ViewerServer(host=args.host, port=args.port) as server:  # SIGTERM too ends the server child
         try:
