@@ -40,6 +40,27 @@ def _save(fig: plt.Figure, path: Path, dpi: int) -> Path:
     return Path(path)
 
 
+def _phases(measured: np.ndarray, model: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Unwrapped phases [deg] along frequency of a measured FRF and its fit, the measured one moved by whole
+    turns onto the fit's branch (a first line far off in phase would otherwise shift it by 360 deg)."""
+    fit = np.degrees(np.unwrap(np.angle(model)))
+    meas = np.degrees(np.unwrap(np.angle(measured)))
+    ok = np.isfinite(meas) & np.isfinite(fit)
+    if ok.any():
+        meas = meas - 360.0 * np.round(np.median(meas[ok] - fit[ok]) / 360.0)
+    return meas, fit
+
+
+def _unit(axis: str) -> str:
+    """The base FRF's unit on an axis: (m/s^2)/V along x, y, z, (rad/s^2)/V about them."""
+    return "(rad/s$^2$)/V" if axis.startswith("theta") else "(m/s$^2$)/V"
+
+
+def _name(axis: str) -> str:
+    """theta_x -> θx."""
+    return axis.replace("theta_", "\u03b8")
+
+
 def plot_stage(frf: FRF, fit: StageFit, fs_hz: float, path: Path) -> Path:
     """Magnitude, phase and coherence of the stage FRF (current -> encoder) with the fit of (3.20).
 
@@ -63,20 +84,24 @@ def plot_stage(frf: FRF, fit: StageFit, fs_hz: float, path: Path) -> Path:
     model = fit.model(f, fs_hz)
     fig, ax = plt.subplots(3, 1, figsize=(8, 8), sharex=True, gridspec_kw={"height_ratios": [3, 2, 1]})
     ax[0].loglog(f, np.abs(H), ".", ms=2, label="measured (multisine, exact bins)")
-    ax[0].loglog(f, np.abs(model), "r", lw=1, label=(f"fit: m_eq {fit.m_eq:.4g} A s^2/m, d {fit.d_eq:.3g} A s/m, "
-                                                     f"k {fit.k_eq:.4g} A/m, delay {fit.delay_samples} samples"))
+    ax[0].loglog(f, np.abs(model), "r", lw=1, label=(
+        "fit of (3.20), 1 / (m_eq s^2 + d_eq s + k_eq) with the DAC's hold and a delay:\n"
+        f"equivalent mass m_eq = m / k_f = {fit.m_eq:.4g} A s^2/m, damping d_eq = d / k_f = {fit.d_eq:.3g} A s/m,\n"
+        f"stiffness k_eq = k / k_f = {fit.k_eq:.4g} A/m, delay {fit.delay_samples} samples "
+        f"({fit.delay_samples / fs_hz * 1e6:.0f} us)"))
     ax[0].set_ylabel("|P2,m| [m/A]")
     ax[0].legend(fontsize=8)
-    ax[1].semilogx(f, np.degrees(np.unwrap(np.angle(H))), ".", ms=2)
-    ax[1].semilogx(f, np.degrees(np.unwrap(np.angle(model))), "r", lw=1)
-    ax[1].set_ylabel("phase [deg]")
+    meas, fitted = _phases(H, model)
+    ax[1].semilogx(f, meas, ".", ms=2, label="measured")
+    ax[1].semilogx(f, fitted, "r", lw=1, label="fit")
+    ax[1].set_ylabel("phase of P2,m [deg]\n(unwrapped)")
     ax[2].semilogx(f, frf.coherence[:, 0, 0], "k.", ms=2)
     ax[2].set_ylim(0, 1.05)
-    ax[2].set_ylabel("coherence")
+    ax[2].set_ylabel("coherence [1]")
     ax[2].set_xlabel("frequency [Hz]")
     for a in ax:
         a.grid(True, which="both", alpha=0.3)
-    fig.suptitle("Stage secondary path, current to encoder (cf. thesis fig. 5.4)")
+    fig.suptitle("Stage secondary path P2,m: stage current [A] to encoder [m] (cf. thesis fig. 5.4)")
     fig.tight_layout()
     return _save(fig, path, 110)
 
@@ -122,12 +147,16 @@ def plot_base(frf: FRF, fit: BaseFit, fs_hz: float, path: Path, true: np.ndarray
         a0.loglog(f, np.abs(model[:, i, i]), "r", lw=1, label="fit (3.24)")
         if true is not None:
             a0.loglog(f, np.abs(true[:, i, i]), "k--", lw=0.8, label="linearised model")
-        a0.set_title(AXES[i])
-        a1.semilogx(f, np.degrees(np.angle(H)), ".", ms=1.5)
-        a1.semilogx(f, np.degrees(np.angle(model[:, i, i])), "r", lw=1)
+        a0.set_title(f"axis {_name(AXES[i])}")
+        meas, fitted = _phases(H, model[:, i, i])
+        a1.semilogx(f, meas, ".", ms=1.5)
+        a1.semilogx(f, fitted, "r", lw=1)
         a2.semilogx(f, frf.coherence[:, i, i], "k.", ms=1.5)
         a2.set_ylim(0, 1.05)
         a2.set_xlabel("frequency [Hz]")
+        a0.set_ylabel(f"|P2,i {_name(AXES[i])}| [{_unit(AXES[i])}]")
+        a1.set_ylabel("phase [deg], unwrapped")
+        a2.set_ylabel("coherence [1]")
         for a in (a0, a1, a2):
             a.grid(True, which="both", alpha=0.3)
             if fit_band_hz is not None:
@@ -135,12 +164,10 @@ def plot_base(frf: FRF, fit: BaseFit, fs_hz: float, path: Path, true: np.ndarray
             if holds_hz is not None and holds_hz[i] is not None:
                 a.axvline(holds_hz[i], color="tab:purple", ls=":", lw=1.2)
         if holds_hz is not None and holds_hz[i] is not None:
-            a0.set_title(f"{AXES[i]}: fit holds to {holds_hz[i]:.0f} Hz")
-    axs[0, 0].set_ylabel("|P2,i| [m/s^2 per V]")
-    axs[1, 0].set_ylabel("phase [deg]")
-    axs[2, 0].set_ylabel("coherence")
+            a0.set_title(f"{_name(AXES[i])}: fit holds to {holds_hz[i]:.0f} Hz")
     axs[0, 0].legend(fontsize=7)
-    fig.suptitle(textwrap.fill(title or "Base secondary path, diagonal entries, VCM voltage to base acceleration (cf. thesis fig. 5.3)"
+    fig.suptitle(textwrap.fill(title or "Base secondary path P2,i, diagonal entries: VCM voltage of an axis [V] to "
+                 "the base acceleration along or about it [m/s^2, rad/s^2] (cf. thesis fig. 5.3)"
                  + ("; shaded: fitted band, dotted: where the fit stops holding" if holds_hz is not None else ""), 150))
     fig.tight_layout()
     return _save(fig, path, 100)
