@@ -100,6 +100,7 @@ def test_reproduce_chapter4_writes_figures_and_table(tmp_path, run_script):
                  "fig4_8_stage_error.png"):
         assert (tmp_path / name).stat().st_size > 10000, name
     rows = (tmp_path / "table_4_1.csv").read_text().splitlines()
-    assert rows[0].startswith("run,harmonic_1") and len(rows) == 3
+    assert rows[0].startswith("run,window_from [s],window_to [s],psd_a_i_x_h1 [(m/s^2)^2/Hz]") and len(rows) == 3
+    assert rows[0].endswith("stage_error_rms [nm],stage_error_max [nm]")
     table = (tmp_path / "table_4_1.md").read_text()
-    assert "| passive |" in table and "Reduction against passive" in table
+    assert "| passive | 0-0.5 s" in table and "Reduction against passive" in table and "RMS [nm]" in table
