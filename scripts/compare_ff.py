@@ -37,6 +37,7 @@ import argparse
 import csv
 import math
 import sys
+import textwrap
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -44,6 +45,7 @@ from pathlib import Path
 import numpy as np
 
 from avis_mb import AvisModel, nominal_parameters
+from avis_mb.app.analysis import coincidence_ranks, coincident_groups, draw_curve
 from avis_mb.app.cli import StopSignals
 from avis_mb.app.scenarios import prepare_run_folder
 from avis_mb.io.runlog import StorageError
@@ -248,19 +250,25 @@ def write_outputs(results: list[Result], out: Path, note: str = "") -> str:
 
 
 def plot(results: list[Result], path: Path) -> None:
-    """Four panels, one per sweep: the residual (solid) and each form's difference from the nonlinear form (dashed)."""
+    """Four panels, one per sweep: the residual (solid) and each form's difference from the nonlinear form (dashed).
+
+    Curves of a panel that coincide (relative difference below 1e-3 at every point,
+    ``avis_mb.app.analysis.coincident_groups``) are drawn one over another with shrinking markers,
+    and the panel's title names them.
+    """
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(2, 2, figsize=(11, 8))
+    fig, axes = plt.subplots(2, 2, figsize=(12, 9))
     colours = {"linear": "tab:blue", "extended": "tab:orange", "nonlinear": "tab:green"}
     panels = ((axes[0, 0], ("tilt",), "static base tilt about x and y [rad]", True),
               (axes[0, 1], ("stroke",), "stage stroke, peak to peak [m]", True),
-              (axes[1, 0], ("params",), "controller's parameters / true values", False),
+              (axes[1, 0], ("params",), "controller's parameters / true values [1]", False),
               (axes[1, 1], ("delay", "delay+preview"), "I/O delay [samples at 9 kHz]", False))
     for ax, sweeps, xlabel, logx in panels:
+        curves: dict[str, tuple] = {}  # label -> (x, y, colour, style, line width)
         for sweep in sweeps:
             tag = " + reference preview" if sweep == "delay+preview" else ""
             for form in FORMS:
@@ -269,22 +277,39 @@ def plot(results: list[Result], path: Path) -> None:
                 if not pts:
                     continue
                 xs, res, diff = map(np.array, zip(*pts))
-                style = "o-" if not tag else "^-."
                 if form == "nonlinear" or not tag:
-                    ax.plot(xs, res, style, color=colours[form], lw=1.5 if form == "nonlinear" else 0.8,
-                            label=f"{form}: residual{tag}")
+                    curves[f"{form} form: residual{tag}"] = (xs, res, colours[form], "o-" if not tag else "^-.",
+                                                             1.5 if form == "nonlinear" else 0.8)
                 if form != "nonlinear" and np.any(diff > 0) and not tag:
-                    ax.plot(xs, diff, "s--", color=colours[form], label=f"{form}: difference from nonlinear")
+                    curves[f"{form} form: difference from nonlinear"] = (xs, diff, colours[form], "s--", 1.0)
+        groups = coincident_groups({k: v[1] for k, v in curves.items()})
+        ranks = coincidence_ranks(list(curves), [groups])
+        members = {n for g in groups for n in g}
+        for label, (xs, ys, colour, style, lw) in curves.items():
+            if label in members:
+                first = next(g[0] for g in groups if label in g)
+                draw_curve(ax, xs, ys, ranks[label], True, log_x=logx, lw=1.2, points=True, color=colour,
+                           label=label + ("" if label == first else f"  [= {first.split(':')[0]}'s]"))
+            else:
+                ax.plot(xs, ys, style, color=colour, lw=lw, label=label)
+        if groups:
+            ax.set_title(textwrap.fill("; ".join(" = ".join(g) for g in groups) + " (relative difference < 1e-3: "
+                                       "drawn one over another, markers shrinking)", 90), fontsize=8)
         ax.set_yscale("log")
         if logx:
             ax.set_xscale("log")
         ax.set_xlabel(xlabel)
         ax.set_ylabel(f"RMS base acceleration at {EDGE} m [m/s$^2$]")
         ax.grid(True, which="both", alpha=0.3)
-        ax.legend(fontsize=7)
-    fig.suptitle("Base feedforward only (noise free, base feedback off): residual base acceleration\n"
-                 "and the part each form adds to the exact nonlinear form")
-    fig.tight_layout()
+    legend: dict[str, object] = {}
+    for ax in axes.ravel():
+        for handle, label in zip(*ax.get_legend_handles_labels()):
+            legend.setdefault(label, handle)
+    fig.legend(list(legend.values()), list(legend), loc="lower center", ncol=3, fontsize=8, frameon=False)
+    fig.suptitle("Base feedforward only (noise free, base feedback off): residual base acceleration, RMS over six "
+                 f"axes with rotations\ncounted at {EDGE} m from the centre (solid), and the part each form adds to "
+                 "the exact nonlinear form (dashed)", fontsize=11)
+    fig.tight_layout(rect=(0, 0.025 * ((len(legend) + 2) // 3), 1, 1))
     fig.savefig(path, dpi=120)
     plt.close(fig)
 
