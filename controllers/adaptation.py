@@ -39,7 +39,7 @@ from numpy.typing import NDArray
 from avis_mb.model.errors import ConfigError
 
 from ._kernels import fekf_block_layout, fekf_block_run, fekf_block_update
-from .tuning import GUARDS, LAW
+from .tuning import GUARDS, LAW, GuardTuning
 
 __all__ = ["Safeguards", "FeKF", "FeKFBlock", "FeRLS", "FeLMS", "LAWS", "block_law"]
 
@@ -76,6 +76,8 @@ class Safeguards:
         With checkpoints: a trip restores the older of the last two checkpoints, multiplies its
         covariance by ``GUARDS.recover_p_shrink`` and resumes (at most ``GUARDS.max_recoveries``
         times); False: it restores and holds.
+    tuning : GuardTuning
+        The shares, recoveries and checkpoint interval above (default :data:`controllers.tuning.GUARDS`).
     """
 
     lower: Array | None = None
@@ -86,6 +88,7 @@ class Safeguards:
     bound_updates: int = 1
     checkpoint_updates: int | None = None
     recover: bool = True
+    tuning: GuardTuning = GUARDS
 
 
 class _Law:
@@ -121,7 +124,7 @@ class _Law:
     def _maybe_checkpoint(self) -> None:
         """Every ``checkpoint_updates`` updates while the guard is quiet: keep (w, P) as the newest checkpoint."""
         every = self.guards.checkpoint_updates
-        if every and self.updates % every == 0 and not self._strikes and self._alarm < GUARDS.reset_share:
+        if every and self.updates % every == 0 and not self._strikes and self._alarm < self.guards.tuning.reset_share:
             P = self._covariance()
             self._checkpoints = self._checkpoints[-1:] + [(self.updates, self.w.copy(),
                                                            None if P is None else P.copy())]
@@ -138,17 +141,17 @@ class _Law:
         if self.frozen:
             return
         g = self.guards
-        if g.checkpoint_updates and self._checkpoints and g.recover and self.recoveries < GUARDS.max_recoveries:
+        if g.checkpoint_updates and self._checkpoints and g.recover and self.recoveries < g.tuning.max_recoveries:
             at, w, P = self._checkpoints[0]
             self.w[...] = w
             cov = self._covariance()
             if P is not None and cov is not None:
-                cov[...] = P * GUARDS.recover_p_shrink
+                cov[...] = P * g.tuning.recover_p_shrink
             self._checkpoints = [(at, self.w.copy(), None if cov is None else cov.copy())]
             self._alarm, self._strikes = 0.0, 0
             self.recoveries += 1
             self.events.append((self.updates, cause, f"recovered: the checkpoint of update {at} restored, "
-                                                     f"covariance x{GUARDS.recover_p_shrink:g}, adapting on"))
+                                                     f"covariance x{g.tuning.recover_p_shrink:g}, adapting on"))
             return
         if g.checkpoint_updates and self._checkpoints:
             at, w, _ = self._checkpoints[0]
@@ -176,10 +179,10 @@ class _Law:
         if above and not self._strikes:
             self._w_good[...] = self._w_before
             self._strikes = 1
-        if self._alarm > GUARDS.trip_share:
+        if self._alarm > self.guards.tuning.trip_share:
             self.trip(f"normalised innovation e^2/S > {g.divergence_ratio:g} in most of the last "
                       f"{g.divergence_samples} samples")
-        elif self._alarm < GUARDS.reset_share and not above:
+        elif self._alarm < self.guards.tuning.reset_share and not above:
             self._alarm, self._strikes = 0.0, 0
         if clipped is None:  # the caller checks the bounds (_check)
             return
@@ -194,7 +197,7 @@ class _Law:
         self._at_bound += ((1.0 if outside else 0.0) - self._at_bound) / max(g.bound_updates, 1)
         if self._at_bound < 1e-3:
             self._at_bound = 0.0
-        if outside and g.freeze_outside_bounds and (g.bound_updates <= 1 or self._at_bound > GUARDS.trip_share):
+        if outside and g.freeze_outside_bounds and (g.bound_updates <= 1 or self._at_bound > g.tuning.trip_share):
             self._at_bound = 0.0
             return True
         return False
@@ -669,7 +672,7 @@ LAWS = ("fekf", "ferls", "felms")
 
 def block_law(kind: str, W0: Array, P0: Array, R: Array | float, Q: Array | None = None,
               guards: Safeguards | None = None, forgetting: float = LAW.rls_forgetting,
-              mu: float = LAW.lms_step, step_max: float = 1.0) -> _Law:
+              mu: float = LAW.lms_step, step_max: float = 1.0, eps: float = LAW.lms_eps) -> _Law:
     """A block law of the given ``kind`` (one of :data:`LAWS`) with the Kalman form's tuning.
 
     "fekf": :class:`FeKFBlock` (W0, P0, R, Q).  "ferls": :class:`FeRLS`, the Kalman form with
@@ -697,6 +700,8 @@ def block_law(kind: str, W0: Array, P0: Array, R: Array | float, Q: Array | None
     step_max : float
         The Kalman form's step cap (:class:`FeKFBlock`; used by "fekf" only, the baselines run as
         published).
+    eps : float
+        The normalised LMS step's guard against division by zero (used by "felms" only).
 
     Returns
     -------
@@ -717,5 +722,5 @@ def block_law(kind: str, W0: Array, P0: Array, R: Array | float, Q: Array | None
     if kind == "felms":  # the step in the coordinates the Kalman form's P0 makes equally uncertain
         m, p = np.shape(W0)
         P = np.broadcast_to(np.asarray(P0, dtype=float), (m, p, p))
-        return FeLMS(W0, mu=mu, guards=guards, scale=np.sqrt(np.stack([np.diag(P[i]) for i in range(m)])), R=R)
+        return FeLMS(W0, mu=mu, eps=eps, guards=guards, scale=np.sqrt(np.stack([np.diag(P[i]) for i in range(m)])), R=R)
     raise ConfigError(f"unknown adaptation law '{kind}'; choose one of {', '.join(LAWS)}")

@@ -18,6 +18,8 @@ counted in ``bad_samples`` (and reported by ``last_bad``).
 
 from __future__ import annotations
 
+import dataclasses
+
 import math
 
 import numpy as np
@@ -35,7 +37,7 @@ from ._kernels import controller_core_nl_step, controller_core_step
 from .filters import FilterBank, weak_integrator
 from .pid_plus import pid_plus
 from .skyhook import Skyhook, skyhook_gains
-from .tuning import FEEDFORWARD, SKYHOOK
+from .tuning import Tunings
 
 __all__ = ["AvisController", "BASE_FF_FORMS", "io_delay_s"]
 
@@ -77,11 +79,10 @@ class AvisController:
         Base velocity feedback on.
     base_ff : str or None
         "linear", "extended", "nonlinear" or None (off).
-    skyhook_zeta : float
-        Target relative damping of the base modes (default :data:`controllers.tuning.SKYHOOK`: 0.7, thesis).
-    weak_integrator_hz : float
-        Cut-off of the feedforward weak integrators (default :data:`controllers.tuning.FEEDFORWARD`:
-        1 Hz, 3rd order, thesis).
+    tunings : controllers.tuning.Tunings, optional
+        The PID+ design (``pid_plus``), the skyhook's target damping and weak integrator (``skyhook``:
+        0.7, 1 rad/s, thesis) and the feedforward's weak integrators (``feedforward``: 1 Hz, 3rd
+        order, thesis); default :class:`controllers.tuning.Tunings` ().
     stage_ff : bool
         Stage inversion feedforward on (default); off for loop measurements.
     stage_adaptation : StageAdaptation, optional
@@ -116,8 +117,7 @@ class AvisController:
     """
 
     def __init__(self, model: AvisModel, skyhook: bool = True, base_ff: str | None = "linear",
-                 skyhook_zeta: float = SKYHOOK.zeta, weak_integrator_hz: float = FEEDFORWARD.weak_integrator_hz,
-                 reference=None,
+                 tunings: Tunings | None = None, reference=None,
                  stage_ff: bool = True, stage_adaptation=None, adapt_from_s: float = 0.0,
                  base_adaptation=None, floor_lead_s: float | None = None) -> None:
         if base_ff is not None and base_ff not in BASE_FF_FORMS:
@@ -139,9 +139,12 @@ class AvisController:
         self.adapt_from_s = adapt_from_s
         if stage_adaptation is not None and self.stage_ff is not None:
             self.stage_ff.theta = stage_adaptation.theta.copy()
-        self.pid = pid_plus(st.body.mass / st.force_constant, fs)
-        self.skyhook_gains = skyhook_gains(model, skyhook_zeta)
-        self.skyhook = Skyhook(self.skyhook_gains, p.vcm.force_constant, p.vcm.resistance, fs) if skyhook else None
+        t = Tunings() if tunings is None else tunings
+        self.tunings = t
+        self.pid = pid_plus(st.body.mass / st.force_constant, fs, **dataclasses.asdict(t.pid_plus))
+        self.skyhook_gains = skyhook_gains(model, t.skyhook.zeta)
+        sky = dict(cutoff_rad_s=t.skyhook.integrator_cutoff_rad_s, order=t.skyhook.integrator_order)
+        self.skyhook = Skyhook(self.skyhook_gains, p.vcm.force_constant, p.vcm.resistance, fs, **sky) if skyhook else None
         self.base_ff_form = base_ff
         self.base_ff = {None: None, "linear": lambda: LinearFeedforward(p), "extended": lambda: ExtendedFeedforward(model),
                         "nonlinear": lambda: NonlinearFeedforward(model)}[base_ff]
@@ -149,12 +152,12 @@ class AvisController:
             self.base_ff = self.base_ff()
         if base_adaptation is not None:  # the feedforward reads the gains the law updates in place
             self.base_ff.W = base_adaptation.W
-        order = FEEDFORWARD.weak_integrator_order
-        self.floor_integrator = weak_integrator(order, weak_integrator_hz, fs, channels=6)
-        self.base_integrator = weak_integrator(order, weak_integrator_hz, fs, channels=6)
+        order, corner = t.feedforward.weak_integrator_order, t.feedforward.weak_integrator_hz
+        self.floor_integrator = weak_integrator(order, corner, fs, channels=6)
+        self.base_integrator = weak_integrator(order, corner, fs, channels=6)
         # every filter of the controller in one bank on u = [e, base_acc, floor_acc]: PID+, skyhook
         # velocity, floor weak integrators, and for the extended/nonlinear forms the base estimate
-        velocity = (self.skyhook or Skyhook(self.skyhook_gains, p.vcm.force_constant, p.vcm.resistance, fs)).velocity
+        velocity = (self.skyhook or Skyhook(self.skyhook_gains, p.vcm.force_constant, p.vcm.resistance, fs, **sky)).velocity
         u_at = CONTROLLER_IN.offset
         blocks = [(self.pid, u_at("error")), (velocity, u_at("base_acc")), (self.floor_integrator, u_at("floor_acc"))]
         if base_ff in ("extended", "nonlinear"):

@@ -71,7 +71,7 @@ from ._kernels import base_error_step
 from .adaptation import Safeguards, block_law
 from .filters import FilterBank, tf_filter
 from .stage_adaptation import noise_shaping_tf
-from .tuning import GUARDS, BASE_ADAPTATION, FORM_ADAPTATION, LAW, NOISE_SHAPING
+from .tuning import BASE_ADAPTATION, FORM_ADAPTATION, LAW, NOISE_SHAPING, BaseAdaptationTuning, NoiseShapingTuning
 
 __all__ = ["RESISTANCE_COLUMNS", "base_secondary_path", "local_modes", "BaseErrorFilter", "BaseAdaptation",
            "FormAdaptation"]
@@ -186,6 +186,13 @@ class BaseAdaptation:
         The Kalman law's step cap (:class:`controllers.adaptation.FeKFBlock`): one update removes
         at most this share of a row's innovation from its predicted error (default
         ``BASE_ADAPTATION.step_max``; 1: the plain law).  Kalman law only.
+    tuning : controllers.tuning.BaseAdaptationTuning, optional
+        The defaults above and the prior's window and R's factor (default
+        :data:`controllers.tuning.BASE_ADAPTATION`).
+    noise_shaping : controllers.tuning.NoiseShapingTuning, optional
+        N's orders (default :data:`controllers.tuning.NOISE_SHAPING`).
+    lms_eps : float, optional
+        The normalised LMS step's guard against division by zero ("felms" only).
 
     Raises
     ------
@@ -219,25 +226,28 @@ class BaseAdaptation:
                  guards: Safeguards | None = None, p2: tuple[Array, Array, Array] | None = None,
                  law: str = "fekf", forgetting: float = LAW.rls_forgetting, mu: float = LAW.lms_step,
                  p0_voltage: float | None = None, drift_stationary_rel: float | None = None,
-                 step_max: float | None = None) -> None:
-        self.filter = BaseErrorFilter(model, 22, f_low_hz, f_high_hz, p2)
-        step_max = BASE_ADAPTATION.step_max if step_max is None else float(step_max)
+                 step_max: float | None = None, tuning: BaseAdaptationTuning | None = None,
+                 noise_shaping: NoiseShapingTuning | None = None, lms_eps: float = LAW.lms_eps) -> None:
+        ta = BASE_ADAPTATION if tuning is None else tuning
+        self.filter = BaseErrorFilter(model, 22, f_low_hz, f_high_hz, p2, noise_shaping)
+        step_max = ta.step_max if step_max is None else float(step_max)
         if not 0.0 < step_max <= 1.0:
             raise ConfigError(f"step_max must lie in (0, 1], got {step_max}")
-        self.drift_stationary_rel = (BASE_ADAPTATION.drift_stationary_rel if drift_stationary_rel is None
+        self.drift_stationary_rel = (ta.drift_stationary_rel if drift_stationary_rel is None
                                      else float(drift_stationary_rel))
         if not self.drift_stationary_rel > 0:
             raise ConfigError(f"drift_stationary_rel must be > 0 (inf: a random walk), got {drift_stationary_rel}")
         p = model.params
-        self.p0_voltage = (BASE_ADAPTATION.p0_voltage_rel * p.vcm.voltage_limit if p0_voltage is None
+        self.p0_voltage = (ta.p0_voltage_rel * p.vcm.voltage_limit if p0_voltage is None
                            else float(p0_voltage))
         if not (math.isfinite(self.p0_voltage) and self.p0_voltage >= 0):
             raise ConfigError(f"p0_voltage must be a finite voltage >= 0 [V], got {p0_voltage}")
-        self.filter.mean_square_alpha = 1.0 / (BASE_ADAPTATION.p0_window_s * p.io.fs_hz)  # psi's, until switch-on
+        self.filter.mean_square_alpha = 1.0 / (ta.p0_window_s * p.io.fs_hz)  # psi's, until switch-on
         self._switched_on = False
         self._p_switch_on: Array | None = None  # diag(P) at switch-on, for sigma_ratio
         self._over = 0
-        self._n_over = max(int(round(GUARDS.over_limit_s * p.io.fs_hz)), 1)
+        guards = guards or Safeguards()
+        self._n_over = max(int(round(guards.tuning.over_limit_s * p.io.fs_hz)), 1)
         self._fs = p.io.fs_hz
         self.events: list[dict] = []
         """The guard's events: {"t_s": time since the start [s], "cause", "action"} in order."""
@@ -259,13 +269,13 @@ class BaseAdaptation:
         q_rel[RESISTANCE_COLUMNS] = q_resistance
         P0 = np.stack([np.diag(rel[i] ** 2) for i in range(6)])
         Q = np.stack([np.diag((q_rel * rel[i]) ** 2) for i in range(6)])
-        guards = guards or Safeguards()
-        every = guards.checkpoint_updates or max(int(round(GUARDS.checkpoint_s * p.io.fs_hz)), 1)
+        every = guards.checkpoint_updates or max(int(round(guards.tuning.checkpoint_s * p.io.fs_hz)), 1)
         guards = dataclasses.replace(guards, lower=None if guards.lower is None else guards.lower / scale,
                                      upper=None if guards.upper is None else guards.upper / scale,
                                      checkpoint_updates=every)
-        self.law = block_law(law, W0 / scale, P0, R=self.filter.r_noise(r_noise), Q=Q if np.any(Q) else None,
-                             guards=guards, forgetting=forgetting, mu=mu, step_max=step_max)
+        self.law = block_law(law, W0 / scale, P0, R=self.filter.r_noise(r_noise, ta.r_noise_factor),
+                             Q=Q if np.any(Q) else None, guards=guards, forgetting=forgetting, mu=mu,
+                             step_max=step_max, eps=lms_eps)
         self._W = W0.copy()
         self._phi_scaled = np.zeros(22)
 
@@ -413,10 +423,13 @@ class BaseErrorFilter:
         Pass band of the noise-shaping filter N [Hz].
     p2 : (M, D, K) or (M, D, K, modes), optional
         An identified P2_hat instead of the model's linearisation (see :class:`BaseAdaptation`).
+    noise_shaping : controllers.tuning.NoiseShapingTuning, optional
+        N's orders (default :data:`controllers.tuning.NOISE_SHAPING`).
     """
 
     def __init__(self, model: AvisModel, n_regressor: int, f_low_hz: float = NOISE_SHAPING.f_low_hz,
-                 f_high_hz: float = NOISE_SHAPING.f_high_hz, p2: tuple | None = None) -> None:
+                 f_high_hz: float = NOISE_SHAPING.f_high_hz, p2: tuple | None = None,
+                 noise_shaping: NoiseShapingTuning | None = None) -> None:
         p = model.params
         fs, vcm = p.io.fs_hz, p.vcm
         self._noise_density = p.io.accelerometer_noise_density
@@ -430,7 +443,8 @@ class BaseErrorFilter:
         else:
             self.M, self.D, self.K = (np.array(m, dtype=float) for m in p2[:3])
             self.modes = dict(p2[3]) if len(p2) > 3 else {}
-        num_n, den_n = noise_shaping_tf(f_low_hz, f_high_hz, low_order=NOISE_SHAPING.base_low_order)
+        ns = NOISE_SHAPING if noise_shaping is None else noise_shaping
+        num_n, den_n = noise_shaping_tf(f_low_hz, f_high_hz, high_order=ns.high_order, low_order=ns.base_low_order)
         # N P2_hat^-1 per input axis j as three outputs: N (Ls+R)/k_f s^k / s^2 for k = 0, 1, 2
         num_pa = np.array([vcm.inductance, vcm.resistance]) / vcm.force_constant
         base = np.polymul(num_n, num_pa)  # N (Ls + R) / k_f; N carries s^2 in its numerator
@@ -504,14 +518,16 @@ class BaseErrorFilter:
                 out[i] += x @ cov @ x
         return out * self._noise_sigma**2
 
-    def r_noise(self, r_noise: float | Array | None = None) -> Array:
+    def r_noise(self, r_noise: float | Array | None = None, factor: float | None = None) -> Array:
         """R per axis [V^2]: the value given, checked, or by default a multiple of :meth:`sensor_noise_variance`.
 
         Parameters
         ----------
         r_noise : float or ndarray, shape (6,), optional
-            Variance of the filtered error per axis [V^2]; default ``BASE_ADAPTATION.r_noise_factor``
-            (:mod:`controllers.tuning`) times the accelerometer noise's share.
+            Variance of the filtered error per axis [V^2]; default ``factor`` times the accelerometer
+            noise's share.
+        factor : float, optional
+            That multiple (default ``BASE_ADAPTATION.r_noise_factor``, :mod:`controllers.tuning`).
 
         Returns
         -------
@@ -526,7 +542,8 @@ class BaseErrorFilter:
         if r_noise is None and not self._noise_sigma > 0:
             raise ConfigError("the default r_noise follows io.accelerometer_noise_density, which is "
                              f"{self._noise_density:g} in the controller's parameters: give r_noise [V^2] explicitly")
-        r = (BASE_ADAPTATION.r_noise_factor * self.sensor_noise_variance() if r_noise is None
+        factor = BASE_ADAPTATION.r_noise_factor if factor is None else float(factor)
+        r = (factor * self.sensor_noise_variance() if r_noise is None
              else np.asarray(r_noise, dtype=float))
         r = np.array(np.broadcast_to(r, (6,)), dtype=float)
         if not np.all(np.isfinite(r) & (r > 0)):
@@ -602,6 +619,10 @@ class FormAdaptation:
         Bounds and divergence guard, in the scaled units theta / sigma0.
     p2 : (M, D, K) or (M, D, K, modes), optional
         An identified P2_hat instead of the model's linearisation (see :class:`BaseAdaptation`).
+    noise_shaping : controllers.tuning.NoiseShapingTuning, optional
+        N's orders (default :data:`controllers.tuning.NOISE_SHAPING`).
+    r_noise_factor : float, optional
+        The multiple of the sensor noise's share that R defaults to (see :meth:`BaseErrorFilter.r_noise`).
 
     Raises
     ------
@@ -614,13 +635,14 @@ class FormAdaptation:
     def __init__(self, model: AvisModel, form, theta0: Array, sigma0: Array, r_noise: float | Array | None = None,
                  q_rel: float = FORM_ADAPTATION.q_rel, f_low_hz: float = NOISE_SHAPING.f_low_hz,
                  f_high_hz: float = NOISE_SHAPING.f_high_hz,
-                 guards: Safeguards | None = None, p2: tuple[Array, Array, Array] | None = None) -> None:
+                 guards: Safeguards | None = None, p2: tuple[Array, Array, Array] | None = None,
+                 noise_shaping: NoiseShapingTuning | None = None, r_noise_factor: float | None = None) -> None:
         from .adaptation import FeKF
 
         self.nonlinear = not hasattr(form, "force_regressor")
         if not hasattr(form, "set_theta"):
             raise ValueError("FormAdaptation adapts the extended or the nonlinear feedforward")
-        self.filter = BaseErrorFilter(model, 132, f_low_hz, f_high_hz, p2)
+        self.filter = BaseErrorFilter(model, 132, f_low_hz, f_high_hz, p2, noise_shaping)
         self._pred = np.zeros(6)
         self.form = form
         self._fs = model.params.io.fs_hz
@@ -632,7 +654,7 @@ class FormAdaptation:
         self.scale = scale
         rel = np.asarray(sigma0, dtype=float) / scale
         q = np.diag((q_rel * rel) ** 2) if q_rel else None
-        self.law = FeKF(np.asarray(theta0, dtype=float) / scale, np.diag(rel**2), R=np.diag(self.filter.r_noise(r_noise)), Q=q,
+        self.law = FeKF(np.asarray(theta0, dtype=float) / scale, np.diag(rel**2), R=np.diag(self.filter.r_noise(r_noise, r_noise_factor)), Q=q,
                         guards=guards)
         self._theta = np.array(theta0, dtype=float)
         self._phi_v = np.zeros((6, 22))

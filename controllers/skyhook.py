@@ -97,11 +97,13 @@ class Skyhook:
         Sample rate [Hz].
     cutoff_rad_s : float
         Weak integrator cut-off w_i [rad/s] (thesis: 1 rad/s).
+    order : int
+        Order n of the weak integrator (3.15) (thesis (3.19): 1, acceleration to velocity).
     """
 
     def __init__(self, gains: Array, force_constant: float, resistance: float, fs_hz: float,
-                 cutoff_rad_s: float = SKYHOOK.integrator_cutoff_rad_s) -> None:
-        num, den = weak_integrator_tf(SKYHOOK.integrator_order, cutoff_rad_s)
+                 cutoff_rad_s: float = SKYHOOK.integrator_cutoff_rad_s, order: int = SKYHOOK.integrator_order) -> None:
+        num, den = weak_integrator_tf(order, cutoff_rad_s)
         self.velocity = tf_filter(num, den, fs_hz, channels=6)
         self.gain_v = -np.asarray(gains, dtype=float) * resistance / force_constant  # V per (m/s)
         self._out = np.zeros(6)

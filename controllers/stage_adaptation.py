@@ -53,7 +53,7 @@ from avis_mb.model.parameters import AvisParameters
 from .adaptation import Safeguards, block_law
 from ._kernels import filter_bank_step
 from .filters import FilterBank, tf_filter
-from .tuning import GUARDS, LAW, NOISE_SHAPING, STAGE_ADAPTATION
+from .tuning import LAW, NOISE_SHAPING, STAGE_ADAPTATION, NoiseShapingTuning
 
 __all__ = ["noise_shaping_tf", "StageAdaptation"]
 
@@ -129,6 +129,10 @@ class StageAdaptation:
         "modified" (default): the innovation N [P2_hat^-1 e + I_fb + I_ff] - (N psi)^T theta_hat
         of the current parameters; "plain": the filtered error (3.46) N [P2_hat^-1 e + I_fb]
         of the parameters in use when the encoder was read (the thesis's form, kept to compare).
+    noise_shaping : controllers.tuning.NoiseShapingTuning, optional
+        N's orders (default :data:`controllers.tuning.NOISE_SHAPING`).
+    lms_eps : float, optional
+        The normalised LMS step's guard against division by zero ("felms" only).
 
     Raises
     ------
@@ -139,13 +143,15 @@ class StageAdaptation:
     def __init__(self, params: AvisParameters, theta0: Array, sigma0: Array, r_noise: float = STAGE_ADAPTATION.r_noise,
                  q_drift: Array | None = None, f_low_hz: float = NOISE_SHAPING.f_low_hz,
                  f_high_hz: float = NOISE_SHAPING.f_high_hz, guards: Safeguards | None = None, law: str = "fekf",
-                 forgetting: float = LAW.rls_forgetting, mu: float = LAW.lms_step, error: str = "modified") -> None:
+                 forgetting: float = LAW.rls_forgetting, mu: float = LAW.lms_step, error: str = "modified",
+                 noise_shaping: NoiseShapingTuning | None = None, lms_eps: float = LAW.lms_eps) -> None:
         if error not in ("modified", "plain"):
             raise ConfigError(f"error must be 'modified' or 'plain', got '{error}'")
         st, io = params.stage, params.io
         fs = io.fs_hz
         self.delay = IoDelays.from_params(params).transport_samples  # the feedback current's, ADC + DAC
-        num_n, den_n = noise_shaping_tf(f_low_hz, f_high_hz)
+        ns = NOISE_SHAPING if noise_shaping is None else noise_shaping
+        num_n, den_n = noise_shaping_tf(f_low_hz, f_high_hz, high_order=ns.high_order, low_order=ns.stage_low_order)
         inv_p2 = np.array([st.body.mass, st.damping, st.stiffness]) / st.force_constant
         self.error_filter = tf_filter(np.polymul(num_n, inv_p2), den_n, fs, 1)  # N P2_hat^-1
         self.fb_filter = tf_filter(num_n, den_n, fs, 1)  # N on I_fb
@@ -153,12 +159,12 @@ class StageAdaptation:
         q = None if q_drift is None else np.diag(np.asarray(q_drift, dtype=float) ** 2)
         guards = guards or Safeguards()
         guards = dataclasses.replace(guards, checkpoint_updates=guards.checkpoint_updates
-                                     or max(int(round(GUARDS.checkpoint_s * fs)), 1))
+                                     or max(int(round(guards.tuning.checkpoint_s * fs)), 1))
         self._fs = fs
         self.events: list[dict] = []
         """The guard's events: {"t_s": time since the start [s], "cause", "action"} in order."""
         self.law = block_law(law, np.asarray(theta0, dtype=float)[None, :], np.diag(np.asarray(sigma0) ** 2),
-                             R=r_noise, Q=q, guards=guards, forgetting=forgetting, mu=mu)
+                             R=r_noise, Q=q, guards=guards, forgetting=forgetting, mu=mu, eps=lms_eps)
         self._fb = np.zeros(self.delay + 1)
         self.modified = error == "modified"
         # theta as returned (and used by the feedforward) at the last delay + 1 samples, same ring as _fb

@@ -13,14 +13,18 @@ the parameter they belong to (the controller model's).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field, fields
+from typing import Any, Mapping
+
+from avis_mb.model.errors import ConfigError
 
 __all__ = [
     "PidPlusTuning", "SkyhookTuning", "FeedforwardTuning", "NoiseShapingTuning", "StageAdaptationTuning",
     "BaseAdaptationTuning", "FormAdaptationTuning", "LawTuning", "GuardTuning",
     "PID_PLUS", "SKYHOOK", "FEEDFORWARD", "NOISE_SHAPING", "STAGE_ADAPTATION", "BASE_ADAPTATION",
-    "FORM_ADAPTATION", "LAW", "GUARDS", "tuning_table",
+    "FORM_ADAPTATION", "LAW", "GUARDS", "Tunings", "tuning_table",
 ]
 
 
@@ -321,6 +325,85 @@ GUARDS = GuardTuning()
 _BLOCKS = {"PID_PLUS": PID_PLUS, "SKYHOOK": SKYHOOK, "FEEDFORWARD": FEEDFORWARD, "NOISE_SHAPING": NOISE_SHAPING,
            "STAGE_ADAPTATION": STAGE_ADAPTATION, "BASE_ADAPTATION": BASE_ADAPTATION,
            "FORM_ADAPTATION": FORM_ADAPTATION, "LAW": LAW, "GUARDS": GUARDS}
+
+
+@dataclass(frozen=True)
+class Tunings:
+    """Every tuning block of one controller: what a run's configuration may change.
+
+    The defaults are this module's blocks as they are when an instance is made.  Blocks are named
+    as the lower-case constants (``skyhook``, ``pid_plus``, ...); :meth:`with_values` takes dotted
+    keys ``"block.field"``.
+
+    Attributes
+    ----------
+    pid_plus, skyhook, feedforward, noise_shaping, stage_adaptation, base_adaptation, form_adaptation, law, guards
+        One block each (:class:`PidPlusTuning` ... :class:`GuardTuning`).
+    """
+
+    pid_plus: PidPlusTuning = field(default_factory=lambda: PID_PLUS)
+    skyhook: SkyhookTuning = field(default_factory=lambda: SKYHOOK)
+    feedforward: FeedforwardTuning = field(default_factory=lambda: FEEDFORWARD)
+    noise_shaping: NoiseShapingTuning = field(default_factory=lambda: NOISE_SHAPING)
+    stage_adaptation: StageAdaptationTuning = field(default_factory=lambda: STAGE_ADAPTATION)
+    base_adaptation: BaseAdaptationTuning = field(default_factory=lambda: BASE_ADAPTATION)
+    form_adaptation: FormAdaptationTuning = field(default_factory=lambda: FORM_ADAPTATION)
+    law: LawTuning = field(default_factory=lambda: LAW)
+    guards: GuardTuning = field(default_factory=lambda: GUARDS)
+
+    def with_values(self, changes: Mapping[str, Any], source: str = "tuning") -> "Tunings":
+        """A copy with ``{"block.field": value}`` changed, each checked for name and type.
+
+        Parameters
+        ----------
+        changes : mapping of str to value
+            Dotted keys, e.g. ``{"skyhook.zeta": 0.5}``, in each field's unit (:func:`tuning_table`).
+        source : str, optional
+            Where the changes come from, for the error message (a file, an option).
+
+        Returns
+        -------
+        Tunings
+
+        Raises
+        ------
+        ConfigError
+            An unknown block or field, or a value of the wrong type or not finite.
+        """
+        blocks = {f.name: getattr(self, f.name) for f in fields(self)}
+        for key, value in changes.items():
+            name, _, attr = key.partition(".")
+            if name not in blocks:
+                raise ConfigError(f"{source}: unknown tuning block '{name}' in '{key}'; the blocks are "
+                                  f"{', '.join(blocks)}")
+            known = {f.name: f for f in fields(blocks[name])}
+            if attr not in known:
+                raise ConfigError(f"{source}: unknown tuning '{key}'; [{name}] has {', '.join(known)}")
+            default = getattr(blocks[name], attr)
+            kind = int if isinstance(default, int) and not isinstance(default, bool) else float
+            ok = (isinstance(value, int) if kind is int else isinstance(value, (int, float))) \
+                and not isinstance(value, bool) and (math.isfinite(value) or (key in _INFINITE_OK and value == math.inf))
+            if not ok:
+                raise ConfigError(f"{source}: tuning '{key}' must be a finite {kind.__name__}, got {value!r}")
+            blocks[name] = dataclasses.replace(blocks[name], **{attr: kind(value)})
+        return Tunings(**blocks)
+
+    def changes(self) -> dict[str, Any]:
+        """The fields that differ from this module's defaults.
+
+        Returns
+        -------
+        dict of str to value
+            ``{"block.field": value}`` in each field's unit.
+        """
+        base = Tunings()
+        return {f"{b.name}.{f.name}": getattr(getattr(self, b.name), f.name)
+                for b in fields(self) for f in fields(getattr(self, b.name))
+                if getattr(getattr(self, b.name), f.name) != getattr(getattr(base, b.name), f.name)}
+
+
+_INFINITE_OK = {"base_adaptation.drift_stationary_rel"}
+"""Tunings for which +inf means something (a random walk instead of a Gauss-Markov drift)."""
 
 
 def tuning_table() -> list[tuple[str, float, str, str]]:

@@ -99,14 +99,9 @@ def test_an_unstable_tuning_trips_the_guards_and_the_loop_stays_stable(tmp_path,
     loop stays bounded."""
     from controllers.tuning import GUARDS
 
-    import dataclasses
-
-    import controllers.base_adaptation as base_adaptation
-
     # the plain Kalman law: the step cap alone keeps this tuning from running away (it is what it is for)
-    monkeypatch.setattr(base_adaptation, "BASE_ADAPTATION",
-                        dataclasses.replace(base_adaptation.BASE_ADAPTATION, step_max=1.0))
-    cfg = SimulationConfig(scenario="adaptive", duration=4.0, adapt_r=1e-8, base_adapt_r=1e-14)
+    cfg = SimulationConfig(scenario="adaptive", duration=4.0, adapt_r=1e-8, base_adapt_r=1e-14,
+                           tuning={"base_adaptation.step_max": 1.0})
     summary = simulate(cfg, tmp_path, progress=False)
     events = summary["guard_events"]
     assert "normalised innovation" in events["stage"][0]["cause"] and events["stage"][0]["action"].startswith("recovered")
@@ -198,21 +193,15 @@ def test_the_baselines_run_in_the_same_loop(tmp_path):
         simulate(SimulationConfig(scenario="adaptive", duration=0.1, adapt_law="sgd"), tmp_path / "bad", progress=False)
 
 
-def test_the_step_cap_keeps_the_switch_on_of_seed_29_within_half_the_actuator_limit(tmp_path, monkeypatch):
+def test_the_step_cap_keeps_the_switch_on_of_seed_29_within_half_the_actuator_limit(tmp_path):
     """Seed 29, the hardest switch-on of seeds 0-63 (1.15 s runs, adapted from 1 s): with neither the
     step cap nor the switch-on limit of the prior, the first updates take the commands to 8.6 V, near the
     10 V limit (the limit alone: 8.2 V, the cap alone 3.8 V); the default (cap and limit) stays below half
     the limit, at 3.0 V, and nothing is clipped."""
-    import dataclasses
-
-    import controllers.base_adaptation as base_adaptation
-
-    cfg = SimulationConfig(scenario="adaptive", duration=1.15, seed=29)
     peaks = {}
-    nominal = base_adaptation.BASE_ADAPTATION
-    for name, rel, cap in (("neither", 0.0, 1.0), ("default", nominal.p0_voltage_rel, nominal.step_max)):
-        monkeypatch.setattr(base_adaptation, "BASE_ADAPTATION", dataclasses.replace(nominal, p0_voltage_rel=rel,
-                                                                                     step_max=cap))
+    for name, tuning in (("neither", {"base_adaptation.p0_voltage_rel": 0.0, "base_adaptation.step_max": 1.0}),
+                         ("default", {})):
+        cfg = SimulationConfig(scenario="adaptive", duration=1.15, seed=29, tuning=tuning)
         summary = simulate(cfg, tmp_path / name, progress=False)
         log = read_log(tmp_path / name / "run.h5")
         limit = log["attrs"]["parameters"]["vcm"]["voltage_limit"]
@@ -311,7 +300,7 @@ def test_the_summary_reports_which_gains_the_excitation_reached(tmp_path):
     assert summary["identifiability_figure"] == str(figure) and figure.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
-def _unexcited_gains(tmp_path, monkeypatch, q):
+def _unexcited_gains(tmp_path, monkeypatch, q, tuning=None):
     """3 s adaptive with the floor moving in z, theta_x, theta_y only and drift q on the resistance columns:
     for the gains of the columns a_f, v_f, q_f of the still floor axes x, y, theta_z, the variance at the end
     over its prior at switch-on and the distance of the gain from its prior mean in prior sigmas."""
@@ -327,7 +316,7 @@ def _unexcited_gains(tmp_path, monkeypatch, q):
     build_controller = scenarios.build_controller
     monkeypatch.setattr(scenarios, "build_controller", build)
     cfg = SimulationConfig(scenario="adaptive", duration=3.0, floor_axes=("z", "theta_x", "theta_y"),
-                           base_q_resistance=q)
+                           base_q_resistance=q, tuning=tuning or {})
     simulate(cfg, tmp_path, progress=False)
     ba = built["c"].base_adaptation
     cols = [PSI.offset(f) + AXES.index(a) for f in ("a_f", "v_f", "q_f") for a in ("x", "y", "theta_z")]
@@ -345,13 +334,8 @@ def test_gains_the_floor_does_not_reach_stay_within_their_prior(tmp_path, monkey
     sample, fast enough to show in 2 s) the nine gains of those axes' floor columns end within their prior,
     variance at most the prior's and the gain within one prior sigma of its prior mean (the Gauss-Markov
     drift); the random walk of (3.52) (drift_stationary_rel = inf) winds the variance of the velocity gains up 2.7-fold."""
-    import dataclasses
-
-    import controllers.base_adaptation as base_adaptation
-
     var, dist = _unexcited_gains(tmp_path / "gm", monkeypatch, 1e-2)
     assert var.size == 9 and np.all(var <= 1.0 + 1e-9) and np.all(dist < 1.0), (var, dist)
-    monkeypatch.setattr(base_adaptation, "BASE_ADAPTATION",
-                        dataclasses.replace(base_adaptation.BASE_ADAPTATION, drift_stationary_rel=np.inf))
-    var, dist = _unexcited_gains(tmp_path / "walk", monkeypatch, 1e-2)
+    var, dist = _unexcited_gains(tmp_path / "walk", monkeypatch, 1e-2,
+                                 tuning={"base_adaptation.drift_stationary_rel": np.inf})
     assert np.max(var) > 2.0, var  # the first assertion above fails on it

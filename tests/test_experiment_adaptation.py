@@ -39,10 +39,7 @@ def test_the_condition_holds_where_the_regressor_has_power_and_fails_at_the_para
 
 def _run(tmp_path, name, monkeypatch=None, step_max=None, duration=6.0, **change):
     if step_max is not None:
-        import controllers.base_adaptation as base_adaptation
-
-        monkeypatch.setattr(base_adaptation, "BASE_ADAPTATION",
-                            dataclasses.replace(base_adaptation.BASE_ADAPTATION, step_max=step_max))
+        change["tuning"] = {"base_adaptation.step_max": step_max}
     return simulate(dataclasses.replace(CFG, duration=duration, **change), tmp_path / name, progress=False)
 
 

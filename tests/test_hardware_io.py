@@ -386,3 +386,18 @@ def test_avis_control_refuses_the_plant_side_options_and_reports_a_missing_targe
     assert status == 1
     assert "target 127.0.0.1:" in capsys.readouterr().err
     assert json.loads((tmp_path / "c" / "summary.json").read_text())["status"] == "failed"
+
+
+def test_the_measured_summary_of_the_experiment_plant_is_in_the_base_axes(tmp_path):
+    """On the experiment plant a log's a_i_meas holds the six readings along the legs: the summary of the
+    measured signals turns them into the base's axes with the controller's nominal geometry."""
+    from avis_mb.app.scenarios import summarize
+    from avis_mb.model.legs import leg_geometry, sensor_transform
+    from avis_mb.model.parameters import load_parameters
+    from avis_mb.app.scenarios import EXPERIMENT_PATH
+
+    simulate(SimulationConfig(plant="experiment", duration=1.2), tmp_path / "run", progress=False)
+    log = read_log(tmp_path / "run" / "run.h5")
+    s = summarize(tmp_path / "run" / "run.h5", settle_s=0.2, signals="measured")
+    a = log["a_i_meas"][int(0.2 * FS):] @ sensor_transform(leg_geometry(load_parameters(EXPERIMENT_PATH)), "base").to_body.T
+    np.testing.assert_allclose(list(s["rms_a_i"].values()), np.sqrt(np.mean(a**2, axis=0)), rtol=1e-12)

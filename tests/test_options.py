@@ -4,9 +4,11 @@ input), a reader that leaves early, and what a short run's summary says it cover
 from __future__ import annotations
 
 import subprocess
+import re
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from avis_mb.app.scenarios import ScenarioError, SimulationConfig, simulate
@@ -46,3 +48,27 @@ def test_short_runs_say_what_their_figures_cover(tmp_path):
     assert given["settle_s"] == 0.5 and "psd_a_i_x_harmonics" in given and "settle_note" not in given
     with pytest.raises(ScenarioError, match=r"settle_s \(--settle\) must lie in \[0, duration = 2\)"):
         simulate(SimulationConfig(duration=2.0, settle_s=2.0), tmp_path / "bad", progress=False)
+
+
+def test_a_tuning_of_the_config_reaches_the_controller_and_a_bad_one_is_refused(tmp_path):
+    """SimulationConfig.tuning: skyhook.zeta 0.35 gives the six suspension modes 0.35 of critical damping
+    (the default: 0.7), pid_plus.crossover_hz changes the PID+ filter; an unknown block or field, a
+    non-number and an option's own tuning are refused naming the key."""
+    from avis_mb import AvisModel
+    from avis_mb.app.scenarios import build_controller
+    from controllers.skyhook import closed_loop_damping
+
+    base = build_controller(SimulationConfig())
+    half = build_controller(SimulationConfig(tuning={"skyhook.zeta": 0.35}))
+    for ctrl, zeta in ((base, 0.7), (half, 0.35)):
+        f, z = closed_loop_damping(AvisModel.default(), ctrl.skyhook_gains)
+        suspension = (f > 30) & (f < 60)
+        assert suspension.sum() == 6 and np.allclose(z[suspension], zeta, atol=0.02), (f, z)
+    slow = build_controller(SimulationConfig(tuning={"pid_plus.crossover_hz": 50.0}))
+    assert not np.allclose(slow.pid.C, base.pid.C)
+    for tuning, match in (({"skyhok.zeta": 0.5}, "unknown tuning block 'skyhok'"),
+                          ({"skyhook.zet": 0.5}, "unknown tuning 'skyhook.zet'"),
+                          ({"skyhook.zeta": "high"}, "must be a finite float"),
+                          ({"stage_adaptation.r_noise": 1.0}, "is the option adapt_r")):
+        with pytest.raises(ScenarioError, match=re.escape(match)):
+            SimulationConfig(tuning=tuning).validate()

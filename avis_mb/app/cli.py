@@ -804,6 +804,10 @@ def main(argv: list[str] | None = None) -> int:
                                               "two copies of the shipped URDF")
     p.set_defaults(func=_cmd_urdf)
 
+    from avis_mb.app import export
+
+    export.add_commands(sub)
+
     args = parser.parse_args(argv)
     np.set_printoptions(precision=4, linewidth=120)
     try:

@@ -19,6 +19,7 @@ together: controllers never import the plant and the plant never imports a contr
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import os
@@ -36,11 +37,11 @@ from avis_mb.io.interface import Measurement
 from avis_mb.io.loop import LoopResult, Progress, run_loop
 from avis_mb.model.errors import AvisError, ConfigError
 from avis_mb.model.multibody import AvisModel
-from avis_mb.model.parameters import AvisParameters, load_parameters, nominal_parameters
+from avis_mb.model.parameters import AvisParameters, load_parameters, nominal_parameters, parameters_from_tree
 from avis_mb.sim.plant import Plant
 from avis_mb.io.runlog import CHANNELS, COMPRESSIONS, RunLog, StorageError, git_revision, iter_log, log_fs_hz, read_log
 from avis_mb.io.sim_io import SimulatedIO
-from controllers.tuning import BASE_ADAPTATION, FORM_ADAPTATION, GUARDS, LAW, NOISE_SHAPING, STAGE_ADAPTATION
+from controllers.tuning import BASE_ADAPTATION, LAW, NOISE_SHAPING, STAGE_ADAPTATION, Tunings
 
 __all__ = ["SCENARIOS", "SimulationConfig", "build_controller", "simulate", "summarize", "ScenarioError",
            "prepare_run_folder", "write_json_atomic", "RUN_FILES"]
@@ -72,6 +73,12 @@ SCENARIOS: dict[str, tuple[bool, str | None]] = {
     "adaptive": (True, "linear"),
 }
 """name -> (skyhook on, base feedforward form)."""
+
+
+TUNING_OPTIONS = {"stage_adaptation.r_noise": "adapt_r (--adapt-r)",
+                  "base_adaptation.q_resistance": "base_q_resistance",
+                  "law.rls_forgetting": "rls_forgetting", "law.lms_step": "lms_step"}
+"""Tunings that are options of :class:`SimulationConfig` of their own (config field and command-line option)."""
 
 
 class ScenarioError(AvisError, ValueError):
@@ -159,6 +166,10 @@ class SimulationConfig:
         What the run log keeps (:class:`avis_mb.io.runlog.RunLog`): every n-th sample (no anti-alias
         filter: PSDs of the log above fs / (2 n) fold back), the channels (None: all), and the HDF5
         filter ("none", "gzip" = "gzip-1" ... "gzip-9"); recorded in the log's attributes.
+    tuning : dict
+        Changes to the controller's tunings, ``{"block.field": value}`` (:class:`controllers.tuning.Tunings`,
+        every field with its unit and source in :func:`controllers.tuning.tuning_table`); the fields that
+        are options of their own (:data:`TUNING_OPTIONS`) are refused here.
     """
 
     scenario: str = "fb+ff-linear"
@@ -191,7 +202,29 @@ class SimulationConfig:
     log_every: int = 1
     log_channels: tuple[str, ...] | None = None
     log_compression: str = "none"
+    tuning: dict[str, Any] = field(default_factory=dict)
     extra: dict[str, Any] = field(default_factory=dict)
+
+    def tunings(self) -> Tunings:
+        """The controller's tunings: the defaults with :attr:`tuning` applied and the options' values.
+
+        Returns
+        -------
+        controllers.tuning.Tunings
+
+        Raises
+        ------
+        ScenarioError
+            An unknown block or field, or a value of the wrong type.
+        """
+        try:
+            t = Tunings().with_values(self.tuning, "tuning")
+        except ConfigError as exc:
+            raise ScenarioError(str(exc)) from None
+        return dataclasses.replace(
+            t, stage_adaptation=dataclasses.replace(t.stage_adaptation, r_noise=self.adapt_r),
+            base_adaptation=dataclasses.replace(t.base_adaptation, q_resistance=self.base_q_resistance),
+            law=dataclasses.replace(t.law, rls_forgetting=self.rls_forgetting, lms_step=self.lms_step))
 
     def validate(self) -> None:
         """Check every option before a run starts (the message names the option and its allowed range).
@@ -256,6 +289,10 @@ class SimulationConfig:
         if unknown:
             raise ScenarioError(f"log_channels (--log-channels): unknown channel(s) {', '.join(unknown)}; "
                                 f"choose from {', '.join(CHANNELS)}")
+        for key in self.tuning:
+            if key in TUNING_OPTIONS:
+                raise ScenarioError(f"tuning '{key}' is the option {TUNING_OPTIONS[key]}; set it there")
+        self.tunings()  # raises on an unknown block, field or value
         if str(self.log_compression).lower() not in COMPRESSIONS:
             raise ScenarioError(f"log_compression (--log-compression) must be one of {', '.join(COMPRESSIONS)}, "
                                 f"got {self.log_compression!r}")
@@ -296,6 +333,8 @@ def build_controller(config: SimulationConfig, controller_params: AvisParameters
     controller_params = controller_params or nominal_parameters()
     fs = controller_params.io.fs_hz
     skyhook, form = SCENARIOS[config.scenario]
+    t = config.tunings()
+    gt = t.guards
     adaptation = base_adaptation = None
     if config.scenario == "adaptive":
         from controllers.adaptation import LAWS, Safeguards
@@ -303,15 +342,19 @@ def build_controller(config: SimulationConfig, controller_params: AvisParameters
         from controllers.stage_adaptation import StageAdaptation
 
         theta_nom = StageFeedforward(controller_params).theta
-        st = STAGE_ADAPTATION  # P0, Q and bounds relative to the nominal parameters (their reasons there)
-        guards = Safeguards(lower=st.lower_rel * theta_nom[None, :], upper=st.upper_rel * theta_nom[None, :])  # clipped
+        st = t.stage_adaptation  # P0, Q and bounds relative to the nominal parameters (their reasons there)
+        guards = Safeguards(lower=st.lower_rel * theta_nom[None, :], upper=st.upper_rel * theta_nom[None, :],
+                            divergence_ratio=gt.divergence_ratio, divergence_samples=gt.divergence_samples,
+                            tuning=gt)  # clipped
         if config.adapt_law not in LAWS:
             raise ScenarioError(f"adapt_law must be one of {', '.join(LAWS)}, got '{config.adapt_law}'")
         law = dict(law=config.adapt_law, forgetting=config.rls_forgetting, mu=config.lms_step)
         adaptation = StageAdaptation(controller_params, config.adapt_fraction * theta_nom,
                                      sigma0=st.sigma0_rel * theta_nom, r_noise=config.adapt_r,
                                      q_drift=theta_nom * st.q_drift_rel, guards=guards,
-                                     error=config.extra.get("stage_error", "modified"), **law)  # "plain": (3.46)
+                                     error=config.extra.get("stage_error", "modified"), **law,
+                                     f_low_hz=t.noise_shaping.f_low_hz, f_high_hz=t.noise_shaping.f_high_hz,
+                                     noise_shaping=t.noise_shaping, lms_eps=t.law.lms_eps)  # "plain": (3.46)
         if config.adapt_form not in ("linear", "extended", "nonlinear"):
             raise ScenarioError(f"adapt_form must be 'linear', 'extended' or 'nonlinear', got '{config.adapt_form}'")
         if config.adapt_base and config.adapt_form == "linear":
@@ -324,7 +367,7 @@ def build_controller(config: SimulationConfig, controller_params: AvisParameters
                 from identification.experiment import load_p2_base
 
                 p2 = load_p2_base(Path(config.p2_base))
-            scale, ba = np.abs(w_nom), BASE_ADAPTATION
+            scale, ba = np.abs(w_nom), t.base_adaptation
             if config.base_gains == "all" or (config.base_gains == "auto" and config.plant == "experiment"):
                 scale = np.broadcast_to(scale.max(axis=0), scale.shape).copy()  # each column's largest gain
             base_adaptation = BaseAdaptation(
@@ -332,8 +375,11 @@ def build_controller(config: SimulationConfig, controller_params: AvisParameters
                 r_noise=config.base_adapt_r, q_resistance=config.base_q_resistance, f_low_hz=config.base_band_hz[0],
                 f_high_hz=config.base_band_hz[1],
                 guards=Safeguards(lower=-ba.bound_rel * scale, upper=ba.bound_rel * scale, freeze_outside_bounds=True,
-                                  bound_updates=max(int(round(GUARDS.at_bound_s * fs)), 1)),
-                p2=p2, **law)  # a gain held at +-10x nominal is a runaway: trip (and recover), not only clip
+                                  bound_updates=max(int(round(gt.at_bound_s * fs)), 1),
+                                  divergence_ratio=gt.divergence_ratio, divergence_samples=gt.divergence_samples,
+                                  tuning=gt),
+                p2=p2, **law, tuning=ba, noise_shaping=t.noise_shaping,
+                lms_eps=t.law.lms_eps)  # a gain held at +-10x nominal is a runaway: trip (and recover), not only clip
             if config.plant == "experiment":  # the amplifiers clip leg voltages (LegFrames' J^-T), not axis voltages
                 from avis_mb.model.legs import actuator_transform, leg_geometry
 
@@ -346,7 +392,8 @@ def build_controller(config: SimulationConfig, controller_params: AvisParameters
 
         model = AvisModel(controller_params)
         ctrl = AvisController(model, skyhook=skyhook, base_ff=config.adapt_form, reference=reference,
-                              stage_adaptation=adaptation, adapt_from_s=config.adapt_start_s, floor_lead_s=lead)
+                              stage_adaptation=adaptation, adapt_from_s=config.adapt_start_s, floor_lead_s=lead,
+                              tunings=t)
         theta_nom = ctrl.base_ff.theta.copy()
         scale = np.abs(theta_nom)
         p2 = None
@@ -354,16 +401,19 @@ def build_controller(config: SimulationConfig, controller_params: AvisParameters
             from identification.experiment import load_p2_base
 
             p2 = load_p2_base(Path(config.p2_base))
+        fa = t.form_adaptation
         ctrl.attach_form_adaptation(FormAdaptation(
             model, ctrl.base_ff, config.adapt_fraction * theta_nom,
-            sigma0=np.where(scale > 0, FORM_ADAPTATION.sigma0_rel * scale, FORM_ADAPTATION.sigma0_floor),
+            sigma0=np.where(scale > 0, fa.sigma0_rel * scale, fa.sigma0_floor), q_rel=fa.q_rel,
             r_noise=config.base_adapt_r, f_low_hz=config.base_band_hz[0], f_high_hz=config.base_band_hz[1],
-            guards=Safeguards(lower=-FORM_ADAPTATION.bound_rel * scale - FORM_ADAPTATION.bound_floor,
-                              upper=FORM_ADAPTATION.bound_rel * scale + FORM_ADAPTATION.bound_floor), p2=p2))
+            guards=Safeguards(lower=-fa.bound_rel * scale - fa.bound_floor, upper=fa.bound_rel * scale + fa.bound_floor,
+                              divergence_ratio=gt.divergence_ratio, divergence_samples=gt.divergence_samples,
+                              tuning=gt), p2=p2, noise_shaping=t.noise_shaping,
+            r_noise_factor=t.base_adaptation.r_noise_factor))
         return ctrl
     return AvisController(AvisModel(controller_params), skyhook=skyhook, base_ff=form, reference=reference,
                           stage_adaptation=adaptation, adapt_from_s=config.adapt_start_s,
-                          base_adaptation=base_adaptation, floor_lead_s=lead)
+                          base_adaptation=base_adaptation, floor_lead_s=lead, tunings=t)
 
 
 RUN_FILES = ("run.h5", "summary.json", "identifiability.png")
@@ -810,7 +860,9 @@ def summarize(log_path: str | Path, frequency_hz: float = 6.25, settle_s: float 
         "true": the figures of the true base acceleration ``a_i_true`` and stage error (a simulated
         plant); "measured": of the base accelerometers ``a_i_meas`` and the reference minus the
         encoder, r[k - d] - x_m_meas[k] with d the controller's ``io.adc_delay_samples`` (the
-        encoder's reading is d samples old; a target has no true signals).
+        encoder's reading is d samples old; a target has no true signals); on the experiment plant
+        the readings along the legs turned into the base's axes with the controller's nominal
+        geometry, as the controller turns them.
 
     Returns
     -------
@@ -825,6 +877,7 @@ def summarize(log_path: str | Path, frequency_hz: float = 6.25, settle_s: float 
     if signals not in ("true", "measured"):
         raise ScenarioError(f"summarize: signals must be 'true' or 'measured', got {signals!r}")
     err_note = None
+    to_axes = None
     head = read_log(log_path, channels=())
     if signals == "true":
         acc, err_of = "a_i_true", lambda b: b["stage_error"]
@@ -836,6 +889,13 @@ def summarize(log_path: str | Path, frequency_hz: float = 6.25, settle_s: float 
             err_note = (f"no stage error: the encoder reads {delay} sample(s) late and the log keeps every "
                         f"{every}th sample, so the reference it belongs to is not in the log")
         delay //= every
+        to_axes = None
+        config = head["attrs"].get("config")
+        if isinstance(config, dict) and config.get("plant") == "experiment" and isinstance(ctrl, dict):
+            from avis_mb.model.legs import leg_geometry, sensor_transform  # readings along the legs
+
+            to_axes = sensor_transform(leg_geometry(parameters_from_tree(ctrl, "controller_parameters")),
+                                       "base").to_body
         held = np.full(delay, np.nan)  # r of the last ``delay`` samples of the block before
 
         def err_of(b: dict) -> np.ndarray:
@@ -866,7 +926,7 @@ def summarize(log_path: str | Path, frequency_hz: float = 6.25, settle_s: float 
         names = (acc,)
     for block in iter_log(log_path, names, start=start):
         if acc in block:
-            a = block[acc]
+            a = block[acc] if signals == "true" or to_axes is None else block[acc] @ to_axes.T
             has_a, rows = True, rows + len(a)
             ok = np.isfinite(a)
             sq += np.sum(np.where(ok, a, 0.0) ** 2, axis=0)

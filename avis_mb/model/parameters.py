@@ -34,6 +34,7 @@ __all__ = [
     "Vcm",
     "Io",
     "load_parameters",
+    "parameters_from_tree",
     "nominal_parameters",
     "NOMINAL_PATH",
     "nominal_fs_hz",
@@ -325,6 +326,28 @@ def nominal_fs_hz() -> float:
         The sample rate [Hz].
     """
     return float(nominal_parameters().io.fs_hz)
+
+
+def parameters_from_tree(tree: Mapping[str, Any], source: str) -> AvisParameters:
+    """A parameter set from its key/value tree (the layout of :meth:`AvisParameters.to_dict`), validated.
+
+    Parameters
+    ----------
+    tree : mapping
+        Tables as dicts, arrays as lists, SI units (e.g. a run log's ``parameters`` attribute).
+    source : str
+        Where the tree comes from, for the error messages.
+
+    Returns
+    -------
+    AvisParameters
+
+    Raises
+    ------
+    ParameterError
+        Naming ``source`` and the key, as :func:`load_parameters`.
+    """
+    return _from_tree(_deepcopy(tree), source)
 
 
 def load_parameters(path: str | Path, changes: Mapping[str, Any] | None = None) -> AvisParameters:
