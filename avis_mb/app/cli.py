@@ -101,35 +101,18 @@ def _cmd_check(args: argparse.Namespace) -> int:
     return 1 if failed else 0
 
 
-def _config(args: argparse.Namespace, **plant_side):
-    """The SimulationConfig of ``avis simulate`` / ``avis control`` from their options."""
-    from avis_mb.app.scenarios import SimulationConfig
-
-    return SimulationConfig(scenario=args.scenario, plant=args.plant, duration=args.duration, seed=args.seed,
-                            stroke=args.stroke, adapt_fraction=args.adapt_fraction, adapt_start_s=args.adapt_start,
-                            adapt_base=not args.no_base_adapt,
-                            p2_base=None if args.p2_base is None else str(args.p2_base), adapt_form=args.adapt_form,
-                            base_band_hz=_band(args.base_band), floor_prediction=not args.no_floor_prediction,
-                            adapt_law=args.law, adapt_r=args.adapt_r, settle_s=args.settle,
-                            log_every=args.log_every, log_compression=args.log_compression,
-                            log_channels=None if args.log_channels is None else
-                            tuple(c.strip() for c in args.log_channels.split(",") if c.strip()), **plant_side)
-
-
 def _cmd_simulate(args: argparse.Namespace) -> int:
-    from avis_mb.app.scenarios import EXPERIMENT_PATH, simulate
+    from avis_mb.app.scenarios import simulate
 
-    path = EXPERIMENT_PATH if args.plant == "experiment" and args.params == NOMINAL_PATH else args.params
-    base = load_parameters(path)
-    controller_params = base.with_values(parse_changes(args.param)) if args.param else base
-    plant_params = base.with_values(parse_changes(args.plant_param, "--plant-param")) if args.plant_param else base
-    config = _config(args, floor_level=args.floor, floor_axes=tuple(a.strip() for a in args.floor_axes.split(",")),
-                     noise=not args.no_noise, base_force_rms=args.base_force, resistance_drift=args.resistance_drift)
+    spec = _spec(args)
+    config = spec.config
+    config.validate()
+    plant_params, controller_params = spec.parameters()
     out = args.out if args.out is not None else _new_run_folder(config)
     with StopSignals() as stop:
         summary = simulate(config, out, plant_params, controller_params, progress=not args.quiet,
                            overwrite=args.overwrite)
-    return _report(summary, config, base.io.fs_hz, out, stop, args.strict)
+    return _report(summary, config, plant_params.io.fs_hz, out, stop, args.strict)
 
 
 def _cmd_control(args: argparse.Namespace) -> int:
@@ -138,10 +121,10 @@ def _cmd_control(args: argparse.Namespace) -> int:
     host, _, port = args.target.rpartition(":")
     if not host or not port.isdigit() or not 0 <= int(port) <= 65535:
         raise ConfigError(f"--target must be HOST:PORT with a port in 0-65535, got {args.target!r}")
-    path = EXPERIMENT_PATH if args.plant == "experiment" and args.params == NOMINAL_PATH else args.params
-    base = load_parameters(path)
-    controller_params = base.with_values(parse_changes(args.param)) if args.param else base
-    config = _config(args)
+    spec = _spec(args)
+    config = spec.config
+    config.validate()
+    _, controller_params = spec.parameters()
     out = args.out if args.out is not None else _new_run_folder(config, prefix="control")
     from avis_mb.io.net_io import FaultError, WatchdogTrip
 
@@ -154,7 +137,7 @@ def _cmd_control(args: argparse.Namespace) -> int:
             print(f"avis: error: target {args.target}: {exc}; the log and summary.json in {out} hold the samples "
                   "run", file=sys.stderr)
             return 1
-    return _report(summary, config, base.io.fs_hz, out, stop, args.strict)
+    return _report(summary, config, controller_params.io.fs_hz, out, stop, args.strict)
 
 
 def _report(summary: dict, config, fs: float, out: Path, stop: "StopSignals", strict: bool) -> int:
@@ -603,55 +586,156 @@ def _cmd_urdf(args: argparse.Namespace) -> int:
     return 0
 
 
-def _scenario_arguments(p: argparse.ArgumentParser, prefix: str) -> None:
-    """The options ``avis simulate`` and ``avis control`` share: scenario, run, controller and adaptation."""
+def _scenario_arguments(p: argparse.ArgumentParser, prefix: str | None) -> None:
+    """The options ``avis simulate``, ``avis control`` and ``avis config show`` share.
+
+    The run's own options (scenario, run, controller, adaptation, log) are left out of the namespace
+    unless given (their defaults are the run configuration's, :mod:`avis_mb.app.run_config`), so that a
+    ``--config`` file's values stay where the command line says nothing.  ``prefix`` None: no options of
+    a run's output (``--out``, ``--overwrite``, ``--strict``, ``--quiet``).
+    """
     from avis_mb.app.scenarios import SCENARIOS
 
-    p.add_argument("--scenario", default="fb+ff-linear", help=f"one of {', '.join(SCENARIOS)} (default fb+ff-linear)")
-    p.add_argument("--duration", type=float, default=10.0, help="simulated time [s] (default 10)")
-    p.add_argument("--seed", type=int, default=0, help="seed of floor motion and sensor noise")
-    p.add_argument("--out", type=Path, default=None,
-                   help=f"output folder, new or empty (default: a new out/{prefix}-<UTC time>-<scenario>-seed<N>)")
-    p.add_argument("--overwrite", action="store_true",
-                   help="replace an earlier run in --out (removes only its run.h5, summary.json, identifiability.png)")
-    p.add_argument("--params", type=Path, default=NOMINAL_PATH, help="parameter file of plant and controller")
-    p.add_argument("--param", action="append", default=[], metavar="KEY=VALUE",
-                   help="change a parameter of the controller's model (repeatable)")
-    p.add_argument("--stroke", type=float, default=2e-3, help="stage reference stroke, peak to peak [m]")
-    p.add_argument("--adapt-r", type=float, default=STAGE_ADAPTATION.r_noise,
-                   help="R of the stage adaptation [A^2] (smaller adapts faster; 1e-8 is unstable on this loop)")
-    p.add_argument("--settle", type=float, default=None, metavar="S",
+    S = argparse.SUPPRESS
+    p.add_argument("--config", type=Path, default=S, metavar="FILE",
+                   help="a run configuration (TOML, see avis config show); the options given here override it")
+    p.add_argument("--scenario", default=S, help=f"one of {', '.join(SCENARIOS)} (default fb+ff-linear)")
+    p.add_argument("--duration", type=float, default=S, help="simulated time [s] (default 10)")
+    p.add_argument("--seed", type=int, default=S, help="seed of floor motion and sensor noise (default 0)")
+    if prefix is not None:
+        p.add_argument("--out", type=Path, default=None,
+                       help=f"output folder, new or empty (default: a new out/{prefix}-<UTC time>-<scenario>-seed<N>)")
+        p.add_argument("--overwrite", action="store_true",
+                       help="replace an earlier run in --out (removes only its run.h5, summary.json, "
+                            "identifiability.png)")
+        p.add_argument("--strict", action="store_true",
+                       help="exit with status 3 when an adaptation guard acted (recovered or held its parameters)")
+        p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--params", type=Path, default=S,
+                   help="parameter file of plant and controller (default nominal.toml; experiment.toml with "
+                        "--plant experiment)")
+    p.add_argument("--controller-params", type=Path, default=S, metavar="FILE",
+                   help="parameter file of the controller's model alone, e.g. avis identify's identified.toml "
+                        "(default: the plant's)")
+    p.add_argument("--controller-param", "--param", dest="controller_param", action="append", default=S,
+                   metavar="KEY=VALUE", help="change a parameter of the controller's model (repeatable)")
+    p.add_argument("--tuning", action="append", default=S, metavar="BLOCK.FIELD=VALUE",
+                   help="change a controller tuning, e.g. skyhook.zeta=0.5 (repeatable; avis config show lists "
+                        "them all with unit and source)")
+    p.add_argument("--stroke", type=float, default=S, help="stage reference stroke, peak to peak [m] (default 0.002)")
+    p.add_argument("--adapt-r", type=float, default=S,
+                   help=f"R of the stage adaptation [A^2] (default {STAGE_ADAPTATION.r_noise:g}; smaller adapts "
+                        "faster; 1e-8 is unstable on this loop)")
+    p.add_argument("--settle", type=float, default=S, metavar="S",
                    help="start-up transient left out of the printed figures and the summary [s] (default 1, or "
                         "none for a run of 1 s or less, which the summary then says)")
-    p.add_argument("--strict", action="store_true",
-                   help="exit with status 3 when an adaptation guard acted (recovered or held its parameters)")
-    p.add_argument("--adapt-fraction", type=float, default=0.1,
+    p.add_argument("--adapt-fraction", type=float, default=S,
                    help="adaptive: feedforward parameters start at this fraction of nominal (default 0.1)")
-    p.add_argument("--adapt-start", type=float, default=1.0, help="adaptive: adaptation on from this time [s]")
-    p.add_argument("--no-base-adapt", action="store_true", help="adaptive: adapt the stage feedforward only")
-    p.add_argument("--no-floor-prediction", action="store_true",
+    p.add_argument("--adapt-start", type=float, default=S, help="adaptive: adaptation on from this time [s] (default 1)")
+    p.add_argument("--no-base-adapt", action="store_true", default=S, help="adaptive: adapt the stage feedforward only")
+    p.add_argument("--no-floor-prediction", action="store_true", default=S,
                    help="base feedforward on the floor state as estimated (the thesis's psi), not predicted "
                         "over the I/O delay")
     band = f"{NOISE_SHAPING.f_low_hz:g},{NOISE_SHAPING.f_high_hz:g}"
-    p.add_argument("--base-band", default=band, metavar="LOW,HIGH",
+    p.add_argument("--base-band", default=S, metavar="LOW,HIGH",
                    help=f"adaptive: pass band of the base's noise-shaping filter N [Hz] (default {band})")
-    p.add_argument("--law", choices=("fekf", "ferls", "felms"), default="fekf",
+    p.add_argument("--law", choices=("fekf", "ferls", "felms"), default=S,
                    help="adaptive: the law for the stage and the linear W: filtered-error Kalman (default), "
                         f"or the baselines RLS (forgetting {LAW.rls_forgetting:g}) and normalised LMS "
                         f"(step {LAW.lms_step:g})")
-    p.add_argument("--adapt-form", choices=("linear", "extended", "nonlinear"), default="linear",
-                   help="adaptive: adapt the linear W (default) or the extended form's physical parameters")
-    p.add_argument("--p2-base", type=Path, default=None,
+    p.add_argument("--adapt-form", choices=("linear", "extended", "nonlinear"), default=S,
+                   help="adaptive: adapt the linear W (default), or the extended or nonlinear form's 22 physical "
+                        "parameters")
+    p.add_argument("--p2-base", type=Path, default=S,
                    help="adaptive: an identified base P2 (p2_base.toml of avis identify) for the filtered error")
-    p.add_argument("--log-every", type=int, default=1, metavar="N",
+    p.add_argument("--log-every", type=int, default=S, metavar="N",
                    help="keep every N-th sample in run.h5 (default 1; no anti-alias filter: spectra of the log "
                         "above fs/(2N) fold back)")
-    p.add_argument("--log-channels", default=None, metavar="A,B,...",
+    p.add_argument("--log-channels", default=S, metavar="A,B,...",
                    help="the channels run.h5 keeps (t always; default all, see README 'Run logs')")
-    p.add_argument("--log-compression", default="none", metavar="FILTER",
+    p.add_argument("--log-compression", default=S, metavar="FILTER",
                    help="HDF5 filter of run.h5: none (default), gzip (= gzip-1, with shuffle) ... gzip-9; "
                         "gzip-1 stores 24 %% less and costs about 80 ms per simulated second")
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+def _plant_arguments(p: argparse.ArgumentParser) -> None:
+    """The simulated plant's options (``avis simulate``, ``avis config show``), left out unless given."""
+    S = argparse.SUPPRESS
+    p.add_argument("--plant", choices=("ideal", "experiment"), default=S,
+                   help="the simulated plant: the controller's own model (default ideal), or the experiment-like one "
+                        "of thesis chapter 5 (six legs, local sensors, mounting errors; parameters "
+                        "experiment.toml unless --params names another file)")
+    p.add_argument("--plant-params", type=Path, default=S, metavar="FILE",
+                   help="parameter file of the simulated plant alone (default: --params)")
+    p.add_argument("--plant-param", action="append", default=S, metavar="KEY=VALUE",
+                   help="change a parameter of the simulated plant only, for mismatch studies (repeatable)")
+    p.add_argument("--floor", default=S, help="floor criterion VC-A..VC-E, or none (default VC-D)")
+    p.add_argument("--floor-axes", default=S,
+                   help="excited floor axes, comma separated (default all six; the experiment: z,theta_x,theta_y)")
+    p.add_argument("--no-noise", action="store_true", default=S, help="switch sensor noise and quantisation off")
+    p.add_argument("--base-force", type=float, default=S,
+                   help="RMS of a direct disturbance force on the base, white up to 500 Hz [N, N m] (default 0)")
+    p.add_argument("--resistance-drift", type=float, default=S,
+                   help="plant's VCM resistance change per minute from --adapt-start, e.g. 0.2 (+20 %%/min; default 0)")
+
+
+def _spec(args: argparse.Namespace):
+    """The run of ``avis simulate`` / ``avis control`` / ``avis config show``: the --config file (or the
+    defaults) with the options given on the command line over it."""
+    from avis_mb.app.run_config import RunSpec, read_run_config
+
+    spec = read_run_config(args.config) if "config" in args else RunSpec()
+    o = vars(args)
+    opts: dict = {}
+    names = {"scenario": "scenario", "plant": "plant", "duration": "duration", "seed": "seed", "stroke": "stroke",
+             "adapt_fraction": "adapt_fraction", "adapt_start": "adapt_start_s", "adapt_form": "adapt_form",
+             "law": "adapt_law", "adapt_r": "adapt_r", "settle": "settle_s", "log_every": "log_every",
+             "log_compression": "log_compression", "floor": "floor_level", "base_force": "base_force_rms",
+             "resistance_drift": "resistance_drift"}
+    opts.update({name: o[dest] for dest, name in names.items() if dest in o})
+    for dest, name in (("no_base_adapt", "adapt_base"), ("no_floor_prediction", "floor_prediction"),
+                       ("no_noise", "noise")):
+        if dest in o:
+            opts[name] = False
+    if "p2_base" in o:
+        opts["p2_base"] = str(o["p2_base"])
+    if "base_band" in o:
+        opts["base_band_hz"] = _band(o["base_band"])
+    if "floor_axes" in o:
+        opts["floor_axes"] = tuple(a.strip() for a in o["floor_axes"].split(","))
+    if "log_channels" in o:
+        opts["log_channels"] = tuple(c.strip() for c in o["log_channels"].split(",") if c.strip())
+    if "params" in o:
+        opts["plant_params"] = opts["controller_params"] = str(o["params"])
+    if "plant_params" in o:
+        opts["plant_params"] = str(o["plant_params"])
+    if "controller_params" in o:
+        opts["controller_params"] = str(o["controller_params"])
+    if "plant_param" in o:
+        opts["plant_set"] = parse_changes(o["plant_param"], "--plant-param")
+    if "controller_param" in o:
+        opts["controller_set"] = parse_changes(o["controller_param"], "--controller-param")
+    if "tuning" in o:
+        opts["tuning"] = parse_changes(o["tuning"], "--tuning")
+    return spec.with_options(opts)
+
+
+def _cmd_config(args: argparse.Namespace) -> int:
+    from avis_mb.app.run_config import show
+
+    if "log" in args:
+        from avis_mb.io.runlog import read_log
+
+        text = read_log(args.log, channels=()).get("attrs", {}).get("run_config")
+        if not isinstance(text, str):
+            raise ConfigError(f"{args.log}: the log holds no run configuration (written before they were stored)")
+        print(text, end="")
+        return 0
+    spec = _spec(args)
+    spec.config.validate()
+    spec.parameters()  # the files and changes are checked too
+    print(show(spec), end="")
+    return 0
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -683,35 +767,33 @@ def main(argv: list[str] | None = None) -> int:
 
     p = sub.add_parser("simulate", help="run a closed-loop scenario, write run.h5 and summary.json")
     _scenario_arguments(p, "run")
-    p.add_argument("--plant", choices=("ideal", "experiment"), default="ideal",
-                   help="the simulated plant: the controller's own model (default), or the experiment-like one "
-                        "of thesis chapter 5 (six legs, local sensors, mounting errors; parameters "
-                        "experiment.toml unless --params names another file)")
-    p.add_argument("--plant-param", action="append", default=[], metavar="KEY=VALUE",
-                   help="change a parameter of the simulated plant only, for mismatch studies (repeatable)")
-    p.add_argument("--floor", default="VC-D", help="floor criterion VC-A..VC-E, or none (default VC-D)")
-    p.add_argument("--floor-axes", default=",".join(AXES),
-                   help="excited floor axes, comma separated (the experiment: z,theta_x,theta_y)")
-    p.add_argument("--no-noise", action="store_true", help="switch sensor noise and quantisation off")
-    p.add_argument("--base-force", type=float, default=0.0,
-                   help="RMS of a direct disturbance force on the base, white up to 500 Hz [N, N m] (default 0)")
-    p.add_argument("--resistance-drift", type=float, default=0.0,
-                   help="plant's VCM resistance change per minute from --adapt-start, e.g. 0.2 (+20 %%/min)")
+    _plant_arguments(p)
     p.set_defaults(func=_cmd_simulate)
 
     p = sub.add_parser("control", help="run a scenario's controller against a target over UDP (avis plant-server "
                                        "or a real-time target), write run.h5 and summary.json")
     p.add_argument("--target", required=True, metavar="HOST:PORT", help="the target's UDP address")
     _scenario_arguments(p, "control")
-    p.add_argument("--plant", choices=("ideal", "experiment"), default="ideal",
+    p.add_argument("--plant", choices=("ideal", "experiment"), default=argparse.SUPPRESS,
                    help="the target's kind: the controller as for the ideal plant (default), or in the legs' frames "
                         "for the experiment-like one (parameters experiment.toml unless --params names another file)")
-    p.add_argument("--timeout", type=float, default=0.5, help="wait for a measurement before asking again [s]")
+    p.add_argument("--timeout", type=float, default=0.5, help="wait for a measurement before asking again [s] "
+                                                              "(default 0.5)")
     p.add_argument("--watchdog", type=float, default=5.0,
                    help="no measurement for this long stops the run, outputs to zero [s] (default 5)")
     p.add_argument("--start-timeout", type=float, default=30.0,
                    help="wait this long for the target's first measurement after start [s] (default 30)")
     p.set_defaults(func=_cmd_control)
+
+    p = sub.add_parser("config", help="print a run configuration: the resolved one (--config, options) or a log's")
+    csub = p.add_subparsers(dest="config_command", required=True)
+    p = csub.add_parser("show", help="print the run configuration (TOML): every key with its default, unit and, "
+                                     "for the tunings, their source; --log prints the one a run log stores")
+    p.add_argument("--log", type=Path, default=argparse.SUPPRESS, help="a run log: print the configuration it "
+                                                                        "stores (rerun it with avis simulate --config)")
+    _scenario_arguments(p, None)
+    _plant_arguments(p)
+    p.set_defaults(func=_cmd_config)
 
     p = sub.add_parser("identify", help="identify the secondary paths of the simulated plant (multisines, FRF, fits)")
     p.add_argument("--plant", choices=("ideal", "experiment"), default="ideal",

@@ -692,6 +692,10 @@ def _run(config: SimulationConfig, out_dir: Path, io, n: int, reference, control
         "parameters": (plant_params or controller_params).to_dict(), "controller_parameters": controller_params.to_dict(),
         "git_revision": git_revision(), "skyhook_gains": controller.skyhook_gains.tolist(),
     }
+    from avis_mb.app.run_config import RunSpec, show
+
+    # the whole run as a configuration file, parameter values included: avis config show --log, then --config
+    meta["run_config"] = show(RunSpec(config=config), (plant_params or controller_params, controller_params))
     if target is not None:
         meta.update(target=target, parameters_source="the controller's model: the target's own values are not known")
     log = RunLog(out_dir / "run.h5", meta, every=config.log_every, channels=config.log_channels,
