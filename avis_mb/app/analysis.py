@@ -669,6 +669,18 @@ def _marks(x: Array, rank: int, log_x: bool, count: int = 9) -> list[int]:
     return sorted(set(int(i) for i in idx))
 
 
+def _grid(ax: Any) -> None:
+    """A light grid; minor ticks and lines along a log y axis only where it spans a few decades (cheaper to draw)."""
+    from matplotlib.ticker import NullLocator
+
+    ax.grid(True, which="major", alpha=0.3)
+    if ax.get_yscale() == "log":
+        lo, hi = ax.get_ylim()
+        if lo > 0 and hi / lo > 1e5:
+            ax.yaxis.set_minor_locator(NullLocator())
+    ax.grid(True, which="minor", alpha=0.15)
+
+
 def _savefig(fig: Any, path: Path, dpi: int = 110) -> Path:
     """Write a figure and close it."""
     import matplotlib.pyplot as plt
@@ -819,11 +831,23 @@ def _ranked(panels: list[dict[str, Any]], names: list[str], panel_names: list[st
     return ranks, members, coincidence_note(groups, panel_names, band)
 
 
-def _title(fig: Any, lines: list[str], width: int = 150) -> None:
-    """A figure title of several lines, each wrapped at ``width`` characters."""
+def _title(fig: Any, lines: list[str], width: int = 150) -> int:
+    """A figure title of several lines, each wrapped at ``width`` characters; returns the number of lines."""
     import textwrap
 
-    fig.suptitle("\n".join(textwrap.fill(line, width) for line in lines if line), fontsize=10)
+    text = "\n".join(textwrap.fill(line, width) for line in lines if line)
+    fig.suptitle(text, fontsize=10)
+    return text.count("\n") + 1
+
+
+def _layout(fig: Any, title_lines: int, legend_rows: int = 0, *, left: float = 0.95, right: float = 0.25,
+            bottom: float = 0.6, hspace: float = 0.3, wspace: float = 0.22, panel_title: bool = True) -> None:
+    """Margins for a figure of known layout, in inches (cheaper than tight_layout, which draws it once more):
+    room for the title's lines above, a figure legend's rows below, axis labels at the left and bottom."""
+    w, h = fig.get_size_inches()
+    top = 0.15 + 0.19 * title_lines + (0.3 if panel_title else 0.08)
+    fig.subplots_adjust(left=left / w, right=1 - right / w, top=1 - top / h, bottom=(bottom + 0.22 * legend_rows) / h,
+                        hspace=hspace, wspace=wspace)
 
 
 def _fig_psd_axes(plt: Any, spectra: dict, colours: dict, label: Any, path: Path, band: str, source: str) -> Path:
@@ -839,14 +863,14 @@ def _fig_psd_axes(plt: Any, spectra: dict, colours: dict, label: Any, path: Path
         ax.set_yscale("log")
         ax.set_title(f"a_i,{axis_name(AXES[i])}: base {_axis_words(AXES[i])}", fontsize=10)
         ax.set_ylabel(f"PSD [({_UNITS[AXES[i]]})$^2$/Hz]")
-        ax.grid(True, which="both", alpha=0.3)
+        _grid(ax)
     for ax in axes[-1]:
         ax.set_xlabel("frequency [Hz]")
     fig.legend(loc="lower center", ncol=min(len(names), 3), fontsize=9, frameon=False)
-    _title(fig, ["PSD of the base acceleration a_i per axis (thesis fig. 4.4); Welch, Hann window, "
-                 f"resolution {next(iter(spectra.values()))[0][1]:.3g} Hz; legend: run, the part of it measured"
-                 + source, note])
-    fig.tight_layout(rect=(0, 0.035 * ((len(names) + 2) // 3), 1, 1))
+    lines = _title(fig, ["PSD of the base acceleration a_i per axis (thesis fig. 4.4); Welch, Hann window, "
+                         f"resolution {next(iter(spectra.values()))[0][1]:.3g} Hz; legend: run, the part of it measured"
+                         + source, note])
+    _layout(fig, lines, (len(names) + 2) // 3 + 0.5, hspace=0.25)
     return _savefig(fig, path)
 
 
@@ -861,10 +885,10 @@ def _fig_psd_x(plt: Any, spectra: dict, colours: dict, label: Any, path: Path, s
     ax.set_yscale("log")
     ax.set_xlabel("frequency [Hz]")
     ax.set_ylabel("PSD of a_i,x [(m/s$^2$)$^2$/Hz]")
-    ax.grid(True, which="both", alpha=0.3)
+    _grid(ax)
     ax.legend(fontsize=9)
-    _title(fig, ["PSD of the base acceleration along x, a_i,x, 5-500 Hz (thesis fig. 4.5)" + source, note], 110)
-    fig.tight_layout()
+    _layout(fig, _title(fig, ["PSD of the base acceleration along x, a_i,x, 5-500 Hz (thesis fig. 4.5)" + source,
+                              note], 110), panel_title=False)
     return _savefig(fig, path)
 
 
@@ -883,11 +907,10 @@ def _fig_cumulative(plt: Any, spectra: dict, colours: dict, label: Any, path: Pa
     ax.set_yscale("log")
     ax.set_xlabel("frequency f [Hz]")
     ax.set_ylabel("cumulative PSD of a_i,x, $\\int_0^f$ PSD df [(m/s$^2$)$^2$]")
-    ax.grid(True, which="both", alpha=0.3)
+    _grid(ax)
     ax.legend(fontsize=9)
-    _title(fig, ["Cumulative PSD of the base acceleration along x up to 500 Hz (thesis fig. 4.6): the mean square "
-                 "of a_i,x below f; log axis" + source, note], 110)
-    fig.tight_layout()
+    _layout(fig, _title(fig, ["Cumulative PSD of the base acceleration along x up to 500 Hz (thesis fig. 4.6): the "
+                              "mean square of a_i,x below f; log axis" + source, note], 110), panel_title=False)
     return _savefig(fig, path)
 
 
@@ -919,14 +942,14 @@ def _fig_parameters(plt: Any, logs: dict, colours: dict, path: Path) -> Path:
         for ax in axes:
             ax.axvline(on, color="grey", ls=":", lw=1.0)
     for ax, (words, unit, _) in zip(axes, _THETA):
-        ax.set_ylabel(f"[{unit}]")
+        ax.set_ylabel(f"{words.split(':')[0]} [{unit}]")
         ax.set_title(words, fontsize=10)
         ax.grid(True, alpha=0.3)
         ax.legend(fontsize=8)
     axes[-1].set_xlabel("time [s]")
-    _title(fig, ["Stage feedforward parameters theta = [m, d, k] / k_f over time, as adapted (thesis fig. 4.7); "
-                 "dotted: adaptation switched on; dashed: the plant's true values"], 110)
-    fig.tight_layout()
+    _layout(fig, _title(fig, ["Stage feedforward parameters theta = [m, d, k] / k_f over time, as adapted (thesis "
+                              "fig. 4.7); dotted: adaptation switched on; dashed: the plant's true values"], 110),
+            hspace=0.3)
     return _savefig(fig, path)
 
 
@@ -973,7 +996,7 @@ def _fig_stage_error(plt: Any, errors: dict, colours: dict, label: Any, f0: floa
     left.set_xlabel("time [s]")
     left.set_ylabel(f"largest |r - x_m| in each reference period ({period:.3g} s) [nm]")
     left.set_title("Whole run: peak stage error per period of the reference (log axis)", fontsize=10)
-    left.grid(True, which="both", alpha=0.3)
+    _grid(left)
     handles, labels = left.get_legend_handles_labels()
     fig.legend(handles, labels, loc="lower center", ncol=4, fontsize=9, frameon=False)
     if np.isfinite(smallest) and largest > 30 * smallest:  # curves decades apart: a symmetric log axis
@@ -989,10 +1012,11 @@ def _fig_stage_error(plt: Any, errors: dict, colours: dict, label: Any, f0: floa
     right.set_ylabel("stage error r - x_m [nm]")
     right.set_title(f"Zoom: the last {end - zoom_from:.2g} s" + (" (after adaptation)" if switch else "")
                     + f"; {scale}", fontsize=10)
-    right.grid(True, which="both", alpha=0.3)
-    _title(fig, ["Stage error r - x_m over time (thesis fig. 4.8): the reference r minus the stage's displacement "
-                 "on the base (true signals: r - dx_m of the plant)" + source, note], 140)
-    fig.tight_layout(rect=(0, 0.045 * ((len(labels) + 3) // 4), 1, 1))
+    _grid(right)
+    lines = _title(fig, ["Stage error r - x_m over time (thesis fig. 4.8): the reference r minus the stage's "
+                         "displacement on the base (true signals: r - dx_m of the plant)" + source, note], 140)
+    _layout(fig, lines + 1 if np.isfinite(smallest) and largest > 30 * smallest else lines,
+            (len(labels) + 3) // 4 + 0.5, wspace=0.2)
     return _savefig(fig, path)
 
 
@@ -1018,14 +1042,13 @@ def _fig_filtered_error(plt: Any, logs: dict, colours: dict, f0: float, path: Pa
         ax.set_yscale("log")
         ax.set_title(f"axis {axis_name(AXES[i])}", fontsize=10)
         ax.set_ylabel("RMS per period [V]")
-        ax.grid(True, which="both", alpha=0.3)
+        _grid(ax)
     for ax in axes[-1]:
         ax.set_xlabel("time [s]")
     axes[0, 0].legend(fontsize=8)
-    _title(fig, ["Filtered error of the base adaptation, N[V - P2^-1 a_i] - (N psi)^T w_hat ((3.46) on the current "
-                 f"gains), RMS over each reference period ({1 / f0:.3g} s) per axis; dotted: adaptation switched on"],
-           110)
-    fig.tight_layout()
+    _layout(fig, _title(fig, ["Filtered error of the base adaptation, N[V - P2^-1 a_i] - (N psi)^T w_hat ((3.46) on "
+                              f"the current gains), RMS over each reference period ({1 / f0:.3g} s) per axis; dotted: "
+                              "adaptation switched on"], 110), hspace=0.3)
     return _savefig(fig, path)
 
 
