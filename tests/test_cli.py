@@ -4,6 +4,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import re
+
 import pytest
 
 from avis_mb.app import cli
@@ -158,3 +160,26 @@ def test_strict_exits_3_when_an_adaptation_guard_acted(tmp_path):
     last = strict.stdout.strip().splitlines()[-1]
     assert last.startswith("adaptation guard acted") and "exit status 3" in last
     assert "stage adaptation guard at t = 1.0" in strict.stdout
+
+
+def test_version_and_every_command_in_the_help(capsys):
+    """avis --version names the package's version; avis --help lists every command, and each command's
+    own help gives every option a help text."""
+    with pytest.raises(SystemExit) as exc:
+        cli.main(["--version"])
+    assert exc.value.code == 0 and capsys.readouterr().out.startswith("avis 0.")
+    with pytest.raises(SystemExit):
+        cli.main(["--help"])
+    text = capsys.readouterr().out
+    commands = ("simulate", "control", "config", "identify", "check", "view", "plant-server", "urdf", "export")
+    for name in commands:
+        assert f"``avis {name}" in text and f"    {name} " in text, name
+    for name in commands:
+        argv = [name, "show", "--help"] if name == "config" else [name, "--help"]
+        with pytest.raises(SystemExit):
+            cli.main(argv)
+        lines = capsys.readouterr().out.splitlines()
+        options = [i for i, line in enumerate(lines) if line.startswith("  -")]
+        for i in options:  # an option's help follows on its line (after two spaces) or on the next, indented
+            inline = re.match(r"^  -\S.*?\S\s{2,}\S", lines[i])
+            assert inline or re.match(r"^\s{10,}\S", lines[i + 1]), (name, lines[i])

@@ -1,8 +1,14 @@
 """The ``avis`` command line.
 
-``avis simulate``  run a closed-loop scenario at 9 kHz, write its log and summary;
-``avis check``     cross-check the equations of motion and print the derived (3.11);
-``avis urdf``      write the URDF from a parameter set.
+``avis simulate``      run a closed-loop scenario at 9 kHz (or from a ``--config`` file), write its log and summary;
+``avis control``       run a scenario's controller against a target over UDP (plant server or real-time target);
+``avis config show``   print a run configuration: the resolved one, or the one a log stores;
+``avis identify``      identify the secondary paths of the simulated plant (multisines, FRFs, fits);
+``avis view``          replay a run log or run one live in a browser (meshcat);
+``avis plant-server``  serve the simulated plant over the UDP protocol, a stand-in for the target;
+``avis export``        write a run log as MATLAB .mat, CSV or Parquet;
+``avis check``         cross-check the equations of motion and print the derived (3.11);
+``avis urdf``          write the URDF from a parameter set.
 
 An error in what was given (a parameter, a file, an option: an avis_mb.AvisError) prints one
 line, "avis: error: <message>", on standard error and exits with status 2 (1 for a log that
@@ -586,6 +592,20 @@ def _cmd_urdf(args: argparse.Namespace) -> int:
     return 0
 
 
+def _version() -> str:
+    """The installed package's version (with the git revision where the source is a checkout)."""
+    from importlib import metadata
+
+    from avis_mb.io.runlog import git_revision
+
+    try:
+        version = metadata.version("avis")
+    except metadata.PackageNotFoundError:
+        version = "unknown"
+    rev = git_revision()
+    return version if rev.startswith("unknown") else f"{version} ({rev})"
+
+
 def _scenario_arguments(p: argparse.ArgumentParser, prefix: str | None) -> None:
     """The options ``avis simulate``, ``avis control`` and ``avis config show`` share.
 
@@ -756,6 +776,7 @@ def main(argv: list[str] | None = None) -> int:
     """
     parser = argparse.ArgumentParser(prog="avis", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--version", action="version", version=f"avis {_version()}")
     sub = parser.add_subparsers(dest="command", required=True)
 
     def common(p: argparse.ArgumentParser) -> None:
@@ -825,7 +846,7 @@ def main(argv: list[str] | None = None) -> int:
                         "poor: no parameter files without --force (default 0.1)")
     p.add_argument("--force", action="store_true", help="write the parameter files from a poor fit too")
     p.add_argument("--jobs", type=int, default=1, help="experiment plant: processes for the six leg experiments")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=int, default=0, help="seed of the excitation's noise and the sensor noise (default 0)")
     p.add_argument("--no-noise", action="store_true", help="switch sensor noise off")
     p.set_defaults(func=_cmd_identify)
 
@@ -834,7 +855,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--urdf", type=Path, default=None, help="URDF file (default: the shipped one for the "
                    "nominal parameters, else written from the parameters)")
     p.add_argument("--n", type=int, default=25, help="number of random states (default 25)")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=int, default=0, help="seed of the random states (default 0)")
     p.add_argument("--tilt", type=float, default=0.5, help="largest random rotation [rad] (default 0.5)")
     p.set_defaults(func=_cmd_check)
 
@@ -866,7 +887,8 @@ def main(argv: list[str] | None = None) -> int:
                    help="the simulated plant: the controller's own model (default), or the experiment-like one "
                         "(six legs, local sensors; the client wraps its controller in controllers.leg_frames."
                         "LegFrames; parameters experiment.toml unless --params names another file)")
-    p.add_argument("--plant-param", action="append", default=[], metavar="KEY=VALUE")
+    p.add_argument("--plant-param", action="append", default=[], metavar="KEY=VALUE",
+                   help="change a parameter of the served plant (repeatable)")
     p.add_argument("--floor", default="VC-D", help="floor criterion VC-A..VC-E, or none (default VC-D)")
     p.add_argument("--drop", type=float, default=0.0, help="lose this fraction of packets each way (tests)")
     p.add_argument("--spin", action="store_true", help="busy-poll the socket (lower latency, one busy core)")

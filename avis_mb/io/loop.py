@@ -92,7 +92,7 @@ class LoopResult:
 
 
 class Progress:
-    """A minimal progress bar on standard error (updates every 2 %).
+    """A progress bar on standard error (tqdm), silent when standard error is not a terminal.
 
     Parameters
     ----------
@@ -101,27 +101,24 @@ class Progress:
     label : str
         Text before the bar.
     stream : file-like, optional
-        Where to write (default: standard error).
+        Where to write (default: standard error); a stream that is not a terminal gets no bar.
     """
 
     def __init__(self, total: int, label: str = "", stream: Any = None) -> None:
-        self.total, self.label = total, label
-        self.stream = sys.stderr if stream is None else stream
-        self._next = 0
-        self._t0 = time.perf_counter()
+        from tqdm import tqdm
+
+        stream = sys.stderr if stream is None else stream
+        self.total = total
+        self._bar = tqdm(total=total, desc=label.strip(), unit=" samples", unit_scale=True, file=stream,
+                         disable=not getattr(stream, "isatty", lambda: False)(), mininterval=0.5, leave=True)
+        self._done = 0
 
     def __call__(self, k: int) -> None:
-        if k < self._next and k != self.total:
-            return
-        self._next = k + max(1, self.total // 50)
-        frac = k / max(self.total, 1)
-        bar = "#" * int(30 * frac)
-        elapsed = time.perf_counter() - self._t0
-        eta = elapsed / frac - elapsed if frac > 0 else 0.0
-        self.stream.write(f"\r{self.label} [{bar:<30}] {100 * frac:5.1f} %  eta {eta:5.0f} s")
-        if k >= self.total:
-            self.stream.write("\n")
-        self.stream.flush()
+        if k - self._done >= 4096 or k >= self.total:  # tqdm's own call costs about 1 us; every sample is too often
+            self._bar.update(k - self._done)
+            self._done = k
+            if k >= self.total:
+                self._bar.close()
 
 
 @kernel
