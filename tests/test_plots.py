@@ -19,10 +19,10 @@ FIGURES = ("fig4_4_psd_a_i.png", "fig4_5_psd_a_ix_zoom.png", "fig4_6_cumulative_
 
 @pytest.fixture(scope="module")
 def runs(tmp_path_factory):
-    """A passive run and an adaptive one (adaptation from 0.4 s), 1.2 s each, seed 0."""
+    """A passive run and an adaptive one (adaptation from 0.4 s), 1 s each, seed 0."""
     root = tmp_path_factory.mktemp("plots")
-    simulate(SimulationConfig(scenario="passive", duration=1.2, seed=0), root / "passive", progress=False)
-    simulate(SimulationConfig(scenario="adaptive", duration=1.2, seed=0, adapt_start_s=0.4), root / "adaptive",
+    simulate(SimulationConfig(scenario="passive", duration=1.0, seed=0), root / "passive", progress=False)
+    simulate(SimulationConfig(scenario="adaptive", duration=1.0, seed=0, adapt_start_s=0.4), root / "adaptive",
              progress=False)
     return root
 
@@ -54,8 +54,8 @@ def test_compare_reductions_equal_those_computed_from_the_logs(compared):
     assert [r["signal"] for r in rows] == ["true", "true", "measured"]
     passive, adaptive, target = map(read_log, logs)
     ref, _ = harmonic_psd(passive["a_i_true"][2700:, 0], 9000.0)  # --settle 0.3 s
-    # the adaptive run from its last quarter (0.9 s), after switch-on (0.4 s) + --settle
-    expected = {"adaptive": harmonic_psd(adaptive["a_i_true"][8100:, 0], 9000.0)[0],
+    # the adaptive run from its last quarter (0.75 s), after switch-on (0.4 s) + --settle
+    expected = {"adaptive": harmonic_psd(adaptive["a_i_true"][6750:, 0], 9000.0)[0],
                 "target": harmonic_psd(target["a_i_meas"][2700:, 0], 9000.0)[0]}  # its accelerometers
     for row in rows[1:]:
         run = expected[row["run"]]
@@ -63,9 +63,9 @@ def test_compare_reductions_equal_those_computed_from_the_logs(compared):
             assert float(row[f"psd_a_i_x_h{k} [(m/s^2)^2/Hz]"]) == pytest.approx(run[k], rel=1e-12)
             assert float(row[f"reduction_h{k} [1]"]) == pytest.approx(ref[k] / run[k], rel=1e-12)
     assert all(float(rows[0][f"reduction_h{k} [1]"]) == 1.0 for k in HARMONICS)
-    assert [float(r["window_from [s]"]) for r in rows] == pytest.approx([0.3, 0.9, 0.3])
+    assert [float(r["window_from [s]"]) for r in rows] == pytest.approx([0.3, 0.75, 0.3])
     text = (out / "harmonics.md").read_text()
-    assert "Reduction against passive" in text and "0.9-1.2 s (the last quarter; adaptation on at 0.4 s)" in text
+    assert "Reduction against passive" in text and "0.75-1 s (the last quarter; adaptation on at 0.4 s)" in text
 
 
 def test_compare_writes_the_figures_of_the_runs_and_a_target_log_is_drawn_as_measured(compared):
