@@ -171,7 +171,8 @@ def test_version_and_every_command_in_the_help(capsys):
     with pytest.raises(SystemExit):
         cli.main(["--help"])
     text = capsys.readouterr().out
-    commands = ("simulate", "control", "config", "identify", "check", "view", "plant-server", "urdf", "export")
+    commands = ("simulate", "control", "config", "identify", "check", "view", "plant-server", "urdf", "export", "plot",
+                "compare")
     for name in commands:
         assert f"``avis {name}" in text and f"    {name} " in text, name
     for name in commands:

@@ -7,6 +7,8 @@
 ``avis view``          replay a run log or run one live in a browser (meshcat);
 ``avis plant-server``  serve the simulated plant over the UDP protocol, a stand-in for the target;
 ``avis export``        write a run log as MATLAB .mat, CSV or Parquet;
+``avis plot``          draw the chapter-4 figures of saved run logs;
+``avis compare``       overlay runs and tabulate the harmonics with their reductions;
 ``avis check``         cross-check the equations of motion and print the derived (3.11);
 ``avis urdf``          write the URDF from a parameter set.
 
@@ -908,9 +910,10 @@ def main(argv: list[str] | None = None) -> int:
                                               "two copies of the shipped URDF")
     p.set_defaults(func=_cmd_urdf)
 
-    from avis_mb.app import export
+    from avis_mb.app import export, plot_cli
 
     export.add_commands(sub)
+    plot_cli.add_commands(sub)
 
     args = parser.parse_args(argv)
     np.set_printoptions(precision=4, linewidth=120)
