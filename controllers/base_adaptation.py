@@ -652,6 +652,7 @@ class FormAdaptation:
         scale = np.abs(np.asarray(sigma0, dtype=float))
         scale[scale == 0] = 1.0
         self.scale = scale
+        self.sigma0 = np.where(np.abs(np.asarray(sigma0, dtype=float)) > 0, np.abs(np.asarray(sigma0, dtype=float)), 1.0)
         rel = np.asarray(sigma0, dtype=float) / scale
         q = np.diag((q_rel * rel) ** 2) if q_rel else None
         self.law = FeKF(np.asarray(theta0, dtype=float) / scale, np.diag(rel**2), R=np.diag(self.filter.r_noise(r_noise, r_noise_factor)), Q=q,
@@ -664,6 +665,16 @@ class FormAdaptation:
     def theta(self) -> Array:
         """Current parameters [pi_stage, k_s, d_s] (22)."""
         return self._theta
+
+    @property
+    def theta_std(self) -> Array:
+        """Standard deviation of each parameter now, sqrt of the diagonal of P in the parameters' units (22)."""
+        return np.sqrt(np.diag(self.law.P)) * self.scale
+
+    @property
+    def sigma_ratio(self) -> Array:
+        """Each parameter's standard deviation now over its prior's (22; 1: nothing learnt from the excitation)."""
+        return self.theta_std / self.sigma0
 
     @property
     def last_error(self) -> Array:

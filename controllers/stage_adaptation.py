@@ -163,6 +163,7 @@ class StageAdaptation:
         self._fs = fs
         self.events: list[dict] = []
         """The guard's events: {"t_s": time since the start [s], "cause", "action"} in order."""
+        self.sigma0 = np.array(sigma0, dtype=float)
         self.law = block_law(law, np.asarray(theta0, dtype=float)[None, :], np.diag(np.asarray(sigma0) ** 2),
                              R=r_noise, Q=q, guards=guards, forgetting=forgetting, mu=mu, eps=lms_eps)
         self._fb = np.zeros(self.delay + 1)
@@ -180,6 +181,21 @@ class StageAdaptation:
     def theta(self) -> Array:
         """Current parameters [m_eq, m_eq d/m, m_eq k/m]."""
         return self.law.W[0]
+
+    @property
+    def theta_std(self) -> Array | None:
+        """Standard deviation of each parameter now, sqrt of the diagonal of P [A s^2/m, A s/m, A/m].
+
+        None for FeLMS, which keeps no covariance.
+        """
+        P = getattr(self.law, "P", None)
+        return None if P is None else np.sqrt(np.diag(P[0]))
+
+    @property
+    def sigma_ratio(self) -> Array | None:
+        """Each parameter's standard deviation now over its prior's (1: nothing learnt), or None (FeLMS)."""
+        std = self.theta_std
+        return None if std is None else std / self.sigma0
 
     def step(self, error: float, feedback_current: float, r_meas: Array, adapt: bool = True) -> Array:
         """One sample.

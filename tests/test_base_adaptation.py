@@ -153,10 +153,17 @@ def test_adaptation_follows_a_resistance_drift_the_fixed_feedforward_does_not(tm
 
 
 def _form_adapted(tmp_path, form):
-    """Half a second of adaptation from 10 %: the stage mass and the six suspension stiffnesses reach the truth."""
+    """Half a second of adaptation from 10 %: the stage mass and the six suspension stiffnesses reach the truth;
+    the summary gives each parameter with its one-sigma uncertainty and marks those the excitation does not
+    reach: the stage's rotational inertias (the stage only translates), not its mass or the stiffnesses."""
     summary = simulate(SimulationConfig(scenario="adaptive", duration=1.5, adapt_form=form), tmp_path, progress=False)
     ratio = summary["base_theta_over_true"]
     assert not summary["base_adaptation_frozen"]
+    weak = set(summary["base_weakly_excited_parameters"])
+    assert {"stage I_xx", "stage I_yy", "stage I_zz"} <= weak and "stage m" not in weak, weak
+    assert not any(n.startswith("k_s") for n in weak), weak
+    std = summary["base_theta_std_over_true"]
+    assert std["stage m"] < 0.03 and std["stage I_xx"] > 0.5, std
     assert abs(ratio["stage m"] - 1) < 0.03, ratio
     assert all(abs(ratio[f"k_s,{a}"] - 1) < 0.03 for a in AXES), ratio
     ef = read_log(tmp_path / "run.h5")["e_filt_base"][:, 0]

@@ -68,8 +68,10 @@ def test_the_blocks_take_their_defaults_from_the_tuning_table():
 
     assert default(pid_plus.pid_plus_tf, "crossover_hz") == t.PID_PLUS.crossover_hz == 100.0
     assert default(pid_plus.pid_plus_tf, "alpha") == t.PID_PLUS.alpha == 0.1
-    assert default(skyhook.skyhook_gains, "zeta") == default(avis_controller.AvisController, "skyhook_zeta") == 0.7
-    assert default(avis_controller.AvisController, "weak_integrator_hz") == t.FEEDFORWARD.weak_integrator_hz == 1.0
+    tunings = avis_controller.AvisController(AvisModel.default()).tunings  # the controller's default tunings
+    assert default(skyhook.skyhook_gains, "zeta") == tunings.skyhook.zeta == t.SKYHOOK.zeta == 0.7
+    assert tunings.feedforward.weak_integrator_hz == t.FEEDFORWARD.weak_integrator_hz == 1.0
+    assert tunings == t.Tunings()
     lms = {default(adaptation.FeLMS, "mu"), default(adaptation.block_law, "mu"),
            default(stage_adaptation.StageAdaptation, "mu"), default(base_adaptation.BaseAdaptation, "mu"),
            SimulationConfig().lms_step}

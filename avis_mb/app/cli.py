@@ -175,12 +175,20 @@ def _report(summary: dict, config, fs: float, out: Path, stop: "StopSignals", st
                                               for m in summary["skyhook_modes"]))
     against = "plant's true values" if "target" not in summary else "controller's nominal model"
     if "stage_theta_over_true" in summary:
+        std = summary.get("stage_theta_std_over_true")
+        weak = summary.get("stage_weakly_excited", [])
         print(f"  stage feedforward / {against} [m_eq, d, k]: "
-              + ", ".join(f"{v:.4f}" for v in summary["stage_theta_over_true"])
-              + (f" (adaptation frozen: {summary['adaptation_frozen']})" if summary["adaptation_frozen"] else ""))
+              + ", ".join(f"{v:.4f}" + (f" +- {s:.2g}" if std else "") for v, s in
+                          zip(summary["stage_theta_over_true"], std or [0.0] * 3))
+              + (f" (adaptation frozen: {summary['adaptation_frozen']})" if summary["adaptation_frozen"] else "")
+              + (f"; weakly excited (sigma still > {WEAKLY_EXCITED:.0%} of its prior): {', '.join(weak)}" if weak else ""))
     if "base_theta_over_true" in summary:
-        print(f"  extended feedforward parameters / {against}: "
-              + ", ".join(f"{k} {v:.3f}" for k, v in summary["base_theta_over_true"].items()))
+        std, ratio = summary.get("base_theta_std_over_true", {}), summary.get("base_sigma_ratio", {})
+        print(f"  {summary.get('adapt_form', 'extended')} feedforward parameters / {against} (+- one sigma of the law; "
+              f"* weakly excited: sigma still > {WEAKLY_EXCITED:.0%} of its prior, not identified by this excitation): "
+              + ", ".join(f"{k} {v:.3f}" + (f" +- {std[k]:.2g}" if k in std else "")
+                          + ("*" if ratio.get(k, 0.0) > WEAKLY_EXCITED else "")
+                          for k, v in summary["base_theta_over_true"].items()))
     if "base_w_over_true" in summary:
         w = summary["base_w_over_true"]
         print(f"  base W / {against.replace('values', 'W')} (non-zero gains): min {w['min']:.3f}, median "

@@ -735,6 +735,11 @@ def _run(config: SimulationConfig, out_dir: Path, io, n: int, reference, control
         true = StageFeedforward(plant_params).theta
         summary["stage_theta"] = adaptation.theta.tolist()
         summary["stage_theta_over_true"] = (adaptation.theta / true).tolist()
+        if adaptation.theta_std is not None:  # the Kalman and RLS laws: what the excitation taught them
+            names = ("m_eq", "d_eq", "k_eq")
+            summary["stage_theta_std_over_true"] = (adaptation.theta_std / np.abs(true)).tolist()
+            summary["stage_sigma_ratio"] = adaptation.sigma_ratio.tolist()
+            summary["stage_weakly_excited"] = [n for n, r in zip(names, adaptation.sigma_ratio) if r > WEAKLY_EXCITED]
         summary["adaptation_frozen"] = adaptation.law.freeze_reason or False
     if controller.base_adaptation is not None and config.adapt_form != "linear":
         from controllers.feedforward import ExtendedFeedforward
@@ -746,6 +751,11 @@ def _run(config: SimulationConfig, out_dir: Path, io, n: int, reference, control
         names = [f"stage {n}" for n in INERTIAL_NAMES] + [f"k_s,{a}" for a in AXES] + [f"d_s,{a}" for a in AXES]
         theta = controller.base_adaptation.theta
         summary["base_theta_over_true"] = {n: float(v / t) for n, v, t in zip(names, theta, true) if t != 0}
+        law_std = controller.base_adaptation.theta_std
+        summary["base_theta_std_over_true"] = {n: float(s / abs(t)) for n, s, t in zip(names, law_std, true) if t != 0}
+        ratio = controller.base_adaptation.sigma_ratio
+        summary["base_sigma_ratio"] = {n: float(r) for n, r in zip(names, ratio)}
+        summary["base_weakly_excited_parameters"] = [n for n, r in zip(names, ratio) if r > WEAKLY_EXCITED]
         summary["base_adaptation_frozen"] = law.freeze_reason or False
         summary["base_adaptation_skipped"] = law.skipped
     elif controller.base_adaptation is not None:
