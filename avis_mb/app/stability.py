@@ -24,7 +24,7 @@ from controllers.adaptation_stability import AdaptiveLoopStability, adaptive_loo
 from controllers.base_adaptation import base_secondary_path, local_modes
 from controllers.filters import weak_integrator_tf
 from controllers.loop_analysis import BaseResponses, base_responses
-from controllers.tuning import FEEDFORWARD, LAW
+from controllers.tuning import Tunings
 
 from .scenarios import EXPERIMENT_PATH, SCENARIOS, SimulationConfig, build_controller
 
@@ -67,26 +67,27 @@ def adaptive_stability(config: SimulationConfig, controller_params: AvisParamete
     f = DEFAULT_GRID if f_hz is None else np.asarray(f_hz, dtype=float)
     floor = (np.zeros((len(f), 6)) if config.floor_level == "none"
              else FloorSpectrum(level=config.floor_level, axes=tuple(config.floor_axes)).acceleration_psd(f))
-    wi = weak_integrator_tf(FEEDFORWARD.weak_integrator_order, 2 * np.pi * FEEDFORWARD.weak_integrator_hz)
+    t = ctrl.tunings  # the run's: the same skyhook, PID+ and weak integrators as its controller
+    wi = weak_integrator_tf(t.feedforward.weak_integrator_order, 2 * np.pi * t.feedforward.weak_integrator_hz)
     spec = regressor_spectrum(f, floor, ctrl.floor_lead_s, wi, config.stroke, config.frequency_hz,
                               noise_density=pp.io.accelerometer_noise_density if config.noise else 0.0)
     skyhook = SCENARIOS["adaptive"][0]
     if config.plant == "experiment":
-        resp, line_resp = (experiment_responses(pp, cp, fr, skyhook) for fr in (f, spec.line_hz))
+        resp, line_resp = (experiment_responses(pp, cp, fr, skyhook, tunings=t) for fr in (f, spec.line_hz))
     else:
         plant = AvisModel(pp)
-        resp = base_responses(plant, f, skyhook=skyhook, controller_params=cp)
-        line_resp = base_responses(plant, spec.line_hz, skyhook=skyhook, controller_params=cp)
+        resp = base_responses(plant, f, skyhook=skyhook, controller_params=cp, tunings=t)
+        line_resp = base_responses(plant, spec.line_hz, skyhook=skyhook, controller_params=cp, tunings=t)
     var = np.einsum("ijj->ij", ba.law.P) * ba.scale**2  # the prior [V^2 per unit of psi_j^2]
     if ba.p0_voltage > 0:  # the switch-on limit, from the regressor's RMS as the run measures it
         rms = np.sqrt(spec.mean_square())
         with np.errstate(divide="ignore"):
             var = np.minimum(var, np.where(rms > 0, (ba.p0_voltage / rms) ** 2, np.inf))
-    return adaptive_loop_stability(ba.filter, resp, line_resp, spec, var, np.array(ba.law.R), LAW.lms_eps)
+    return adaptive_loop_stability(ba.filter, resp, line_resp, spec, var, np.array(ba.law.R), t.law.lms_eps)
 
 
 def experiment_responses(plant_params: AvisParameters, controller_params: AvisParameters, f_hz: Array,
-                         skyhook: bool = True) -> BaseResponses:
+                         skyhook: bool = True, tunings: Tunings | None = None) -> BaseResponses:
     """The experiment plant's closed-loop secondary path T_v in the controller's axes, for the condition.
 
     T_v = (I + P2 K_sky)^-1 P2 with P2 the experiment plant's linearised path from axis voltages
@@ -106,6 +107,8 @@ def experiment_responses(plant_params: AvisParameters, controller_params: AvisPa
         Frequencies [Hz].
     skyhook : bool
         Close the skyhook (the ``adaptive`` scenario does).
+    tunings : controllers.tuning.Tunings, optional
+        The controller's tunings (default the thesis's).
 
     Returns
     -------
@@ -116,7 +119,8 @@ def experiment_responses(plant_params: AvisParameters, controller_params: AvisPa
     from identification.legs import true_leg_p2
 
     f_hz = np.asarray(f_hz, dtype=float)
-    model = base_responses(AvisModel(controller_params), f_hz, skyhook=skyhook, controller_params=controller_params)
+    model = base_responses(AvisModel(controller_params), f_hz, skyhook=skyhook, controller_params=controller_params,
+                           tunings=tunings)
     _, p2 = true_leg_p2(plant_params, f_hz)
     k_sky = np.einsum("fi,ij->fij", model.feedback, np.eye(6))
     t_v = np.linalg.solve(np.eye(6)[None] + p2 @ k_sky, p2)
