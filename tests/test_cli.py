@@ -172,7 +172,7 @@ def test_version_and_every_command_in_the_help(capsys):
         cli.main(["--help"])
     text = capsys.readouterr().out
     commands = ("simulate", "control", "config", "identify", "check", "view", "plant-server", "urdf", "export", "plot",
-                "compare")
+                "compare", "export-lti")
     for name in commands:
         assert f"``avis {name}" in text and f"    {name} " in text, name
     for name in commands:
