@@ -444,18 +444,25 @@ def main(argv: list[str] | None = None) -> int:
         a refused ``--out``.
     """
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--out", type=Path, default=Path("out/montecarlo"))
+    parser.add_argument("--out", type=Path, default=Path("out/montecarlo"),
+                        help="output folder, new or empty unless --resume (default out/montecarlo)")
     parser.add_argument("--seeds", type=int, default=64, help="number of seeds (default 64)")
-    parser.add_argument("--first-seed", type=int, default=0)
+    parser.add_argument("--first-seed", type=int, default=0,
+                        help="the first seed; the runs use seeds first-seed ... first-seed + seeds - 1 (default 0)")
     parser.add_argument("--duration", type=float, default=40.0, help="simulated time per run [s] (default 40)")
     parser.add_argument("--residual-from", type=float, default=30.0,
                         help="start of the harmonic residual's window [s] (default 30; a run too short for it "
                              "uses its second half)")
-    parser.add_argument("--jobs", type=int, default=len(os.sched_getaffinity(0)), help="processes (default: cores)")
-    parser.add_argument("--resume", action="store_true", help="continue a study in --out: keep the completed runs")
+    parser.add_argument("--jobs", type=int, default=len(os.sched_getaffinity(0)),
+                        help="processes (default: the cores available)")
+    parser.add_argument("--resume", action="store_true",
+                        help="continue a study in --out: keep the completed runs (default: off)")
     parser.add_argument("--plant", choices=("ideal", "experiment"), default="ideal",
-                        help="the simulated plant (experiment: its floor excited in z, theta_x, theta_y)")
-    parser.add_argument("--p2-base", type=Path, help="the adaptive runs' P2_hat (p2_base.toml of avis identify)")
+                        help="the simulated plant (experiment: its floor excited in z, theta_x, theta_y) "
+                             "(default ideal)")
+    parser.add_argument("--p2-base", type=Path,
+                        help="the adaptive runs' P2_hat (p2_base.toml of avis identify) (default: the model's exact "
+                             "P2)")
     args = parser.parse_args(argv)
     if args.seeds < 1 or args.jobs < 1 or not args.duration > 0 or args.first_seed < 0:
         parser.error("--seeds and --jobs must be >= 1, --duration > 0, --first-seed >= 0")

@@ -88,19 +88,25 @@ def plot(st, label: str, path: Path) -> None:
 def main(argv: list[str] | None = None) -> int:
     """Run the analysis (and the simulations) and write the figure and the JSON."""
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--out", required=True, type=Path)
-    ap.add_argument("--p2-base", help="identified P2_hat (p2_base.toml of `avis identify`)")
-    ap.add_argument("--flip-axis", action="append", default=[], choices=AXES, help="negate P2_hat^-1 on this axis")
-    ap.add_argument("--gain", type=float, default=1.0, help="factor on all of P2_hat^-1")
-    ap.add_argument("--mass-scale", type=float, default=1.0, help="factor on P2_hat's mass matrix")
-    ap.add_argument("--mode-stiffness-scale", type=float, default=1.0, help="factor on the local modes' stiffness")
+    ap.add_argument("--out", required=True, type=Path, help="output folder, new or empty (required)")
+    ap.add_argument("--p2-base",
+                    help="identified P2_hat (p2_base.toml of `avis identify`) (default: the model's exact P2)")
+    ap.add_argument("--flip-axis", action="append", default=[], choices=AXES,
+                    help="negate P2_hat^-1 on this axis; repeatable (default: none)")
+    ap.add_argument("--gain", type=float, default=1.0, help="factor on all of P2_hat^-1 (default 1)")
+    ap.add_argument("--mass-scale", type=float, default=1.0, help="factor on P2_hat's mass matrix (default 1)")
+    ap.add_argument("--mode-stiffness-scale", type=float, default=1.0,
+                    help="factor on the local modes' stiffness (default 1)")
     ap.add_argument("--plant", choices=("ideal", "experiment"), default="ideal",
                     help="the plant whose linearised closed loop holds T_v (experiment: its parameter file, floor "
-                         "excited in z, theta_x, theta_y as in chapter 5)")
-    ap.add_argument("--seed", type=int, default=3)
-    ap.add_argument("--simulate", type=float, default=0.0, metavar="T", help="simulate T seconds per R factor")
-    ap.add_argument("--r-factors", default="1", help="comma-separated factors on the base adaptation's R")
-    ap.add_argument("--lms-steps", default="", help="comma-separated FeLMS steps to simulate as well (law felms)")
+                         "excited in z, theta_x, theta_y as in chapter 5) (default ideal)")
+    ap.add_argument("--seed", type=int, default=3,
+                    help="seed of the simulated runs' floor and sensor noise (default 3)")
+    ap.add_argument("--simulate", type=float, default=0.0, metavar="T",
+                    help="simulate T seconds per R factor (default 0: no simulation, the linear analysis only)")
+    ap.add_argument("--r-factors", default="1", help="comma-separated factors on the base adaptation's R (default 1)")
+    ap.add_argument("--lms-steps", default="",
+                    help="comma-separated FeLMS steps to simulate as well (law felms) (default: none)")
     args = ap.parse_args(argv)
     out: Path = args.out
     if out.exists() and any(out.iterdir()):

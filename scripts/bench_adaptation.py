@@ -21,7 +21,8 @@ from controllers.tuning import LAW
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--calls", type=int, default=3000)
+    parser.add_argument("--calls", type=int, default=3000,
+                        help="timed calls per law; the median is reported (default 3000)")
     args = parser.parse_args()
     rng = np.random.default_rng(0)
     m, p = 6, 22

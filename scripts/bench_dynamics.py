@@ -25,7 +25,9 @@ from avis_mb.app.timing import median_us
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--calls", type=int, default=3000)
+    parser.add_argument("--calls", type=int, default=3000,
+                        help="timed calls per function; the median is reported (default 3000; the slow paths "
+                             "use a twentieth, at least 50)")
     args = parser.parse_args()
     model = AvisModel.default()
     p = model.params

@@ -27,7 +27,8 @@ BUDGET_US = 1e6 / nominal_parameters().io.fs_hz  # one sample
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--calls", type=int, default=5000)
+    parser.add_argument("--calls", type=int, default=5000,
+                        help="timed samples per form; the median is reported (default 5000)")
     args = parser.parse_args()
     model = AvisModel.default()
     rng = np.random.default_rng(0)

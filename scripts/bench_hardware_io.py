@@ -33,8 +33,9 @@ from controllers.reference import JerkSquareWave
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--seconds", type=float, default=10.0)
-    parser.add_argument("--fs", type=float, default=nominal_fs_hz(), help="sample rate [Hz] (default the nominal io.fs_hz)")
+    parser.add_argument("--seconds", type=float, default=10.0, help="length of the paced run [s] (default 10)")
+    parser.add_argument("--fs", type=float, default=nominal_fs_hz(),
+                        help="sample rate [Hz] (default the nominal io.fs_hz)")
     parser.add_argument("--spin", action=argparse.BooleanOptionalAction, default=True,
                         help="busy-poll on both sides (default; one core each on this 2-core machine)")
     args = parser.parse_args()

@@ -27,7 +27,8 @@ from identification.frf import h1, signals_from_log
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--seconds", type=float, default=10.0, help="per experiment (six experiments)")
+    parser.add_argument("--seconds", type=float, default=10.0,
+                        help="simulated seconds per experiment, six experiments (default 10)")
     args = parser.parse_args()
     p = nominal_parameters()
     fs = p.io.fs_hz

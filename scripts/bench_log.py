@@ -138,10 +138,13 @@ def repeated(rows: np.ndarray, fs_hz: float, seconds: float) -> np.ndarray:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--duration", type=float, default=2.0, help="simulated seconds of the recorded run")
-    parser.add_argument("--scenario", default="adaptive")
-    parser.add_argument("--repeat", type=int, default=3, help="passes per setting; the quickest is reported")
-    parser.add_argument("--size-seconds", type=float, default=30.0, help="length of the log the sizes are taken from")
+    parser.add_argument("--duration", type=float, default=2.0, help="simulated seconds of the recorded run (default 2)")
+    parser.add_argument("--scenario", default="adaptive",
+                        help="scenario of the recorded run (default adaptive: every channel carries data)")
+    parser.add_argument("--repeat", type=int, default=3,
+                        help="passes per setting; the quickest is reported (default 3)")
+    parser.add_argument("--size-seconds", type=float, default=30.0,
+                        help="length of the log the sizes are taken from [s] (default 30)")
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(tmp)

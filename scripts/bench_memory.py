@@ -67,8 +67,10 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--short", type=float, default=10.0, help="simulated seconds of the short run (default 10)")
     ap.add_argument("--long", type=float, default=300.0, help="simulated seconds of the long run (default 300)")
-    ap.add_argument("--plant", default="ideal", choices=("ideal", "experiment"))
-    ap.add_argument("--way", nargs="+", default=["stream", "record"], choices=("stream", "record"))
+    ap.add_argument("--plant", default="ideal", choices=("ideal", "experiment"),
+                    help="the simulated plant (default ideal)")
+    ap.add_argument("--way", nargs="+", default=["stream", "record"], choices=("stream", "record"),
+                    help="the ways to run: stream (the package's) and/or record (the earlier one) (default both)")
     args = ap.parse_args(argv)
     if not 0 < args.short < args.long:
         ap.error(f"need 0 < --short < --long, got {args.short:g} and {args.long:g}")

@@ -31,10 +31,13 @@ from avis_mb.app.timing import median_us
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--duration", type=float, default=2.0, help="simulated seconds per scenario")
-    parser.add_argument("--calls", type=int, default=5000)
-    parser.add_argument("--repeat", type=int, default=3, help="runs per scenario; the best is reported")
-    parser.add_argument("--no-closed-loop", action="store_true", help="only the plants alone")
+    parser.add_argument("--duration", type=float, default=2.0, help="simulated seconds per scenario (default 2)")
+    parser.add_argument("--calls", type=int, default=5000,
+                        help="timed calls of the controller and of each plant's step; the median is reported "
+                             "(default 5000)")
+    parser.add_argument("--repeat", type=int, default=3, help="runs per scenario; the best is reported (default 3)")
+    parser.add_argument("--no-closed-loop", action="store_true",
+                        help="only the plants alone (default: the closed loop too)")
     args = parser.parse_args()
     if not args.no_closed_loop:
         _closed_loop(args)

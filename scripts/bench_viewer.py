@@ -35,9 +35,10 @@ def run(model: AvisModel, scenario: str, n: int, viewer: AvisViewer | None) -> t
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--scenario", default="fb+ff-linear")
-    parser.add_argument("--duration", type=float, default=3.0)
-    parser.add_argument("--repeat", type=int, default=5)
+    parser.add_argument("--scenario", default="fb+ff-linear", help="scenario of the timed runs (default fb+ff-linear)")
+    parser.add_argument("--duration", type=float, default=3.0, help="simulated seconds per run (default 3)")
+    parser.add_argument("--repeat", type=int, default=5,
+                        help="runs each way, alternating with and without the viewer; the best is reported (default 5)")
     args = parser.parse_args()
     model = AvisModel.default()
     n = int(args.duration * model.params.io.fs_hz)

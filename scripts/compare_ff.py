@@ -351,10 +351,11 @@ def summary(results: list[Result]) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--out", type=Path, default=Path("out/compare_ff"))
-    parser.add_argument("--duration", type=float, default=2.0, help="simulated seconds per run")
-    parser.add_argument("--settle", type=float, default=1.04, help="seconds discarded before measuring")
-    parser.add_argument("--quick", action="store_true", help="a few cases only (for tests)")
+    parser.add_argument("--out", type=Path, default=Path("out/compare_ff"),
+                        help="output folder, new or empty (default out/compare_ff)")
+    parser.add_argument("--duration", type=float, default=2.0, help="simulated seconds per run (default 2)")
+    parser.add_argument("--settle", type=float, default=1.04, help="seconds discarded before measuring (default 1.04)")
+    parser.add_argument("--quick", action="store_true", help="a few cases only, for tests (default: all cases)")
     args = parser.parse_args(argv)
     if not (math.isfinite(args.duration) and args.duration > 0):
         print(f"compare_ff: error: --duration must be a finite number > 0 s, got {args.duration:g}", file=sys.stderr)

@@ -53,11 +53,15 @@ def fundamental_snr(log, f0_hz: float, settle_s: float = 1.0) -> dict[str, tuple
 def main(argv: list[str] | None = None) -> int:
     """Run the scenarios on both plants and write the tables."""
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--out", required=True, type=Path)
-    ap.add_argument("--duration", type=float, default=10.0)
-    ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--scenarios", default="passive,fb,fb+ff-linear")
-    ap.add_argument("--plants", default=",".join(PLANTS))
+    ap.add_argument("--out", required=True, type=Path, help="output folder, new or empty (required)")
+    ap.add_argument("--duration", type=float, default=10.0,
+                    help="simulated seconds per run, the first second left out as start-up transient (default 10)")
+    ap.add_argument("--seed", type=int, default=0, help="seed of every run's floor and sensor noise (default 0)")
+    ap.add_argument("--scenarios", default="passive,fb,fb+ff-linear",
+                    help="comma-separated scenario names; passive is always run, as the reference of the reductions "
+                         "(default passive,fb,fb+ff-linear)")
+    ap.add_argument("--plants", default=",".join(PLANTS),
+                    help=f"comma-separated plant names (default {','.join(PLANTS)})")
     args = ap.parse_args(argv)
     if args.out.is_dir() and any(args.out.iterdir()):  # a file: prepare_run_folder says so below
         print(f"compare_plants: error: --out {args.out} already holds results; choose another --out",

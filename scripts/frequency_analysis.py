@@ -47,7 +47,8 @@ def mismatched(params, scale: float = 1.1):
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--out", type=Path, default=Path("out/frequency"))
+    parser.add_argument("--out", type=Path, default=Path("out/frequency"),
+                        help="folder for the figures, created if missing (default out/frequency)")
     args = parser.parse_args(argv)
     try:
         args.out.mkdir(parents=True, exist_ok=True)

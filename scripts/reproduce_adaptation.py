@@ -52,15 +52,20 @@ NAMES = ("m_eq", "m_eq d/m", "m_eq k/m")
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--out", type=Path, default=Path("out/adaptation"))
-    parser.add_argument("--duration", type=float, default=20.0)
-    parser.add_argument("--start", type=float, default=2.0, help="adaptation start [s]")
-    parser.add_argument("--fraction", type=float, default=0.1, help="initial parameters / nominal")
-    parser.add_argument("--window", type=float, default=5.0, help="seconds at the end for the 'after' PSDs")
-    parser.add_argument("--no-base", action="store_true", help="adapt the stage feedforward only")
-    parser.add_argument("--plant-param", action="append", default=[], metavar="KEY=VALUE")
-    parser.add_argument("--laws", action="store_true", help="also run FeRLS and FeLMS and compare the laws")
-    parser.add_argument("--quiet", action="store_true")
+    parser.add_argument("--out", type=Path, default=Path("out/adaptation"),
+                        help="output folder, new or empty (default out/adaptation)")
+    parser.add_argument("--duration", type=float, default=20.0, help="simulated seconds of the run (default 20)")
+    parser.add_argument("--start", type=float, default=2.0, help="adaptation start [s] (default 2)")
+    parser.add_argument("--fraction", type=float, default=0.1, help="initial parameters / nominal (default 0.1)")
+    parser.add_argument("--window", type=float, default=5.0, help="seconds at the end for the 'after' PSDs (default 5)")
+    parser.add_argument("--no-base", action="store_true",
+                        help="adapt the stage feedforward only (default: the base's too)")
+    parser.add_argument("--plant-param", action="append", default=[], metavar="KEY=VALUE",
+                        help="a parameter of the simulated plant off the controller's model, e.g. stage.mass=0.22; "
+                             "repeatable (default: none, the plant equals the model)")
+    parser.add_argument("--laws", action="store_true",
+                        help="also run FeRLS and FeLMS and compare the laws (default: FeKF only)")
+    parser.add_argument("--quiet", action="store_true", help="no progress bar (default: one while a run simulates)")
     args = parser.parse_args(argv)
     refusal = option_refusal(args.duration, args.start, args.window, args.fraction)
     if refusal:

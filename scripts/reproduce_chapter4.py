@@ -40,20 +40,24 @@ from avis_mb.model.errors import AvisError
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--out", type=Path, default=Path("out/chapter4"))
-    parser.add_argument("--duration", type=float, default=20.0, help="simulated seconds per scenario")
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--scenarios", default=",".join(SCENARIOS), help="comma-separated scenario names")
-    parser.add_argument("--floor", default="VC-D", help="floor criterion, or none")
+    parser.add_argument("--out", type=Path, default=Path("out/chapter4"),
+                        help="output folder, new or empty (default out/chapter4)")
+    parser.add_argument("--duration", type=float, default=20.0, help="simulated seconds per scenario (default 20)")
+    parser.add_argument("--seed", type=int, default=0, help="seed of every run's floor and sensor noise (default 0)")
+    parser.add_argument("--scenarios", default=",".join(SCENARIOS),
+                        help="comma-separated scenario names (default: all scenarios)")
+    parser.add_argument("--floor", default="VC-D", help="floor criterion, or none (default VC-D)")
     parser.add_argument("--no-floor-prediction", action="store_true",
-                        help="the thesis's psi (3.17): floor feedforward on the estimated, not the predicted, floor state")
+                        help="the thesis's psi (3.17): floor feedforward on the estimated, not the predicted, "
+                             "floor state "
+                             "(default: the predicted)")
     parser.add_argument("--settle", type=float, default=1.0,
                         help="start-up transient left out of every run's figures and table row [s] (default 1; a run not "
                              "twice as long is measured whole)")
     parser.add_argument("--adapted-from", type=float, default=None, metavar="S",
                         help="measure the adaptive run from S seconds on (default: its last quarter, not before "
                              "switch-on + --settle)")
-    parser.add_argument("--quiet", action="store_true")
+    parser.add_argument("--quiet", action="store_true", help="no progress bar (default: one while a run simulates)")
     args = parser.parse_args(argv)
     names = [s.strip() for s in args.scenarios.split(",") if s.strip()]
     unknown = [n for n in names if n not in SCENARIOS]

@@ -460,17 +460,21 @@ def _plot(logs: dict[str, dict], out: Path, f0_hz: float, settle_s: float = 1.0)
 def main(argv: list[str] | None = None) -> int:
     """Identify, run the scenarios on both plants, write the tables and figures; returns the exit status."""
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--out", required=True, type=Path, help="output folder, new or empty")
+    ap.add_argument("--out", required=True, type=Path, help="output folder, new or empty (required)")
     ap.add_argument("--duration", type=float, default=20.0, help="simulated seconds per scenario (default 20)")
-    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--seed", type=int, default=0,
+                    help="seed of the identification and of every run's floor and sensor noise (default 0)")
     ap.add_argument("--floor", default="VC-D", help="floor criterion (default VC-D)")
     ap.add_argument("--id-period", type=float, default=1.0,
                     help="identification: multisine period [s] (default 1, as avis identify)")
     ap.add_argument("--id-periods", type=int, default=4,
                     help="identification: periods per leg, the first left out (default 4, as avis identify)")
-    ap.add_argument("--id-force", action="store_true", help="identification: write P2_hat from a poor fit too")
-    ap.add_argument("--jobs", type=int, default=1, help="identification: processes for the six leg experiments")
-    ap.add_argument("--no-ideal", action="store_true", help="skip the ideal-plant runs of table 4.1")
+    ap.add_argument("--id-force", action="store_true",
+                    help="identification: write P2_hat from a poor fit too (default: refuse it)")
+    ap.add_argument("--jobs", type=int, default=1,
+                    help="identification: processes for the six leg experiments (default 1)")
+    ap.add_argument("--no-ideal", action="store_true",
+                    help="skip the ideal-plant runs of table 4.1 (default: run them)")
     args = ap.parse_args(argv)
     f0 = SimulationConfig().frequency_hz
     shortest = round(SETTLE_S + 8 / f0, 9)  # table 5.1: one Welch segment at f0 / 8 after the settle time

@@ -226,11 +226,12 @@ def _fmt(v: float, spec: str) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--out", type=Path, default=Path("out/stage_switch_on"))
+    parser.add_argument("--out", type=Path, default=Path("out/stage_switch_on"),
+                        help="output folder (default out/stage_switch_on)")
     parser.add_argument("--seeds", type=int, default=1, help="number of seeds (default 1)")
     parser.add_argument("--first-seed", type=int, default=11, help="first seed (default 11), the figure's")
     parser.add_argument("--duration", type=float, default=1.3, help="simulated time per run [s] (default 1.3)")
-    parser.add_argument("--quiet", action="store_true")
+    parser.add_argument("--quiet", action="store_true", help="no line per run on standard error (default: one per run)")
     args = parser.parse_args(argv)
     if args.seeds < 1 or not args.duration > START_S + 0.2:
         parser.error(f"--seeds must be >= 1 and --duration > {START_S + 0.2:g} s")
