@@ -54,7 +54,8 @@ from pathlib import Path
 import numpy as np
 
 from avis_mb.app import cli
-from avis_mb.app.analysis import (HARMONICS, harmonic_psd, harmonic_table, line_prominence, plot_chapter4, psd,
+from avis_mb.app.analysis import (HARMONICS, axis_name, coincidence_note, coincidence_ranks, coincident_groups,
+                                  draw_curve, harmonic_psd, harmonic_table, line_prominence, plot_chapter4, psd,
                                   settled_start)
 from avis_mb.app.scenarios import (EXPERIMENT_PATH, SETTLE_S, SimulationConfig, prepare_run_folder, simulate,
                                    write_json_atomic)
@@ -367,6 +368,85 @@ def fundamental_table(signals: dict[str, dict[str, np.ndarray]], fs_hz: float, f
     return "\n".join(lines), values
 
 
+FIG_RTOL = 0.05
+"""Curves of the chapter-5 spectra closer than this (relative, point by point) are drawn as coinciding: on
+their log axes of 10 to 30 decades, 5 % is 0.02 decades, less than a line's width."""
+RUN_WORDS = {"passive": "base not controlled", "fb": "skyhook feedback on the base",
+             "fb+ff-linear": "skyhook + linear feedforward (thesis)",
+             "fb+ff-extended": "skyhook + extended (re-linearised) feedforward",
+             "fb+ff-nonlinear": "skyhook + nonlinear (inverse-dynamics) feedforward"}
+"""What each scenario's controller does, for the figures' legends."""
+
+
+def _colour(name: str) -> str:
+    """A scenario's colour, the same in every figure."""
+    return f"C{EXPERIMENT_SCENARIOS.index(name) if name in EXPERIMENT_SCENARIOS else 9}"
+
+
+def _run_words(name: str, log: dict | None = None) -> str:
+    """A scenario's name and what it does, for a legend (the adaptive run: its start value and switch-on)."""
+    if name == "adaptive":
+        config = (log or {}).get("attrs", {}).get("config") or {}
+        fraction, start = config.get("adapt_fraction", 0.1), config.get("adapt_start_s", 1.0)
+        return f"adaptive: fb+ff-linear adapted from {start:g} s, starting at {100 * fraction:g} % of nominal"
+    return f"{name}: {RUN_WORDS[name]}" if name in RUN_WORDS else name
+
+
+def _axis_title(axis: str, what: str) -> str:
+    """A panel's title: the signal, the axis as a figure writes it, and the axis in words."""
+    words = f"rotation about {axis[-1]}" if axis.startswith("theta_") else f"along {axis}"
+    return f"{what},{axis_name(axis)}: {words}"
+
+
+def _psd_panels(plt, spectra: dict[str, tuple[np.ndarray, np.ndarray]], labels: dict[str, str], what: str,
+                unit: dict[str, str], f0_hz: float, band: tuple[float, float] | None = None):
+    """Six log-log panels of spectra per axis; coinciding curves drawn apart.  Returns (fig, axes, note)."""
+    names = list(spectra)
+    shown = {n: (f > 0) & ((f >= band[0]) & (f <= band[1]) if band else True) for n, (f, p) in spectra.items()}
+    panels = [{n: p[shown[n], i] for n, (f, p) in spectra.items()} for i in range(6)]
+    groups = [coincident_groups(panel, rtol=FIG_RTOL) for panel in panels]
+    ranks = coincidence_ranks(names, groups)
+    members = {n for gs in groups for g in gs for n in g}
+    lo_f = min(f[shown[n]][0] for n, (f, p) in spectra.items())
+    hi_f = max(f[shown[n]][-1] for n, (f, p) in spectra.items())
+    note = coincidence_note(groups, [axis_name(a) for a in AXES], f"{lo_f:.3g}-{hi_f:.4g} Hz", FIG_RTOL)
+    fig, axes = plt.subplots(3, 2, figsize=(12, 11.5), sharex=True)
+    for i, ax in enumerate(axes.T.ravel()):
+        for n, (f, p) in spectra.items():
+            draw_curve(ax, f[shown[n]], p[shown[n], i], ranks[n], n in members, lw=0.7, color=_colour(n),
+                       label=labels[n] if i == 0 else None)
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        ax.set_title(_axis_title(AXES[i], what), fontsize=10)
+        ax.set_ylabel(f"PSD [{unit[AXES[i]]}]")
+        ax.axvline(f0_hz, color="k", lw=0.5, ls=":")
+        if band:
+            ax.set_xlim(*band)
+        ax.grid(True, which="major", alpha=0.3)
+        ax.grid(True, which="minor", alpha=0.1)
+    for ax in axes[-1]:
+        ax.set_xlabel("frequency [Hz]")
+    fig.legend(loc="lower center", ncol=2, fontsize=8.5, frameon=False)
+    return fig, axes, note
+
+
+def _finish(fig, lines: list[str], path: Path, legend_rows: int) -> Path:
+    """Title of wrapped lines, room for a figure legend below, written and closed."""
+    import textwrap
+
+    import matplotlib.pyplot as plt
+
+    text = "\n".join(textwrap.fill(line, 135) for line in lines if line)
+    fig.suptitle(text, fontsize=10)
+    w, h = fig.get_size_inches()
+    top = 0.45 + 0.19 * (text.count("\n") + 1)
+    fig.subplots_adjust(left=0.8 / w, right=1 - 0.2 / w, top=1 - top / h, bottom=(0.65 + 0.2 * legend_rows) / h,
+                        hspace=0.28, wspace=0.22)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
 def _plot_filtered_error(errors: dict[str, np.ndarray], fs_hz: float, out: Path, f0_hz: float, p2_name: str,
                          settle_s: float = 1.0) -> Path:
     import matplotlib
@@ -376,32 +456,24 @@ def _plot_filtered_error(errors: dict[str, np.ndarray], fs_hz: float, out: Path,
 
     start = int(settle_s * fs_hz)
     band = (1.0, 2000.0)
-    fig, axes = plt.subplots(3, 2, figsize=(12, 10), sharex=True)
-    lo, hi = np.full(6, np.inf), np.zeros(6)
-    for name, e in errors.items():
-        f, p = psd(e[start if len(e) > 2 * start else 0:], fs_hz)
-        shown = (f >= band[0]) & (f <= band[1])
-        lo, hi = np.minimum(lo, p[shown].min(axis=0)), np.maximum(hi, p[shown].max(axis=0))
-        for i, ax in enumerate(axes.T.ravel()):
-            ax.loglog(f[1:], p[1:, i], label=name, lw=0.7)
+    spectra = {name: psd(e[start if len(e) > 2 * start else 0:], fs_hz) for name, e in errors.items()}
+    span = {name: (start if len(e) > 2 * start else 0) / fs_hz for name, e in errors.items()}
+    labels = {n: _run_words(n) for n in spectra}
+    fig, axes, note = _psd_panels(plt, spectra, labels, "filtered error e_f", {a: "V$^2$/Hz" for a in AXES}, f0_hz,
+                                  band)
     for i, ax in enumerate(axes.T.ravel()):
-        ax.set_title(f"filtered error, {AXES[i]}")
-        ax.set_ylabel("PSD [V$^2$/Hz]")
-        ax.axvline(f0_hz, color="k", lw=0.5, ls=":")
-        ax.set_xlim(*band)
-        if hi[i] > 0:
-            ax.set_ylim(max(lo[i], hi[i] * 1e-12) / 3, hi[i] * 3)
-        ax.grid(True, which="both", alpha=0.3)
-    for ax in axes[-1]:
-        ax.set_xlabel("frequency [Hz]")
-    axes[0, 0].legend(fontsize=8)
-    fig.suptitle("Experiment plant: PSD of the base's filtered error N P2_hat^-1 e_i (3.46), like thesis fig. 5.5\n"
-                 f"(P2_hat: {p2_name}; N: 5-500 Hz; vertical line: the reference's {f0_hz:g} Hz)")
-    fig.tight_layout()
-    path = out / "fig5_5_filtered_error.png"
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+        shown = [p[(f >= band[0]) & (f <= band[1]), i] for f, p in spectra.values()]
+        lo, hi = min(s.min() for s in shown), max(s.max() for s in shown)
+        if hi > 0:
+            ax.set_ylim(max(lo, hi * 1e-12) / 3, hi * 3)
+    starts = sorted(set(span.values()))
+    res = next(iter(spectra.values()))[0][1]
+    lines = ["Experiment plant: PSD of the base's filtered error e_f = N [0 - P2_hat^-1 a_i] ((3.46) without the "
+             "voltage term; like thesis fig. 5.5) per axis, in volts of the base VCMs; a_i: the base accelerometers' "
+             f"readings in the base's axes; P2_hat: {p2_name}; N: the noise-shaping band-pass, 5-500 Hz; "
+             f"Welch, Hann, resolution {res:.3g} Hz, from t = {', '.join(f'{s:g}' for s in starts)} s to the end; "
+             f"dotted vertical line: the reference's {f0_hz:g} Hz", note]
+    return _finish(fig, lines, out / "fig5_5_filtered_error.png", (len(spectra) + 1) // 2)
 
 
 def _plot(logs: dict[str, dict], out: Path, f0_hz: float, settle_s: float = 1.0) -> list[Path]:
@@ -410,50 +482,61 @@ def _plot(logs: dict[str, dict], out: Path, f0_hz: float, settle_s: float = 1.0)
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    units = {"x": "m/s$^2$", "y": "m/s$^2$", "z": "m/s$^2$", "theta_x": "rad/s$^2$", "theta_y": "rad/s$^2$",
-             "theta_z": "rad/s$^2$"}
+    units = {a: "(m/s$^2$)$^2$/Hz" if not a.startswith("theta_") else "(rad/s$^2$)$^2$/Hz" for a in AXES}
     paths = []
-    fig, axes = plt.subplots(3, 2, figsize=(12, 10), sharex=True)
+    spectra, windows = {}, set()
     for name, log in logs.items():
-        f, p = psd(log["a_i_true"][settled_start(log, settle_s):], log_fs_hz(log))
-        style = {"fb+ff-extended": (0, (4, 3)), "fb+ff-nonlinear": (0, (1, 2))}.get(name, "-")
-        for i, ax in enumerate(axes.T.ravel()):
-            ax.loglog(f[1:], p[1:, i], label=name, lw=0.7, ls=style)
-    for i, ax in enumerate(axes.T.ravel()):
-        ax.set_title(f"a_i,{AXES[i]}")
-        ax.set_ylabel(f"PSD [({units[AXES[i]]})$^2$/Hz]")
-        ax.axvline(f0_hz, color="k", lw=0.5, ls=":")
-        ax.grid(True, which="both", alpha=0.3)
-    for ax in axes[-1]:
-        ax.set_xlabel("frequency [Hz]")
-    axes[0, 0].legend(fontsize=8)
-    fig.suptitle("Experiment plant: PSD of the base acceleration a_i per scenario (like thesis fig. 5.6); "
-                 f"vertical line: the reference's {f0_hz:g} Hz\n(extended dashed, nonlinear dotted: where they "
-                 "hide the linear feedforward's curve, the three forms coincide)")
-    fig.tight_layout()
-    paths.append(out / "fig5_6_psd_a_i.png")
-    fig.savefig(paths[-1], dpi=110)
-    plt.close(fig)
+        k0 = settled_start(log, settle_s)
+        spectra[name] = psd(log["a_i_true"][k0:], log_fs_hz(log))
+        t = np.asarray(log["t"])
+        windows.add(f"{t[k0]:.3g}-{t[-1]:.3g} s")
+    fig, axes, note = _psd_panels(plt, spectra, {n: _run_words(n, logs[n]) for n in spectra}, "a_i", units, f0_hz)
+    res = next(iter(spectra.values()))[0][1]
+    paths.append(_finish(fig, [
+        "Experiment plant: PSD of the base acceleration a_i (true, the plant's) per axis and scenario (like thesis "
+        f"fig. 5.6); Welch, Hann, resolution {res:.3g} Hz, over t = {', '.join(sorted(windows))} (the first "
+        f"{settle_s:g} s left out: start-up transient; the adaptive run's window holds its adaptation's start-up, as "
+        f"table 5.1 does); dotted vertical line: the reference's {f0_hz:g} Hz", note], out / "fig5_6_psd_a_i.png",
+        (len(logs) + 1) // 2))
 
-    fig, ax = plt.subplots(figsize=(11, 5))
-    for name in ("passive", "fb+ff-linear", "adaptive"):
-        if name in logs:
-            e = np.abs(np.asarray(logs[name]["stage_error"])) * 1e9
-            m = max(int(round(log_fs_hz(logs[name]) / f0_hz)), 1)  # one reference period
-            k = len(e) // m
-            env = e[:k * m].reshape(k, m).max(axis=1)
-            t = np.asarray(logs[name]["t"])[:k * m].reshape(k, m)[:, 0]
-            ax.semilogy(t, env, label=name, lw=1.0, drawstyle="steps-post")
-    ax.set_xlabel("time [s]")
-    ax.set_ylabel(f"max |r - dx_m| per {1 / f0_hz:g} s period [nm]")
-    ax.set_title("Experiment plant: stage error, passive base -> FB+FF -> adaptive (like thesis fig. 5.7);\n"
-                 "adaptive: the stage and base feedforward start at 10 % of nominal and adapt from 1 s")
-    ax.grid(True, alpha=0.3)
-    ax.legend()
-    fig.tight_layout()
-    paths.append(out / "fig5_7_stage_error.png")
-    fig.savefig(paths[-1], dpi=110)
-    plt.close(fig)
+    shown = [n for n in ("passive", "fb+ff-linear", "adaptive") if n in logs]
+    if not shown:
+        return paths
+    period = 1.0 / f0_hz
+    fig, (left, right) = plt.subplots(1, 2, figsize=(14, 6.2), gridspec_kw={"width_ratios": [3, 2]})
+    end = min(float(np.asarray(logs[n]["t"])[-1]) for n in shown)
+    zoom_from = max(end - 3 * period, 0.0)
+    for name in shown:
+        t, e = np.asarray(logs[name]["t"]), np.asarray(logs[name]["stage_error"])
+        m = max(int(round(log_fs_hz(logs[name]) / f0_hz)), 1)  # one reference period
+        k = len(e) // m
+        env = np.abs(e[:k * m]).reshape(k, m).max(axis=1) * 1e9
+        left.semilogy(t[:k * m].reshape(k, m)[:, 0], env, color=_colour(name), lw=1.1, drawstyle="steps-post",
+                      label=_run_words(name, logs[name]))
+        z = (t >= zoom_from) & (t <= end)
+        right.plot(t[z], e[z] * 1e9, color=_colour(name), lw=0.9)
+    if "adaptive" in logs:
+        config = logs["adaptive"].get("attrs", {}).get("config") or {}
+        on = float(config.get("adapt_start_s", 1.0))
+        left.axvline(on, color=_colour("adaptive"), ls=":", lw=1.2,
+                     label=f"adaptive: adaptation switched on ({on:g} s)")
+    left.axvspan(zoom_from, end, color="0.85", alpha=0.6, lw=0, label="zoom on the right")
+    left.set_xlabel("time [s]")
+    left.set_ylabel(f"largest |r - x_m| in each reference period ({period:.3g} s) [nm]")
+    left.set_title("Whole run: peak stage error per period of the reference (log axis)", fontsize=10)
+    left.grid(True, which="both", alpha=0.3)
+    right.axhline(0.0, color="0.6", lw=0.6)
+    right.set_xlabel("time [s]")
+    right.set_ylabel("stage error r - x_m [nm]")
+    right.set_title(f"Zoom: the last {end - zoom_from:.2g} s (3 periods), linear axis", fontsize=10)
+    right.grid(True, alpha=0.3)
+    handles, names = left.get_legend_handles_labels()
+    fig.legend(handles, names, loc="lower center", ncol=2, fontsize=9, frameon=False)
+    paths.append(_finish(fig, [
+        "Experiment plant: stage error r - x_m (the reference minus the stage's true displacement on the base), "
+        "passive base -> FB+FF -> adaptive (like thesis fig. 5.7); the adaptive run starts far off (its feedforward "
+        "at a fraction of nominal), so its start-up sets the left panel's scale: the right panel shows the end of "
+        "the runs on a linear axis"], out / "fig5_7_stage_error.png", (len(handles) + 1) // 2))
     return paths
 
 
