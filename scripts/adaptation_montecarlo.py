@@ -388,7 +388,7 @@ def write_csv(rows: list[dict[str, Any]], path: Path) -> None:
             writer.writerow(flat)
 
 
-def plot(rows: list[dict[str, Any]], path: Path, voltage_limit: float) -> None:
+def plot(rows: list[dict[str, Any]], path: Path, voltage_limit: float, settings: dict[str, Any] | None = None) -> None:
     """Per seed: the worst harmonic ratio and the max commanded base voltage after switch-on.
 
     Parameters
@@ -399,27 +399,53 @@ def plot(rows: list[dict[str, Any]], path: Path, voltage_limit: float) -> None:
         The PNG to write.
     voltage_limit : float
         The VCM amplifiers' limit [V], drawn as a line.
+    settings : dict, optional
+        The study's settings (as :func:`table` takes them), for the title.
     """
     ok = [r for r in rows if r["status"] == "ok"]
     if not ok:
         return
-    seeds = [r["seed"] for r in ok]
-    colours = ["tab:red" if r["diverged"] else "tab:blue" for r in ok]
-    fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(10, 6), sharex=True)
-    ax1.bar(seeds, [r["max_ratio"] for r in ok], color=colours)
-    ax1.axhline(2.0, color="k", ls=":", label="goal: 2x")
+    seeds = np.array([r["seed"] for r in ok])
+    bad = np.array([bool(r["diverged"]) for r in ok])
+    ratio = np.array([r["max_ratio"] for r in ok], dtype=float)
+    u_adaptive = np.array([r["u_base_max_after_on"] for r in ok], dtype=float)
+    u_reference = np.array([r["ref_u_base_max_after_on"] for r in ok], dtype=float)
+    fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(11, 7.4), sharex=True)
+    ms = 7 if len(ok) <= 20 else 4
+    for mask, colour, words in ((~bad, "tab:blue", "adaptive"),
+                                (bad, "tab:red", "adaptive, the divergence guard froze an adaptation")):
+        if mask.any():
+            ax1.plot(seeds[mask], ratio[mask], "o", color=colour, ms=ms, ls="none", label=words)
+            ax2.plot(seeds[mask], u_adaptive[mask], "o", color=colour, ms=ms, ls="none", label=words)
+    if len(ok) <= 20:  # few seeds: which harmonic is the worst
+        for r in ok:
+            ax1.annotate(f"h{r['max_ratio_harmonic']}", (r["seed"], r["max_ratio"]), xytext=(6, 0),
+                         textcoords="offset points", va="center", fontsize=8)
+    ax1.axhline(2.0, color="k", ls=":", label="goal: within 2x of fb+ff-linear")
+    ax1.axhline(1.0, color="0.5", ls="-", lw=0.8, label="1: as fb+ff-linear")
     ax1.set_yscale("log")
-    ax1.set_ylabel("max PSD ratio h1-h13\nadaptive / fb+ff-linear")
-    ax1.legend()
-    ax1.grid(True, alpha=0.3)
-    ax2.bar(seeds, [r["u_base_max_after_on"] for r in ok], color=colours, label="adaptive")
-    ax2.plot(seeds, [r["ref_u_base_max_after_on"] for r in ok], "k_", ms=14, mew=2, label="fb+ff-linear")
-    ax2.axhline(voltage_limit, color="k", ls=":", label=f"limit {voltage_limit:g} V")
-    ax2.set_yscale("log")
-    ax2.set_ylabel("max |u_base| after switch-on [V]")
-    ax2.set_xlabel("seed (red: the divergence guard froze an adaptation)")
-    ax2.legend()
-    ax2.grid(True, alpha=0.3)
+    ax1.set_ylabel("worst odd harmonic h1-h13 (labelled):\nPSD of a_i,x, adaptive / fb+ff-linear [1]")
+    ax1.set_title("Residual at the reference's odd harmonics after adaptation (log axis)", fontsize=10)
+    ax2.plot(seeds, u_reference, "k_", ms=12 if len(ok) <= 20 else 6, mew=2, ls="none",
+             label="fb+ff-linear (same seed)")
+    ax2.axhline(voltage_limit, color="k", ls=":", label=f"amplifier limit {voltage_limit:g} V")
+    ax2.set_ylim(0.0, 1.12 * max(voltage_limit, float(np.nanmax(np.r_[u_adaptive, u_reference]))))
+    ax2.set_ylabel("largest |commanded base VCM voltage|\nover the six axes, after switch-on [V]")
+    ax2.set_title("Peak base voltage command after the adaptation's switch-on (linear axis)", fontsize=10)
+    ax2.set_xlabel("seed (floor and sensor noise)")
+    from matplotlib.ticker import MaxNLocator
+
+    ax2.xaxis.set_major_locator(MaxNLocator(integer=True))
+    for ax in (ax1, ax2):
+        ax.grid(True, alpha=0.3)
+        ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)
+    if settings:
+        title = (f"Adaptation Monte Carlo: the adaptive scenario on {len(ok)} seeds x {settings['duration']:g} s, "
+                 f"{settings.get('plant', 'ideal')} plant, adaptation from {settings['adapt_start_s']:g} s; "
+                 f"harmonics over t >= {settings['residual_window_s']:g} s")
+    else:
+        title = f"Adaptation Monte Carlo: the adaptive scenario on {len(ok)} seeds"
+    fig.suptitle(title, fontsize=11)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
@@ -535,7 +561,7 @@ def main(argv: list[str] | None = None) -> int:
     text = table(ordered, settings)
     (out / "montecarlo.md").write_text(text)
     write_csv(ordered, out / "montecarlo.csv")
-    plot(ordered, out / "montecarlo.png", settings["voltage_limit"])
+    plot(ordered, out / "montecarlo.png", settings["voltage_limit"], settings)
     line = one_line(ordered, settings)
     if interrupted:
         line += " (interrupted)"
