@@ -151,6 +151,20 @@ def judged_errors(log: dict, true: np.ndarray, fs: float) -> tuple[np.ndarray, n
     return plain, current
 
 
+def _dip(log: dict, true: np.ndarray) -> tuple[float, float, float]:
+    """When m_eq / true first falls below 1 % after switch-on, when it last is, and when it is back above its
+    start value [ms after switch-on] (NaN where it does not)."""
+    t = log["t"]
+    ratio = log["stage_theta"][:, 0] / true[0]
+    on = t >= START_S
+    low = np.flatnonzero(on & (ratio < 0.01))
+    if not len(low):
+        return (np.nan, np.nan, np.nan)
+    back = np.flatnonzero(on & (t > t[low[-1]]) & (ratio >= ratio[0]))
+    ms = [1e3 * (t[low[0]] - START_S), 1e3 * (t[low[-1]] - START_S)]
+    return (ms[0], ms[1], 1e3 * (t[back[0]] - START_S) if len(back) else np.nan)
+
+
 def plot(logs: dict[str, dict], true: np.ndarray, seed: int, path: Path) -> None:
     """The switch-on figure of one seed, both forms.
 
@@ -165,7 +179,7 @@ def plot(logs: dict[str, dict], true: np.ndarray, seed: int, path: Path) -> None
     path : Path
         The PNG.
     """
-    fig, axes = plt.subplots(4, 1, figsize=(9, 12))
+    fig, axes = plt.subplots(4, 1, figsize=(9, 13))
     window = (START_S - 0.05, START_S + 0.25)
     for form, log in logs.items():
         t = log["t"]
@@ -194,24 +208,40 @@ def plot(logs: dict[str, dict], true: np.ndarray, seed: int, path: Path) -> None
     for ax in axes[:3]:
         ax.set_xlim(1e3 * (window[0] - START_S), 1e3 * (window[1] - START_S))
     axes[3].set_xlim(*zoom)
-    axes[0].annotate("modified: m_eq at its bound 0 for ~20 ms (the first samples, at one phase of\n"
-                     "the fundamental, fix only k - w^2 m; the diagonal P0 splits the correction\n"
-                     "between m and k by their filtered regressors, which have opposite signs)",
-                     xy=(10.0, 0.02), xytext=(60.0, 0.9), fontsize=8, color=COLOURS["modified"],
-                     arrowprops=dict(arrowstyle="->", color=COLOURS["modified"]))
+    dip = _dip(logs["modified"], true)
+    f0 = SimulationConfig().frequency_hz
+    axes[0].annotate(f"both forms: m_eq drops to its bound 0 within {dip[0]:.1f} ms of switch-on (modified: at 0 "
+                     f"until {dip[1]:.0f} ms,\nback above its start value at {dip[2]:.0f} ms). At the reference's "
+                     f"fundamental r'' = -(2 pi {f0:g} Hz)$^2$ r,\nso the regressors of m_eq (r'') and k_eq (r) are "
+                     f"collinear: the first samples fix only\nk_eq - (2 pi {f0:g} Hz)$^2$ m_eq, and the diagonal P0 splits "
+                     "the correction between them",
+                     xy=(0.5 * (dip[0] + dip[1]), 0.0), xytext=(8.0, 3.0), fontsize=8, color="0.15",
+                     arrowprops=dict(arrowstyle="->", color="0.3"), va="top")
+    axes[0].set_ylim(-0.1, max(3.1, axes[0].get_ylim()[1]))  # room for the note above the curves
     for ax in axes:
         ax.axvline(0.0, color="0.4", lw=0.8)
         ax.grid(alpha=0.3)
+    for ax in axes[1:]:
         ax.legend(fontsize=8, loc="best")
-    axes[0].set_ylabel("m_eq / true")
-    axes[1].set_ylabel("m_eq k/m / true")
+    axes[0].legend(fontsize=8, loc="center left")
+    axes[0].set_ylabel("m_eq estimate / true [1]")
+    axes[1].set_ylabel("k_eq estimate / true [1]")
     axes[2].set_ylabel("stage error r - x_m [um]")
-    axes[3].set_ylabel("plain form, rebuilt\nfrom the log [mA]")
+    axes[3].set_ylabel("plain form's filtered\nerrors, rebuilt [mA]")
+    axes[0].set_title("m_eq = m / k_f: stage mass over the VCM's force constant (the gain on r''), estimate over "
+                      "the plant's", fontsize=9)
+    axes[1].set_title("k_eq = m_eq k/m = k / k_f: flexure stiffness over the force constant (the gain on r), "
+                      "estimate over the plant's", fontsize=9)
+    axes[2].set_title("stage error: the reference minus the stage's displacement on the base", fontsize=9)
     for ax in axes:
         ax.set_xlabel(f"time after the adaptation's switch-on at {START_S:g} s [ms]", fontsize=8)
-    axes[0].set_title(f"Stage adaptation switch-on, adaptive scenario, seed {seed}\n"
-                      "plain form: m_eq to its bound 0, m_eq k/m past the truth, the error doubles; "
-                      "modified: no overshoot", fontsize=10)
+    post = {form: np.abs(1e6 * log["stage_error"][log["t"] >= START_S]).max() for form, log in logs.items()}
+    fig.suptitle(f"Stage adaptation switch-on, adaptive scenario, seed {seed}; both forms start at "
+                 f"{logs['modified']['stage_theta'][0, 0] / true[0]:.2g} of the true parameters\n"
+                 f"plain form: m_eq overshoots the truth, the largest stage error after switch-on is "
+                 f"{post['plain'] / pre:.2g}x that before; modified: {post['modified'] / pre:.2g}x, no overshoot\n"
+                 "(before switch-on the two runs are the same: their curves coincide, the modified one drawn on top)",
+                 fontsize=10)
     axes[3].set_title("why (zoom): the plain form's innovation keeps showing the old parameters' error for ~9 ms\n"
                       "after its own updates have cancelled it (<1 ms), so the law keeps pushing and overshoots",
                       fontsize=9)
