@@ -402,8 +402,8 @@ def _names(table: Mapping, key: str, allowed: Iterable[str], source: str,
     value = table.get(key, default)
     if value is None:
         raise StudyError(f"{source}: [study] {key} is missing; give a list of {', '.join(allowed)}")
-    if isinstance(value, str):
-        value = [value]
+    if isinstance(value, (str, tuple)):
+        value = [value] if isinstance(value, str) else list(value)
     if not isinstance(value, list) or not value:
         raise StudyError(f"{source}: [study] {key} must be a non-empty list of {', '.join(allowed)}")
     for v in value:
@@ -538,29 +538,44 @@ def _metrics(table: Mapping, source: str) -> tuple[tuple[str, ...], str]:
 def _check_keys(study: Study) -> None:
     """Every key and the ends of every range through the code that will use it, per plant."""
     defaults = SimulationConfig()
+    bases = {plant: _parameter_file(plant) for plant in study.plants}
     entries = [(f"[vary] '{v.key}'", v.key, list(v.values), v.relative) for v in study.vary]
     entries += [(f"[fixed] '{k}'", k, [val], False) for k, val in study.fixed.items()]
     for where, key, values, relative in entries:
         where = f"{study.source}: {where}"
         prefix, name = _split(key, where)
         for plant in study.plants:
+            try:
+                _nominal(prefix, name, bases[plant], defaults)
+            except AvisError as exc:  # the key itself: no value is meant
+                raise StudyError(f"{where}: {exc}" + (f" (the {plant} plant)" if len(study.plants) > 1 else "")) \
+                    from None
             for value in values:
                 try:
-                    _resolved(prefix, name, value, relative, plant, defaults)
+                    _resolved(prefix, name, value, relative, bases[plant], defaults, check=True)
                 except StudyError as exc:
                     raise StudyError(f"{where}: {exc}") from None
                 except AvisError as exc:
                     raise StudyError(f"{where} = {value!r} on the {plant} plant: {exc}") from None
 
 
-def _nominal(prefix: str, name: str, plant: str, defaults: SimulationConfig) -> Any:
-    """The nominal value of a key on a plant: its parameter file's, the tunings' or the config's default."""
+def _nominal(prefix: str, name: str, base, defaults: SimulationConfig) -> Any:
+    """The nominal value of a key: the plant file's (``base``), the tunings' or the config's default."""
     if prefix in ("plant", "controller"):
-        tree: Any = _parameter_file(plant).to_dict()
-        for part in name.split("."):
+        tree: Any = base.raw
+        parts = name.split(".")
+        for i, part in enumerate(parts):
             if not isinstance(tree, dict) or part not in tree:
-                _parameter_file(plant).with_values({name: 0.0})  # raises the parameter set's own message (unknown key, its section's keys)
-                raise StudyError(f"unknown parameter key '{name}'")
+                try:  # a key the set knows without the file giving it (a default): no nominal value
+                    base.with_values({name: 0.0})
+                    return None
+                except AvisError as exc:
+                    if "unknown parameter key" not in str(exc) and "missing parameter key" not in str(exc):
+                        return None
+                within = f"[{'.'.join(parts[:i])}]" if i else "the file"
+                known = ", ".join(sorted(tree)) if isinstance(tree, dict) else "no keys"
+                raise StudyError(f"unknown parameter key '{name}' in {Path(str(base.source)).name}: {within} has "
+                                 f"{known}")
             tree = tree[part]
         return tree
     if prefix == "tuning":
@@ -588,21 +603,25 @@ def _parameter_file(plant: str):
     return load_parameters(EXPERIMENT_PATH if plant == "experiment" else NOMINAL_PATH)
 
 
-def _resolved(prefix: str, name: str, value: Any, relative: bool, plant: str, defaults: SimulationConfig) -> Any:
-    """The value a run gets: ``value`` itself, or ``value`` times the nominal value; checked by its user."""
-    nominal = _nominal(prefix, name, plant, defaults)
+def _resolved(prefix: str, name: str, value: Any, relative: bool, base, defaults: SimulationConfig,
+              check: bool = False) -> Any:
+    """The value a run gets: ``value`` itself, or ``value`` times the nominal value (``base``: the plant's
+    file); with ``check``, passed through the code that takes it (parameter set, tunings)."""
+    nominal = _nominal(prefix, name, base, defaults)
     if isinstance(nominal, list) and not relative:
         raise StudyError(f"'{name}' is a vector of {len(nominal)} values: give scale = \"relative\" or rel = r "
                          "(one factor on every element)")
     if relative:
+        if nominal is None:
+            raise StudyError(f"'{name}' has no value in the parameter file to be relative to; give absolute values")
         if isinstance(nominal, bool) or not isinstance(nominal, (int, float, list)):
             raise StudyError(f"'{name}' = {nominal!r} is not a number: it cannot take a relative value")
         value = [float(value) * v for v in nominal] if isinstance(nominal, list) else float(value) * nominal
     if isinstance(nominal, int) and not isinstance(nominal, bool) and isinstance(value, float):
         value = int(round(value))  # an integer tuning or option (orders, samples)
-    if prefix in ("plant", "controller"):
-        _parameter_file(plant).with_values({name: value})
-    elif prefix == "tuning":
+    if check and prefix in ("plant", "controller"):
+        base.with_values({name: value})
+    elif check and prefix == "tuning":
         from controllers.tuning import Tunings
 
         Tunings().with_values({name: value}, "tuning")
@@ -694,28 +713,29 @@ def expand(study: Study) -> list[RunTask]:
     StudyError
         A run its configuration or parameter sets refuse (naming the file, the run and the cause).
     """
-    from .run_config import RunSpec
-
     defaults = SimulationConfig()
+    bases = {plant: _parameter_file(plant) for plant in study.plants}  # what RunSpec loads for plant and controller
     seen: set[str] = set()
     tasks = []
     for sample, draw in enumerate(_draws(study)):
         for scenario, plant, seed in itertools.product(study.scenarios, study.plants, study.seeds):
-            task = _task(study, sample, draw, scenario, plant, seed, defaults)
+            task = _task(study, sample, draw, scenario, plant, seed, bases[plant], defaults)
             if task.run_id in seen:
                 continue
             seen.add(task.run_id)
             where = f"{study.source}: run {scenario}/{plant}/seed {seed}, draw {sample} ({task.values})"
             try:
                 task.config.validate()
-                RunSpec(config=task.config, plant_set=task.plant_set, controller_set=task.controller_set).parameters()
+                for changes in (task.plant_set, task.controller_set):
+                    if changes:
+                        bases[plant].with_values(changes)
             except AvisError as exc:
                 raise StudyError(f"{where}: {exc}") from None
             tasks.append(task)
     return tasks
 
 
-def _task(study: Study, sample: int, draw: Mapping[str, Any], scenario: str, plant: str, seed: int,
+def _task(study: Study, sample: int, draw: Mapping[str, Any], scenario: str, plant: str, seed: int, base,
           defaults: SimulationConfig) -> RunTask:
     """One run of a draw."""
     sets: dict[str, dict[str, Any]] = {"plant": {}, "controller": {}, "tuning": {}, "config": {}}
@@ -728,7 +748,7 @@ def _task(study: Study, sample: int, draw: Mapping[str, Any], scenario: str, pla
             if key in draw:
                 values[column] = float("nan")
             continue
-        resolved = _resolved(prefix, name, value, relative.get(key, False), plant, defaults)
+        resolved = _resolved(prefix, name, value, relative.get(key, False), base, defaults)
         sets[prefix][name] = resolved
         if key in draw:
             values[column] = value
@@ -806,7 +826,7 @@ def _metrics_of(summary: Mapping[str, Any], log: Path, config: SimulationConfig,
     if "stage_error_rms" in keep:
         out["stage_error_rms_m"] = float(summary["stage_error_rms_m"])
     if "convergence_time" in keep and config.scenario == "adaptive":
-        out["convergence_time_s"] = convergence_time(log, config.adapt_start_s)
+        out["convergence_time_s"] = _log_convergence_time(log, config.adapt_start_s)
     if "final_parameter_error" in keep and "stage_theta_over_true" in summary:
         ratio = summary["stage_theta_over_true"]
         out.update({f"stage_{n}_over_true": float(r) for n, r in zip(STAGE_NAMES, ratio)})
@@ -823,13 +843,15 @@ def _metrics_of(summary: Mapping[str, Any], log: Path, config: SimulationConfig,
     return out
 
 
-def convergence_time(log: str | Path, adapt_start_s: float, band: float = CONVERGENCE_BAND) -> float:
+def convergence_time(t: np.ndarray, theta: np.ndarray, adapt_start_s: float, band: float = CONVERGENCE_BAND) -> float:
     """Time from the adaptation's start to the first sample after which the stage parameters stay in the band.
 
     Parameters
     ----------
-    log : str or Path
-        A run log with ``t`` and ``stage_theta`` (the adapted [m_eq, m_eq d/m, m_eq k/m]).
+    t : ndarray, shape (N,)
+        Sample times [s].
+    theta : ndarray, shape (N, 3)
+        The adapted stage parameters [m_eq, m_eq d/m, m_eq k/m] at those times (the log's ``stage_theta``).
     adapt_start_s : float
         When the adaptation started [s].
     band : float
@@ -838,26 +860,32 @@ def convergence_time(log: str | Path, adapt_start_s: float, band: float = CONVER
     Returns
     -------
     float
-        t_c - adapt_start_s [s], with t_c the earliest sample time from which on every parameter j
-        has |theta_j(t) / theta_j(end) - 1| <= band (0 when it never left the band; NaN for a log
-        without the channel or a parameter ending at 0).
+        t_c - adapt_start_s [s], with t_c the earliest sample time at or after the start from which on
+        every parameter j has |theta_j(t) / theta_j(end) - 1| <= band (0 when none left the band after
+        the start; NaN without samples or with a parameter ending at 0 or not finite).
     """
-    from avis_mb.io.runlog import read_log
-
-    data = read_log(log, channels=("t", "stage_theta"))
-    t, theta = data.get("t"), data.get("stage_theta")
-    if t is None or theta is None or not len(t):
+    t, theta = np.asarray(t, float), np.asarray(theta, float)
+    if not len(t):
         return math.nan
     final = theta[-1]
     if np.any(final == 0) or not np.all(np.isfinite(final)):
         return math.nan
     after = t >= adapt_start_s - 1e-12
-    outside = np.any(np.abs(theta / final - 1.0) > band, axis=1) & after
+    outside = after & np.any(~(np.abs(theta / final - 1.0) <= band), axis=1)
     if not outside.any():
         return 0.0
-    last = int(np.flatnonzero(outside)[-1])
-    t_c = t[last + 1] if last + 1 < len(t) else t[last]
-    return float(t_c - adapt_start_s)
+    last = int(np.flatnonzero(outside)[-1])  # never the final sample: it is its own final value
+    return float(t[last + 1] - adapt_start_s)
+
+
+def _log_convergence_time(log: Path, adapt_start_s: float) -> float:
+    """:func:`convergence_time` of a run log's ``stage_theta``."""
+    from avis_mb.io.runlog import read_log
+
+    data = read_log(log, channels=("t", "stage_theta"))
+    if "stage_theta" not in data:
+        return math.nan
+    return convergence_time(data["t"], data["stage_theta"], adapt_start_s)
 
 
 # ---------------------------------------------------------------------------------------------- the study
