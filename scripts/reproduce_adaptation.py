@@ -111,30 +111,8 @@ def main(argv: list[str] | None = None) -> int:
     true = StageFeedforward(plant).theta
     ratio = log["stage_theta"] / true
     t = log["t"]
-    fig, ax = plt.subplots(figsize=(9, 5))
-    for i, name in enumerate(NAMES):
-        ax.plot(t, ratio[:, i], label=name)
-    ax.axvline(args.start, color="grey", ls=":", label="adaptation on")
-    ax.axhline(1.0, color="k", lw=0.5)
-    ax.set_xlabel("time [s]")
-    ax.set_ylabel("estimate / plant's true value")
-    ax.set_title("Stage feedforward parameters during adaptation (fig. 4.7)")
-    ax.grid(True, alpha=0.3)
-    ax.legend()
-    fig.tight_layout()
-    fig.savefig(args.out / "fig4_7_stage_parameters.png", dpi=110)
-    plt.close(fig)
-    fig, ax = plt.subplots(figsize=(10, 4.5))
-    ax.plot(t, log["stage_error"] * 1e9, lw=0.6)
-    ax.axvline(args.start, color="grey", ls=":", label="adaptation on")
-    ax.set_xlabel("time [s]")
-    ax.set_ylabel("stage error r - dx_m [nm]")
-    ax.set_title("Stage error before and after adaptation (fig. 4.8)")
-    ax.grid(True, alpha=0.3)
-    ax.legend()
-    fig.tight_layout()
-    fig.savefig(args.out / "fig4_8_stage_error_adaptation.png", dpi=110)
-    plt.close(fig)
+    _fig_parameters(log, true, args.start, args.out / "fig4_7_stage_parameters.png")
+    _fig_stage_error(log, args.start, args.out / "fig4_8_stage_error_adaptation.png")
     fs = log_fs_hz(log)
     n_after = len(t) - int(args.start * fs)  # samples after the adaptation start
     b0 = min(0.5, args.start / 2)  # past the reference's 0.32 s fade-in (from start / 2 for an earlier start)
@@ -162,6 +140,102 @@ def main(argv: list[str] | None = None) -> int:
         print(f"reproduce_adaptation: {note}", file=sys.stderr)
         return stop.status
     return 0
+
+
+PARAMETER_WORDS = ("m_eq = m / k_f: stage mass over the VCM's force constant, the gain on r''",
+                   "d_eq = m_eq d/m = d / k_f: damping over force constant, the gain on r'",
+                   "k_eq = m_eq k/m = k / k_f: flexure stiffness over force constant, the gain on r")
+"""The stage feedforward's parameters (the tables' m_eq, m_eq d/m, m_eq k/m) in words, for the figures."""
+SHORT_WORDS = ("m_eq = m / k_f", "d_eq = m_eq d/m = d / k_f", "k_eq = m_eq k/m = k / k_f")
+LINE_STYLES = ("-", "--", "-.")
+
+
+def _switch_on_dip(t: np.ndarray, m_ratio: np.ndarray, start: float, f0_hz: float = 6.25) -> str:
+    """A note on m_eq's dip to its bound 0 just after switch-on, from the run; "" if it does not dip.
+
+    At the reference's fundamental r'' = -(2 pi f0)^2 r, so m_eq's regressor (r'') and k_eq's (r) are
+    collinear: the first samples fix only k_eq - (2 pi f0)^2 m_eq, and m_eq is driven to its bound.
+    """
+    on = t >= start
+    low = np.flatnonzero(on & (m_ratio < 0.01))
+    if not len(low):
+        return ""
+    back = np.flatnonzero(on & (t > t[low[-1]]) & (m_ratio >= m_ratio[0]))
+    recovered = f", back above its start value after {1e3 * (t[back[0]] - start):.0f} ms" if len(back) else ""
+    return (f"m_eq drops to its bound 0 within {1e3 * (t[low[0]] - start):.1f} ms of switch-on{recovered}: at the "
+            f"reference's fundamental r'' = -(2 pi {f0_hz:g} Hz)$^2$ r, so m_eq's and k_eq's regressors are collinear "
+            f"and the first samples fix only k_eq - (2 pi {f0_hz:g} Hz)$^2$ m_eq; the stage error does not grow "
+            "(fig. 4.8)")
+
+
+def _fig_parameters(log: dict, true: np.ndarray, start: float, path: Path) -> None:
+    """Fig. 4.7: the stage feedforward's parameters over their true values, over time."""
+    import textwrap
+
+    t = log["t"]
+    ratio = log["stage_theta"] / true
+    fig, ax = plt.subplots(figsize=(10, 5.8))
+    for i, words in enumerate(PARAMETER_WORDS):
+        ax.plot(t, ratio[:, i], ls=LINE_STYLES[i], lw=1.3, label=f"{words}: {ratio[-1, i]:.4g} at {t[-1]:.3g} s")
+    ax.axvline(start, color="grey", ls=":", label=f"adaptation switched on ({start:g} s)")
+    ax.axhline(1.0, color="k", lw=0.5)
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel("estimate / the plant's true value [1]")
+    ax.set_ylim(min(-0.05, ax.get_ylim()[0]), ax.get_ylim()[1])
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=8, loc="center right", bbox_to_anchor=(1.0, 0.6))
+    same = np.ptp(ratio[0]) < 1e-9 * max(1.0, abs(ratio[0, 0]))
+    title = ["Stage feedforward parameters [m_eq, d_eq, k_eq] over the plant's true values during adaptation "
+             "(thesis fig. 4.7)" + (f"; before switch-on all three sit at their start value {ratio[0, 0]:.3g} "
+                                    "(their curves coincide, drawn dashed over solid)" if same else "")]
+    dip = _switch_on_dip(t, ratio[:, 0], start)
+    if dip:
+        i_low = int(np.argmin(np.where(t >= start, ratio[:, 0], np.inf)))
+        ax.annotate(textwrap.fill(dip, 80), xy=(t[i_low], ratio[i_low, 0]),
+                    xytext=(start + 0.3 * (t[-1] - start), 0.12), fontsize=8, color="0.15", va="bottom",
+                    bbox=dict(boxstyle="round", fc="white", ec="0.7", alpha=0.9),
+                    arrowprops=dict(arrowstyle="->", color="0.3"))
+    fig.suptitle("\n".join(textwrap.fill(x, 110) for x in title), fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def _fig_stage_error(log: dict, start: float, path: Path, f0_hz: float = 6.25) -> None:
+    """Fig. 4.8: the stage error over the whole run, its peak per period (log axis) and the last periods."""
+    t, e = log["t"], log["stage_error"] * 1e9
+    fs = log_fs_hz(log)
+    period = 1.0 / f0_hz
+    fig = plt.figure(figsize=(13, 8))
+    grid = fig.add_gridspec(2, 2, width_ratios=[3, 2])
+    whole, peaks, zoom = fig.add_subplot(grid[0, :]), fig.add_subplot(grid[1, 0]), fig.add_subplot(grid[1, 1])
+    whole.plot(t, e, lw=0.6, color="tab:blue")
+    whole.set_ylabel("r - x_m [nm]")
+    whole.set_title("Whole run, linear axis (its scale is set by the error before adaptation)", fontsize=10)
+    m = max(int(round(fs * period)), 1)
+    k = len(e) // m
+    peak = np.abs(e[:k * m]).reshape(k, m).max(axis=1)
+    peaks.semilogy(t[:k * m].reshape(k, m)[:, 0], peak, color="tab:blue", lw=1.2, drawstyle="steps-post")
+    peaks.set_ylabel(f"largest |r - x_m| per period ({period:.3g} s) [nm]")
+    peaks.set_title("Peak per period of the reference, log axis", fontsize=10)
+    zoom_from = max(t[-1] - 3 * period, start)
+    z = t >= zoom_from
+    zoom.plot(t[z], e[z], lw=0.9, color="tab:blue")
+    zoom.axhline(0.0, color="0.6", lw=0.6)
+    zoom.set_ylabel("r - x_m [nm]")
+    zoom.set_title(f"Zoom: the last {t[-1] - zoom_from:.2g} s (after adaptation), linear axis", fontsize=10)
+    for ax in (whole, peaks):
+        ax.axvline(start, color="grey", ls=":", label=f"adaptation switched on ({start:g} s)")
+        ax.axvspan(zoom_from, t[-1], color="0.85", alpha=0.6, lw=0, label="zoomed on the lower right")
+    whole.legend(fontsize=8, loc="upper right")
+    for ax in (whole, peaks, zoom):
+        ax.set_xlabel("time [s]")
+        ax.grid(True, which="major", alpha=0.3)
+    fig.suptitle("Stage error r - x_m (the reference minus the stage's displacement on the base) before and after "
+                 "adaptation (thesis fig. 4.8)", fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
 
 
 def option_refusal(duration: float, start: float, window: float, fraction: float = 0.1,
@@ -209,24 +283,7 @@ def _compare_laws(cfg: SimulationConfig, args: argparse.Namespace, logs: dict, t
 
     ``note`` (the runs a signal left out) ends the table.
     """
-    fig, axs = plt.subplots(3, 1, figsize=(9, 8), sharex=True)
-    labels = {"fekf": "FeKF (Kalman)", "ferls": f"FeRLS (Q = 0, forgetting {cfg.rls_forgetting:g})",
-              "felms": f"FeLMS (scaled NLMS, step {cfg.lms_step:g})"}
-    styles = {"fekf": "-", "ferls": "--", "felms": "-"}
-    for law, log in logs.items():
-        for i, ax in enumerate(axs):
-            ax.plot(log["t"], log["stage_theta"][:, i] / true[i], styles[law], label=labels[law])
-    for i, ax in enumerate(axs):
-        ax.axvline(args.start, color="grey", ls=":")
-        ax.axhline(1.0, color="k", lw=0.5)
-        ax.set_ylabel(f"{NAMES[i]} / true")
-        ax.grid(True, alpha=0.3)
-    axs[0].legend(fontsize=8)
-    axs[-1].set_xlabel("time [s]")
-    fig.suptitle("Stage parameters by adaptation law (same loop, errors and regressors)")
-    fig.tight_layout()
-    fig.savefig(args.out / "laws_stage_parameters.png", dpi=110)
-    plt.close(fig)
+    _fig_laws(logs, true, args.start, args.out / "laws_stage_parameters.png", cfg.rls_forgetting, cfg.lms_step)
     lines = ["| law | " + " | ".join(f"{n} error" for n in NAMES)
              + f" | base filtered error power x, last {_span(after, log_fs_hz(logs['fekf']))} s / before |",
              "| --- |" + " --- |" * (len(NAMES) + 1)]
@@ -240,6 +297,52 @@ def _compare_laws(cfg: SimulationConfig, args: argparse.Namespace, logs: dict, t
     return text
 
 
+LAWS_RTOL = 0.01
+"""Laws' parameter curves closer than this (over the panel's largest value) are drawn as coinciding: on these
+linear panels of height about 1 it is about two pixels."""
+
+
+def _fig_laws(logs: dict, true: np.ndarray, start: float, path: Path, forgetting: float, step: float) -> None:
+    """The stage parameters over their true values per adaptation law: laws_stage_parameters.png."""
+    import textwrap
+
+    from avis_mb.app.analysis import coincidence_note, coincidence_ranks, coincident_groups, draw_curve
+
+    labels = {"fekf": "FeKF (Kalman)", "ferls": f"FeRLS (Q = 0, forgetting {forgetting:g})",
+              "felms": f"FeLMS (scaled NLMS, step {step:g})"}
+    names = list(logs)
+    same_length = len({len(log["t"]) for log in logs.values()}) == 1
+    panels = [{n: log["stage_theta"][:, i] / true[i] for n, log in logs.items()} if same_length else {}
+              for i in range(len(NAMES))]
+    groups = [coincident_groups(p, rtol=LAWS_RTOL, pointwise=False) for p in panels]
+    ranks = coincidence_ranks(names, groups)
+    members = {n for gs in groups for g in gs for n in g}
+    note = coincidence_note([[[labels[n].split(" (")[0] for n in g] for g in gs] for gs in groups],
+                            [w.split(":")[0] for w in SHORT_WORDS], "the whole run", LAWS_RTOL)
+    fig, axs = plt.subplots(3, 1, figsize=(10, 9), sharex=True)
+    colours = {"fekf": "C0", "ferls": "C1", "felms": "C2"}
+    for law, log in logs.items():
+        k = slice(None, None, max(1, len(log["t"]) // 6000))
+        for i, ax in enumerate(axs):
+            draw_curve(ax, log["t"][k], (log["stage_theta"][:, i] / true[i])[k], ranks[law], law in members,
+                       log_x=False, lw=1.3, color=colours.get(law, "C3"), label=labels[law] if i == 0 else None)
+    for i, ax in enumerate(axs):
+        ax.axvline(start, color="grey", ls=":", label=f"adaptation switched on ({start:g} s)" if i == 0 else None)
+        ax.axhline(1.0, color="k", lw=0.5)
+        ax.set_ylabel(f"{SHORT_WORDS[i].split(' =')[0]} estimate / true [1]")
+        ax.set_title(PARAMETER_WORDS[i], fontsize=9)
+        ax.grid(True, alpha=0.3)
+    axs[0].legend(fontsize=8, loc="center right")
+    axs[-1].set_xlabel("time [s]")
+    dip = _switch_on_dip(logs["fekf"]["t"], logs["fekf"]["stage_theta"][:, 0] / true[0], start) if "fekf" in logs else ""
+    lines = ["Stage feedforward parameters over the plant's true values per adaptation law (the same loop: the "
+             "same errors and regressors); before switch-on all laws hold the start values (their curves coincide there)", note, ("FeKF: " + dip.replace("$^2$", "^2")) if dip else ""]
+    fig.suptitle("\n".join(textwrap.fill(x, 125) for x in lines if x), fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
 def _base_figures(log: dict, plant, out: Path, before: slice, after: slice, fs: float) -> str:
     """Figures 4.9 and 4.10 and the base part of the table; returns its markdown."""
     from avis_mb.app.analysis import psd, harmonic_psd
@@ -249,14 +352,20 @@ def _base_figures(log: dict, plant, out: Path, before: slice, after: slice, fs: 
     config = log["attrs"].get("config")  # N's pass band as the run had it
     band = (config or {}).get("base_band_hz") or (NOISE_SHAPING.f_low_hz, NOISE_SHAPING.f_high_hz)
 
+    import textwrap
+
+    from avis_mb.app.analysis import axis_name
+
     axes = AXES
-    for name, key, unit, fig_no in (("filtered error", "e_filt_base", "V^2/Hz", "4_9"),
-                                    ("unfiltered error (base acceleration)", "a_i_meas", "(m/s^2)^2/Hz or (rad/s^2)^2/Hz",
-                                     "4_10")):
-        fig, axs = plt.subplots(2, 3, figsize=(13, 7), sharex=True)
+    windows = (f"before adaptation ({before.start / fs:g}-{before.stop / fs:g} s)",
+               f"after adaptation (last {_span(after, fs)} s)")
+    for name, key, fig_no in (("adaptation's filtered error N[V - P2^-1 a_i] - (N psi)^T w_hat ((3.46) on the current gains), in volts",
+                               "e_filt_base", "4_9"),
+                              ("unfiltered error: the measured base acceleration a_i", "a_i_meas", "4_10")):
+        fig, axs = plt.subplots(2, 3, figsize=(13, 7.4), sharex=True)
         for i, ax in enumerate(axs.ravel()):
             shown = []
-            for sl, label, color in ((before, "before adaptation", "tab:blue"), (after, "after adaptation", "tab:red")):
+            for sl, label, color in ((before, windows[0], "tab:blue"), (after, windows[1], "tab:red")):
                 f, p = psd(log[key][sl, i], fs, resolution_hz=2.0)
                 ax.loglog(f[1:], p[1:], color=color, lw=0.8, label=label)
                 shown.append(p[(f >= 1) & (f <= 2000)])
@@ -265,16 +374,19 @@ def _base_figures(log: dict, plant, out: Path, before: slice, after: slice, fs: 
             if shown.size:
                 ax.set_ylim(shown.min() / 3, shown.max() * 3)  # the decades the curves span in view
             ax.axvspan(*band, color="0.9", zorder=0)
-            ax.set_title(axes[i])
+            rot = axes[i].startswith("theta_")
+            ax.set_title(f"{axis_name(axes[i])}: " + (f"rotation about {axes[i][-1]}" if rot else f"along {axes[i]}"),
+                         fontsize=10)
             ax.set_xlim(1, 2000)
             ax.grid(True, which="both", alpha=0.3)
-            if i % 3 == 0:
-                ax.set_ylabel(f"PSD [{unit}]")
+            unit = "V$^2$/Hz" if key == "e_filt_base" else ("(rad/s$^2$)$^2$/Hz" if rot else "(m/s$^2$)$^2$/Hz")
+            ax.set_ylabel(f"PSD [{unit}]")
             if i >= 3:
                 ax.set_xlabel("frequency [Hz]")
         axs[0, 0].legend(fontsize=8)
-        fig.suptitle(f"Base {name} before and after adaptation (fig. {fig_no.replace('_', '.')}); "
-                     "grey: pass band of N")
+        fig.suptitle(textwrap.fill(f"Base {name}, before and after adaptation, per axis (thesis fig. "
+                                   f"{fig_no.replace('_', '.')}); Welch, Hann, resolution 2 Hz; grey: the pass band "
+                                   f"of the noise shaping N ({band[0]:g}-{band[1]:g} Hz)", 140), fontsize=10)
         fig.tight_layout()
         fig.savefig(out / f"fig{fig_no}_{'filtered' if key == 'e_filt_base' else 'unfiltered'}_error_psd.png", dpi=110)
         plt.close(fig)
