@@ -1052,9 +1052,13 @@ def _fig_filtered_error(plt: Any, logs: dict, colours: dict, f0: float, path: Pa
     return _savefig(fig, path)
 
 
+_REFERENCE_TICKS = {"r3": "r'''", "r2": "r''", "r1": "r'", "r0": "r"}
+"""psi's stage-reference entries as a figure writes them: the reference r and its derivatives."""
+
+
 def _pretty(name: str) -> str:
-    """A psi or axis name for a figure: theta_x -> θx, a_f,x -> a_f,x."""
-    return name.replace("theta_", "\u03b8")
+    """A psi or axis name for a figure: theta_x -> θx, a_f,x -> a_f,x, r3 ... r0 -> r''' ... r."""
+    return _REFERENCE_TICKS.get(name, name.replace("theta_", "\u03b8"))
 
 
 def plot_identifiability(sigma_ratio: Array, w_over_true: Array, path: str | Path, column_names: list[str],
@@ -1101,13 +1105,14 @@ def plot_identifiability(sigma_ratio: Array, w_over_true: Array, path: str | Pat
     panels = (
         (ratio, plt.get_cmap("viridis").with_extremes(bad="white"),
          mcolors.Normalize(0.0, max(1.0, float(np.nanmax(ratio)) if np.isfinite(ratio).any() else 1.0)),
-         "sigma now / sigma at switch-on [1]",
-         "How far the excitation reached each gain: standard deviation now over that at switch-on "
-         "(0 = pinned down by the data, 1 = nothing learnt)"),
+         "\u03c3 now / \u03c3 at switch-on [1]",
+         "How far the excitation reached each gain: its standard deviation \u03c3 (from the law's covariance P) now "
+         "over that at switch-on (0 = pinned down by the data, 1 = nothing learnt)"),
         (w, plt.get_cmap("RdBu_r").with_extremes(bad="white", under="#08306b", over="#67000d"),
          mcolors.TwoSlopeNorm(vcenter=1.0, vmin=0.0, vmax=2.0),
          "W / W_true [1]",
-         "Final gain over the plant's true gain (1 = exact)"),
+         "Final gain over the plant's true gain (1 = exact; below 0 or above 2: the end colours); "
+         "red frames as above"),
     )
     for ax, (data, cmap, norm, unit, head) in zip(axes, panels):
         image = ax.imshow(np.ma.masked_invalid(data), cmap=cmap, norm=norm, aspect="auto")
@@ -1131,9 +1136,9 @@ def plot_identifiability(sigma_ratio: Array, w_over_true: Array, path: str | Pat
         ax.set_yticks(np.arange(-0.5, rows), minor=True)
         ax.grid(which="minor", color="0.85", lw=0.5)
         ax.tick_params(which="minor", length=0)
-    axes[-1].set_xlabel("regressor entry psi_j (column of W): floor acceleration, velocity, position per "
-                        "axis (a_f, v_f, q_f), stage reference derivatives r3 ... r0")
-    frame = f"red frame: weakly excited (sigma ratio > {weak:g}, {len(framed)} of " \
+    axes[-1].set_xlabel("regressor entry psi_j (column of W): the floor's acceleration a_f, velocity v_f and "
+                        "position q_f per axis; the stage reference r and its derivatives r', r'', r'''")
+    frame = f"red frame: weakly excited (\u03c3 ratio > {weak:g}, {len(framed)} of " \
             f"{int(np.isfinite(ratio).sum())} adapted gains); blank: structural zero of W, not adapted"
     fig.suptitle((title + "\n" if title else "") + "Identifiability of the base feedforward gains W (6 x 22); "
                  + frame, fontsize=11)
