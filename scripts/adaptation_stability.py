@@ -34,6 +34,7 @@ import argparse
 import dataclasses
 import json
 import sys
+import textwrap
 from pathlib import Path
 
 import matplotlib
@@ -42,12 +43,24 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from avis_mb.app.analysis import axis_name, coincidence_note, coincidence_ranks, coincident_groups, draw_curve  # noqa: E402
 from avis_mb.app.scenarios import EXPERIMENT_PATH, SimulationConfig, build_controller, simulate  # noqa: E402
 from avis_mb.app.stability import adaptive_stability, p2_variant, write_p2_base  # noqa: E402
 from avis_mb.model.coordinates import AXES  # noqa: E402
 from avis_mb.model.errors import AvisError  # noqa: E402
 from avis_mb.model.parameters import load_parameters, nominal_parameters  # noqa: E402
 from controllers.tuning import BASE_ADAPTATION  # noqa: E402
+
+
+STYLE_RTOL = 0.005
+"""Curves of stability.png closer than this fraction of their panel's range are drawn as coinciding (2 deg of the
+phase panel's 400, under a line's width)."""
+
+
+def _coinciding(curves: dict[str, np.ndarray], span: float) -> list[list[str]]:
+    """:func:`avis_mb.app.analysis.coincident_groups` relative to a panel's range: each curve is given the range as
+    one more value, so that the test's scale is the panel's, not the curves' (phases near 0 would never coincide)."""
+    return coincident_groups({n: np.r_[v, span] for n, v in curves.items()}, rtol=STYLE_RTOL, pointwise=False)
 
 
 def plot(st, label: str, path: Path) -> None:
@@ -64,11 +77,24 @@ def plot(st, label: str, path: Path) -> None:
     ax[0].set_ylim(1e-8, 2)
     ax[0].set_title(f"Base adaptation with P2_hat: {label}\nshaded: band with 99 % of the filtered "
                     f"regressor power ({lo:.1f}-{hi:.0f} Hz); margin {st.margin_deg:.1f} deg")
-    for i, name in enumerate(AXES):
-        ax[1].semilogx(f[sel], st.axis_phase_deg[sel, i], label=f"Delta_ii, {name}")
-        ax[2].semilogx(f[sel], 20 * np.log10(np.abs(st.delta[sel, i, i])), label=f"Delta_ii, {name}")
-    ax[1].semilogx(f[sel], np.max(np.abs(st.eig_phase_deg[sel]), axis=1), "k--", lw=2,
-                   label="max |phase| of the eigenvalues of Delta (6x6)")
+    phase = {f"Delta_ii, {axis_name(name)}": st.axis_phase_deg[sel, i] for i, name in enumerate(AXES)}
+    phase["max |phase| of the eigenvalues of Delta (6x6)"] = np.max(np.abs(st.eig_phase_deg[sel]), axis=1)
+    gain = {f"Delta_ii, {axis_name(name)}": 20 * np.log10(np.abs(st.delta[sel, i, i])) for i, name in enumerate(AXES)}
+    spans = (400.0, max(float(np.ptp(np.concatenate(list(gain.values())))), 1e-9))  # the panels' ranges [deg, dB]
+    groups = [_coinciding(curves, span) for curves, span in zip((phase, gain), spans)]
+    names = list(phase)
+    ranks = coincidence_ranks(names, groups)
+    members = {n for gs in groups for g in gs for n in g}
+    colours = {n: ("k" if n.startswith("max") else f"C{i}") for i, n in enumerate(names)}
+    for a, curves in zip(ax[1:], (phase, gain)):
+        for n, y in curves.items():
+            opts = dict(lw=2.0, ls=(0, (4, 2))) if n.startswith("max") and not ranks[n] else {}  # dashed: shows what it lies on
+            draw_curve(a, f[sel], y, ranks[n], n in members, color=colours[n], label=n, **opts)
+        a.set_xscale("log")
+    note = coincidence_note(groups, ["phase", "magnitude"], f"{f[sel][0]:.2g}-{f[sel][-1]:.4g} Hz, of each panel's "
+                            "range", STYLE_RTOL)
+    if note:
+        fig.text(0.5, 0.022, textwrap.fill(note, 150), fontsize=7, ha="center", va="bottom")
     for y in (-90, 90):
         ax[1].axhline(y, color="r", lw=1.5)
     ax[1].text(f[sel][0] * 1.1, 95, "stability limit +-90 deg", color="r", va="bottom")
@@ -80,7 +106,7 @@ def plot(st, label: str, path: Path) -> None:
     ax[2].legend(fontsize=7, ncol=3, loc="upper left")
     fig.text(0.01, 0.005, "Delta = (K_sky + P2_hat^-1 e^{s tau}) T_v: the filtered error per unit of gain error times "
              "psi (identity for an exact P2_hat)", fontsize=7)
-    fig.tight_layout(rect=(0, 0.02, 1, 1))
+    fig.tight_layout(rect=(0, 0.055 if note else 0.02, 1, 1))
     fig.savefig(path, dpi=110)
     plt.close(fig)
 
