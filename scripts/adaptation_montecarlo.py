@@ -445,6 +445,8 @@ def plot(rows: list[dict[str, Any]], path: Path, voltage_limit: float, settings:
                  f"harmonics over t >= {settings['residual_window_s']:g} s")
     else:
         title = f"Adaptation Monte Carlo: the adaptive scenario on {len(ok)} seeds"
+    if len(ok) < len(rows):
+        title += f" ({len(rows) - len(ok)} seeds whose run failed or stopped left out)"
     fig.suptitle(title, fontsize=11)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
