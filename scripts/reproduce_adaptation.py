@@ -158,7 +158,7 @@ def _switch_on_dip(t: np.ndarray, m_ratio: np.ndarray, start: float, f0_hz: floa
     """
     on = t >= start
     low = np.flatnonzero(on & (m_ratio < 0.01))
-    if not len(low):
+    if not len(low) or m_ratio[0] < 0.01:  # no dip, or a start at 0
         return ""
     back = np.flatnonzero(on & (t > t[low[-1]]) & (m_ratio >= m_ratio[0]))
     recovered = f", back above its start value after {1e3 * (t[back[0]] - start):.0f} ms" if len(back) else ""
