@@ -4,7 +4,8 @@ Runs the ``adaptive`` scenario (stage and base feedforward from 10 % of
 nominal, adapted from ``--start`` on) and writes into ``--out``:
 ``fig4_7_stage_parameters.png`` (parameters normalised to the plant's true
 values over time), ``fig4_8_stage_error_adaptation.png`` (stage error over time
-with the adaptation start marked), ``fig4_9_filtered_error_psd.png`` and
+with the adaptation start marked, its peak per reference period on a log axis and a zoom on the
+last three periods), ``fig4_9_filtered_error_psd.png`` and
 ``fig4_10_unfiltered_error_psd.png`` (PSD of the base's filtered error and of
 the measured base acceleration, per axis, in the second before the adaptation
 starts and in the last ``--window`` seconds), ``final_errors.md`` and the run's log.

@@ -22,7 +22,9 @@ and writes into ``<out>``:
 - ``fig5_5_filtered_error.png`` (PSD of the base's filtered error (3.46) of passive, FB and FB+FF,
   six axes) and ``fundamental.md``: the reference's fundamental against the noise floor per axis in
   the filtered error, the measured and the true a_i (the thesis saw it in all six axes);
-- ``fig5_6_psd_a_i.png`` (PSD of a_i, six axes, per scenario), ``fig5_7_stage_error.png``, and
+- ``fig5_6_psd_a_i.png`` (PSD of a_i, six axes, per scenario), ``fig5_7_stage_error.png`` (the
+  peak stage error per reference period of passive, FB+FF and adaptive over the whole run, log axis,
+  and the last three periods on a linear axis), and
   copies of the identification's ``fig5_2_leg_frf.png``, ``fig5_3_base_frf.png``,
   ``fig5_4_stage_frf.png``;
 - ``summary.json``: the numbers above and the wall times.
