@@ -79,7 +79,7 @@ def main() -> None:
         rows.append(("serial, in process", *_timed(_study(args.scenario, args.runs, args.duration, 0),
                                                    tmp / "serial", serial=True)))
         start = time.perf_counter()
-        with LocalCluster(n_workers=args.workers, threads_per_worker=1, processes=True, dashboard_address=None,
+        with LocalCluster(n_workers=args.workers, threads_per_worker=1, processes=True, dashboard_address=":0",
                           silence_logs=logging.ERROR) as cluster, Client(cluster) as client:
             startup = time.perf_counter() - start
             for how, first in (("cold", 100), ("warm", 200)):

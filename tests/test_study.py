@@ -52,7 +52,7 @@ def client():
 
     from distributed import Client, LocalCluster
 
-    cluster = LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None,
+    cluster = LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=":0",
                            silence_logs=logging.ERROR)
     c = Client(cluster)
     yield c
@@ -130,12 +130,16 @@ def test_a_failing_run_is_recorded_failed_and_the_others_finish(tmp_path, client
     text = SIX.replace('"stage.mass" = { grid = [0.9, 1.0, 1.2], scale = "relative" }',
                        '"stage.stroke" = { grid = [0.005, 0.0005] }').replace("seeds = 2", "seeds = 1")
     study = st.read_study(_file(tmp_path, text))  # a 0.5 mm stage stroke cannot follow the 2 mm reference
-    outcome = st.run_study(study, tmp_path / "out", client=client)
+    outcome = st.run_study(study, tmp_path / "out", client=client, keep_logs=1)
     table = pd.read_parquet(outcome.table).set_index("stage.stroke")
     assert outcome.status == 1 and outcome.failed == 1
     assert table.loc[0.005, "status"] == "ok" and table.loc[0.005, "error"] == ""
     assert table.loc[0.0005, "status"] == "failed" and "stroke" in table.loc[0.0005, "error"]
     assert "ReferenceError" in table.loc[0.0005, "error"] and math.isnan(table.loc[0.0005, "rms_a_i_x"])
+    ok = table.loc[0.005]  # --keep-logs worst:1: the worst ok run rerun with its log kept, the same run
+    assert outcome.logs == [(tmp_path / "out" / "logs" / ok.run_id).absolute()]
+    summary = json.loads((outcome.logs[0] / "summary.json").read_text())
+    assert (outcome.logs[0] / "run.h5").exists() and summary["rms_a_i"]["x"] == ok.rms_a_i_x
 
 
 def test_the_cli_runs_and_reports_with_exit_statuses(tmp_path, capsys):
@@ -267,7 +271,7 @@ def test_a_worker_killed_mid_study_loses_and_duplicates_nothing(tmp_path):
 
     text = SIX.replace("duration = 0.3", "duration = 0.6").replace("seeds = 2", "seeds = 3")  # 9 runs
     study = st.read_study(_file(tmp_path, text))
-    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None,
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=":0",
                       silence_logs=logging.CRITICAL) as cluster, Client(cluster) as c:
         pids = list(c.run(os.getpid).values())
         killed = []

@@ -1078,13 +1078,8 @@ def run_study(study: Study, out: str | Path, *, client=None, scheduler: str | No
 
         stop = StopSignals().__enter__()
     own_client = None
+    bar = None
     try:
-        if not serial and todo:
-            if client is None:
-                client = own_client = _client(scheduler, workers)
-            session["scheduler"] = _describe(client)
-        elif serial:
-            session["scheduler"] = "serial (in process)"
         bar = _bar(len(todo), study.name, progress)
         failed_now = [0]
 
@@ -1099,6 +1094,12 @@ def run_study(study: Study, out: str | Path, *, client=None, scheduler: str | No
                 on_row(row)
 
         try:
+            if not serial and todo:
+                if client is None:
+                    client = own_client = _client(scheduler, workers)
+                session["scheduler"] = _describe(client)
+            elif serial:
+                session["scheduler"] = "serial (in process)"
             if serial:
                 for task in todo:
                     if stop_after is not None and outcome.computed >= stop_after:
@@ -1106,13 +1107,15 @@ def run_study(study: Study, out: str | Path, *, client=None, scheduler: str | No
                     record(run_task(task))
             elif todo:
                 _run_on(client, todo, record, retries, stop_after, lambda: outcome.computed)
+            if bar is not None:
+                bar.close()
+            if keep_logs and (stop_after is None or outcome.computed < stop_after):
+                outcome.logs = _keep_logs(client, out, tasks, study.rank, keep_logs, serial)
         except KeyboardInterrupt:
             outcome.signal = (stop.name if stop is not None and stop.name else "SIGINT")
         finally:
             if bar is not None:
                 bar.close()
-        if outcome.signal is None and keep_logs:
-            outcome.logs = _keep_logs(client, out, tasks, study.rank, keep_logs, serial)
     finally:
         if own_client is not None:
             _close(own_client)
@@ -1154,7 +1157,7 @@ def _client(scheduler: str | None, workers: int | None):
     n = workers or os.cpu_count() or 1
     if n < 1:
         raise StudyError(f"--workers must be >= 1, got {n}")
-    cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None,
+    cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=":0",
                            silence_logs=logging.ERROR)
     return Client(cluster)
 
@@ -1489,7 +1492,7 @@ def _sensitivity_figure(sens, out: Path) -> Path:
                             color="white" if abs(grid[i, j]) > 0.6 else "black")
         ax.set_xticks(range(len(params)), params, rotation=40, ha="right", fontsize=8)
         ax.set_yticks(range(len(metrics)), metrics if k == 0 else [""] * len(metrics), fontsize=8)
-        ax.set_title(f"{s}, {p}", fontsize=9)
+        ax.set_title(f"{s}, {p} (n <= {int(g.n.max()) if len(g) else 0})", fontsize=9)
     fig.colorbar(image, ax=list(axes.flat), label="Spearman rho", shrink=0.8)
     fig.suptitle("Sensitivity: Spearman rank correlation of metric and drawn value (grey: constant or < 3 runs)",
                  fontsize=10)
