@@ -1157,8 +1157,19 @@ def _client(scheduler: str | None, workers: int | None):
     n = workers or os.cpu_count() or 1
     if n < 1:
         raise StudyError(f"--workers must be >= 1, got {n}")
-    cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=":0",
-                           silence_logs=logging.ERROR)
+    import signal
+    import threading
+
+    # The worker processes start with SIGINT ignored (a disposition a new interpreter keeps): a Ctrl-C at the
+    # terminal reaches the whole process group, and only this process should act on it (stop, cancel, table).
+    main = threading.current_thread() is threading.main_thread()
+    old = signal.signal(signal.SIGINT, signal.SIG_IGN) if main else None
+    try:
+        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=":0",
+                               silence_logs=logging.ERROR)
+    finally:
+        if main:
+            signal.signal(signal.SIGINT, old)
     return Client(cluster)
 
 
