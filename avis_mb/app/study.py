@@ -73,7 +73,8 @@ from .scenarios import (ADAPTIVE_ONLY, EXPERIMENT_PATH, PLANTS, SCENARIOS, TUNIN
                         write_json_atomic)
 
 __all__ = ["StudyError", "Vary", "Study", "RunTask", "StudyOutcome", "METRICS", "read_study", "parse_study",
-           "expand", "run_task", "run_study", "assemble_table", "write_report", "spearman_table",
+           "expand", "run_id", "run_task", "convergence_time", "run_study", "assemble_table", "write_report",
+           "spearman_table",
            "rerun_command", "add_commands", "main"]
 
 HARMONICS = (1, 3, 5, 7, 9, 11, 13)
