@@ -172,11 +172,11 @@ def test_version_and_every_command_in_the_help(capsys):
         cli.main(["--help"])
     text = capsys.readouterr().out
     commands = ("simulate", "control", "config", "identify", "check", "view", "plant-server", "urdf", "export", "plot",
-                "compare", "export-lti")
+                "compare", "export-lti", "study")
     for name in commands:
         assert f"``avis {name}" in text and f"    {name} " in text, name
     for name in commands:
-        argv = [name, "show", "--help"] if name == "config" else [name, "--help"]
+        argv = [name, {"config": "show", "study": "run"}[name], "--help"] if name in ("config", "study") else [name, "--help"]
         with pytest.raises(SystemExit):
             cli.main(argv)
         lines = capsys.readouterr().out.splitlines()
