@@ -21,6 +21,8 @@ import pytest
 
 from avis_mb.app import study as st
 
+pytestmark = pytest.mark.xdist_group("study")  # one worker of the test run owns the module's cluster
+
 ROOT = Path(__file__).resolve().parents[1]
 EXAMPLE = ROOT / "scripts" / "studies" / "example_mismatch.toml"
 
