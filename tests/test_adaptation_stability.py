@@ -81,7 +81,8 @@ def test_cross_correlation_matches_a_time_domain_estimate():
 
 
 @pytest.mark.parametrize("seed", [3, pytest.param(11, marks=pytest.mark.slow)])
-@pytest.mark.parametrize("variant, stable", [(dict(flip_axes=(0,)), False), (dict(gain=0.8), True)])
+@pytest.mark.parametrize("variant, stable", [(dict(flip_axes=(0,)), False),
+                                             pytest.param(dict(gain=0.8), True, marks=pytest.mark.slow)])
 def test_prediction_and_simulation_agree(tmp_path, variant, stable, seed):
     """A P2_hat with a sign error on x (condition violated) diverges after switch-on; one with a 20 %
     gain error (condition met) converges, with the same, default tuning; the analysis says which.

@@ -127,8 +127,8 @@ def test_the_checker_sees_the_layers_it_guards():
 @pytest.mark.parametrize("victim, line", [
     ("avis_mb/model/kernel.py", "    from avis_mb.app import scenarios  # planted\n"),
     ("avis_mb/sim/plant.py", "    from controllers.skyhook import Skyhook  # planted\n"),
-    ("controllers/skyhook.py", "    from avis_mb.sim.plant import Plant  # planted\n"),
-    ("identification/fit.py", "    from controllers import _kernels  # planted\n"),
+    pytest.param("controllers/skyhook.py", "    from avis_mb.sim.plant import Plant  # planted\n", marks=pytest.mark.slow),
+    pytest.param("identification/fit.py", "    from controllers import _kernels  # planted\n", marks=pytest.mark.slow),
     ("avis_mb/viewer/view.py", "    from ..io.sim_io import SimulatedIO  # planted\n"),
 ])
 def test_a_planted_upward_import_fails(tmp_path, victim, line):

@@ -18,21 +18,21 @@ def _run(*args):
                           cwd=ROOT, timeout=300)
 
 
-def test_check_prints_table_and_derived_feedforward():
-    res = _run("check", "--n", "4")
-    assert res.returncode == 0, res.stderr
-    assert "12 of 12 cross-checks within tolerance." in res.stdout
-    assert "FAIL" not in res.stdout
-    assert "T_i,y = " in res.stdout and "[thesis: sign flipped]" in res.stdout
-    assert "Natural frequencies" in res.stdout
+def test_check_prints_table_and_derived_feedforward(capsys):
+    assert cli.main(["check", "--n", "4"]) == 0
+    out = capsys.readouterr().out
+    assert "12 of 12 cross-checks within tolerance." in out
+    assert "FAIL" not in out
+    assert "T_i,y = " in out and "[thesis: sign flipped]" in out
+    assert "Natural frequencies" in out
 
 
-def test_check_on_a_variant_writes_its_own_urdf():
-    res = _run("check", "--n", "2", "--param", "stage.mass=0.25")
-    assert res.returncode == 0, res.stderr
-    assert "<urdf from parameters>" in res.stdout
+def test_check_on_a_variant_writes_its_own_urdf(capsys):
+    assert cli.main(["check", "--n", "2", "--param", "stage.mass=0.25"]) == 0  # in process: the same main
+    assert "<urdf from parameters>" in capsys.readouterr().out
 
 
+@pytest.mark.slow
 def test_bad_parameter_gives_one_clear_error(tmp_path):
     res = _run("check", "--param", "stage.mas=0.25")
     assert res.returncode == 2
@@ -101,6 +101,7 @@ def test_a_programming_error_is_not_taken_for_bad_input(monkeypatch):
         cli.main(["urdf"])
 
 
+@pytest.mark.slow
 def test_a_programming_error_keeps_its_traceback():
     code = ("import sys, avis_mb.app.cli as cli\n"
             "def broken(params):\n"
@@ -133,11 +134,11 @@ def test_every_bad_input_error_is_an_avis_error_and_keeps_its_builtin_base():
 
 def test_urdf_command_writes_the_shipped_file(tmp_path):
     out = tmp_path / "avis.urdf"
-    res = _run("urdf", "--out", str(out))
-    assert res.returncode == 0, res.stderr
+    assert cli.main(["urdf", "--out", str(out)]) == 0
     assert out.read_text() == (ROOT / "urdf" / "avis.urdf").read_text()
 
 
+@pytest.mark.slow
 def test_script_wrapper_runs():
     res = subprocess.run([sys.executable, "scripts/check_dynamics.py", "--n", "2"], capture_output=True,
                          text=True, cwd=ROOT, timeout=300)

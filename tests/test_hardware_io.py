@@ -112,6 +112,7 @@ def test_packet_loss_is_survived_and_every_gap_counted(tmp_path):
     assert np.array_equal(read_log(tmp_path / "lossy.h5")["a_i_meas"], _in_process(n, 5, tmp_path / "l.h5")["a_i_meas"])
 
 
+@pytest.mark.slow
 def test_watchdog_trips_when_the_target_dies_and_the_log_survives(tmp_path):
     server = Server()
     io = NetworkIO(port=server.port, seed=1, watchdog_s=0.05)

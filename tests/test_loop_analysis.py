@@ -222,6 +222,7 @@ def _python_control_margins(params, loop):
             "gm": 20 * np.log10(np.array(gm)[keep]), "f_gm": np.array(w_pc)[keep] / (2 * np.pi)}
 
 
+@pytest.mark.slow
 def test_stage_margins_against_python_control(params):
     """The sampled loop of the thesis (ZOH K and P, one sample of delay) computed here by python-control
     gives the thesis's margins: PM 30.9 deg at 100.55 Hz, 7.61 dB at 217 Hz, -12.6 dB at 33.7 Hz (the

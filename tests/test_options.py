@@ -23,6 +23,7 @@ def test_the_library_refuses_the_same_before_creating_the_folder(tmp_path):
     assert not (tmp_path / "x").exists()
 
 
+@pytest.mark.slow
 def test_a_reader_that_leaves_early_ends_the_command_quietly():
     """``avis check | head -1``: exit status 141 (SIGPIPE's) and no BrokenPipeError traceback."""
     proc = subprocess.Popen([sys.executable, "-m", "avis_mb.app.cli", "check"], stdout=subprocess.PIPE,

@@ -83,6 +83,7 @@ def test_compare_writes_the_figures_of_the_runs_and_a_target_log_is_drawn_as_mea
     assert true["a_i_source"] == "true" and true["error_source"] == "true"
 
 
+@pytest.mark.slow
 def test_plot_of_logs_with_some_channels_draws_what_they_have_and_says_what_is_missing(runs, tmp_path, capsys):
     paths = []
     for i in range(2):

@@ -84,10 +84,15 @@ def test_a_study_on_the_cluster_equals_its_runs_one_by_one_in_process(six, tmp_p
     assert sorted(table["stage.mass/nominal"]) == [0.9, 0.9, 1.0, 1.0, 1.2, 1.2]
     rows = pd.DataFrame([st.run_task(t) for t in st.expand(study)], columns=table.columns)  # in this process
     _same(table, rows)  # every metric bit for bit
-    serial = st.run_study(study, tmp_path / "serial", serial=True)  # the same through the serial path
-    _same(table, pd.read_parquet(serial.table))
     assert np.isfinite(table.rms_a_i_x).all() and (table.rms_a_i_x > 0).all()
     assert table.groupby("seed").rms_a_i_x.nunique().eq(3).all()  # the mass does change the run
+
+
+@pytest.mark.slow
+def test_the_serial_path_gives_the_clusters_table(six, tmp_path):
+    study, out, _ = six
+    serial = st.run_study(study, tmp_path / "serial", serial=True)
+    _same(pd.read_parquet(out / "results.parquet"), pd.read_parquet(serial.table))
 
 
 def test_run_ids_are_stable_and_name_the_resolved_settings():
