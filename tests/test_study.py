@@ -244,15 +244,15 @@ def test_the_report_writes_its_files_and_spearman_equals_scipy(six):
 def test_the_shipped_example_parses_and_expands_to_its_runs():
     study = st.read_study(EXAMPLE)
     tasks = st.expand(study)
-    assert study.method == "lhs" and study.samples == 200 and study.duration == 10.0
+    assert study.method == "lhs" and study.samples == 34 and study.duration == 10.0
     assert set(study.scenarios) == {"fb+ff-linear", "fb+ff-nonlinear", "adaptive"}
     assert set(study.plants) == {"ideal", "experiment"}
-    assert len({t.sample for t in tasks}) == 200 and len(tasks) == 200 * 3 * 2 and len({t.run_id for t in tasks}) == 1200
+    assert len({t.sample for t in tasks}) == 34 and len(tasks) == 34 * 3 * 2 and len({t.run_id for t in tasks}) == 204
     factors = np.array([[t.values[v.column] for v in study.vary] for t in tasks if t.config.scenario == "adaptive"
                         and t.config.plant == "ideal"])
-    assert factors.shape == (200, 7) and factors.min() >= 0.8 and factors.max() <= 1.2
-    strata = np.floor((factors - 0.8) / 0.4 * 200).astype(int)  # a Latin hypercube: one draw per stratum
-    assert all(sorted(strata[:, j]) == list(range(200)) for j in range(7))
+    assert factors.shape == (34, 7) and factors.min() >= 0.8 and factors.max() <= 1.2
+    strata = np.floor((factors - 0.8) / 0.4 * 34).astype(int)  # a Latin hypercube: one draw per stratum
+    assert all(sorted(strata[:, j]) == list(range(34)) for j in range(7))
 
 
 def test_convergence_time_is_measured_from_the_adaptation_start():
