@@ -58,11 +58,16 @@ def _closed_loop(args: argparse.Namespace) -> None:
             ctrl = build_controller(SimulationConfig(scenario=name))  # as the scenario builds it
             r = np.array(ctrl.reference.at(meas.time))
             rows.append((name, rtf["ideal"], rtf["experiment"], median_us(lambda: ctrl.step(meas, r), args.calls)))
-    print(f"Closed loop at 9 kHz, {args.duration:g} s per scenario (best of {args.repeat}), one core\n")
-    print("| scenario | real-time factor, ideal plant | real-time factor, experiment plant | controller alone [us/sample] |")
-    print("| --- | --- | --- | --- |")
+    aba = _aba_us(args.calls)  # one bare Pinocchio forward-dynamics call from Python, timed in the same run
+    print(f"Closed loop at 9 kHz, {args.duration:g} s per scenario (best of {args.repeat}), one core; one pin.aba "
+          f"call of the model from Python: {aba:.2f} us (median of {args.calls})\n")
+    print("| scenario | real-time factor, ideal plant | closed loop [us/sample], ideal | ratio to pin.aba | "
+          "real-time factor, experiment plant | controller alone [us/sample] |")
+    print("| --- | --- | --- | --- | --- | --- |")
+    fs = nominal_fs_hz()
     for name, rtf_i, rtf_e, us in rows:
-        print(f"| {name} | {rtf_i:.2f} | {rtf_e:.2f} | {us:.1f} |")
+        per_sample = 1e6 / (rtf_i * fs)
+        print(f"| {name} | {rtf_i:.2f} | {per_sample:.1f} | {per_sample / aba:.2f} | {rtf_e:.2f} | {us:.1f} |")
     core = [r for r in rows if r[0] != "adaptive"]  # the targets are the closed-loop scenarios
     worst_i, worst_e = min(r[1] for r in core), min(r[2] for r in rows)
     print(f"\ntargets (passive ... fb+ff-extended): closed loop >= 5x real time on the ideal plant "
@@ -70,6 +75,19 @@ def _closed_loop(args: argparse.Namespace) -> None:
           f"plant ({'met' if worst_e >= 1 else 'NOT met'}: slowest {worst_e:.2f}x); controller < 20 us "
           f"({'met' if max(r[3] for r in core) < 20 else 'NOT met'}); 9 kHz budget 111 us.  adaptive adds the stage "
           "and base adaptation (132 + 3 parameters) every sample.\n")
+
+
+def _aba_us(calls: int) -> float:
+    """Median time of one ``pin.aba`` of the nominal model at a random state, from Python [us]."""
+    import pinocchio as pin
+
+    from avis_mb import AvisModel
+
+    model = AvisModel.default()
+    pm, data = model.model, model.model.createData()
+    rng = np.random.default_rng(2)
+    q, v, tau = pin.randomConfiguration(pm), rng.normal(size=pm.nv), rng.normal(size=pm.nv)
+    return median_us(lambda: pin.aba(pm, data, q, v, tau), calls)
 
 
 def _plants() -> None:
