@@ -1487,8 +1487,12 @@ def _sensitivity_figure(sens, out: Path) -> Path:
     sens = sens[sens.groupby("metric")["rho"].transform(lambda r: r.notna().any())]
     metrics = list(dict.fromkeys(sens.metric))
     params = list(dict.fromkeys(sens.parameter))
-    fig, axes = plt.subplots(1, len(groups), figsize=(1.2 * len(params) * len(groups) + 3.5 + 1.5 * len(groups),
-                                                      0.32 * len(metrics) + 2.2), squeeze=False)
+    ncol = min(3, len(groups))  # a grid: a reader sees a panel at a time without scrolling sideways
+    nrow = -(-len(groups) // ncol)
+    fig, axes = plt.subplots(nrow, ncol, figsize=((1.2 * len(params) + 3.5) * ncol, (0.32 * len(metrics) + 2.6) * nrow),
+                             squeeze=False)
+    for ax in axes.flat[len(groups):]:
+        ax.set_visible(False)
     image = None
     for k, (ax, (s, p)) in enumerate(zip(axes.flat, groups)):
         g = sens[(sens.scenario == s) & (sens.plant == p)]
@@ -1503,9 +1507,9 @@ def _sensitivity_figure(sens, out: Path) -> Path:
                     ax.text(j, i, f"{grid[i, j]:.2f}", ha="center", va="center", fontsize=7,
                             color="white" if abs(grid[i, j]) > 0.6 else "black")
         ax.set_xticks(range(len(params)), params, rotation=40, ha="right", fontsize=8)
-        ax.set_yticks(range(len(metrics)), metrics if k == 0 else [""] * len(metrics), fontsize=8)
+        ax.set_yticks(range(len(metrics)), metrics if k % ncol == 0 else [""] * len(metrics), fontsize=8)
         ax.set_title(f"{s}, {p} (n <= {int(g.n.max()) if len(g) else 0})", fontsize=9)
-    fig.colorbar(image, ax=list(axes.flat), label="Spearman rho", shrink=0.8)
+    fig.colorbar(image, ax=[a for a in axes.flat if a.get_visible()], label="Spearman rho", shrink=0.8)
     fig.suptitle("Sensitivity: Spearman rank correlation of metric and drawn value (grey: constant or < 3 runs)",
                  fontsize=10)
     path = out / "sensitivity.png"
