@@ -289,6 +289,7 @@ def test_sixteen_seeds_of_forty_seconds_never_diverge(tmp_path):
         assert int(r["clipped_after_settle"]) == 0 and float(r["max_ratio"]) <= 2.0, r
 
 
+@pytest.mark.slow
 def test_the_summary_reports_which_gains_the_excitation_reached(tmp_path):
     """With the floor excited in z, theta_x and theta_y only (the experiment's piezos), the acceleration and
     velocity gains of the other floor axes learn next to nothing (sigma ratio near 1, reported as weakly

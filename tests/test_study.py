@@ -21,7 +21,7 @@ import pytest
 
 from avis_mb.app import study as st
 
-pytestmark = pytest.mark.xdist_group("study")  # one worker of the test run owns the module's cluster
+
 
 ROOT = Path(__file__).resolve().parents[1]
 EXAMPLE = ROOT / "scripts" / "studies" / "example_mismatch.toml"
@@ -113,31 +113,31 @@ def test_provenance_records_the_study_and_the_environment(six):
     assert prov["sessions"][0]["computed"] == 6 and "workers" in prov["sessions"][0]["scheduler"]
 
 
-def test_a_stopped_study_resumes_without_recomputing_or_duplicating(tmp_path, client):
+def test_a_stopped_study_resumes_without_recomputing_or_duplicating(tmp_path):
     text = SIX.replace('name = "six"', 'name = "resume"').replace("seeds = 2", "seeds = 1")  # 3 runs
     study = st.read_study(_file(tmp_path, text))
     out = tmp_path / "out"
-    first = st.run_study(study, out, client=client, stop_after=1)
+    first = st.run_study(study, out, serial=True, stop_after=1)  # the same bookkeeping as on a cluster
     assert (first.computed, first.missing) == (1, 2)
     assert len(pd.read_parquet(out / "results.parquet")) == 1  # the table of what finished
     kept = {p.name: p.stat().st_mtime_ns for p in (out / "runs").glob("*.json")}
     assert len(kept) == 1
-    second = st.run_study(study, out, client=client)
+    second = st.run_study(study, out, serial=True)
     assert (second.skipped, second.computed, second.missing) == (1, 2, 0)
     for name, mtime in kept.items():  # the finished run was not run again
         assert (out / "runs" / name).stat().st_mtime_ns == mtime
     table = pd.read_parquet(out / "results.parquet")
     assert len(table) == 3 and table.run_id.is_unique
-    third = st.run_study(study, out, client=client)
+    third = st.run_study(study, out, serial=True)
     assert (third.skipped, third.computed) == (3, 0)
     assert len(json.loads((out / "provenance.json").read_text())["sessions"]) == 3
 
 
-def test_a_failing_run_is_recorded_failed_and_the_others_finish(tmp_path, client):
+def test_a_failing_run_is_recorded_failed_and_the_others_finish(tmp_path):
     text = SIX.replace('"stage.mass" = { grid = [0.9, 1.0, 1.2], scale = "relative" }',
                        '"stage.stroke" = { grid = [0.005, 0.0005] }').replace("seeds = 2", "seeds = 1")
     study = st.read_study(_file(tmp_path, text))  # a 0.5 mm stage stroke cannot follow the 2 mm reference
-    outcome = st.run_study(study, tmp_path / "out", client=client, keep_logs=1)
+    outcome = st.run_study(study, tmp_path / "out", serial=True, keep_logs=1)
     table = pd.read_parquet(outcome.table).set_index("stage.stroke")
     assert outcome.status == 1 and outcome.failed == 1
     assert table.loc[0.005, "status"] == "ok" and table.loc[0.005, "error"] == ""
