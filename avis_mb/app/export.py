@@ -498,16 +498,9 @@ def default_output(path: str | Path, fmt: str) -> Path:
 
 def _publish(tmp: Path, out: Path) -> None:
     """Give the finished temporary file its name, refusing (not replacing) a file that appeared meanwhile."""
-    try:
-        os.link(tmp, out)  # fails if ``out`` exists: never replaces an earlier result
-    except FileExistsError:
-        raise ConfigError(f"{out}: exists already; export does not overwrite (name another --out)") from None
-    except OSError:  # a file system without hard links
-        if out.exists():
-            raise ConfigError(f"{out}: exists already; export does not overwrite (name another --out)") from None
-        os.replace(tmp, out)
-        return
-    tmp.unlink()
+    from avis_mb.app.scenarios import publish_new
+
+    publish_new(tmp, out, f"{out}: exists already; export does not overwrite (name another --out)")
 
 
 def export_log(path: str | Path, out: str | Path | None = None, fmt: str = "mat",

@@ -464,14 +464,9 @@ def export_lti(path: str | Path, plant: str = "ideal", delay: str = "exact", pad
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
     try:
         scipy.io.savemat(str(tmp), data, format="5", oned_as="column", long_field_names=True)
-        try:
-            os.link(tmp, path)  # fails if the file appeared meanwhile: never replaces one
-        except FileExistsError:
-            raise ConfigError(f"{path} exists: export-lti does not overwrite a file, name a new one") from None
-        except OSError:  # a file system without hard links
-            if path.exists():
-                raise ConfigError(f"{path} exists: export-lti does not overwrite a file, name a new one") from None
-            os.replace(tmp, path)
+        from .scenarios import publish_new
+
+        publish_new(tmp, path, f"{path} exists: export-lti does not overwrite a file, name a new one")
     except OSError as exc:
         raise StorageError(f"{path}: cannot write the export ({exc.strerror or exc})") from None
     finally:

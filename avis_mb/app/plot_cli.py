@@ -30,7 +30,6 @@ from __future__ import annotations
 import argparse
 import csv
 import math
-import os
 import sys
 from pathlib import Path
 from typing import Any, Sequence
@@ -92,14 +91,10 @@ def _check_out(out: Path) -> None:
 
 
 def _make_out(out: Path) -> Path:
-    """Create ``--out``; StorageError (exit 1) if it cannot be created or written."""
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise StorageError(f"--out {out}: cannot create the folder ({exc.strerror or exc})") from None
-    if not os.access(out, os.W_OK | os.X_OK):
-        raise StorageError(f"--out {out}: cannot write into the folder (permission denied)")
-    return out
+    """Create ``--out`` (empty by now); StorageError (exit 1) if it cannot be created or written."""
+    from avis_mb.app.scenarios import prepare_run_folder
+
+    return prepare_run_folder(out)
 
 
 def _names(paths: Sequence[Path], given: str | None) -> list[str]:

@@ -468,6 +468,35 @@ def prepare_run_folder(out_dir: str | Path, overwrite: bool = False) -> Path:
     return out
 
 
+def publish_new(tmp: Path, out: Path, refusal: str) -> None:
+    """Give a finished temporary file its name, refusing (never replacing) a file that is there or appeared meanwhile.
+
+    Parameters
+    ----------
+    tmp : Path
+        The written file, in the folder of ``out``.
+    out : Path
+        Its name.
+    refusal : str
+        The message of the ConfigError raised when ``out`` exists.
+
+    Raises
+    ------
+    ConfigError
+        ``out`` exists (``tmp`` is left for the caller to remove).
+    """
+    try:
+        os.link(tmp, out)  # fails if ``out`` exists: never replaces an earlier result
+    except FileExistsError:
+        raise ConfigError(refusal) from None
+    except OSError:  # a file system without hard links
+        if out.exists():
+            raise ConfigError(refusal) from None
+        os.replace(tmp, out)
+        return
+    tmp.unlink()
+
+
 def write_json_atomic(path: Path, data: dict[str, Any]) -> None:
     """Write ``data`` as JSON to ``path`` through a temporary file and a rename, so no reader ever sees half of it.
 
