@@ -29,6 +29,35 @@ A study file (TOML) says which runs to make::
     keep = ["rms_a_i", "psd_harmonics", "stage_error_rms", "convergence_time"]
     rank = "rms_a_i_x"                          # the column the worst cases are ranked by (largest first)
 
+Further optional keys of ``[study]``:
+
+- ``kind = "simulate"`` (default: each run is ``avis simulate`` of one scenario) or ``"compare_ff"``
+  (:mod:`avis_mb.app.ff_compare`: each run simulates one case of the base-feedforward comparison with every
+  form, linear, extended and nonlinear, on the noise-free plant with the true base state; its keys take the
+  prefix ``case:`` (``case:tilt_rad``, ``case:stroke_m``, ``case:param_scale``, ``case:delay_samples``,
+  ``case:preview``), it takes no ``scenarios`` and one plant, ``ideal``, and its metrics are that module's
+  :data:`~avis_mb.app.ff_compare.METRICS`);
+- ``keep_logs = "all"``: every run keeps its log (``run.h5`` and ``summary.json``; for ``compare_ff`` the
+  residuals, ``residual.npz``) in ``logs/<id>`` (or the folder the caller of :func:`run_study` names),
+  written by the run itself, so a report can read every run's signals; ``"none"`` (default) keeps none
+  (``--keep-logs worst:K`` reruns the worst K afterwards).
+
+Instead of drawing from ``[vary]``, a study can list its draws one by one (e.g. one-at-a-time sweeps)::
+
+    [sampling]
+    method = "cases"
+
+    [[cases]]
+    label = "tilt 1e-06 rad"                    # optional: the table's label and group columns
+    group = "tilt"
+    "case:tilt_rad" = 1e-6                      # any key of [vary]/[fixed]; the ones a case leaves out
+                                                # take their nominal (or [fixed]) value, NaN in the table
+
+A draw that the plant or the configuration refuses (a ``normal`` draw giving a negative mass) is a failed
+row of the table with the refusal as its error; the study goes on.  The ends of ``grid`` and ``uniform``
+ranges, the ``normal`` means, the ``[fixed]`` values and the cases are checked before any run (a refusal
+names the file and the key).
+
 Keys without a prefix are the simulated plant's parameters (``AvisParameters.with_values`` keys, in the
 parameter file's SI units); ``controller:`` the controller's model; ``tuning:`` the controller's tunings
 (:class:`controllers.tuning.Tunings`); ``config:`` a field of :class:`~avis_mb.app.scenarios.SimulationConfig`
@@ -41,7 +70,10 @@ defaults.  Each draw runs on every scenario, plant and seed (paired comparisons)
 
 :func:`run_study` runs them on a ``dask.distributed`` cluster, one task per run (:func:`run_task`), and
 keeps one JSON file per finished run (``runs/<id>.json``, the id a hash of the run's resolved settings),
-from which ``results.parquet`` is assembled; :func:`write_report` draws and tabulates the table.
+from which ``results.parquet`` is assembled; :func:`write_report` draws and tabulates the table (its
+Spearman p-values are given as they are and Holm-adjusted over the tests of each scenario and plant).
+:func:`study_tree`, :func:`dump_study` and :func:`override` let a script run a shipped study file with
+its command-line options written into the study's text (the text the study folder records).
 """
 
 from __future__ import annotations
@@ -74,7 +106,8 @@ from .scenarios import (ADAPTIVE_ONLY, EXPERIMENT_PATH, PLANTS, SCENARIOS, TUNIN
 
 __all__ = ["StudyError", "Vary", "Study", "RunTask", "StudyOutcome", "METRICS", "read_study", "parse_study",
            "expand", "run_id", "run_task", "convergence_time", "run_study", "assemble_table", "write_report",
-           "spearman_table",
+           "spearman_table", "holm", "study_tree", "dump_study", "override", "KINDS", "LOG_CHOICES",
+           "add_run_options", "run_options", "remove_if_empty",
            "rerun_command", "add_commands", "main"]
 
 HARMONICS = (1, 3, 5, 7, 9, 11, 13)
@@ -115,14 +148,21 @@ UNITS: dict[str, str] = {col: unit for cols in METRICS.values() for col, unit in
 """Table column of a metric -> its unit."""
 
 SECTIONS: dict[str, set[str] | None] = {
-    "study": {"name", "scenarios", "plants", "seeds", "duration", "settle"},
-    "vary": None, "fixed": None,
+    "study": {"name", "kind", "scenarios", "plants", "seeds", "duration", "settle", "keep_logs"},
+    "vary": None, "fixed": None, "cases": None,
     "sampling": {"method", "samples", "seed"},
     "metrics": {"keep", "rank"},
 }
 """The sections of a study file and their keys (None: parameter keys)."""
-METHODS = ("grid", "random", "lhs")
-"""Sampling methods: the product of the grids, independent draws, a Latin hypercube (scipy.stats.qmc)."""
+METHODS = ("grid", "random", "lhs", "cases")
+"""Sampling methods: the product of the grids, independent draws, a Latin hypercube (scipy.stats.qmc), the
+draws listed in ``[[cases]]``."""
+KINDS = ("simulate", "compare_ff")
+"""``[study] kind``: what one run is (``avis simulate``; a case of :mod:`avis_mb.app.ff_compare`)."""
+LOG_CHOICES = ("none", "all")
+"""``[study] keep_logs``: no run keeps its log, or every run does."""
+CASE_LABELS = ("label", "group")
+"""Keys of a ``[[cases]]`` entry that are not settings: strings copied into the table's columns."""
 DISTRIBUTIONS = ("grid", "uniform", "normal", "rel")
 """How a [vary] entry is given (exactly one each), besides ``scale``."""
 PREFIXES = ("controller", "tuning", "config")
@@ -199,6 +239,12 @@ class Study:
         The metric column ranking the worst cases (largest first).
     text, source : str
         The file's text and where it came from.
+    kind : str
+        :data:`KINDS`: what one run is.
+    keep_all_logs : bool
+        ``keep_logs = "all"``: every run keeps its log.
+    cases : tuple of dict
+        The ``[[cases]]`` entries (method "cases"): key -> value, with the optional ``label`` and ``group``.
     """
 
     name: str
@@ -216,11 +262,36 @@ class Study:
     rank: str
     text: str = ""
     source: str = "<study>"
+    kind: str = "simulate"
+    keep_all_logs: bool = False
+    cases: tuple = ()
 
     @property
     def columns(self) -> list[str]:
-        """The metric columns of the table, in the order of :data:`METRICS`."""
-        return [c for m in METRICS if m in self.metrics for c, _ in METRICS[m]]
+        """The metric columns of the table, in the order of the kind's metrics (:data:`METRICS`)."""
+        table = _kind_metrics(self.kind)
+        return [c for m in table if m in self.metrics for c, _ in table[m]]
+
+    @property
+    def value_columns(self) -> list[str]:
+        """The table's columns of the drawn values: ``[vary]``'s, or the cases' labels and keys."""
+        if self.method == "cases":
+            names = [k for k in CASE_LABELS if any(k in c for c in self.cases)]
+            return names + list(dict.fromkeys(k for c in self.cases for k in c if k not in CASE_LABELS))
+        return list(dict.fromkeys(v.column for v in self.vary))
+
+
+def _kind_metrics(kind: str) -> dict[str, tuple[tuple[str, str], ...]]:
+    """The metrics of a run kind: :data:`METRICS`, or :data:`avis_mb.app.ff_compare.METRICS`."""
+    if kind == "compare_ff":
+        from .ff_compare import METRICS as FF_METRICS
+
+        return FF_METRICS
+    return METRICS
+
+
+def _units(kind: str) -> dict[str, str]:
+    return {col: unit for cols in _kind_metrics(kind).values() for col, unit in cols}
 
 
 @dataclass(frozen=True)
@@ -241,6 +312,12 @@ class RunTask:
         Table column -> the drawn value (NaN where it does not apply to this run).
     metrics : tuple of str
         :data:`METRICS` names to compute.
+    kind : str
+        :data:`KINDS`.
+    case : dict
+        The ``case:`` settings (kind ``compare_ff``).
+    refused : str
+        Why the plant or the configuration refused this draw ("" when not): the run is a failed row.
     """
 
     run_id: str
@@ -250,6 +327,14 @@ class RunTask:
     controller_set: dict[str, Any]
     values: dict[str, float]
     metrics: tuple[str, ...]
+    kind: str = "simulate"
+    case: dict = field(default_factory=dict)
+    refused: str = ""
+
+    @property
+    def scenario(self) -> str:
+        """The table's scenario column: the scenario, or the kind for a kind that runs no scenario."""
+        return self.config.scenario if self.kind == "simulate" else self.kind
 
     def spec(self):
         """The run as a :class:`~avis_mb.app.run_config.RunSpec` (``avis simulate --config`` reads its :func:`show`).
@@ -285,6 +370,10 @@ class StudyOutcome:
         ``results.parquet``.
     logs : list of Path
         Folders of the worst runs' logs (``--keep-logs``).
+    running : RunTask or None
+        On the serial path, the run a signal stopped (None otherwise).
+    detail : str
+        What the stopped run said it was doing (e.g. the form of a ``compare_ff`` case), or "".
     """
 
     total: int = 0
@@ -295,6 +384,8 @@ class StudyOutcome:
     signal: str | None = None
     table: Path | None = None
     logs: list[Path] = field(default_factory=list)
+    running: RunTask | None = None
+    detail: str = ""
 
     @property
     def status(self) -> int:
@@ -360,6 +451,10 @@ def parse_study(text: str, source: str = "<study>") -> Study:
     for section, table in tree.items():
         if section not in SECTIONS:
             raise StudyError(f"{source}: unknown section [{section}]; the sections are {', '.join(SECTIONS)}")
+        if section == "cases":
+            if not isinstance(table, list) or not table or not all(isinstance(c, dict) for c in table):
+                raise StudyError(f"{source}: cases must be a non-empty array of tables ([[cases]] entries)")
+            continue
         if not isinstance(table, dict):
             raise StudyError(f"{source}: [{section}] must be a table")
         keys = SECTIONS[section]
@@ -367,8 +462,22 @@ def parse_study(text: str, source: str = "<study>") -> Study:
             if key not in keys:
                 raise StudyError(f"{source}: unknown key '{key}' in [{section}]; it has {', '.join(sorted(keys))}")
     st = tree.get("study", {})
-    scenarios = _names(st, "scenarios", SCENARIOS, source)
-    plants = _names(st, "plants", PLANTS, source, default=("ideal",))
+    kind = st.get("kind", "simulate")
+    if kind not in KINDS:
+        raise StudyError(f"{source}: [study] kind: unknown {kind!r}; choose from {', '.join(KINDS)}")
+    keep_logs = st.get("keep_logs", "none")
+    if keep_logs not in LOG_CHOICES:
+        raise StudyError(f"{source}: [study] keep_logs: unknown {keep_logs!r}; choose from "
+                         f"{', '.join(LOG_CHOICES)} (the worst K: avis study run --keep-logs worst:K)")
+    if kind == "simulate":
+        scenarios = _names(st, "scenarios", SCENARIOS, source)
+        plants = _names(st, "plants", PLANTS, source, default=("ideal",))
+    else:
+        if "scenarios" in st:
+            raise StudyError(f"{source}: [study] scenarios: kind \"{kind}\" runs every feedforward form in each "
+                             "run; leave scenarios out")
+        scenarios = (kind,)
+        plants = _names(st, "plants", ("ideal",), source, default=("ideal",))
     seeds = _seeds(st.get("seeds", 1), source)
     duration = _number(st, "duration", source, 10.0)
     if not duration > 0:
@@ -381,17 +490,18 @@ def parse_study(text: str, source: str = "<study>") -> Study:
     name = st.get("name", Path(source).stem)
     if not isinstance(name, str) or not name:
         raise StudyError(f"{source}: [study] name must be a non-empty string")
-    vary = tuple(_vary(key, spec, source) for key, spec in tree.get("vary", {}).items())
+    vary = tuple(_vary(key, spec, source, kind) for key, spec in tree.get("vary", {}).items())
     fixed = dict(tree.get("fixed", {}))
     for key in fixed:
-        _split(key, f"{source}: [fixed] '{key}'")
+        _split(key, f"{source}: [fixed] '{key}'", kind)
         if key in {v.key for v in vary}:
             raise StudyError(f"{source}: [fixed] '{key}' is varied in [vary] too; give it in one of them")
-    method, samples, seed = _sampling(tree.get("sampling", {}), vary, source)
-    metrics, rank = _metrics(tree.get("metrics", {}), source)
+    cases = tuple(_case(i, c, source, kind, fixed) for i, c in enumerate(tree.get("cases", [])))
+    method, samples, seed = _sampling(tree.get("sampling", {}), vary, source, cases)
+    metrics, rank = _metrics(tree.get("metrics", {}), source, kind)
     study = Study(name=name, scenarios=scenarios, plants=plants, seeds=seeds, duration=duration, settle=settle,
                   vary=vary, fixed=fixed, method=method, samples=samples, sampling_seed=seed, metrics=metrics,
-                  rank=rank, text=text, source=source)
+                  rank=rank, text=text, source=source, kind=kind, keep_all_logs=keep_logs == "all", cases=cases)
     _check_keys(study)
     return study
 
@@ -436,9 +546,14 @@ def _number(table: Mapping, key: str, source: str, default: float) -> float:
     return float(value)
 
 
-def _split(key: str, where: str) -> tuple[str, str]:
-    """(prefix or "plant", name) of a study key."""
+def _split(key: str, where: str, kind: str = "simulate") -> tuple[str, str]:
+    """(prefix or "plant", name) of a study key (kind ``compare_ff``: only ``case:`` keys)."""
     prefix, sep, name = key.partition(":")
+    if kind != "simulate":
+        if prefix != "case" or not name:
+            raise StudyError(f"{where}: kind \"{kind}\" takes case:KEY keys only (case:tilt_rad, case:stroke_m, "
+                             "case:param_scale, case:delay_samples, case:preview)")
+        return prefix, name
     if not sep:
         return "plant", key
     if prefix not in PREFIXES or not name:
@@ -447,10 +562,28 @@ def _split(key: str, where: str) -> tuple[str, str]:
     return prefix, name
 
 
-def _vary(key: str, spec: Any, source: str) -> Vary:
+def _case(i: int, case: Mapping, source: str, kind: str, fixed: Mapping) -> dict:
+    """One ``[[cases]]`` entry: its keys checked for their syntax, ``label`` and ``group`` strings."""
+    where = f"{source}: [[cases]] entry {i + 1}"
+    out = {}
+    for key, value in case.items():
+        if key in CASE_LABELS:
+            if not isinstance(value, str) or not value:
+                raise StudyError(f"{where}: {key} must be a non-empty string, got {value!r}")
+        else:
+            _split(key, f"{where} '{key}'", kind)
+            if key in fixed:
+                raise StudyError(f"{where} '{key}' is in [fixed] too; give it in one of them")
+            if isinstance(value, (dict, list)):
+                raise StudyError(f"{where} '{key}' must be one value (a number, string or boolean), got {value!r}")
+        out[key] = value
+    return out
+
+
+def _vary(key: str, spec: Any, source: str, kind: str = "simulate") -> Vary:
     """One [vary] entry, checked for its distribution and range (its key is checked by :func:`_check_keys`)."""
     where = f"{source}: [vary] '{key}'"
-    _split(key, where)
+    _split(key, where, kind)
     if not isinstance(spec, dict):
         raise StudyError(f"{where} must be a table, e.g. {{ uniform = [lo, hi] }} or {{ rel = 0.2 }}")
     unknown = set(spec) - set(DISTRIBUTIONS) - {"scale"}
@@ -495,14 +628,25 @@ def _vary(key: str, spec: Any, source: str) -> Vary:
     return Vary(key, kind, (float(lo), float(hi)), relative)
 
 
-def _sampling(table: Mapping, vary: tuple[Vary, ...], source: str) -> tuple[str, int, int]:
+def _sampling(table: Mapping, vary: tuple[Vary, ...], source: str, cases: tuple = ()) -> tuple[str, int, int]:
     """(method, samples, seed) of [sampling]."""
-    method = table.get("method", "grid" if all(v.kind == "grid" for v in vary) else "lhs")
+    method = table.get("method", "cases" if cases else "grid" if all(v.kind == "grid" for v in vary) else "lhs")
     if method not in METHODS:
         raise StudyError(f"{source}: [sampling] method: unknown '{method}'; choose from {', '.join(METHODS)}")
     seed = table.get("seed", 0)
     if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
         raise StudyError(f"{source}: [sampling] seed must be an integer >= 0, got {seed!r}")
+    if (method == "cases") != bool(cases):
+        raise StudyError(f"{source}: [sampling] method: [[cases]] entries go with method = \"cases\" and it needs "
+                         f"them (method {method!r}, {len(cases)} cases)")
+    if method == "cases":
+        if vary:
+            raise StudyError(f"{source}: [vary] '{vary[0].key}': method \"cases\" lists its draws in [[cases]]; "
+                             "give the key there (or in [fixed])")
+        if "samples" in table:
+            raise StudyError(f"{source}: [sampling] samples: method \"cases\" runs the [[cases]] entries; leave "
+                             "samples out")
+        return method, len(cases), seed
     if method == "grid":
         bad = [v.key for v in vary if v.kind != "grid"]
         if bad:
@@ -520,28 +664,44 @@ def _sampling(table: Mapping, vary: tuple[Vary, ...], source: str) -> tuple[str,
     return method, samples, seed
 
 
-def _metrics(table: Mapping, source: str) -> tuple[tuple[str, ...], str]:
+def _metrics(table: Mapping, source: str, kind: str = "simulate") -> tuple[tuple[str, ...], str]:
     """(keep, rank) of [metrics]."""
-    keep = table.get("keep", list(METRICS))
+    metrics = _kind_metrics(kind)
+    keep = table.get("keep", list(metrics))
     if not isinstance(keep, list) or not keep:
-        raise StudyError(f"{source}: [metrics] keep must be a non-empty list of {', '.join(METRICS)}")
+        raise StudyError(f"{source}: [metrics] keep must be a non-empty list of {', '.join(metrics)}")
     for m in keep:
-        if m not in METRICS:
-            raise StudyError(f"{source}: [metrics] keep: unknown metric '{m}'; choose from {', '.join(METRICS)}")
-    columns = [c for m in METRICS if m in keep for c, _ in METRICS[m]]
+        if m not in metrics:
+            raise StudyError(f"{source}: [metrics] keep: unknown metric '{m}'"
+                             + (f" for kind \"{kind}\"" if kind != "simulate" else "")
+                             + f"; choose from {', '.join(metrics)}")
+    columns = [c for m in metrics if m in keep for c, _ in metrics[m]]
     rank = table.get("rank", columns[0])
     if rank not in columns:
         raise StudyError(f"{source}: [metrics] rank: '{rank}' is not a column of the kept metrics; "
                          f"choose from {', '.join(columns)}")
-    return tuple(m for m in METRICS if m in keep), rank
+    return tuple(m for m in metrics if m in keep), rank
 
 
 def _check_keys(study: Study) -> None:
-    """Every key and the ends of every range through the code that will use it, per plant."""
+    """Every key and the ends of every range (a normal's mean) through the code that will use it, per plant."""
+    entries = [(f"[vary] '{v.key}'", v.key, list(v.values[:1] if v.kind == "normal" else v.values), v.relative)
+               for v in study.vary]
+    entries += [(f"[fixed] '{k}'", k, [val], False) for k, val in study.fixed.items()]
+    entries += [(f"[[cases]] entry {i + 1} '{k}'", k, [val], False) for i, c in enumerate(study.cases)
+                for k, val in c.items() if k not in CASE_LABELS]
+    if study.kind != "simulate":
+        from .ff_compare import check_case
+
+        for where, key, values, _ in entries:
+            for value in values:
+                try:
+                    check_case(key.partition(":")[2], value)
+                except AvisError as exc:
+                    raise StudyError(f"{study.source}: {where}: {exc}") from None
+        return
     defaults = SimulationConfig()
     bases = {plant: _parameter_file(plant) for plant in study.plants}
-    entries = [(f"[vary] '{v.key}'", v.key, list(v.values), v.relative) for v in study.vary]
-    entries += [(f"[fixed] '{k}'", k, [val], False) for k, val in study.fixed.items()]
     for where, key, values, relative in entries:
         where = f"{study.source}: {where}"
         prefix, name = _split(key, where)
@@ -629,11 +789,127 @@ def _resolved(prefix: str, name: str, value: Any, relative: bool, base, defaults
     return value
 
 
+def study_tree(path: str | Path) -> dict:
+    """The TOML tree of a study file, for :func:`override` (read, not yet checked).
+
+    Parameters
+    ----------
+    path : str or Path
+        The study file.
+
+    Returns
+    -------
+    dict
+        Section -> table (``cases``: a list of tables).
+
+    Raises
+    ------
+    StudyError
+        The file cannot be read or is not TOML.
+    """
+    path = Path(path)
+    try:
+        return tomllib.loads(path.read_text())
+    except OSError as exc:
+        raise StudyError(f"{path}: cannot read the study file ({exc.strerror or exc})") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise StudyError(f"{path}: not valid TOML: {exc}") from None
+
+
+def _toml_value(value: Any) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, int):
+        return str(value)
+    if isinstance(value, float):
+        if not math.isfinite(value):
+            raise StudyError(f"a study value must be finite, got {value!r}")
+        return repr(value)
+    if isinstance(value, str):
+        return json.dumps(value)
+    if isinstance(value, (list, tuple)):
+        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
+    if isinstance(value, dict):
+        return "{ " + ", ".join(f"{json.dumps(str(k))} = {_toml_value(v)}" for k, v in value.items()) + " }"
+    raise StudyError(f"a study value must be a number, string, boolean, list or table, got {value!r}")
+
+
+def dump_study(tree: Mapping[str, Any], comment: str = "") -> str:
+    """The text of a study file from its tree (the inverse of :func:`study_tree` for the study sections).
+
+    Parameters
+    ----------
+    tree : mapping
+        Section -> table; ``cases``: a list of tables.
+    comment : str
+        Lines written first, each as a ``#`` comment (e.g. where the text came from).
+
+    Returns
+    -------
+    str
+        TOML: keys quoted where they need it, floats exact (``repr``).
+    """
+    import re
+
+    def key(k: Any) -> str:
+        return str(k) if re.fullmatch(r"[A-Za-z0-9_-]+", str(k)) else json.dumps(str(k))
+
+    lines = [f"# {line}".rstrip() for line in comment.splitlines()]
+    for section, table in tree.items():
+        if section == "cases":
+            for case in table:
+                lines += ["", "[[cases]]"] + [f"{key(k)} = {_toml_value(v)}" for k, v in case.items()]
+            continue
+        lines += ["", f"[{section}]"] + [f"{key(k)} = {_toml_value(v)}" for k, v in table.items()]
+    return "\n".join(lines).lstrip("\n") + "\n"
+
+
+def override(path: str | Path, changes: Mapping[str, Mapping[str, Any] | list], script: str = "") -> Study:
+    """A shipped study file with some of its keys replaced, as the :class:`Study` a script runs.
+
+    Parameters
+    ----------
+    path : str or Path
+        The study file.
+    changes : mapping
+        Section -> {key: value} to set in it (a value None removes the key); ``cases``: the list of
+        tables that replaces the file's.
+    script : str
+        Who changed it (the comment at the top of the study's text, which its folder records).
+
+    Returns
+    -------
+    Study
+        Parsed from the changed text; its ``source`` names the file and the script.
+
+    Raises
+    ------
+    StudyError
+        The file, or the study it becomes, is refused (:func:`parse_study`).
+    """
+    tree = study_tree(path)
+    for section, table in changes.items():
+        if section == "cases":
+            tree["cases"] = list(table)
+            continue
+        target = tree.setdefault(section, {})
+        for key, value in table.items():
+            if value is None:
+                target.pop(key, None)
+            else:
+                target[key] = value
+    tree = {k: v for k, v in tree.items() if v not in ({}, [])}
+    source = f"{path} (with the options of {script})" if script else str(path)
+    return parse_study(dump_study(tree, f"{path}, with the options of {script}" if script else str(path)), source)
+
+
 # ---------------------------------------------------------------------------------------------- expansion
 
 
 def _draws(study: Study) -> list[dict[str, Any]]:
     """The draws of the varied keys (key -> value, a factor where relative), in a fixed order."""
+    if study.method == "cases":
+        return [dict(c) for c in study.cases]
     if not study.vary:
         return [{}]
     if study.method == "grid":
@@ -665,7 +941,8 @@ def _plain(x: Any) -> Any:
     return x.item() if hasattr(x, "item") else x
 
 
-def run_id(config: SimulationConfig, plant_set: Mapping[str, Any], controller_set: Mapping[str, Any]) -> str:
+def run_id(config: SimulationConfig, plant_set: Mapping[str, Any], controller_set: Mapping[str, Any],
+           kind: str = "simulate", case: Mapping[str, Any] | None = None) -> str:
     """The stable id of a run: the SHA-256 of its resolved settings, 16 hex digits.
 
     Parameters
@@ -674,6 +951,10 @@ def run_id(config: SimulationConfig, plant_set: Mapping[str, Any], controller_se
         The run.
     plant_set, controller_set : mapping
         Changes to the plant's and the controller's parameter files.
+    kind : str
+        :data:`KINDS` (a ``simulate`` run's id is that of its settings alone, as before kinds existed).
+    case : mapping, optional
+        The ``case:`` settings of another kind.
 
     Returns
     -------
@@ -681,6 +962,8 @@ def run_id(config: SimulationConfig, plant_set: Mapping[str, Any], controller_se
     """
     settings = {"config": _jsonable(dataclasses.asdict(config)), "plant_set": _jsonable(dict(plant_set)),
                 "controller_set": _jsonable(dict(controller_set))}
+    if kind != "simulate":
+        settings.update(kind=kind, case=_jsonable(dict(case or {})))
     text = json.dumps(settings, sort_keys=True, separators=(",", ":"), allow_nan=True)
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
@@ -726,12 +1009,20 @@ def expand(study: Study) -> list[RunTask]:
             seen.add(task.run_id)
             where = f"{study.source}: run {scenario}/{plant}/seed {seed}, draw {sample} ({task.values})"
             try:
-                task.config.validate()
-                for changes in (task.plant_set, task.controller_set):
-                    if changes:
-                        bases[plant].with_values(changes)
+                if study.kind == "simulate":
+                    task.config.validate()
+                    for changes in (task.plant_set, task.controller_set):
+                        if changes:
+                            bases[plant].with_values(changes)
+                else:
+                    from .ff_compare import check_case
+
+                    for name, value in task.case.items():
+                        check_case(name, value)
             except AvisError as exc:
-                raise StudyError(f"{where}: {exc}") from None
+                if not draw:  # the same for every draw: the file is wrong
+                    raise StudyError(f"{where}: {exc}") from None
+                task = dataclasses.replace(task, refused=f"refused: {exc}")  # this draw: a failed row
             tasks.append(task)
     return tasks
 
@@ -742,7 +1033,18 @@ def _task(study: Study, sample: int, draw: Mapping[str, Any], scenario: str, pla
     sets: dict[str, dict[str, Any]] = {"plant": {}, "controller": {}, "tuning": {}, "config": {}}
     values: dict[str, Any] = {}
     relative = {v.key: v.relative for v in study.vary}
+    if study.kind != "simulate":
+        case = {key.partition(":")[2]: value for key, value in {**study.fixed, **draw}.items()
+                if key not in CASE_LABELS}
+        values = {k: v for k, v in draw.items()}
+        config = SimulationConfig(seed=seed, duration=study.duration, settle_s=study.settle)
+        rid = run_id(config, {}, {}, study.kind, case)
+        return RunTask(run_id=rid, sample=sample, config=config, plant_set={}, controller_set={}, values=values,
+                       metrics=study.metrics, kind=study.kind, case=case)
     for key, value in {**study.fixed, **draw}.items():
+        if key in CASE_LABELS:
+            values[key] = value
+            continue
         prefix, name = _split(key, study.source)
         column = f"{key}/nominal" if relative.get(key) else key
         if prefix == "config" and name in ADAPTIVE_ONLY and scenario != "adaptive":
@@ -791,10 +1093,26 @@ def run_task(task: RunTask, log_dir: str | None = None) -> dict[str, Any]:
 
     start = time.perf_counter()
     c = task.config
-    row: dict[str, Any] = {"run_id": task.run_id, "scenario": c.scenario, "plant": c.plant, "seed": c.seed,
+    row: dict[str, Any] = {"run_id": task.run_id, "scenario": task.scenario, "plant": c.plant, "seed": c.seed,
                            "sample": task.sample, **task.values}
-    columns = [col for m in METRICS if m in task.metrics for col, _ in METRICS[m]]
+    table = _kind_metrics(task.kind)
+    columns = [col for m in table if m in task.metrics for col, _ in table[m]]
     row.update({col: float("nan") for col in columns})
+    if task.refused:
+        row.update(status="failed", error=task.refused, wall_s=0.0)
+        return row
+    if task.kind != "simulate":
+        from .ff_compare import run_case_task
+
+        try:
+            row.update(run_case_task(task.case, c.duration, c.settle_s or 0.0, task.metrics, log_dir))
+            row.update(status="ok", error="")
+        except KeyboardInterrupt:
+            raise
+        except Exception as exc:  # a failed run is a row of the table; the study goes on
+            row.update(status="failed", error=f"{type(exc).__name__}: {exc}")
+        row["wall_s"] = time.perf_counter() - start
+        return row
     try:
         plant_params, controller_params = task.spec().parameters()
         with tempfile.TemporaryDirectory(prefix="avis-study-") as tmp:
@@ -933,7 +1251,7 @@ def assemble_table(out: str | Path, study: Study | None = None):
     tasks = expand(study)
     rows = _rows(out / "runs")
     ordered = [rows[t.run_id] for t in tasks if t.run_id in rows]
-    values = list(dict.fromkeys(v.column for v in study.vary))
+    values = study.value_columns
     columns = ["run_id", "scenario", "plant", "seed", "sample", *values, *study.columns, "status", "error", "wall_s"]
     table = pd.DataFrame(ordered, columns=columns)
     for col in values + study.columns + ["wall_s"]:
@@ -1012,7 +1330,8 @@ def _prepare(study: Study, out: Path) -> dict:
 def run_study(study: Study, out: str | Path, *, client=None, scheduler: str | None = None,
               workers: int | None = None, keep_logs: int = 0, serial: bool = False, retries: int = 2,
               stop_after: int | None = None, on_row: Callable[[dict], None] | None = None,
-              handle_signals: bool = False, progress: bool | None = None) -> StudyOutcome:
+              handle_signals: bool = False, progress: bool | None = None,
+              log_folder: Callable[[RunTask], Path] | None = None) -> StudyOutcome:
     """Run a study's missing runs on Dask and write ``results.parquet`` and ``provenance.json`` into ``out``.
 
     Each finished run's row is written at once as ``out/runs/<id>.json`` (temporary file and rename);
@@ -1049,6 +1368,9 @@ def run_study(study: Study, out: str | Path, *, client=None, scheduler: str | No
         SIGINT and SIGTERM stop submitting, cancel what is pending and write the table (main thread only).
     progress : bool, optional
         A progress bar on standard error (default: when it is a terminal).
+    log_folder : callable, optional
+        With ``keep_logs = "all"``: the folder of each run's log (default ``out/logs/<id>``), e.g. a
+        script's ``out/<scenario>``; it must be new or hold only an earlier attempt of that run.
 
     Returns
     -------
@@ -1064,6 +1386,15 @@ def run_study(study: Study, out: str | Path, *, client=None, scheduler: str | No
     out = Path(out)
     tasks = expand(study)
     prov = _prepare(study, out)
+    if study.keep_all_logs:
+        folder = log_folder or (lambda t: out / "logs" / t.run_id)
+        log_dirs = {t.run_id: str(Path(folder(t)).absolute()) for t in tasks}
+        if len(set(log_dirs.values())) != len(log_dirs):
+            raise StudyError(f"{study.source}: two runs of the study would keep their logs in one folder")
+        for d in log_dirs.values():
+            Path(d).parent.mkdir(parents=True, exist_ok=True)
+    else:
+        log_dirs = {}
     runs = out / "runs"
     done = set(_rows(runs))
     todo = [t for t in tasks if t.run_id not in done]
@@ -1105,15 +1436,18 @@ def run_study(study: Study, out: str | Path, *, client=None, scheduler: str | No
                 for task in todo:
                     if stop_after is not None and outcome.computed >= stop_after:
                         break
-                    record(run_task(task))
+                    outcome.running = task
+                    record(run_task(task, log_dirs.get(task.run_id)))
+                outcome.running = None
             elif todo:
-                _run_on(client, todo, record, retries, stop_after, lambda: outcome.computed)
+                _run_on(client, todo, record, retries, stop_after, lambda: outcome.computed, log_dirs)
             if bar is not None:
                 bar.close()
             if keep_logs and (stop_after is None or outcome.computed < stop_after):
-                outcome.logs = _keep_logs(client, out, tasks, study.rank, keep_logs, serial)
-        except KeyboardInterrupt:
+                outcome.logs = _keep_logs(client, out, tasks, study.rank, keep_logs, serial, log_dirs)
+        except KeyboardInterrupt as exc:
             outcome.signal = (stop.name if stop is not None and stop.name else "SIGINT")
+            outcome.detail = str(exc.args[0]) if exc.args else ""
         finally:
             if bar is not None:
                 bar.close()
@@ -1189,7 +1523,7 @@ def _close(client) -> None:
 
 
 def _run_on(client, todo: list[RunTask], record: Callable[[dict], None], retries: int,
-            stop_after: int | None, computed: Callable[[], int]) -> None:
+            stop_after: int | None, computed: Callable[[], int], log_dirs: Mapping[str, str] | None = None) -> None:
     """Submit the runs in a window (a few per worker), record each row as it finishes."""
     from distributed import as_completed
 
@@ -1201,7 +1535,8 @@ def _run_on(client, todo: list[RunTask], record: Callable[[dict], None], retries
     by_key: dict[str, tuple[RunTask, Any]] = {}
 
     def submit(task: RunTask):
-        fut = client.submit(run_task, task, key=f"avis-run-{task.run_id}-{session}", retries=retries, pure=False)
+        fut = client.submit(run_task, task, (log_dirs or {}).get(task.run_id),
+                            key=f"avis-run-{task.run_id}-{session}", retries=retries, pure=False)
         by_key[fut.key] = (task, fut)
         return fut
 
@@ -1212,7 +1547,7 @@ def _run_on(client, todo: list[RunTask], record: Callable[[dict], None], retries
             try:
                 row = fut.result()
             except Exception as exc:  # noqa: BLE001 - a worker that kept dying (KilledWorker) or a lost task
-                row = {"run_id": task.run_id, "scenario": task.config.scenario, "plant": task.config.plant,
+                row = {"run_id": task.run_id, "scenario": task.scenario, "plant": task.config.plant,
                        "seed": task.config.seed, "sample": task.sample, **task.values, "status": "failed",
                        "error": f"{type(exc).__name__}: {exc}", "wall_s": math.nan}
             record(row)
@@ -1228,13 +1563,17 @@ def _run_on(client, todo: list[RunTask], record: Callable[[dict], None], retries
             client.cancel(left)
 
 
-def _keep_logs(client, out: Path, tasks: list[RunTask], rank: str, k: int, serial: bool) -> list[Path]:
-    """Rerun the ``k`` ok runs largest in ``rank`` with their logs kept in ``out/logs/<id>``."""
+def _keep_logs(client, out: Path, tasks: list[RunTask], rank: str, k: int, serial: bool,
+               log_dirs: Mapping[str, str] | None = None) -> list[Path]:
+    """Rerun the ``k`` ok runs largest in ``rank`` with their logs kept in ``out/logs/<id>`` (with every log
+    kept already, ``log_dirs``: their folders, no rerun)."""
     rows = _rows(out / "runs")
     ok = [(rows[t.run_id].get(rank, math.nan), t) for t in tasks if t.run_id in rows
           and rows[t.run_id]["status"] == "ok"]
     ok = [(v, t) for v, t in ok if v == v]
     worst = [t for _, t in sorted(ok, key=lambda p: -p[0])[:k]]
+    if log_dirs:
+        return [Path(log_dirs[t.run_id]) for t in worst]
     dirs = [(out / "logs" / t.run_id).absolute() for t in worst]
     for d in dirs:
         d.parent.mkdir(parents=True, exist_ok=True)
@@ -1262,15 +1601,16 @@ def spearman_table(table, study: Study):
     Returns
     -------
     pandas.DataFrame
-        Columns ``scenario``, ``plant``, ``metric``, ``parameter``, ``rho``, ``p``, ``n``: over the ok runs
-        of that scenario and plant with both values finite (:func:`scipy.stats.spearmanr`); rho NaN where
-        either is constant or fewer than 3 runs.
+        Columns ``scenario``, ``plant``, ``metric``, ``parameter``, ``rho``, ``p``, ``p_holm``, ``n``: over
+        the ok runs of that scenario and plant with both values finite (:func:`scipy.stats.spearmanr`); rho
+        NaN where either is constant or fewer than 3 runs.  ``p`` is each test's own p-value, not corrected
+        for the many tested together; ``p_holm`` is Holm's step-down adjustment (:func:`holm`) over the
+        tests of one scenario and plant (every metric and drawn value).
     """
     import pandas as pd
     from scipy.stats import spearmanr
 
-    params = [c for c in dict.fromkeys(v.column for v in study.vary)
-              if c in table and pd.api.types.is_numeric_dtype(table[c])]
+    params = [c for c in study.value_columns if c in table and pd.api.types.is_numeric_dtype(table[c])]
     out = []
     ok = table[table["status"] == "ok"]
     for (scenario, plant), g in ok.groupby(["scenario", "plant"], sort=False):
@@ -1284,7 +1624,37 @@ def spearman_table(table, study: Study):
                     rho, pv = float(res.statistic), float(res.pvalue)
                 out.append({"scenario": scenario, "plant": plant, "metric": metric, "parameter": p, "rho": rho,
                             "p": pv, "n": int(m.sum())})
-    return pd.DataFrame(out, columns=["scenario", "plant", "metric", "parameter", "rho", "p", "n"])
+    sens = pd.DataFrame(out, columns=["scenario", "plant", "metric", "parameter", "rho", "p", "n"])
+    sens.insert(6, "p_holm", np.nan)
+    for _, g in sens.groupby(["scenario", "plant"], sort=False):
+        sens.loc[g.index, "p_holm"] = holm(g["p"].to_numpy(float))
+    return sens
+
+
+def holm(p: Sequence[float]) -> np.ndarray:
+    """Holm's step-down adjustment of p-values for testing them together (family-wise error rate).
+
+    Parameters
+    ----------
+    p : sequence of float
+        The tests' p-values [1]; NaN entries (no test) are left NaN and not counted.
+
+    Returns
+    -------
+    ndarray
+        The adjusted p-values [1]: the i-th smallest of m becomes max over j <= i of (m - j + 1) p_(j),
+        at most 1.
+    """
+    p = np.asarray(p, float)
+    out = np.full(p.shape, np.nan)
+    idx = np.flatnonzero(np.isfinite(p))
+    if not len(idx):
+        return out
+    order = idx[np.argsort(p[idx], kind="stable")]
+    m = len(order)
+    adjusted = np.maximum.accumulate((m - np.arange(m)) * p[order])
+    out[order] = np.minimum(adjusted, 1.0)
+    return out
 
 
 def rerun_command(task: RunTask, config_file: str | Path | None = None, out: str = "out/rerun") -> list[str]:
@@ -1385,7 +1755,8 @@ def write_report(out: str | Path, worst: int = 5, by: str | None = None) -> Path
              f"{', '.join(study.plants)}; seeds {', '.join(map(str, study.seeds))}; {study.duration:g} s each"
              + (f", figures from t = {study.settle:g} s" if study.settle is not None else "") + ".",
              f"Sampling: {study.method}, {len(_draws(study))} draws (seed {study.sampling_seed}); varied: "
-             + (", ".join(f"`{v.key}` ({_describe_vary(v)})" for v in study.vary) or "nothing") + ".",
+             + (", ".join(f"`{v.key}` ({_describe_vary(v)})" for v in study.vary)
+                or ", ".join(f"`{c}`" for c in study.value_columns) or "nothing") + ".",
              f"Git revision {prov.get('git_revision', '?')}; study file {prov.get('study_file', '?')}.", ""]
     figures = _distribution_figures(table, study, out)
     lines += ["## Distributions", "", "Each box: quartiles and median of the ok runs of one scenario and plant, "
@@ -1394,7 +1765,9 @@ def write_report(out: str | Path, worst: int = 5, by: str | None = None) -> Path
     sens = spearman_table(table, study)
     sens.to_csv(out / "sensitivity.csv", index=False)
     lines += ["## Sensitivity", "", "Spearman rank correlation of each metric with each drawn value over the ok "
-              "runs of one scenario and plant (`sensitivity.csv` has the p-values).", ""]
+              "runs of one scenario and plant. `sensitivity.csv` has the p-values: `p` is each test's own, not "
+              "corrected for the many correlations tested together (at 5 %, one in twenty of those without an "
+              "effect looks significant); `p_holm` is Holm-adjusted over the tests of one scenario and plant.", ""]
     if len(sens) and sens["rho"].notna().any():
         fig = _sensitivity_figure(sens, out)
         lines += [f"![sensitivity]({fig.name})", "", _sensitivity_markdown(sens), ""]
@@ -1431,13 +1804,14 @@ def _distribution_figures(table, study: Study, out: Path) -> list[Path]:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    units = _units(study.kind)
     ok = table[table.status == "ok"]
     groups = [(s, p) for s in study.scenarios for p in study.plants
               if ((ok.scenario == s) & (ok.plant == p)).any()]
     families: dict[str, list[str]] = {}
     for m in study.metrics:
         cols = [c for c, _ in METRICS[m] if c in ok and np.isfinite(ok[c].to_numpy(float)).any()]
-        families.setdefault(FAMILIES[m], []).extend(cols)
+        families.setdefault(FAMILIES.get(m, m.replace("_", " ")), []).extend(cols)
     paths = []
     rng = np.random.default_rng(0)
     for title, cols in families.items():
@@ -1463,7 +1837,7 @@ def _distribution_figures(table, study: Study, out: Path) -> list[Path]:
             ax.set_xticks(range(len(groups)), [f"{s}\n{p}" for s, p in groups], fontsize=8)
             ax.set_xlim(-0.6, len(groups) - 0.4)
             ax.set_title(col, fontsize=9)
-            ax.set_ylabel(f"[{UNITS.get(col, '')}]")
+            ax.set_ylabel(f"[{units.get(col, '')}]")
             ax.grid(True, axis="y", alpha=0.3)
         for ax in list(axes.flat)[len(cols):]:
             ax.set_visible(False)
@@ -1538,16 +1912,18 @@ def _worst_section(table, study: Study, out: Path, k: int, by: str) -> list[str]
 
     ok = table[(table.status == "ok") & np.isfinite(table[by].to_numpy(float))]
     top = ok.sort_values(by, ascending=False).head(k)
-    lines = [f"## Worst {len(top)} runs by {by} [{UNITS.get(by, '')}]", ""]
+    lines = [f"## Worst {len(top)} runs by {by} [{_units(study.kind).get(by, '')}]", ""]
     if not len(top):
         return lines + ["No ok run has this metric.", ""]
     tasks = {t.run_id: t for t in expand(study)}
-    values = list(dict.fromkeys(v.column for v in study.vary))
+    values = study.value_columns
     lines += ["| run id | scenario | plant | seed | " + " | ".join(f"`{v}`" for v in values) + f" | {by} |",
               "|---|---|---|---|" + "---|" * (len(values) + 1)]
     for row in top.to_dict("records"):
         lines.append(f"| {row['run_id']} | {row['scenario']} | {row['plant']} | {row['seed']} | "
                      + " | ".join(_fmt(row[v]) for v in values) + f" | {row[by]:.4g} |")
+    if study.kind != "simulate":
+        return lines + ["", f"(a {study.kind} run is not an avis simulate run: rerun it with its study)", ""]
     lines += ["", "Rerun one alone (the run configuration file holds every setting; the options form is the same run):",
               ""]
     (out / "worst").mkdir(exist_ok=True)
@@ -1565,6 +1941,82 @@ def _fmt(x: Any) -> str:
     if isinstance(x, float):
         return "n/a" if x != x else f"{x:.4g}"
     return str(x)
+
+
+# ---------------------------------------------------------------------------------------------- scripts
+
+
+def add_run_options(parser: argparse.ArgumentParser) -> None:
+    """The options by which a script that runs a study chooses where its runs go: ``--serial`` (the default),
+    ``--workers N`` (a LocalCluster of N processes), ``--scheduler ADDRESS`` (a running Dask scheduler).
+
+    Parameters
+    ----------
+    parser : argparse.ArgumentParser
+        The script's parser.
+    """
+    g = parser.add_argument_group("where the runs go (avis_mb.app.study)")
+    g.add_argument("--serial", action="store_true",
+                   help="run the study's runs in this process one after the other (the default, unless "
+                        "--workers or --scheduler is given)")
+    g.add_argument("--workers", type=int, default=None, metavar="N",
+                   help="run them in parallel on a Dask LocalCluster of N processes, one thread each")
+    g.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                   help="run them on a running Dask scheduler (tcp://host:8786); the workers must see --out")
+
+
+def run_options(args: argparse.Namespace, name: str) -> dict[str, Any]:
+    """:func:`run_study`'s keywords from :func:`add_run_options`'s options.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        The parsed options.
+    name : str
+        The script, for the messages.
+
+    Returns
+    -------
+    dict
+        ``serial``, ``workers``, ``scheduler``.
+
+    Raises
+    ------
+    StudyError
+        ``--workers`` below 1, or ``--serial`` with ``--workers`` or ``--scheduler``.
+    """
+    if args.workers is not None and args.workers < 1:
+        raise StudyError(f"--workers must be >= 1, got {args.workers}")
+    parallel = args.workers is not None or args.scheduler is not None
+    if args.serial and parallel:
+        raise StudyError("--serial runs in this process: leave out --workers and --scheduler, or --serial")
+    return {"serial": not parallel, "workers": args.workers, "scheduler": args.scheduler}
+
+
+def remove_if_empty(out: str | Path) -> bool:
+    """Remove a study folder that holds no finished run (only its ``provenance.json``, the empty ``runs/``
+    and a ``results.parquet`` without rows): what a script leaves when a signal stops its first run.
+
+    Parameters
+    ----------
+    out : str or Path
+        The study folder.
+
+    Returns
+    -------
+    bool
+        Whether it was removed (a folder with a row, or any other file, is kept).
+    """
+    out = Path(out)
+    if not out.is_dir() or _rows(out / "runs") or any((out / "runs").iterdir()):
+        return False
+    if {p.name for p in out.iterdir()} - {"provenance.json", "runs", "results.parquet"}:
+        return False
+    for name in ("provenance.json", "results.parquet"):
+        (out / name).unlink(missing_ok=True)
+    (out / "runs").rmdir()
+    out.rmdir()
+    return True
 
 
 # ---------------------------------------------------------------------------------------------- the CLI
