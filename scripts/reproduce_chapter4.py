@@ -14,28 +14,35 @@ adaptation converged, not across its switch-on (at 1 s, from 10 % of nominal, wh
 is microns): over the last quarter of the run (15-20 s of the default 20 s), not before
 switch-on + ``--settle``, or from ``--adapted-from`` (see ``avis_mb.app.analysis.measurement_window``).
 
+The runs are the study ``scripts/studies/chapter4.toml`` with this call's options written into it,
+run through ``avis_mb.app.study`` into ``OUT/study`` (``runs/<id>.json``, ``results.parquet``,
+``provenance.json``) with each run's log in ``OUT/<scenario>``: in this process one after the other
+(the default, ``--serial``) or in parallel on a Dask cluster (``--workers N``, ``--scheduler ADDRESS``);
+the tables and figures are then written from those logs (``avis_mb.app.reports.chapter4_report``).
+
 An ``--out`` that already holds files and an unknown scenario name are refused before any run
-(exit status 2).  Ctrl-C or SIGTERM stops the study at the next sample: the interrupted run keeps
+(exit status 2).  A run that fails is reported (its error on standard error) and left out of the
+tables (exit status 1).  Ctrl-C or SIGTERM stops the study at the next sample: the interrupted run keeps
 its rows and summary (marked interrupted), the tables and figures hold the runs that completed
 and say which one was left out, and the exit status is 130 or 143.
 
-    python scripts/reproduce_chapter4.py --out out/chapter4 [--duration 20] [--scenarios passive,fb,fb+ff-linear]
+    python scripts/reproduce_chapter4.py --out out/chapter4 [--duration 20] [--scenarios passive,fb,fb+ff-linear] [--workers 2]
 """
 
 from __future__ import annotations
 
 import argparse
-import csv
 import math
 import sys
 from pathlib import Path
 
-from avis_mb.app.analysis import (HARMONICS, harmonic_table, measurement_window, plot_chapter4, run_signals,
-                                  stage_error_stats)
-from avis_mb.app.cli import StopSignals
-from avis_mb.app.scenarios import SCENARIOS, SimulationConfig, simulate
-from avis_mb.io.runlog import log_fs_hz, read_log
+from avis_mb.app import study as st
+from avis_mb.app.reports import chapter4_report, stopped_note
+from avis_mb.app.scenarios import SCENARIOS
+from avis_mb.io.runlog import StorageError, read_log
 from avis_mb.model.errors import AvisError
+
+STUDY = Path(__file__).resolve().parent / "studies" / "chapter4.toml"
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -57,7 +64,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--adapted-from", type=float, default=None, metavar="S",
                         help="measure the adaptive run from S seconds on (default: its last quarter, not before "
                              "switch-on + --settle)")
-    parser.add_argument("--quiet", action="store_true", help="no progress bar (default: one while a run simulates)")
+    parser.add_argument("--quiet", action="store_true", help="no progress bar (default: one over the runs)")
+    st.add_run_options(parser)
     args = parser.parse_args(argv)
     names = [s.strip() for s in args.scenarios.split(",") if s.strip()]
     unknown = [n for n in names if n not in SCENARIOS]
@@ -78,61 +86,40 @@ def main(argv: list[str] | None = None) -> int:
         print(f"reproduce_chapter4: error: --out {args.out} already holds files; name a new or empty folder",
               file=sys.stderr)
         return 2
-    logs = {}
-    stopped = None
-    with StopSignals() as stop:
-        for name in names:
-            cfg = SimulationConfig(scenario=name, duration=args.duration, seed=args.seed, floor_level=args.floor,
-                                   floor_prediction=not args.no_floor_prediction)
-            try:
-                summary = simulate(cfg, args.out / name, progress=not args.quiet)
-            except AvisError as exc:
-                print(f"reproduce_chapter4: error: {name}: {exc}", file=sys.stderr)
-                return 2
-            if summary["interrupted"]:  # the study stops here; the truncated run stays out of the tables
-                stopped = name
-                break
-            logs[name] = read_log(args.out / name / "run.h5")
+    try:
+        options = st.run_options(args, "reproduce_chapter4")
+        study = st.override(STUDY, {"study": {"scenarios": names, "duration": args.duration, "seeds": [args.seed]},
+                                    "fixed": {"config:floor_level": args.floor,
+                                              "config:floor_prediction": not args.no_floor_prediction}},
+                            "scripts/reproduce_chapter4.py")
+        outcome = st.run_study(study, args.out / "study", handle_signals=True, progress=not args.quiet,
+                               log_folder=lambda task: args.out / task.config.scenario, **options)
+    except AvisError as exc:
+        print(f"reproduce_chapter4: error: {exc}", file=sys.stderr)
+        return 1 if isinstance(exc, StorageError) else 2
+    import pandas as pd
+
+    table = pd.read_parquet(outcome.table)
+    status = dict(zip(table.scenario, table.status))
+    for r in table[table.status != "ok"].itertuples():
+        print(f"reproduce_chapter4: error: {r.scenario}: {r.error}", file=sys.stderr)
+    logs = {name: read_log(args.out / name / "run.h5") for name in names if status.get(name) == "ok"}
+    note = ""
+    if outcome.signal is not None:
+        left = [n for n in names if n not in status]
+        stopped = outcome.running.config.scenario if outcome.running is not None else left[0]
+        note = stopped_note(outcome.signal, stopped, [n for n in left if n != stopped], str(args.out / stopped))
+        if not logs:
+            print(f"reproduce_chapter4: INTERRUPTED by {outcome.signal} in the first run ({stopped}); no table "
+                  f"written (its rows are in {args.out / stopped})", file=sys.stderr)
+            return outcome.status
     if not logs:
-        print(f"reproduce_chapter4: INTERRUPTED by {stop.name or 'SIGINT'} in the first run ({stopped}); no table "
-              f"written (its rows are in {args.out / stopped})", file=sys.stderr)
-        return stop.status
-    windows = {name: measurement_window(log, args.settle, args.adapted_from) for name, log in logs.items()}
-    text, rows = harmonic_table(logs, windows=windows)
-    if "passive" in logs:
-        ref = next(r for r in rows if r[0] == "passive")
-        text += ("\n\nReduction against passive (passive PSD / run PSD at each harmonic, each over its window) [1]:"
-                 "\n\n| run | " + " | ".join(f"h{k}" for k in HARMONICS) + " |\n| --- |" + " --- |" * len(HARMONICS))
-        for row in rows:
-            text += f"\n| {row[0]} | " + " | ".join(f"{p / v:.3g}" for p, v in zip(ref[1:], row[1:])) + " |"
-    errors = {}
-    for name, log in logs.items():
-        e = run_signals(log)["stage_error"]
-        errors[name] = stage_error_stats(e, windows[name][0]) if e is not None else (float("nan"), float("nan"))
-    text += ("\n\nStage error r - dx_m over each run's window (the true displacement of the plant):\n\n"
-             "| run | window | RMS [nm] | largest [nm] |\n| --- | --- | --- | --- |")
-    for name, (rms, peak) in errors.items():
-        text += f"\n| {name} | {windows[name][1]} | {rms * 1e9:.3g} | {peak * 1e9:.3g} |"
-    if stopped is not None:
-        text += (f"\n\nINTERRUPTED by {stop.name or 'SIGINT'} during '{stopped}': that run (its rows are in "
-                 f"{args.out / stopped}, marked interrupted) and the ones after it "
-                 f"({', '.join(names[names.index(stopped) + 1:]) or 'none'}) are not in this table.")
-    (args.out / "table_4_1.md").write_text(text + "\n")
-    fs = {name: log_fs_hz(log) for name, log in logs.items()}
-    with open(args.out / "table_4_1.csv", "w", newline="") as fh:
-        w = csv.writer(fh)
-        w.writerow(["run", "window_from [s]", "window_to [s]",
-                    *[f"psd_a_i_x_h{k} [(m/s^2)^2/Hz]" for k in HARMONICS],
-                    "stage_error_rms [nm]", "stage_error_max [nm]"])
-        for row in rows:
-            log, start = logs[row[0]], windows[row[0]][0]
-            rms, peak = errors[row[0]]
-            w.writerow([row[0], f"{start / fs[row[0]]:g}", f"{len(log['t']) / fs[row[0]]:g}", *row[1:],
-                        rms * 1e9, peak * 1e9])
-    paths = plot_chapter4(logs, args.out, args.settle, windows)
+        print("reproduce_chapter4: error: no run finished; no table written", file=sys.stderr)
+        return 1
+    text, paths = chapter4_report(logs, args.out, args.settle, args.adapted_from, note)
     print(text)
     print("\nfigures: " + ", ".join(str(p) for p in paths))
-    return stop.status if stopped is not None else 0
+    return outcome.status
 
 
 if __name__ == "__main__":

@@ -1,0 +1,139 @@
+"""The study module's run kinds, logs, cases and the thesis studies converted to it (quick, serial path)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from avis_mb.app import study as st
+
+ROOT = Path(__file__).resolve().parents[1]
+STUDIES = ROOT / "scripts" / "studies"
+
+TINY_FF = """
+[study]
+name = "ff"
+kind = "compare_ff"
+duration = 0.1
+settle = 0.02
+keep_logs = "all"
+[sampling]
+method = "cases"
+[[cases]]
+label = "tilt 1e-06 rad"
+group = "tilt"
+"case:tilt_rad" = 1e-6
+[[cases]]
+label = "delay 1 samples"
+group = "delay"
+"case:delay_samples" = 1
+"""
+
+
+def test_a_compare_ff_study_runs_its_cases_keeps_their_residuals_and_resumes(tmp_path):
+    from avis_mb.app.ff_compare import FORMS, Case, pair_with_nonlinear, results_from_table, run_case
+
+    study = st.parse_study(TINY_FF, "tiny.toml")
+    first = st.run_study(study, tmp_path / "s", serial=True, stop_after=1)
+    assert (first.computed, first.missing) == (1, 1)
+    again = st.run_study(study, tmp_path / "s", serial=True)
+    assert (again.skipped, again.computed, again.failed, again.missing) == (1, 1, 0, 0)  # nothing recomputed
+    table = pd.read_parquet(again.table)
+    assert list(table.label) == ["tilt 1e-06 rad", "delay 1 samples"] and set(table.scenario) == {"compare_ff"}
+    results = results_from_table(table)
+    # the study's row is the script's old loop, run here directly
+    case = Case("delay", 1, delay_samples=1)
+    direct = [run_case(case, f, 0.1, 0.02) for f in FORMS]
+    pair_with_nonlinear(direct)
+    for r, d in zip(results[3:], direct):
+        np.testing.assert_allclose(r.rms, d.rms, rtol=1e-12)
+        np.testing.assert_allclose(r.diff_rms, d.diff_rms, rtol=1e-12, atol=1e-300)
+    kept = np.load(tmp_path / "s" / "logs" / table.run_id[1] / "residual.npz")
+    np.testing.assert_allclose(kept["linear"], direct[0].signal)
+
+
+def test_the_shipped_studies_parse_and_expand_to_the_scripts_runs():
+    from avis_mb.app.scenarios import SimulationConfig
+
+    ch4 = st.read_study(STUDIES / "chapter4.toml")
+    assert ch4.keep_all_logs and [t.config.scenario for t in st.expand(ch4)] == list(ch4.scenarios)
+    assert st.expand(ch4)[1].config == SimulationConfig(scenario="fb", duration=20.0, seed=0)
+    laws = st.read_study(STUDIES / "adaptation_laws.toml")
+    assert [t.config.adapt_law for t in st.expand(laws)] == ["fekf", "ferls", "felms"]
+    ff = st.read_study(STUDIES / "compare_ff.toml")
+    assert ff.kind == "compare_ff" and len(st.expand(ff)) == 15
+    sub = st.override(STUDIES / "adaptation_laws.toml", {"vary": {"config:adapt_law": {"grid": ["fekf"]}},
+                                                         "study": {"duration": 3.0}, "fixed": {"stage.mass": 0.2}},
+                      "a test")
+    (task,) = st.expand(sub)
+    assert task.plant_set == {"stage.mass": 0.2} and task.config.duration == 3.0 and "a test" in sub.source
+    assert st.parse_study(sub.text).text == sub.text  # the text a folder records reads back as the same study
+
+
+@pytest.mark.parametrize("old, new, named", [
+    ('keep_logs = "all"', 'keep_logs = "worst"', ["tiny.toml", "keep_logs", "'worst'", "all"]),
+    ('kind = "compare_ff"', 'kind = "bench"', ["tiny.toml", "kind", "'bench'", "compare_ff"]),
+    ('kind = "compare_ff"', 'kind = "compare_ff"\nscenarios = ["fb"]', ["tiny.toml", "scenarios", "leave"]),
+    ('"case:tilt_rad" = 1e-6', '"stage.mass" = 0.2', ["tiny.toml", "[[cases]] entry 1", "case:KEY"]),
+    ('"case:tilt_rad" = 1e-6', '"case:tilt" = 1e-6', ["tiny.toml", "entry 1", "'tilt'", "tilt_rad"]),
+    ('"case:delay_samples" = 1', '"case:delay_samples" = -1', ["tiny.toml", "entry 2", "delay_samples", ">= 0"]),
+    ('method = "cases"', 'method = "lhs"', ["tiny.toml", "[sampling] method", "cases"]),
+])
+def test_bad_kind_log_and_case_keys_are_refused_naming_file_and_key(old, new, named):
+    with pytest.raises(st.StudyError) as exc:
+        st.parse_study(TINY_FF.replace(old, new), "tiny.toml")
+    assert all(n in str(exc.value) for n in named), str(exc.value)
+
+
+def test_a_normal_draw_the_plant_refuses_is_a_failed_row_not_a_refused_study():
+    text = """
+[study]
+scenarios = ["passive"]
+duration = 0.1
+[vary]
+"stage.mass" = { normal = [0.05, 0.1] }
+[sampling]
+method = "random"
+samples = 6
+seed = 1
+"""
+    tasks = st.expand(st.parse_study(text, "normal.toml"))
+    refused = [t for t in tasks if t.refused]
+    assert refused and len(refused) < len(tasks)
+    assert all(t.values["stage.mass"] <= 0 for t in refused)
+    row = st.run_task(refused[0])
+    assert row["status"] == "failed" and "refused" in row["error"] and "stage.mass" in row["error"]
+
+
+def test_holm_adjusts_in_step_down_order_and_keeps_nan():
+    p = [0.01, np.nan, 0.04, 0.03, 0.5]
+    np.testing.assert_allclose(st.holm(p), [0.04, np.nan, 0.09, 0.09, 0.5])
+
+
+def test_reproduce_chapter4_runs_its_study_and_keeps_its_layout(tmp_path, run_script):
+    out = tmp_path / "ch4"
+    res = run_script("scripts/reproduce_chapter4.py", "--out", out, "--duration", "0.4", "--scenarios", "passive",
+                     "--quiet")
+    assert res.returncode == 0, res.stderr
+    assert (out / "passive" / "run.h5").exists() and (out / "passive" / "summary.json").exists()
+    rows = (out / "table_4_1.csv").read_text().splitlines()
+    assert rows[1].startswith("passive,0,0.4,")  # a run not twice --settle long: measured whole
+    table = pd.read_parquet(out / "study" / "results.parquet")
+    assert list(table.scenario) == ["passive"] and list(table.status) == ["ok"]
+    prov = json.loads((out / "study" / "provenance.json").read_text())
+    assert "scripts/reproduce_chapter4.py" in prov["study_text"] and "duration = 0.4" in prov["study_text"]
+
+
+@pytest.mark.slow
+def test_reproduce_adaptation_laws_on_the_cluster_equals_the_serial_path(tmp_path, run_script):
+    args = ["--duration", "0.5", "--start", "0.32", "--laws", "--quiet"]
+    serial = run_script("scripts/reproduce_adaptation.py", "--out", tmp_path / "a", *args)
+    cluster = run_script("scripts/reproduce_adaptation.py", "--out", tmp_path / "b", *args, "--workers", "2")
+    assert serial.returncode == 0 and cluster.returncode == 0, (serial.stderr, cluster.stderr)
+    assert (tmp_path / "a" / "laws.md").read_text() == (tmp_path / "b" / "laws.md").read_text()
+    assert (tmp_path / "a" / "final_errors.md").read_text() == (tmp_path / "b" / "final_errors.md").read_text()
+    assert (tmp_path / "a" / "run.h5").stat().st_size > 1000 and (tmp_path / "a" / "felms" / "run.h5").exists()
