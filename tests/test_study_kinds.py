@@ -137,3 +137,12 @@ def test_reproduce_adaptation_laws_on_the_cluster_equals_the_serial_path(tmp_pat
     assert (tmp_path / "a" / "laws.md").read_text() == (tmp_path / "b" / "laws.md").read_text()
     assert (tmp_path / "a" / "final_errors.md").read_text() == (tmp_path / "b" / "final_errors.md").read_text()
     assert (tmp_path / "a" / "run.h5").stat().st_size > 1000 and (tmp_path / "a" / "felms" / "run.h5").exists()
+
+
+@pytest.mark.slow
+def test_the_generic_report_takes_a_compare_ff_study(tmp_path):
+    study = st.parse_study(TINY_FF, "tiny.toml")
+    st.run_study(study, tmp_path / "s", serial=True)
+    report = st.write_report(tmp_path / "s").read_text()
+    assert "## Distributions" in report and "not an avis simulate run" in report
+    assert "p_holm" in (tmp_path / "s" / "sensitivity.csv").read_text().splitlines()[0]

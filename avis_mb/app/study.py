@@ -1797,6 +1797,10 @@ FAMILIES = {"rms_a_i": "RMS base acceleration", "psd_harmonics": "PSD of a_i,x a
 """Metric -> the figure it is drawn in."""
 
 
+MAX_PANELS = 24
+"""At most this many metric columns per distribution figure."""
+
+
 def _distribution_figures(table, study: Study, out: Path) -> list[Path]:
     """One figure per metric family: a box plot per scenario and plant, every run a point."""
     import matplotlib
@@ -1810,13 +1814,16 @@ def _distribution_figures(table, study: Study, out: Path) -> list[Path]:
               if ((ok.scenario == s) & (ok.plant == p)).any()]
     families: dict[str, list[str]] = {}
     for m in study.metrics:
-        cols = [c for c, _ in METRICS[m] if c in ok and np.isfinite(ok[c].to_numpy(float)).any()]
+        cols = [c for c, _ in _kind_metrics(study.kind)[m] if c in ok and np.isfinite(ok[c].to_numpy(float)).any()]
         families.setdefault(FAMILIES.get(m, m.replace("_", " ")), []).extend(cols)
     paths = []
     rng = np.random.default_rng(0)
     for title, cols in families.items():
         if not cols:
             continue
+        if len(cols) > MAX_PANELS:  # e.g. compare_ff's 126 harmonic columns: the table has them all
+            title = f"{title} (the first {MAX_PANELS} of {len(cols)} columns)"
+            cols = cols[:MAX_PANELS]
         ncol = min(len(cols), 4)
         nrow = -(-len(cols) // ncol)
         width = max(3.2, 0.9 * len(groups) + 1.2)
