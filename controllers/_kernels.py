@@ -19,6 +19,7 @@ from avis_mb.model.layout import (BASE_ERROR_BANK, BASE_ERROR_IN, CONTROLLER_BAN
 from ._ff_kernel import nonlinear_voltage
 
 __all__ = ["fekf_block_layout", "fekf_block_update", "fekf_block_run", "base_error_step", "state_space_step",
+           "subtract_prediction",
            "filter_bank_step", "controller_linear_part", "controller_core_step", "controller_core_nl_step"]
 
 # offsets of the block law's arrays as multiples of (m p^2, m p, m): compile-time constants of the kernel
@@ -188,6 +189,19 @@ def fekf_block_update(S, phi, e, forgetting, Pd, step_max):  # pragma: no cover 
     if not np.isfinite(total):
         return worst, -1
     return worst, clipped
+
+
+@kernel(fastmath=False)
+def subtract_prediction(W, phi, e):  # pragma: no cover - compiled
+    """The innovation in place: e <- e - W phi, each row summed in order (W (m, p), phi (p,), e (m,)).
+
+    A loop, not BLAS, so that the interpreted and the compiled closed loop give the same bits.
+    """
+    for i in range(W.shape[0]):
+        t = 0.0
+        for k in range(W.shape[1]):
+            t += W[i, k] * phi[k]
+        e[i] -= t
 
 
 @kernel(fastmath=False)

@@ -395,6 +395,25 @@ class FeKFBlock(_Law):
         """The parameters, one row per output."""
         return self.w
 
+    def block_view(self) -> tuple[Array, Array, Array, float, float, float, int]:
+        """What a compiled loop needs to run this law's updates itself, as :meth:`update` does.
+
+        It then owns :attr:`updates` and :attr:`skipped`, and hands the update back to :meth:`update`
+        whenever the guard must judge one (see :attr:`guard_quiet`) or a checkpoint is due.
+
+        Returns
+        -------
+        tuple
+            (state buffer S, W (a view of S), P_d or an empty (0, 0, 0) array, forgetting factor, step
+            cap, the guard's innovation ratio, checkpoint interval [updates], 0: none).
+        """
+        return self._S, self.w, self._pd, self._forget, self.step_max, self._ratio, self._every
+
+    @property
+    def guard_quiet(self) -> bool:
+        """No alarm episode and no share of bound updates running: an update calls the guard only on a new alarm."""
+        return not (self._strikes or self._at_bound)
+
     def kernel_args(self, phi: Array, e: Array) -> tuple:
         """The arguments of :func:`controllers._kernels.fekf_block_update` for this law (its state buffer).
 

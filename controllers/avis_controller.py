@@ -192,6 +192,39 @@ class AvisController:
         self._offsets = (delays.reference_lead_s, -delays.reference_lag_s)
         self._rr = np.zeros((2, 4))  # reference for the feedforward (row 0) and for the error (row 1)
 
+    def block_view(self) -> dict:
+        """What a compiled loop needs to run :meth:`step` itself on this controller's buffers (then :meth:`block_done`).
+
+        Returns
+        -------
+        dict
+            ``bank``: the filter bank's (P, T, X, wk, u, y); ``W``, ``gain_v``, ``theta``: the
+            linear/extended gains on psi, the skyhook gains, the stage feedforward's parameters;
+            ``out``, ``rr``: the core's output and the two reference rows; ``nonlinear``: the nonlinear
+            feedforward's kernel arguments or None; ``mode``: the core's mode bits; ``lead_s``: the
+            floor prediction [s]; ``offsets_s``: the reference's lead for the feedforward and lag for
+            the error [s]; ``form_adapted``: the extended or nonlinear form's parameters are adapted.
+        """
+        b = self.bank
+        return {"bank": (b.P, b.T, b.X, b.wk, b.u, b.y), "W": self._W, "gain_v": self._gain_v, "theta": self._theta,
+                "out": self._out, "rr": self._rr, "nonlinear": self._nl_args or None, "mode": self._mode,
+                "lead_s": self.floor_lead_s, "offsets_s": self._offsets, "form_adapted": self._form_adaptation}
+
+    def block_done(self, n: int) -> None:
+        """Take back ``n`` good samples a compiled loop ran on :meth:`block_view`'s buffers.
+
+        Parameters
+        ----------
+        n : int
+            Samples (none of them bad; an extended form's re-linearisations are not among them).
+        """
+        if n <= 0:
+            return
+        self.last_bad = False
+        self.command.stage_current = self._out[_O_I]
+        if self.base_ff_form == "extended":
+            self.base_ff.count_samples(n)
+
     @property
     def base_filtered_error(self) -> Array | None:
         """The base adaptation's filtered error of the last sample [V] (None without base adaptation)."""

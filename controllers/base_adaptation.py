@@ -67,7 +67,7 @@ from avis_mb.model.errors import ConfigError
 from avis_mb.model.layout import BASE_ERROR_BANK, BASE_ERROR_IN, PSI
 from avis_mb.model.multibody import AvisModel
 
-from ._kernels import base_error_step
+from ._kernels import base_error_step, subtract_prediction
 from .adaptation import Safeguards, block_law
 from .filters import FilterBank, tf_filter
 from .stage_adaptation import noise_shaping_tf
@@ -256,7 +256,6 @@ class BaseAdaptation:
         self.drift_anchored = 0
         """Gains whose drift is anchored to their prior (a Gauss-Markov drift, set at the first update)."""
         self.delay = self.filter.delay
-        self._pred = np.zeros(6)
         # the law runs on gains scaled per column (theta = W / scale, phi' = scale * phi): the columns of W
         # span some 20 orders of magnitude, too many for the covariance update in double precision
         sigma0 = np.array(np.broadcast_to(np.asarray(sigma0, dtype=float), (6, 22)))
@@ -283,6 +282,34 @@ class BaseAdaptation:
     def last_error(self) -> Array:
         """The filtered error (innovation) of the last sample [V] (6)."""
         return self.filter.last_error
+
+    def block_view(self) -> tuple:
+        """What a compiled loop needs to run :meth:`step` itself (then :meth:`block_done`).
+
+        Returns
+        -------
+        tuple
+            (the error filter's :meth:`BaseErrorFilter.block_view`, W, the column scales, the scaled
+            regressor (22), whether the law switched on, the samples over the voltage limit so far, the
+            samples over it that trip the law).
+        """
+        return (self.filter.block_view(), self._W, self.scale, self._phi_scaled, self._switched_on, self._over,
+                self._n_over)
+
+    def block_done(self, n: int, code: int, over: int) -> None:
+        """Take back a compiled loop's ``n`` samples: the last one's filter code and the over-limit count.
+
+        Parameters
+        ----------
+        n : int
+            Samples.
+        code : int
+            The last sample's :func:`controllers._kernels.base_error_step` result.
+        over : int
+            Samples in a row over the voltage limit.
+        """
+        self.filter.block_done(n, code)
+        self._over = int(over)
 
     def _switch_on(self) -> None:
         """At the first update: limit each gain's prior so it moves the command by at most p0_voltage, and
@@ -381,7 +408,7 @@ class BaseAdaptation:
             Kalman update (3.47)-(3.53) on the innovation e_f = N [V - P2_hat^-1 a_i] - (N psi)^T W.
         """
         ef, phi = self.filter.step(base_acc, v_base, psi)
-        ef -= np.dot(self._W, phi, out=self._pred)
+        subtract_prediction(self._W, phi, ef)
         if not self._switched_on:
             if not adapt:
                 return self._W
@@ -584,6 +611,32 @@ class BaseErrorFilter:
     def samples(self) -> int:
         """Samples stepped so far."""
         return self._k
+
+    def block_view(self) -> tuple:
+        """The buffers of :meth:`step`, for a compiled loop that runs it on them (then :meth:`block_done`).
+
+        Returns
+        -------
+        tuple
+            (the bank's P, T, X, wk, u, y, the ring, [K D M], local-mode axes, voltage map, mean square,
+            filtered error (6)).
+        """
+        b = self._bank
+        return (b.P, b.T, b.X, b.wk, b.u, b.y, self._ring, self._kdm, self._mode_axes, self.voltage_map,
+                self.mean_square, self._ef)
+
+    def block_done(self, n: int, code: int) -> None:
+        """Count ``n`` samples a compiled loop stepped; ``code`` is the last one's of the compiled step.
+
+        Parameters
+        ----------
+        n : int
+            Samples.
+        code : int
+            The last sample's result (0: not finite, 1: finite, 2: finite with a voltage over the limit).
+        """
+        self._k += int(n)
+        self.finite, self.over_limit = code > 0, code == 2
 
 
 class FormAdaptation:

@@ -745,6 +745,21 @@ class ExtendedFeedforward(_Guard):
         self._update_J()
         self.relinearizations += 1
 
+    @property
+    def samples_to_relinearization(self) -> int:
+        """Calls of :meth:`maybe_relinearize` before the one that re-linearises (0: the next call does)."""
+        return (-self._count) % self.relinearize_every
+
+    def count_samples(self, n: int) -> None:
+        """Count ``n`` calls of :meth:`maybe_relinearize` that would not re-linearise (a compiled loop's).
+
+        Parameters
+        ----------
+        n : int
+            Samples, at most :attr:`samples_to_relinearization`.
+        """
+        self._count += int(n)
+
     def maybe_relinearize(self, q_b: Array, v_b: Array) -> None:
         """Count one sample; re-linearise at (q_b, v_b) every ``relinearize_every`` samples.
 

@@ -19,9 +19,10 @@ import numpy as np
 from numpy.typing import NDArray
 
 from avis_mb.model.errors import AvisError
+from avis_mb.model.jit import kernel
 from avis_mb.model.parameters import nominal_fs_hz
 
-__all__ = ["JerkSquareWave", "PointToPoint", "Sinusoid", "ReferenceError", "check_stage_reference"]
+__all__ = ["JerkSquareWave", "jerk_square_wave_at", "PointToPoint", "Sinusoid", "ReferenceError", "check_stage_reference"]
 
 Array = NDArray[np.float64]
 
@@ -64,6 +65,26 @@ class _Sampled:
     def reset(self) -> None:
         """Back to sample 0."""
         self._k = 0
+
+    @property
+    def sample(self) -> int:
+        """The sample :meth:`step` gives next."""
+        return self._k
+
+    @property
+    def last(self) -> Array:
+        """The buffer :meth:`step` fills: the reference and its first three derivatives of the last sample."""
+        return self._buf
+
+    def advance(self, n: int) -> None:
+        """Count ``n`` samples that a compiled loop stepped itself (into :attr:`last`).
+
+        Parameters
+        ----------
+        n : int
+            Samples.
+        """
+        self._k += int(n)
 
 
 class JerkSquareWave(_Sampled):
@@ -127,33 +148,62 @@ class JerkSquareWave(_Sampled):
         tuple of float
             (r, r', r'', r''') [m, m/s, m/s^2, m/s^3].
         """
-        t = t - self.t_start
-        if t < 0.0:
-            return (0.0 if self.ramp_s > 0 else self.r_max), 0.0, 0.0, 0.0
-        T, J = self.period, self.jerk
-        tau = t % T
-        sign = 1.0
-        if tau >= 0.5 * T:
-            tau -= 0.5 * T
-            sign = -1.0
-        tau2 = tau * tau
-        r = sign * (self.r_max - J * T * tau2 / 8.0 + J * tau2 * tau / 6.0)
-        v = sign * (-J * T * tau / 4.0 + J * tau2 / 2.0)
-        a = sign * (-J * T / 4.0 + J * tau)
-        j = sign * J
-        Tr = self.ramp_s
-        if Tr <= 0.0 or t >= Tr:
-            return r, v, a, j
-        s_ = t / Tr
-        s2 = s_ * s_
-        s3 = s2 * s_
-        s4 = s3 * s_
-        w = s4 * (35.0 + s_ * (-84.0 + s_ * (70.0 - 20.0 * s_)))
-        w1 = s3 * (140.0 + s_ * (-420.0 + s_ * (420.0 - 140.0 * s_))) / Tr
-        w2 = s2 * (420.0 + s_ * (-1680.0 + s_ * (2100.0 - 840.0 * s_))) / (Tr * Tr)
-        w3 = s_ * (840.0 + s_ * (-5040.0 + s_ * (8400.0 - 4200.0 * s_))) / (Tr * Tr * Tr)
-        return (w * r, w1 * r + w * v, w2 * r + 2.0 * w1 * v + w * a,
-                w3 * r + 3.0 * w2 * v + 3.0 * w1 * a + w * j)
+        return jerk_square_wave_at(t, self.t_start, self.period, self.jerk, self.r_max, self.ramp_s)
+
+    @property
+    def kernel_params(self) -> Array:
+        """[t_start, period, jerk, r_max, ramp_s] of :func:`jerk_square_wave_at` [s, s, m/s^3, m, s]."""
+        return np.array([self.t_start, self.period, self.jerk, self.r_max, self.ramp_s])
+
+
+@kernel
+def jerk_square_wave_at(t, t_start, period, jerk, r_max, ramp_s):  # pragma: no cover - compiled
+    """(r, r', r'', r''') of :class:`JerkSquareWave` at time ``t`` [s]: its per-sample kernel.
+
+    One compiled function for :meth:`JerkSquareWave.at` and the compiled closed loop
+    (:mod:`avis_mb.app.block_loop`), so that both give the same bits.
+
+    Parameters
+    ----------
+    t, t_start, period : float
+        Time, start of the profile and its period [s].
+    jerk, r_max : float
+        Jerk amplitude [m/s^3] and half the stroke [m].
+    ramp_s : float
+        Fade-in time [s]; 0: none.
+
+    Returns
+    -------
+    tuple of float
+        (r, r', r'', r''') [m, m/s, m/s^2, m/s^3].
+    """
+    t = t - t_start
+    if t < 0.0:
+        return (0.0 if ramp_s > 0 else r_max), 0.0, 0.0, 0.0
+    T, J = period, jerk
+    tau = t % T
+    sign = 1.0
+    if tau >= 0.5 * T:
+        tau -= 0.5 * T
+        sign = -1.0
+    tau2 = tau * tau
+    r = sign * (r_max - J * T * tau2 / 8.0 + J * tau2 * tau / 6.0)
+    v = sign * (-J * T * tau / 4.0 + J * tau2 / 2.0)
+    a = sign * (-J * T / 4.0 + J * tau)
+    j = sign * J
+    Tr = ramp_s
+    if Tr <= 0.0 or t >= Tr:
+        return r, v, a, j
+    s_ = t / Tr
+    s2 = s_ * s_
+    s3 = s2 * s_
+    s4 = s3 * s_
+    w = s4 * (35.0 + s_ * (-84.0 + s_ * (70.0 - 20.0 * s_)))
+    w1 = s3 * (140.0 + s_ * (-420.0 + s_ * (420.0 - 140.0 * s_))) / Tr
+    w2 = s2 * (420.0 + s_ * (-1680.0 + s_ * (2100.0 - 840.0 * s_))) / (Tr * Tr)
+    w3 = s_ * (840.0 + s_ * (-5040.0 + s_ * (8400.0 - 4200.0 * s_))) / (Tr * Tr * Tr)
+    return (w * r, w1 * r + w * v, w2 * r + 2.0 * w1 * v + w * a,
+            w3 * r + 3.0 * w2 * v + 3.0 * w1 * a + w * j)
 
 
 class PointToPoint(_Sampled):

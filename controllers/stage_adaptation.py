@@ -177,6 +177,33 @@ class StageAdaptation:
         self._phi = self._bank.y[2:5]
         self._ef = np.zeros(1)
 
+    def block_view(self) -> tuple[Array, ...]:
+        """The buffers of :meth:`step`, for a compiled loop that runs it on them (then :meth:`block_done`).
+
+        Returns
+        -------
+        tuple
+            (feedback ring, theta ring (delay + 1, 3), the filter bank's P, T, X, wk, u, y, the filtered
+            error (1)).
+        """
+        b = self._bank
+        return self._fb, self._theta_used, b.P, b.T, b.X, b.wk, b.u, b.y, self._ef
+
+    @property
+    def samples(self) -> int:
+        """Samples stepped so far."""
+        return self._k
+
+    def block_done(self, n: int) -> None:
+        """Count ``n`` samples a compiled loop stepped on :meth:`block_view`'s buffers.
+
+        Parameters
+        ----------
+        n : int
+            Samples.
+        """
+        self._k += int(n)
+
     @property
     def theta(self) -> Array:
         """Current parameters [m_eq, m_eq d/m, m_eq k/m]."""

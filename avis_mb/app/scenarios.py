@@ -525,7 +525,8 @@ def write_json_atomic(path: Path, data: dict[str, Any]) -> None:
 
 def simulate(config: SimulationConfig, out_dir: str | Path, plant_params: AvisParameters | None = None,
              controller_params: AvisParameters | None = None, progress: bool = True,
-             on_sample: Callable[[int, Measurement], None] | None = None, overwrite: bool = False) -> dict[str, Any]:
+             on_sample: Callable[[int, Measurement], None] | None = None, overwrite: bool = False,
+             loop: str = "auto") -> dict[str, Any]:
     """Run one scenario; write ``run.h5`` and ``summary.json`` (and, adapting W, ``identifiability.png``) into ``out_dir``.
 
     Parameters
@@ -543,6 +544,11 @@ def simulate(config: SimulationConfig, out_dir: str | Path, plant_params: AvisPa
         Hook after each read (fault injection in tests).
     overwrite : bool
         Replace an earlier run's files in ``out_dir`` instead of refusing the folder.
+    loop : str
+        "auto" (default): the compiled closed loop (:mod:`avis_mb.app.block_loop`) where it runs this
+        configuration, else the read/step/write loop through :class:`~avis_mb.io.sim_io.SimulatedIO`;
+        "block": the compiled loop or a :class:`ScenarioError` that says why not; "io": the
+        interface loop.  Both give the same log, bit for bit; the summary's ``"loop"`` says which ran.
 
     Returns
     -------
@@ -564,6 +570,8 @@ def simulate(config: SimulationConfig, out_dir: str | Path, plant_params: AvisPa
         A reference beyond the plant's stage stroke or current limit.
     """
     config.validate()
+    if loop not in LOOPS:
+        raise ScenarioError(f"loop must be one of {', '.join(LOOPS)}, got '{loop}'")
     experiment = config.plant == "experiment"
     if experiment:  # the controller's knowledge comes from the file, never from the plant's values
         plant_params = plant_params or load_parameters(EXPERIMENT_PATH)
@@ -590,8 +598,12 @@ def simulate(config: SimulationConfig, out_dir: str | Path, plant_params: AvisPa
     drift = (config.resistance_drift / 60.0, config.adapt_start_s) if config.resistance_drift else None
     io = SimulatedIO(plant, floor, seed=config.seed + 1, noise=config.noise,
                      base_force=_base_force(config, n, fs), resistance_drift=drift)
-    return _run(config, out_dir, io, n, reference, controller_params, progress, on_sample, plant, plant_params)
+    return _run(config, out_dir, io, n, reference, controller_params, progress, on_sample, plant, plant_params,
+                loop=loop)
 
+
+LOOPS = ("auto", "block", "io")
+"""The closed loops :func:`simulate` may run (its ``loop``)."""
 
 PLANT_OPTIONS = {"noise": "--no-noise", "base_force_rms": "--base-force", "resistance_drift": "--resistance-drift",
                  "floor_level": "--floor", "floor_axes": "--floor-axes", "substeps": "substeps"}
@@ -702,7 +714,8 @@ def _reference(config: SimulationConfig, fs: float, params: AvisParameters):
 
 
 def _run(config: SimulationConfig, out_dir: Path, io, n: int, reference, controller_params: AvisParameters,
-         progress: bool, on_sample, plant, plant_params: AvisParameters | None, target: str | None = None) -> dict:
+         progress: bool, on_sample, plant, plant_params: AvisParameters | None, target: str | None = None,
+         loop: str = "io") -> dict:
     """The scenario's controller against ``io`` for ``n`` samples: log, summary (see :func:`simulate`)."""
     experiment = config.plant == "experiment"
     fs = controller_params.io.fs_hz
@@ -730,8 +743,20 @@ def _run(config: SimulationConfig, out_dir: Path, io, n: int, reference, control
     log = RunLog(out_dir / "run.h5", meta, every=config.log_every, channels=config.log_channels,
                  compression=config.log_compression)
     bar = Progress(n, f"{config.scenario:<16}") if progress else None
+    blocks, why = None, "not asked for"
+    if loop != "io":
+        from avis_mb.app.block_loop import block_runner
+
+        runner = block_runner(io, controller, reference, log, on_sample)
+        if isinstance(runner, str):
+            why = runner
+            if loop == "block":
+                log.close(complete=False, samples_run=0, error=f"the compiled loop cannot run this: {runner}")
+                raise ScenarioError(f"loop 'block': the compiled loop cannot run this configuration ({runner})")
+        else:
+            blocks = runner
     try:
-        result = run_loop(io, controller, reference, n, log, bar, on_sample)
+        result = run_loop(io, controller, reference, n, log, bar, on_sample, blocks=blocks)
     except BaseException as exc:  # the log holds the rows up to the failure: say so beside it, then raise
         try:
             write_json_atomic(out_dir / "summary.json", {
@@ -750,6 +775,9 @@ def _run(config: SimulationConfig, out_dir: Path, io, n: int, reference, control
         "bad_samples": result.bad_samples,
         "clipped_samples": plant.clipped_samples if plant is not None else io.counters.clipped,
         "skyhook_gains": controller.skyhook_gains.tolist(), "log": str(out_dir / "run.h5"),
+        "loop": ({"kind": "compiled blocks", "blocks": blocks.blocks, "reruns": blocks.reruns,
+                  "samples_through_the_interface": blocks.handed_over} if blocks is not None
+                 else {"kind": "interface", "why": why}),
     })
     if plant is not None:
         summary["plant_resistance_end_ohm"] = plant.resistance

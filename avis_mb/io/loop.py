@@ -23,7 +23,7 @@ _EF = LOG_ROW.offset("e_filt_base")
 _TRUE, _ERR = LOG_ROW.offset("a_i_true"), LOG_ROW.offset("stage_error")
 _TRUTH_XM = TRUTH.offset("dx_m")
 
-__all__ = ["Controller", "Reference", "LoopResult", "run_loop", "Progress"]
+__all__ = ["Controller", "Reference", "Blocks", "LoopResult", "run_loop", "Progress"]
 
 Array = NDArray[np.float64]
 
@@ -168,10 +168,83 @@ def fill_row(row, t, a_i, a_f, x_m, r, u_base, u_stage, bad, theta, e_filt, trut
         row[_ERR] = r[0] - truth[_TRUTH_XM]
 
 
+class Blocks(Protocol):
+    """A compiled path for runs of samples (:class:`avis_mb.app.block_loop.BlockRunner`)."""
+
+    def run(self, k: int, n: int) -> int:
+        """Run up to ``n`` samples from sample ``k`` at once.
+
+        Parameters
+        ----------
+        k : int
+            The next sample.
+        n : int
+            Samples left in the run.
+
+        Returns
+        -------
+        int
+            Samples run (0: sample ``k`` needs the read/step/write path).
+        """
+        ...
+
+
+class _NoSignals:
+    def __enter__(self) -> None:
+        return None
+
+    def __exit__(self, *exc: object) -> None:
+        return None
+
+
+class _DeferredSignals:
+    """SIGINT and SIGTERM held while a compiled block and its bookkeeping run, delivered between blocks.
+
+    A signal arriving inside a block would otherwise raise KeyboardInterrupt between the block and
+    the update of its counters.  :meth:`deliver` calls the handler that was installed before (which
+    raises KeyboardInterrupt, or ends the process for the default SIGTERM action).  Outside the main
+    thread (a Dask worker's task) nothing is installed: signals reach the main thread only.
+    """
+
+    def __init__(self) -> None:
+        self.pending: list[int] = []
+        self._old: dict[int, Any] = {}
+
+    def __enter__(self) -> "_DeferredSignals":
+        import signal
+        import threading
+
+        if threading.current_thread() is threading.main_thread():
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                self._old[sig] = signal.signal(sig, lambda signum, frame: self.pending.append(signum))
+        return self
+
+    def deliver(self) -> None:
+        """Act on a signal that came (as its earlier handler would have); nothing when none came."""
+        if not self.pending:
+            return
+        import signal
+
+        sig = self.pending.pop(0)
+        old = self._old.get(sig)
+        self.__exit__()
+        if callable(old):
+            old(sig, None)
+        elif old != signal.SIG_IGN:
+            signal.raise_signal(sig)
+
+    def __exit__(self, *exc: object) -> None:
+        import signal
+
+        for sig, handler in self._old.items():
+            signal.signal(sig, handler)
+        self._old = {}
+
+
 def run_loop(io: PlantIO, controller: Controller, reference: Reference, n_samples: int,
              log: RunLog | None = None, progress: Callable[[int], None] | None = None,
              on_sample: Callable[[int, Measurement], None] | None = None,
-             before_sample: Callable[[int], None] | None = None) -> LoopResult:
+             before_sample: Callable[[int], None] | None = None, blocks: Blocks | None = None) -> LoopResult:
     """Step controller and plant sample by sample, logging every sample.
 
     Per sample: ``meas = io.read()``, ``r = reference.step()``,
@@ -196,6 +269,11 @@ def run_loop(io: PlantIO, controller: Controller, reference: Reference, n_sample
         attribute ``every``, only every ``every``-th sample (a display hook costs nothing in between).
     before_sample : callable, optional
         Called with k before each read (the paced runner waits there for the sample's time).
+    blocks : Blocks, optional
+        A compiled path that runs whole blocks of samples (sensors, controller, plant, log rows in
+        one call) with the same arithmetic: the loop asks it first at each sample and steps through
+        the interface only the samples it leaves (:class:`avis_mb.app.block_loop.BlockRunner`).
+        Signals are then held during a block and acted on between blocks.
 
     Returns
     -------
@@ -208,9 +286,20 @@ def run_loop(io: PlantIO, controller: Controller, reference: Reference, n_sample
     t0 = time.perf_counter()
     done = 0  # samples stepped through the plant and committed to the log
     interrupted = failed = False
+    signals = _DeferredSignals() if blocks is not None else None
     try:
-        with io:
-            for k in range(n_samples):
+        with io, (signals or _NoSignals()):
+            k = 0
+            while k < n_samples:
+                if signals is not None:
+                    signals.deliver()
+                    ran = blocks.run(k, n_samples - k)
+                    if ran:
+                        k += ran
+                        done = k
+                        if progress is not None:
+                            progress(k)
+                        continue
                 if before_sample is not None:
                     before_sample(k)
                 meas = io.read()
@@ -228,9 +317,12 @@ def run_loop(io: PlantIO, controller: Controller, reference: Reference, n_sample
                 io.write(cmd)
                 if log is not None:
                     log.commit()
-                done = k + 1
+                k += 1
+                done = k
                 if progress is not None:
-                    progress(k + 1)
+                    progress(k)
+            if signals is not None:  # one that came in the last block
+                signals.deliver()
     except KeyboardInterrupt:
         interrupted = True
     except BaseException as exc:

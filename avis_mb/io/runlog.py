@@ -346,6 +346,32 @@ class RunLog:
         if self._fill == self.chunk:
             self._write()
 
+    def block_state(self) -> tuple[Array, int, int]:
+        """The row buffer and its counters, for a compiled writer that fills rows as :meth:`commit` does.
+
+        Returns
+        -------
+        buffer : ndarray, shape (chunk, ROW_WIDTH)
+            The rows (:meth:`row` is ``buffer[fill]``).
+        fill : int
+            Rows kept in the buffer so far.
+        skip : int
+            Loop samples still to drop before the next kept one (``every`` > 1).
+        """
+        return self._buf, self._fill, self._skip
+
+    def commit_block(self, fill: int, skip: int) -> None:
+        """Take the counters back from a compiled writer (:meth:`block_state`); write a full buffer.
+
+        Parameters
+        ----------
+        fill, skip : int
+            The counters after the writer's rows, ``fill`` at most ``chunk``.
+        """
+        self._fill, self._skip = int(fill), int(skip)
+        if self._fill == self.chunk:
+            self._write()
+
     def _room_for(self, n_rows: int) -> None:
         """Refuse to write ``n_rows`` more unless the disk has room for them and a reserve.
 

@@ -128,6 +128,81 @@ class SimulatedIO(PlantIO):
         out.stage_position, out.sample, out.time = float(self._read[12]), k, k / self.fs_hz
         return out
 
+    def block_support(self) -> str | None:
+        """None when a compiled loop can run this plant's samples itself, else the reason it cannot.
+
+        It can for the compiled ideal plant with a floor at rest or streamed (:class:`FloorStream`),
+        without a base force or a resistance drift; :meth:`block_inputs` and :meth:`block_done`
+        then hand over and take back the state.
+
+        Returns
+        -------
+        str or None
+        """
+        if type(self.plant) is not Plant or self.plant.backend != "compiled":
+            return f"the plant is a {type(self.plant).__name__} ({getattr(self.plant, 'backend', '?')} backend)"
+        if self.floor is not None and self._stream is None:
+            return "the floor is a recorded motion"
+        if self.base_force is not None or self._drift is not None:
+            return "a base force or a resistance drift is applied per sample"
+        return None
+
+    def block_view(self) -> tuple[Array, Array, Array, Array, Array, Array, float]:
+        """The buffers a compiled loop senses and actuates through, as :meth:`read` and :meth:`write` do.
+
+        Returns
+        -------
+        tuple
+            (plant state S, parameters P, ADC ring, DAC ring, the delayed ADC row handed out, the truth,
+            encoder resolution [m]).
+        """
+        S, P = self.plant.kernel_buffers
+        return S, P, self._adc, self._dac, self._read, self.truth, self._res
+
+    def block_inputs(self, k: int) -> tuple[int, Array, Array, int]:
+        """What a compiled loop from sample k reads: how far it may go, the noise and the floor.
+
+        Parameters
+        ----------
+        k : int
+            The next sample (:attr:`k`).
+
+        Returns
+        -------
+        limit : int
+            Samples it may run from k before this interface must step one (0 at a sample that draws
+            the next block of noise).
+        noise : ndarray, shape (NOISE_BLOCK, 12)
+            The noise of sample j in row j % NOISE_BLOCK (zero without noise).
+        floor : ndarray, shape (N, 3, 6)
+            Rows [q, v, a] of the floor stream from sample ``first`` on (N = 0: the floor state stays).
+        first : int
+            The sample of ``floor[0]``.
+        """
+        j = k % NOISE_BLOCK
+        if j == 0:
+            return 0, self._noise, self._floor_rows, 0
+        if self._stream is None:
+            return NOISE_BLOCK - j, self._noise, self._floor_rows, 0
+        rows, first = self._stream.segment(k)
+        return min(NOISE_BLOCK - j, first + rows.shape[0] - k), self._noise, rows, first
+
+    def block_done(self, n: int) -> None:
+        """Take back the state after a compiled loop ran ``n`` samples from :attr:`k` (sensed, commanded).
+
+        Parameters
+        ----------
+        n : int
+            Samples run; the ADC ring, the delayed row and the truth hold the last one's.
+        """
+        if n <= 0:
+            return
+        self.k += n
+        last = self.k - 1
+        self._sensed = last
+        out = self._out
+        out.stage_position, out.sample, out.time = float(self._read[12]), last, last / self.fs_hz
+
     def pose_into(self, out: Array) -> Array:
         """The simulated state's 14 coordinates (thesis order) at this sample, into ``out``.
 

@@ -242,8 +242,8 @@ def mass_bias_into(q, v, masses, inertias, offsets, M, h, w, mass_row=-1):  # pr
 def dynamics_into(q, v, tau, masses, inertias, offsets, K, D, out, M, h, w):  # pragma: no cover - compiled
     """Accelerations of the 8 dynamic coordinates, M a = tau - h - K q - D v, into ``out``.
 
-    Only the lower triangle of M is formed (and overwritten by its Cholesky factor); nothing is
-    allocated.
+    Only the lower triangle of M is formed (and overwritten by its Cholesky factor L, with
+    1 / L_jj on the diagonal); nothing is allocated.
 
     Parameters
     ----------
@@ -267,26 +267,28 @@ def dynamics_into(q, v, tau, masses, inertias, offsets, K, D, out, M, h, w):  # 
         for j in range(8):
             s -= K[i, j] * q[j] + D[i, j] * v[j]
         out[i] = s
+    # the diagonal holds 1 / L_jj: one division per column instead of one per entry and substitution
     for j in range(8):
         s = M[j, j]
         for k in range(j):
             s -= M[j, k] * M[j, k]
-        M[j, j] = np.sqrt(s)
+        inv = 1.0 / np.sqrt(s)
+        M[j, j] = inv
         for i in range(j + 1, 8):
             s = M[i, j]
             for k in range(j):
                 s -= M[i, k] * M[j, k]
-            M[i, j] = s / M[j, j]
+            M[i, j] = s * inv
     for i in range(8):
         s = out[i]
         for k in range(i):
             s -= M[i, k] * out[k]
-        out[i] = s / M[i, i]
+        out[i] = s * M[i, i]
     for i in range(7, -1, -1):
         s = out[i]
         for k in range(i + 1, 8):
             s -= M[k, i] * out[k]
-        out[i] = s / M[i, i]
+        out[i] = s * M[i, i]
 
 
 @kernel

@@ -25,6 +25,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+import scipy.fft
 from numpy.typing import NDArray
 
 from avis_mb.model.coordinates import AXES
@@ -222,6 +223,7 @@ class FloorStream:
         H_v[-1] = 0.0  # the Nyquist bin of a real signal cannot carry a derivative's phase
         self._H = np.stack([H_q, H_v, jw[:, None] * H_v])  # (3, b + 1, 6): pose, velocity, acceleration
         self._axes = np.flatnonzero(np.any(h_q > 0, axis=0))
+        self._H_axes = np.ascontiguousarray(self._H[:, :, self._axes])  # the excited axes' filters
         self._blocks: dict[int, Array] = {}
         self._seg = np.zeros((b, 3, 6))
         self._s = None
@@ -234,9 +236,11 @@ class FloorStream:
             out = np.zeros((2 * b, 3, 6))
             if j >= 0 and len(self._axes):
                 noise = np.random.default_rng([self.seed, j]).standard_normal((b, 6))[:, self._axes]
-                spec = np.fft.rfft(noise, 2 * b, axis=0)
+                spec_r = np.empty((b + 1, len(self._axes)), dtype=complex)
+                spec = scipy.fft.rfft(noise, 2 * b, axis=0)
                 for r in range(3):
-                    out[:, r, self._axes] = np.fft.irfft(spec * self._H[r][:, self._axes], 2 * b, axis=0)
+                    out[:, r, self._axes] = scipy.fft.irfft(np.multiply(spec, self._H_axes[r], out=spec_r),
+                                                            2 * b, axis=0)
             self._blocks[j] = out
         return out
 
@@ -270,6 +274,24 @@ class FloorStream:
         if s != self._s:
             self._load(s)
         return self._seg[i]
+
+    def segment(self, k: int) -> tuple[Array, int]:
+        """The block of samples that holds sample k, for a compiled loop that reads rows itself.
+
+        Parameters
+        ----------
+        k : int
+            Sample, >= 0.
+
+        Returns
+        -------
+        rows : ndarray, shape (block, 3, 6)
+            [q, v, a] per sample of the block (a view, as :meth:`row`'s).
+        first : int
+            The sample of ``rows[0]``.
+        """
+        self.row(k)
+        return self._seg, (k // self.block) * self.block
 
     def motion(self, n: int, start: int = 0) -> FloorMotion:
         """Samples ``start`` ... ``start + n - 1`` as a :class:`FloorMotion` (for analysis and tests).

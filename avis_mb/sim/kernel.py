@@ -165,11 +165,13 @@ def sense_sample(S, P, floor_rows, k, adc, noise, resolution, truth, out):  # pr
                 S[S_FLOOR + j] = floor_rows[n_floor - 1, 0, j]
                 S[S_FLOOR + 6 + j] = 0.0
                 S[S_FLOOR + 12 + j] = 0.0
-    acc = acceleration(S, P)
-    if S[S_HAVE_PREV] != 0.0:
+    if S[S_HAVE_PREV] != 0.0:  # only the base's six are sensed: no dynamics needed
+        acc = S[S_ACC:_E_ACC]
         ts = P[_P_TS]  # the sample time 1/fs
         for i in range(6):
             acc[i] = (S[S_X + 8 + i] - S[S_VPREV + i]) / ts
+    else:
+        acc = acceleration(S, P)
     n = adc.shape[0]
     slot = adc[k % n]
     for i in range(6):

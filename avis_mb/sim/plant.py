@@ -347,6 +347,11 @@ class Plant:
                                                     self.dt, self.substeps)
         self._advance_floor()
 
+    @property
+    def kernel_buffers(self) -> tuple[Array, Array]:
+        """(S, P): the compiled backend's state and parameter buffers (:mod:`avis_mb.sim.kernel`), advanced in place."""
+        return self._S, self._P
+
     def sense_into(self, floor_rows: Array, k: int, adc: Array, noise: Array, resolution: float, truth: Array,
                    out: Array) -> None:
         """Sample k of the sensors through an ADC ring, in one compiled call (compiled backend's state).

@@ -1,0 +1,450 @@
+"""The compiled closed loop: sensors, controller and plant of a block of samples in one call, log rows streamed.
+
+:func:`closed_loop_block` runs, sample after sample, exactly what the read/step/write loop of
+:func:`avis_mb.io.loop.run_loop` runs through :class:`~avis_mb.io.sim_io.SimulatedIO` and
+:class:`~controllers.avis_controller.AvisController`: the same compiled kernels (sensing and
+RK4 of :mod:`avis_mb.sim.kernel`, the controller core and the adaptation laws of
+:mod:`controllers._kernels`, the reference of :func:`controllers.reference.jerk_square_wave_at`,
+the log row of :func:`avis_mb.io.loop.fill_row`) on the same state buffers, so that both give
+the same log bit for bit.  What is not arithmetic stays in Python, where the interface loop does
+it, and the block hands the sample over:
+
+- before a sample (a clean stop): the next block of sensor noise, a re-linearisation of the
+  extended feedforward, an adaptation's checkpoint or switch-on, a full log buffer;
+- inside a sample (a dirty stop): a measurement that is not finite, an adaptation guard that
+  must judge an update (an implausible innovation, a parameter at its bound), a base voltage held
+  beyond the amplifiers' limit.  The block's state is then put back as it was at its start, the
+  samples before the stop are run again (the same bits), and the stopping sample goes through the
+  interface.
+
+:class:`BlockRunner` does that bookkeeping for :func:`avis_mb.io.loop.run_loop` (its ``blocks``);
+:func:`block_runner` builds one, or says why a run needs the interface loop (the experiment
+plant, form adaptation, a per-sample hook, ...).  ``scripts/bench_sim.py`` measures both paths.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numpy.typing import NDArray
+
+from avis_mb.io.loop import fill_row
+from avis_mb.io.sim_io import NOISE_BLOCK, SimulatedIO
+from avis_mb.model.jit import kernel
+from avis_mb.model.layout import BASE_ERROR_BANK, CONTROLLER_IN, CONTROLLER_OUT
+from avis_mb.sim.kernel import S_FLOOR, actuate_sample, sense_sample
+from controllers.compiled import (base_error_step, controller_core_nl_step, controller_core_step, fekf_block_update,
+                                  filter_bank_step, subtract_prediction)
+from controllers.adaptation import FeKFBlock
+from controllers.avis_controller import AvisController
+from controllers.reference import JerkSquareWave, jerk_square_wave_at
+
+__all__ = ["closed_loop_block", "BlockRunner", "block_runner", "CLEAN", "DIRTY"]
+
+Array = NDArray[np.float64]
+
+CLEAN, DIRTY = 1, 2
+"""Stop codes of :func:`closed_loop_block`: before a sample the interface must run (or a full log
+buffer), and inside one (the block's state is no longer that of a sample boundary)."""
+
+# integer state I: counters the block advances and Python takes back, and flags
+(I_DONE, I_STATUS, I_FLAGS, I_MODE, I_REF_K, I_CLIPPED, I_LOG_FILL, I_LOG_SKIP, I_LOG_EVERY, I_LOG_CHUNK,
+ I_SEG_FIRST, I_S_K, I_S_EVERY, I_S_UPDATES, I_S_SKIPPED, I_B_K, I_B_EVERY, I_B_UPDATES, I_B_SKIPPED, I_B_OVER,
+ I_B_NOVER, I_B_CODE, I_SIZE) = range(23)
+# flags
+F_NL, F_STAGE, F_STAGE_MOD, F_STAGE_FROZEN, F_BASE, F_BASE_ON, F_BASE_FROZEN, F_LOG, F_THETA, F_EFILT = (
+    1 << i for i in range(10))
+# float state F
+(X_FS, X_LEAD, X_OFF_FF, X_OFF_ERR, X_RES, X_ADAPT_FROM, X_REF_FS, X_T, X_DT, X_S_FORGET, X_S_STEP, X_S_RATIO,
+ X_B_FORGET, X_B_STEP, X_B_RATIO, X_B_VLIM, X_B_ALPHA, X_SIZE) = range(18)
+
+_U_ERR = CONTROLLER_IN.offset("error")
+_O_V, _O_I, _O_PID, _O_PSI = (CONTROLLER_OUT.offset(n) for n in ("volts", "stage_current", "pid_current", "psi"))
+_E_PSI = CONTROLLER_OUT["psi"].stop
+_BY_REG = BASE_ERROR_BANK.size  # the filtered regressor follows the base error bank's outputs
+
+
+@kernel
+def closed_loop_block(n, k0, plant, ctrl, stage, base, buf, I, X):  # pragma: no cover - compiled
+    """Up to ``n`` closed-loop samples from sample ``k0``: sense, control, log, actuate, as the interface loop.
+
+    Parameters
+    ----------
+    n, k0 : int
+        Samples to run at most, and the first.
+    plant : tuple
+        (S, P, ADC ring, DAC ring, noise (NOISE_BLOCK, 12), floor rows (N, 3, 6), delayed ADC row (13),
+        truth (19)) of :class:`~avis_mb.io.sim_io.SimulatedIO` and its :class:`~avis_mb.sim.plant.Plant`.
+    ctrl : tuple
+        The controller core's filter bank (P, T, X, wk, u, y), W, skyhook gains, stage theta, out, rr
+        (2, 4), the loop's reference row (4), the two references' parameters
+        (:attr:`~controllers.reference.JerkSquareWave.kernel_params`) and the nonlinear feedforward's
+        arguments (P, gains, complex and real work).
+    stage : tuple
+        The stage adaptation's feedback ring, theta ring, filter bank (6), the law's state buffer and
+        W view, its filtered error (1) and P_d.
+    base : tuple
+        The base adaptation's error filter bank (6), ring, [K D M], local-mode axes, voltage map, mean
+        square, filtered error (6), gains W, column scales, scaled regressor (22), the law's state
+        buffer, W view and P_d.
+    buf : ndarray, shape (chunk, ROW_WIDTH)
+        The log's row buffer (:meth:`avis_mb.io.runlog.RunLog.block_state`).
+    I, X : ndarray
+        Integer and float state (counters, flags, constants; layouts ``I_*``, ``X_*`` above).
+
+    Returns
+    -------
+    int
+        Samples run to the end (also in ``I[I_DONE]``); ``I[I_STATUS]``: 0 (all ``n``), :data:`CLEAN`
+        or :data:`DIRTY`.
+    """
+    S, Pp, adc, dac, noise, floor, read, truth = plant
+    bP, bT, bX, bwk, bu, by, W, gain_v, theta, out, rr, r, ref_ff, ref_loop, P_ff, g_ff, cw, rw = ctrl
+    fb, th_used, sP, sT, sX, swk, su, sy, sS, sW, sef, spd = stage
+    fP, fT, fX, fwk, fu, fy, ring, kdm, mode_axes, vmap, ms, fef, Wg, scale, phis, bS, bW, bpd = base
+    flags, mode = I[I_FLAGS], I[I_MODE]
+    fs, lead, res, adapt_from = X[X_FS], X[X_LEAD], X[X_RES], X[X_ADAPT_FROM]
+    no_rows = floor[:0]
+    no_vec = read[:0]
+    volts, psi = out[_O_V:_O_V + 6], out[_O_PSI:_E_PSI]
+    floor_acc, base_acc = read[0:6], read[6:12]
+    phi_b = fy[_BY_REG:_BY_REG + 22]
+    s_every, b_every = I[I_S_EVERY], I[I_B_EVERY]
+    I[I_STATUS] = 0
+    I[I_DONE] = 0
+    done = 0
+    for i in range(n):
+        k = k0 + i
+        t = k / fs
+        adapt = t >= adapt_from
+        # clean stops: this sample takes a step the interface loop makes in Python
+        if flags & F_STAGE and not flags & F_STAGE_FROZEN and s_every and (I[I_S_UPDATES] + 1) % s_every == 0:
+            I[I_STATUS] = 1
+            break
+        if flags & F_BASE:
+            if not flags & F_BASE_ON and adapt:
+                I[I_STATUS] = 1
+                break
+            if not flags & F_BASE_FROZEN and b_every and (I[I_B_UPDATES] + 1) % b_every == 0:
+                I[I_STATUS] = 1
+                break
+        # SimulatedIO.read
+        if floor.shape[0] > 0:
+            row = k - I[I_SEG_FIRST]
+            for a in range(3):
+                for j in range(6):
+                    S[S_FLOOR + 6 * a + j] = floor[row, a, j]
+        sense_sample(S, Pp, no_rows, k, adc, noise[k % noise.shape[0]], res, truth, read)
+        encoder = read[12]
+        # the loop's reference.step()
+        ref_t = I[I_REF_K] / X[X_REF_FS]
+        r[0], r[1], r[2], r[3] = jerk_square_wave_at(ref_t, ref_loop[0], ref_loop[1], ref_loop[2], ref_loop[3],
+                                                     ref_loop[4])
+        I[I_REF_K] += 1
+        # AvisController.step
+        tf = t + X[X_OFF_FF]
+        rr[0, 0], rr[0, 1], rr[0, 2], rr[0, 3] = jerk_square_wave_at(tf, ref_ff[0], ref_ff[1], ref_ff[2], ref_ff[3],
+                                                                     ref_ff[4])
+        te = t + X[X_OFF_ERR]
+        rr[1, 0], rr[1, 1], rr[1, 2], rr[1, 3] = jerk_square_wave_at(te, ref_ff[0], ref_ff[1], ref_ff[2], ref_ff[3],
+                                                                     ref_ff[4])
+        if flags & F_NL:
+            ok = controller_core_nl_step(bP, bT, bX, bwk, bu, by, floor_acc, base_acc, encoder, rr, W, gain_v, theta,
+                                         mode, lead, out, P_ff, g_ff, cw, rw)
+        else:
+            ok = controller_core_step(bP, bT, bX, bwk, bu, by, floor_acc, base_acc, encoder, rr, W, gain_v, theta,
+                                      mode, lead, out)
+        if not ok:
+            I[I_STATUS] = 2
+            break
+        if flags & F_STAGE:  # StageAdaptation.step
+            nfb = fb.shape[0]
+            i_now = I[I_S_K] % nfb
+            fb[i_now] = out[_O_PID]
+            I[I_S_K] += 1
+            i_then = I[I_S_K] % nfb
+            su[0], su[1] = bu[_U_ERR], fb[i_then]
+            su[2], su[3], su[4] = rr[1, 2], rr[1, 1], rr[1, 0]
+            w = sW[0]
+            if flags & F_STAGE_MOD:
+                su[1] += th_used[i_then, 0] * su[2] + th_used[i_then, 1] * su[3] + th_used[i_then, 2] * su[4]
+            filter_bank_step(sP, sT, sX, swk, su, sy)
+            ef = sy[0] + sy[1]
+            if flags & F_STAGE_MOD:
+                ef -= sy[2] * w[0] + sy[3] * w[1] + sy[4] * w[2]
+            if adapt and math.isfinite(ef):
+                sef[0] = ef
+                if not flags & F_STAGE_FROZEN:
+                    worst, clipped = fekf_block_update(sS, sy[2:5], sef, X[X_S_FORGET], spd, X[X_S_STEP])
+                    if worst != worst:
+                        I[I_S_SKIPPED] += 1
+                    else:
+                        I[I_S_UPDATES] += 1
+                        if worst > X[X_S_RATIO] or clipped != 0:  # the guard judges it, in Python
+                            I[I_STATUS] = 2
+                            break
+            th_used[i_now, 0], th_used[i_now, 1], th_used[i_now, 2] = w[0], w[1], w[2]
+            theta[0], theta[1], theta[2] = w[0], w[1], w[2]
+            out[_O_I] += w[0] * rr[0, 2] + w[1] * rr[0, 1] + w[2] * rr[0, 0]
+        current = out[_O_I]
+        if flags & F_BASE:  # BaseAdaptation.step
+            code = base_error_step(fP, fT, fX, fwk, fu, fy, ring, I[I_B_K], base_acc, volts, psi, kdm, mode_axes,
+                                   X[X_B_VLIM], vmap, ms, X[X_B_ALPHA], fef)
+            I[I_B_CODE] = code
+            I[I_B_K] += 1
+            subtract_prediction(Wg, phi_b, fef)
+            if flags & F_BASE_ON and adapt and code > 0 and not flags & F_BASE_FROZEN:
+                for j in range(22):
+                    phis[j] = phi_b[j] * scale[j]
+                worst, clipped = fekf_block_update(bS, phis, fef, X[X_B_FORGET], bpd, X[X_B_STEP])
+                if worst != worst:
+                    I[I_B_SKIPPED] += 1
+                else:
+                    I[I_B_UPDATES] += 1
+                    if worst > X[X_B_RATIO] or clipped != 0:
+                        I[I_STATUS] = 2
+                        break
+                if code == 2:
+                    I[I_B_OVER] += 1
+                    if I[I_B_OVER] >= I[I_B_NOVER]:  # the law trips, in Python
+                        I[I_STATUS] = 2
+                        break
+                else:
+                    I[I_B_OVER] = 0
+                for a in range(6):
+                    for j in range(22):
+                        Wg[a, j] = bW[a, j] * scale[j]
+        # the log row, then SimulatedIO.write
+        if flags & F_LOG:
+            fill = I[I_LOG_FILL]
+            fill_row(buf[fill], t, base_acc, floor_acc, encoder, r, volts, current, False,
+                     theta if flags & F_THETA else no_vec, fef if flags & F_EFILT else no_vec, truth)
+        if actuate_sample(S, Pp, dac, k, volts, current):
+            I[I_CLIPPED] += 1
+        X[X_T] += X[X_DT]
+        done += 1
+        I[I_DONE] = done
+        if flags & F_LOG:  # RunLog.commit
+            if I[I_LOG_SKIP]:
+                I[I_LOG_SKIP] -= 1
+                if not I[I_LOG_SKIP]:
+                    for c in range(buf.shape[1]):
+                        buf[I[I_LOG_FILL], c] = np.nan
+            else:
+                I[I_LOG_SKIP] = I[I_LOG_EVERY] - 1
+                I[I_LOG_FILL] += 1
+                if I[I_LOG_FILL] == I[I_LOG_CHUNK]:
+                    I[I_STATUS] = 1
+                    break
+    return done
+
+
+def _exact_law(law) -> bool:
+    """A :class:`~controllers.adaptation.FeKFBlock` whose update is the block law's own (FeKF, FeRLS)."""
+    return isinstance(law, FeKFBlock) and type(law).update is FeKFBlock.update
+
+
+def block_runner(io, controller, reference, log=None, on_sample=None, before_sample=None) -> "BlockRunner | str":
+    """A :class:`BlockRunner` for this run, or the reason it needs the read/step/write loop.
+
+    Parameters
+    ----------
+    io, controller, reference, log, on_sample, before_sample
+        As for :func:`avis_mb.io.loop.run_loop`.
+
+    Returns
+    -------
+    BlockRunner or str
+    """
+    if on_sample is not None or before_sample is not None:
+        return "a per-sample hook is set"
+    if not isinstance(io, SimulatedIO):
+        return f"the plant is behind a {type(io).__name__}"
+    why = io.block_support()
+    if why:
+        return why
+    if type(controller) is not AvisController:
+        return f"the controller is a {type(controller).__name__}"
+    if type(reference) is not JerkSquareWave or type(controller.reference) is not JerkSquareWave:
+        return "the reference is not a JerkSquareWave"
+    if controller.block_view()["form_adapted"]:
+        return "the base feedforward's form is adapted"
+    for name, adaptation in (("stage", controller.stage_adaptation), ("base", controller.base_adaptation)):
+        if adaptation is not None and not _exact_law(adaptation.law):
+            return f"the {name} adaptation's law is {type(adaptation.law).__name__}"
+    return BlockRunner(io, controller, reference, log)
+
+
+class BlockRunner:
+    """Runs blocks of samples with :func:`closed_loop_block` for :func:`avis_mb.io.loop.run_loop`.
+
+    Parameters
+    ----------
+    io : SimulatedIO
+        The simulated plant (:meth:`~avis_mb.io.sim_io.SimulatedIO.block_support` None).
+    controller : AvisController
+        Its controller, with any stage and linear base adaptation.
+    reference : JerkSquareWave
+        The loop's reference (``reference.step()`` of the interface loop).
+    log : RunLog, optional
+        The run's log.
+
+    Notes
+    -----
+    A block's state is copied at its start; a dirty stop restores the copy, runs the samples
+    before the stop again and leaves the stopping sample to the interface loop.  The blocks
+    counted: :attr:`blocks`, :attr:`reruns`; samples through the interface: :attr:`handed_over`.
+    """
+
+    def __init__(self, io: SimulatedIO, controller: AvisController, reference: JerkSquareWave, log=None) -> None:
+        self.io, self.controller, self.reference, self.log = io, controller, reference, log
+        self.blocks = self.reruns = self.handed_over = 0
+        c = controller
+        sa, ba = c.stage_adaptation, c.base_adaptation
+        self._stage_law = sa.law if sa is not None else None
+        self._base_law = ba.law if ba is not None else None
+        empty1, empty2, empty3 = np.zeros(0), np.zeros((0, 0)), np.zeros((0, 0, 0))
+        int1, int2 = np.zeros(0, dtype=np.int64), np.zeros((0, 0), dtype=np.int64)
+        S, P, adc, dac, read, truth, resolution = io.block_view()
+        self._plant_arrays = (S, P, adc, dac, read, truth)
+        view = c.block_view()
+        self._nl = view["nonlinear"] is not None
+        P_ff, g_ff, cw, rw = view["nonlinear"] or (empty1, empty1, np.zeros(0, dtype=np.complex128), empty1)
+        bank, theta = view["bank"], view["theta"]
+        self._ctrl = (*bank, view["W"], view["gain_v"], theta, view["out"], view["rr"], reference.last,
+                      c.reference.kernel_params, reference.kernel_params, P_ff, g_ff, cw, rw)
+        self._mode = view["mode"]
+        X = self._X = np.zeros(X_SIZE)
+        self._I = np.zeros(I_SIZE, dtype=np.int64)
+        X[X_FS], X[X_LEAD], X[X_REF_FS] = io.fs_hz, view["lead_s"], reference.fs_hz
+        X[X_OFF_FF], X[X_OFF_ERR] = view["offsets_s"]
+        X[X_RES], X[X_ADAPT_FROM], X[X_DT] = resolution, c.adapt_from_s, 1.0 / io.plant.fs_hz
+        # what the snapshot of a block copies: every array the block writes
+        arrays = [S, adc, dac, read, truth, *bank[2:], theta, view["out"], view["rr"]]
+        if self._nl:
+            arrays += [cw, rw]
+        if sa is not None:
+            fb, th_used, *sbank, sef = sa.block_view()
+            lS, lW, lpd, X[X_S_FORGET], X[X_S_STEP], X[X_S_RATIO], self._s_every = sa.law.block_view()
+            self._stage = (fb, th_used, *sbank, lS, lW, sef, lpd)
+            arrays += [fb, th_used, *sbank[2:], lS, sef]
+        else:
+            self._s_every = 0
+            self._stage = (empty1, empty2, empty1, int2, empty1, empty1, empty1, empty1, empty1, empty2, empty1, empty3)
+        if ba is not None:
+            fview, Wg, scale, phis, _, _, _ = ba.block_view()
+            lS, lW, lpd, X[X_B_FORGET], X[X_B_STEP], X[X_B_RATIO], self._b_every = ba.law.block_view()
+            X[X_B_VLIM] = ba.filter.v_limit
+            self._base = (*fview, Wg, scale, phis, lS, lW, lpd)
+            arrays += [*fview[2:7], fview[10], fview[11], Wg, phis, lS]
+        else:
+            self._b_every = 0
+            self._base = (empty1, int2, empty1, empty1, empty1, empty1, empty2, empty2, int1, empty2, empty1, empty1,
+                          empty2, empty1, empty1, empty1, empty2, empty3)
+        self._buf = log.block_state()[0] if log is not None else np.zeros((1, 1))
+        self._arrays = [a for a in arrays if a.size]
+        self._saved = [np.empty_like(a) for a in self._arrays]
+
+    def _python_gate(self) -> bool:
+        """True when the next sample needs the interface loop whatever the block does (guard state, re-linearisation)."""
+        for law in (self._stage_law, self._base_law):
+            if law is not None and not law.guard_quiet:  # the guard runs at every update then
+                return True
+        c = self.controller
+        return c.base_ff_form == "extended" and c.base_ff.samples_to_relinearization == 0
+
+    def _load(self) -> None:
+        """The Python state into the block's integer and float state."""
+        c, I, X = self.controller, self._I, self._X
+        sa, ba = c.stage_adaptation, c.base_adaptation
+        flags = F_NL if self._nl else 0
+        I[I_MODE] = self._mode
+        I[I_REF_K] = self.reference.sample
+        I[I_CLIPPED] = 0
+        if self.log is not None:
+            _, fill, skip = self.log.block_state()
+            flags |= F_LOG
+            I[I_LOG_FILL], I[I_LOG_SKIP], I[I_LOG_EVERY], I[I_LOG_CHUNK] = fill, skip, self.log.every, self.log.chunk
+        if c.stage_theta is not None:
+            flags |= F_THETA
+        if sa is not None:
+            flags |= F_STAGE | (F_STAGE_MOD if sa.modified else 0) | (F_STAGE_FROZEN if sa.law.frozen else 0)
+            I[I_S_K], I[I_S_EVERY], I[I_S_UPDATES], I[I_S_SKIPPED] = sa.samples, self._s_every, sa.law.updates, \
+                sa.law.skipped
+        if ba is not None:
+            _, _, _, _, on, over, n_over = ba.block_view()
+            flags |= F_BASE | F_EFILT | (F_BASE_ON if on else 0) | (F_BASE_FROZEN if ba.law.frozen else 0)
+            I[I_B_K], I[I_B_EVERY], I[I_B_UPDATES], I[I_B_SKIPPED] = (ba.filter.samples, self._b_every,
+                                                                      ba.law.updates, ba.law.skipped)
+            I[I_B_OVER], I[I_B_NOVER] = over, n_over
+            X[X_B_ALPHA] = ba.filter.mean_square_alpha
+        I[I_FLAGS] = flags
+        X[X_T] = self.io.plant.t
+
+    def _store(self, done: int) -> None:
+        """The block's counters back into the Python objects after ``done`` samples."""
+        c, io, I, X = self.controller, self.io, self._I, self._X
+        if done == 0:
+            return
+        io.block_done(done)
+        io.plant.t = float(X[X_T])
+        io.plant.clipped_samples += int(I[I_CLIPPED])
+        self.reference.advance(done)
+        c.block_done(done)
+        sa, ba = c.stage_adaptation, c.base_adaptation
+        if sa is not None:
+            sa.block_done(done)
+            sa.law.updates, sa.law.skipped = int(I[I_S_UPDATES]), int(I[I_S_SKIPPED])
+        if ba is not None:
+            ba.block_done(done, int(I[I_B_CODE]), int(I[I_B_OVER]))
+            ba.law.updates, ba.law.skipped = int(I[I_B_UPDATES]), int(I[I_B_SKIPPED])
+        if self.log is not None:
+            self.log.commit_block(int(I[I_LOG_FILL]), int(I[I_LOG_SKIP]))
+
+    def run(self, k: int, n: int) -> int:
+        """Run up to ``n`` samples from sample ``k`` (the interface's next) in compiled blocks.
+
+        Parameters
+        ----------
+        k : int
+            The next sample.
+        n : int
+            Samples left in the run.
+
+        Returns
+        -------
+        int
+            Samples run (0: sample ``k`` goes through the interface loop).
+        """
+        limit, noise, floor, first = self.io.block_inputs(k)
+        limit = min(limit, n)
+        if limit == 0 or self._python_gate():
+            self.handed_over += 1
+            return 0
+        c = self.controller
+        if c.base_ff_form == "extended":  # up to the next re-linearisation
+            limit = min(limit, c.base_ff.samples_to_relinearization)
+        self._load()
+        self._I[I_SEG_FIRST] = first
+        plant = (*self._plant_arrays[:4], noise, floor, *self._plant_arrays[4:])
+        for a, s in zip(self._arrays, self._saved):
+            s[...] = a
+        saved_I, saved_X = self._I.copy(), self._X.copy()
+        done = closed_loop_block(limit, k, plant, self._ctrl, self._stage, self._base, self._buf, self._I, self._X)
+        self.blocks += 1
+        if self._I[I_STATUS] == DIRTY:
+            for a, s in zip(self._arrays, self._saved):
+                a[...] = s
+            self._I[...], self._X[...] = saved_I, saved_X
+            if done:
+                self.reruns += 1
+                again = closed_loop_block(done, k, plant, self._ctrl, self._stage, self._base, self._buf, self._I,
+                                          self._X)
+                if again != done or self._I[I_STATUS] != 0:
+                    raise RuntimeError(f"compiled loop: the rerun of samples {k}-{k + done - 1} did not repeat "
+                                       f"the first run ({again} samples, status {int(self._I[I_STATUS])})")
+        self._store(done)
+        if done == 0:
+            self.handed_over += 1
+        return done

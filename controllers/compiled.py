@@ -1,0 +1,12 @@
+"""The controllers' compiled per-sample kernels, for a closed loop that runs blocks of samples in one call.
+
+The kernels the controller blocks call every sample (:mod:`controllers._kernels`), by the names a
+compiled loop of the application layer (:mod:`avis_mb.app.block_loop`) calls them with, on the
+blocks' own state buffers.
+"""
+
+from ._kernels import (base_error_step, controller_core_nl_step, controller_core_step, fekf_block_update,
+                       filter_bank_step, subtract_prediction)
+
+__all__ = ["base_error_step", "controller_core_nl_step", "controller_core_step", "fekf_block_update",
+           "filter_bank_step", "subtract_prediction"]
