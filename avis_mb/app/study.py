@@ -42,6 +42,19 @@ Further optional keys of ``[study]``:
   written by the run itself, so a report can read every run's signals; ``"none"`` (default) keeps none
   (``--keep-logs worst:K`` reruns the worst K afterwards).
 
+- ``[prepare]``: steps run once before the runs, whose output file runs take through a ``config:`` key
+  (:data:`PREPARE_STEPS`)::
+
+      [prepare]
+      identify = { plant = "experiment", seed = 0, period = 1.0, periods = 4 }   # avis identify, once
+
+      [fixed]
+      "config:p2_base" = "prepare:identify"     # its p2_base.toml (adaptive runs; the identified plant's only)
+
+  A step runs in this process before any run, into ``out/prepare/<step>``, recorded in ``provenance.json``
+  (settings, folder, output, exit status, wall time); resumed, a finished step whose output is there is
+  not redone.  A failed step's runs are not started (no row); a signal during it starts no run.
+
 Instead of drawing from ``[vary]``, a study can list its draws one by one (e.g. one-at-a-time sweeps)::
 
     [sampling]
@@ -52,6 +65,9 @@ Instead of drawing from ``[vary]``, a study can list its draws one by one (e.g. 
     group = "tilt"
     "case:tilt_rad" = 1e-6                      # any key of [vary]/[fixed]; the ones a case leaves out
                                                 # take their nominal (or [fixed]) value, NaN in the table
+    plants = ["ideal"]                          # optional: this case on some of [study]'s plants only
+    scenarios = ["passive", "fb"]               # optional: ... and scenarios only
+    "config:floor_axes" = ["z", "theta_x"]      # a config: key may take a list (the table: "z,theta_x")
 
 A draw that the plant or the configuration refuses (a ``normal`` draw giving a negative mass) is a failed
 row of the table with the refusal as its error; the study goes on.  The ends of ``grid`` and ``uniform``
@@ -107,7 +123,7 @@ from .scenarios import (ADAPTIVE_ONLY, EXPERIMENT_PATH, PLANTS, SCENARIOS, TUNIN
 __all__ = ["StudyError", "Vary", "Study", "RunTask", "StudyOutcome", "METRICS", "read_study", "parse_study",
            "expand", "run_id", "run_task", "convergence_time", "run_study", "assemble_table", "write_report",
            "spearman_table", "holm", "study_tree", "dump_study", "override", "KINDS", "LOG_CHOICES",
-           "add_run_options", "run_options", "remove_if_empty",
+           "add_run_options", "run_options", "remove_if_empty", "run_prepare", "PREPARE_STEPS",
            "rerun_command", "add_commands", "main"]
 
 HARMONICS = (1, 3, 5, 7, 9, 11, 13)
@@ -149,7 +165,7 @@ UNITS: dict[str, str] = {col: unit for cols in METRICS.values() for col, unit in
 
 SECTIONS: dict[str, set[str] | None] = {
     "study": {"name", "kind", "scenarios", "plants", "seeds", "duration", "settle", "keep_logs"},
-    "vary": None, "fixed": None, "cases": None,
+    "vary": None, "fixed": None, "cases": None, "prepare": None,
     "sampling": {"method", "samples", "seed"},
     "metrics": {"keep", "rank"},
 }
@@ -163,6 +179,17 @@ LOG_CHOICES = ("none", "all")
 """``[study] keep_logs``: no run keeps its log, or every run does."""
 CASE_LABELS = ("label", "group")
 """Keys of a ``[[cases]]`` entry that are not settings: strings copied into the table's columns."""
+CASE_SCOPE = ("scenarios", "plants")
+"""Keys of a ``[[cases]]`` entry that limit its runs to some of ``[study]``'s scenarios and plants."""
+PREPARED = "prepare:"
+"""A value ``"prepare:STEP"`` of a ``config:`` key is the output file of the ``[prepare]`` step STEP."""
+PREPARE_STEPS: dict[str, dict[str, Any]] = {
+    "identify": {"output": "p2_base.toml", "keys": ("config:p2_base",),
+                 "settings": {"plant": None, "seed": 0, "period": 1.0, "periods": 4, "force": False, "jobs": 1}},
+}
+"""``[prepare]`` steps: what each writes (``output``, in its folder), the keys that may take that file and
+its settings with their defaults (None: required).  ``identify`` is ``avis identify --plant PLANT --seed SEED
+--period PERIOD --periods PERIODS [--force] --jobs JOBS`` (both paths), its output the identified P2_hat."""
 DISTRIBUTIONS = ("grid", "uniform", "normal", "rel")
 """How a [vary] entry is given (exactly one each), besides ``scale``."""
 PREFIXES = ("controller", "tuning", "config")
@@ -244,7 +271,10 @@ class Study:
     keep_all_logs : bool
         ``keep_logs = "all"``: every run keeps its log.
     cases : tuple of dict
-        The ``[[cases]]`` entries (method "cases"): key -> value, with the optional ``label`` and ``group``.
+        The ``[[cases]]`` entries (method "cases"): key -> value, with the optional ``label`` and ``group``
+        and the optional ``scenarios`` and ``plants`` that limit the case's runs.
+    prepare : dict
+        The ``[prepare]`` steps: step name -> its settings (:data:`PREPARE_STEPS`, defaults filled in).
     """
 
     name: str
@@ -265,6 +295,7 @@ class Study:
     kind: str = "simulate"
     keep_all_logs: bool = False
     cases: tuple = ()
+    prepare: dict = field(default_factory=dict)
 
     @property
     def columns(self) -> list[str]:
@@ -277,7 +308,8 @@ class Study:
         """The table's columns of the drawn values: ``[vary]``'s, or the cases' labels and keys."""
         if self.method == "cases":
             names = [k for k in CASE_LABELS if any(k in c for c in self.cases)]
-            return names + list(dict.fromkeys(k for c in self.cases for k in c if k not in CASE_LABELS))
+            return names + list(dict.fromkeys(k for c in self.cases for k in c
+                                              if k not in CASE_LABELS and k not in CASE_SCOPE))
         return list(dict.fromkeys(v.column for v in self.vary))
 
 
@@ -374,6 +406,13 @@ class StudyOutcome:
         On the serial path, the run a signal stopped (None otherwise).
     detail : str
         What the stopped run said it was doing (e.g. the form of a ``compare_ff`` case), or "".
+    prepared : dict
+        The ``[prepare]`` steps' records (as ``provenance.json`` has them): step -> ``status`` ("ok",
+        "failed", "interrupted"), ``folder``, ``output``, ``exit_status``, ``wall_s`` [s], ``reused``.
+    stopped_in : str or None
+        The ``[prepare]`` step a signal stopped (no run started then), or None.
+    unprepared : int
+        Runs not started because the step whose file they take failed (no row: a resume runs them).
     """
 
     total: int = 0
@@ -386,13 +425,17 @@ class StudyOutcome:
     logs: list[Path] = field(default_factory=list)
     running: RunTask | None = None
     detail: str = ""
+    prepared: dict = field(default_factory=dict)
+    stopped_in: str | None = None
+    unprepared: int = 0
 
     @property
     def status(self) -> int:
-        """Exit status: 130 / 143 when a signal stopped it, 1 with failed runs, else 0."""
+        """Exit status: 130 / 143 when a signal stopped it, 1 with failed runs or a failed step, else 0."""
         if self.signal is not None:
             return {"SIGINT": 130, "SIGTERM": 143}.get(self.signal, 130)
-        return 1 if self.failed else 0
+        return 1 if self.failed or self.unprepared or any(
+            r.get("status") != "ok" for r in self.prepared.values()) else 0
 
 
 # ---------------------------------------------------------------------------------------------- the file
@@ -496,12 +539,15 @@ def parse_study(text: str, source: str = "<study>") -> Study:
         _split(key, f"{source}: [fixed] '{key}'", kind)
         if key in {v.key for v in vary}:
             raise StudyError(f"{source}: [fixed] '{key}' is varied in [vary] too; give it in one of them")
-    cases = tuple(_case(i, c, source, kind, fixed) for i, c in enumerate(tree.get("cases", [])))
+    cases = tuple(_case(i, c, source, kind, fixed, scenarios, plants) for i, c in enumerate(tree.get("cases", [])))
     method, samples, seed = _sampling(tree.get("sampling", {}), vary, source, cases)
     metrics, rank = _metrics(tree.get("metrics", {}), source, kind)
+    prepare = _prepare_section(tree.get("prepare", {}), source, kind)
     study = Study(name=name, scenarios=scenarios, plants=plants, seeds=seeds, duration=duration, settle=settle,
                   vary=vary, fixed=fixed, method=method, samples=samples, sampling_seed=seed, metrics=metrics,
-                  rank=rank, text=text, source=source, kind=kind, keep_all_logs=keep_logs == "all", cases=cases)
+                  rank=rank, text=text, source=source, kind=kind, keep_all_logs=keep_logs == "all", cases=cases,
+                  prepare=prepare)
+    _check_prepared(study)
     _check_keys(study)
     return study
 
@@ -562,22 +608,110 @@ def _split(key: str, where: str, kind: str = "simulate") -> tuple[str, str]:
     return prefix, name
 
 
-def _case(i: int, case: Mapping, source: str, kind: str, fixed: Mapping) -> dict:
-    """One ``[[cases]]`` entry: its keys checked for their syntax, ``label`` and ``group`` strings."""
+def _case(i: int, case: Mapping, source: str, kind: str, fixed: Mapping, scenarios: Sequence[str] = (),
+          plants: Sequence[str] = ()) -> dict:
+    """One ``[[cases]]`` entry: its keys checked for their syntax, ``label`` and ``group`` strings, ``scenarios``
+    and ``plants`` non-empty lists of ``[study]``'s; a ``config:`` value may be a list (``floor_axes``)."""
     where = f"{source}: [[cases]] entry {i + 1}"
     out = {}
     for key, value in case.items():
         if key in CASE_LABELS:
             if not isinstance(value, str) or not value:
                 raise StudyError(f"{where}: {key} must be a non-empty string, got {value!r}")
+        elif key in CASE_SCOPE:
+            allowed = scenarios if key == "scenarios" else plants
+            if kind != "simulate":
+                raise StudyError(f"{where}: {key}: kind \"{kind}\" runs no scenarios or plants of its own; leave "
+                                 f"{key} out")
+            if isinstance(value, str):
+                value = [value]
+            if not isinstance(value, list) or not value or any(v not in allowed for v in value):
+                raise StudyError(f"{where}: {key} must be a non-empty list of [study] {key} "
+                                 f"({', '.join(allowed)}), got {value!r}")
+            value = tuple(value)
         else:
             _split(key, f"{where} '{key}'", kind)
             if key in fixed:
                 raise StudyError(f"{where} '{key}' is in [fixed] too; give it in one of them")
-            if isinstance(value, (dict, list)):
-                raise StudyError(f"{where} '{key}' must be one value (a number, string or boolean), got {value!r}")
+            listed = isinstance(value, list) and key.startswith("config:") and value and all(
+                isinstance(v, (str, int, float)) and not isinstance(v, bool) for v in value)
+            if isinstance(value, dict) or (isinstance(value, list) and not listed):
+                raise StudyError(f"{where} '{key}' must be one value (a number, string or boolean; a config: "
+                                 f"key a list of them), got {value!r}")
         out[key] = value
     return out
+
+
+def _prepare_section(table: Mapping, source: str, kind: str) -> dict[str, dict[str, Any]]:
+    """The ``[prepare]`` steps: each a known step with known settings of the right type, defaults filled in."""
+    steps = {}
+    if table and kind != "simulate":
+        raise StudyError(f"{source}: [prepare]: kind \"{kind}\" takes no prepared files; leave [prepare] out")
+    for name, given in table.items():
+        where = f"{source}: [prepare] {name}"
+        if name not in PREPARE_STEPS:
+            raise StudyError(f"{where}: unknown step; the steps are {', '.join(PREPARE_STEPS)}")
+        if not isinstance(given, dict):
+            raise StudyError(f"{where} must be a table of settings, e.g. {name} = {{ plant = \"experiment\" }}")
+        defaults = PREPARE_STEPS[name]["settings"]
+        for key in given:
+            if key not in defaults:
+                raise StudyError(f"{where}: unknown setting '{key}'; it has {', '.join(defaults)}")
+        settings = {**defaults, **given}
+        plant, seed, period, periods = (settings[k] for k in ("plant", "seed", "period", "periods"))
+        for bad, message in (
+                (plant not in PLANTS, f"plant must be one of {', '.join(PLANTS)}, got {plant!r}"),
+                (isinstance(seed, bool) or not isinstance(seed, int) or seed < 0,
+                 f"seed must be an integer >= 0, got {seed!r}"),
+                (isinstance(period, bool) or not isinstance(period, (int, float)) or not math.isfinite(period)
+                 or period <= 0, f"period must be a finite time > 0 s, got {period!r}"),
+                (isinstance(periods, bool) or not isinstance(periods, int) or periods < 3,
+                 f"periods must be an integer >= 3 (one transient, two to average), got {periods!r}"),
+                (not isinstance(settings["force"], bool), f"force must be true or false, got {settings['force']!r}"),
+                (isinstance(settings["jobs"], bool) or not isinstance(settings["jobs"], int) or settings["jobs"] < 1,
+                 f"jobs must be an integer >= 1, got {settings['jobs']!r}")):
+            if bad:
+                raise StudyError(f"{where}: {message}")
+        settings["period"] = float(period)
+        steps[name] = settings
+    return steps
+
+
+def _prepared_refs(study: Study) -> list[tuple[str, str, str]]:
+    """(where, key, step) of every value ``"prepare:STEP"`` in [vary], [fixed] and the cases."""
+    entries = [(f"[fixed] '{k}'", k, v) for k, v in study.fixed.items()]
+    entries += [(f"[[cases]] entry {i + 1} '{k}'", k, v) for i, c in enumerate(study.cases) for k, v in c.items()]
+    entries += [(f"[vary] '{v.key}'", v.key, x) for v in study.vary for x in v.values]
+    return [(where, key, value[len(PREPARED):]) for where, key, value in entries
+            if isinstance(value, str) and value.startswith(PREPARED)]
+
+
+def _check_prepared(study: Study) -> None:
+    """Every ``"prepare:STEP"`` names a step of [prepare] on a key that takes its output, every step is used."""
+    used = set()
+    for entry, key, step in _prepared_refs(study):
+        where = f"{study.source}: {entry} = \"{PREPARED}{step}\""
+        if entry.startswith("[vary]"):
+            raise StudyError(f"{where}: a prepared file is one value; give it in [fixed] or a case")
+        if step not in study.prepare:
+            raise StudyError(f"{where}: no step '{step}' in [prepare]" + (
+                f" (it has {', '.join(study.prepare)})" if study.prepare else "; add it, e.g. [prepare] identify = "
+                                                                            "{ plant = \"experiment\" }"))
+        if key not in PREPARE_STEPS[step]["keys"]:
+            raise StudyError(f"{where}: the step's output ({PREPARE_STEPS[step]['output']}) goes to "
+                             f"{', '.join(PREPARE_STEPS[step]['keys'])} only")
+        used.add(step)
+    for step in study.prepare:
+        if step not in used:
+            raise StudyError(f"{study.source}: [prepare] {step}: no run takes its output; give "
+                             f"{PREPARE_STEPS[step]['keys'][0]} = \"{PREPARED}{step}\" in [fixed] or a case, or "
+                             "leave the step out")
+
+
+def _needs(task: "RunTask") -> dict[str, str]:
+    """The ``config:`` fields of a run that take a prepared file: field -> step."""
+    return {f.name: getattr(task.config, f.name)[len(PREPARED):] for f in dataclasses.fields(task.config)
+            if isinstance(getattr(task.config, f.name), str) and getattr(task.config, f.name).startswith(PREPARED)}
 
 
 def _vary(key: str, spec: Any, source: str, kind: str = "simulate") -> Vary:
@@ -689,7 +823,7 @@ def _check_keys(study: Study) -> None:
                for v in study.vary]
     entries += [(f"[fixed] '{k}'", k, [val], False) for k, val in study.fixed.items()]
     entries += [(f"[[cases]] entry {i + 1} '{k}'", k, [val], False) for i, c in enumerate(study.cases)
-                for k, val in c.items() if k not in CASE_LABELS]
+                for k, val in c.items() if k not in CASE_LABELS and k not in CASE_SCOPE]
     if study.kind != "simulate":
         from .ff_compare import check_case
 
@@ -1003,11 +1137,18 @@ def expand(study: Study) -> list[RunTask]:
     tasks = []
     for sample, draw in enumerate(_draws(study)):
         for scenario, plant, seed in itertools.product(study.scenarios, study.plants, study.seeds):
+            if scenario not in draw.get("scenarios", (scenario,)) or plant not in draw.get("plants", (plant,)):
+                continue  # a case limited to some scenarios or plants
             task = _task(study, sample, draw, scenario, plant, seed, bases[plant], defaults)
             if task.run_id in seen:
                 continue
             seen.add(task.run_id)
             where = f"{study.source}: run {scenario}/{plant}/seed {seed}, draw {sample} ({task.values})"
+            for name, step in _needs(task).items():
+                if study.prepare[step]["plant"] != plant:
+                    raise StudyError(f"{where}: config:{name} = \"{PREPARED}{step}\" is the file [prepare] {step} "
+                                     f"makes of the {study.prepare[step]['plant']} plant; this run is on the {plant} "
+                                     "plant (limit the case with plants = [...])")
             try:
                 if study.kind == "simulate":
                     task.config.validate()
@@ -1045,6 +1186,8 @@ def _task(study: Study, sample: int, draw: Mapping[str, Any], scenario: str, pla
         if key in CASE_LABELS:
             values[key] = value
             continue
+        if key in CASE_SCOPE:
+            continue
         prefix, name = _split(key, study.source)
         column = f"{key}/nominal" if relative.get(key) else key
         if prefix == "config" and name in ADAPTIVE_ONLY and scenario != "adaptive":
@@ -1054,7 +1197,7 @@ def _task(study: Study, sample: int, draw: Mapping[str, Any], scenario: str, pla
         resolved = _resolved(prefix, name, value, relative.get(key, False), base, defaults)
         sets[prefix][name] = resolved
         if key in draw:
-            values[column] = value
+            values[column] = ",".join(map(str, value)) if isinstance(value, list) else value  # a scalar column
     config = SimulationConfig(scenario=scenario, plant=plant, seed=seed, duration=study.duration,
                               settle_s=study.settle, tuning=sets["tuning"], **sets["config"])
     for name in ("floor_axes", "base_band_hz"):  # TOML arrays as the tuples the config holds
@@ -1331,7 +1474,8 @@ def run_study(study: Study, out: str | Path, *, client=None, scheduler: str | No
               workers: int | None = None, keep_logs: int = 0, serial: bool = False, retries: int = 2,
               stop_after: int | None = None, on_row: Callable[[dict], None] | None = None,
               handle_signals: bool = False, progress: bool | None = None,
-              log_folder: Callable[[RunTask], Path] | None = None) -> StudyOutcome:
+              log_folder: Callable[[RunTask], Path] | None = None,
+              prepare_folder: Callable[[str], Path] | None = None) -> StudyOutcome:
     """Run a study's missing runs on Dask and write ``results.parquet`` and ``provenance.json`` into ``out``.
 
     Each finished run's row is written at once as ``out/runs/<id>.json`` (temporary file and rename);
@@ -1339,6 +1483,11 @@ def run_study(study: Study, out: str | Path, *, client=None, scheduler: str | No
     A run that raises is a failed row; a task whose worker died is retried by Dask (``retries``) and,
     should it still not finish, recorded failed.  The table is assembled from the rows at the end,
     also after a signal or ``stop_after``.
+
+    The ``[prepare]`` steps run first, once, in this process (:func:`run_prepare`); each is recorded in
+    ``provenance.json`` and, resumed, not redone when it finished and its output is there.  The runs that
+    take a step's file (``config:p2_base = "prepare:identify"``) get its path; when the step failed they
+    are not started (no row, :attr:`StudyOutcome.unprepared`), and a signal during a step starts no run.
 
     Parameters
     ----------
@@ -1371,6 +1520,10 @@ def run_study(study: Study, out: str | Path, *, client=None, scheduler: str | No
     log_folder : callable, optional
         With ``keep_logs = "all"``: the folder of each run's log (default ``out/logs/<id>``), e.g. a
         script's ``out/<scenario>``; it must be new or hold only an earlier attempt of that run.
+    prepare_folder : callable, optional
+        The folder of each ``[prepare]`` step by its name (default ``out/prepare/<step>``), e.g. a script's
+        ``out/identify``; a folder holding an earlier attempt's files is kept and the step runs in
+        ``<folder>.2`` (``.3``, ...).
 
     Returns
     -------
@@ -1426,6 +1579,15 @@ def run_study(study: Study, out: str | Path, *, client=None, scheduler: str | No
                 on_row(row)
 
         try:
+            if study.prepare:
+                outcome.prepared = run_prepare(study, out, prov, prepare_folder, outcome)
+                tasks = [_with_prepared(t, outcome.prepared) for t in tasks]
+                unprepared = [t for t in tasks if t.run_id not in done and _needs(t)]  # a step failed
+                outcome.unprepared = len(unprepared)
+                todo = [t for t in tasks if t.run_id not in done and not _needs(t)]
+                if bar is not None:
+                    bar.total = len(todo)
+                    bar.refresh()
             if not serial and todo:
                 if client is None:
                     client = own_client = _client(scheduler, workers)
@@ -1446,7 +1608,7 @@ def run_study(study: Study, out: str | Path, *, client=None, scheduler: str | No
             if keep_logs and (stop_after is None or outcome.computed < stop_after):
                 outcome.logs = _keep_logs(client, out, tasks, study.rank, keep_logs, serial, log_dirs)
         except KeyboardInterrupt as exc:
-            outcome.signal = (stop.name if stop is not None and stop.name else "SIGINT")
+            outcome.signal = outcome.signal or (stop.name if stop is not None and stop.name else "SIGINT")
             outcome.detail = str(exc.args[0]) if exc.args else ""
         finally:
             if bar is not None:
@@ -1462,9 +1624,120 @@ def run_study(study: Study, out: str | Path, *, client=None, scheduler: str | No
     outcome.missing = len(tasks) - len(table)
     session.update(end=_now(), computed=outcome.computed, skipped=outcome.skipped, failed=outcome.failed,
                    missing=outcome.missing, stopped_by=outcome.signal)
+    if study.prepare:
+        session.update(unprepared=outcome.unprepared, stopped_in=outcome.stopped_in)
     prov["end"] = session["end"]
     write_json_atomic(out / "provenance.json", prov)
     return outcome
+
+
+def run_prepare(study: Study, out: Path, prov: dict, folder_of: Callable[[str], Path] | None = None,
+                outcome: StudyOutcome | None = None) -> dict[str, dict]:
+    """Run the study's ``[prepare]`` steps that have not finished yet, each recorded in ``prov["prepare"]``.
+
+    A step that finished in an earlier session (status "ok") whose output file is still there is not
+    redone (``reused``); otherwise it runs (:data:`PREPARE_RUNNERS`) into its folder, or, when that folder
+    holds an earlier attempt's files, into ``<folder>.2`` (``.3``, ...), so nothing earlier is overwritten.
+
+    Parameters
+    ----------
+    study : Study
+        The study.
+    out : Path
+        Its folder (``provenance.json`` is rewritten before and after each step).
+    prov : dict
+        The provenance being written (:func:`run_study`).
+    folder_of : callable, optional
+        Step name -> its folder (default ``out/prepare/<step>``).
+    outcome : StudyOutcome, optional
+        Told the step a signal stopped (``stopped_in``, ``signal``).
+
+    Returns
+    -------
+    dict
+        Step -> its record: ``status`` ("ok" / "failed"), ``folder``, ``output``, ``settings``,
+        ``exit_status``, ``wall_s`` [s], ``attempts``, ``reused``.
+
+    Raises
+    ------
+    KeyboardInterrupt
+        A signal stopped a step (its record says "interrupted"; no later step runs).
+    """
+    records = prov.setdefault("prepare", {})
+    session = len(prov["sessions"]) - 1
+    for name, settings in study.prepare.items():
+        output = PREPARE_STEPS[name]["output"]
+        rec = records.get(name)
+        if rec and rec.get("status") == "ok" and Path(rec["output"]).is_file():
+            rec["reused"] = True
+            print(f"study {study.name}: [prepare] {name}: finished in an earlier session ({rec['output']}); "
+                  "not redone", file=sys.stderr)
+            continue
+        base = Path(folder_of(name)) if folder_of is not None else out / "prepare" / name
+        folder, n = base, 1
+        while folder.exists() and (not folder.is_dir() or any(folder.iterdir())):
+            n += 1
+            folder = base.with_name(f"{base.name}.{n}")
+        rec = records[name] = {"settings": dict(settings), "folder": str(folder.absolute()),
+                               "output": str((folder / output).absolute()), "status": "running",
+                               "session": session, "start": _now(), "attempts": (rec or {}).get("attempts", 0) + 1,
+                               "reused": False}
+        write_json_atomic(out / "provenance.json", prov)
+        start = time.perf_counter()
+        code: int | None = None
+        try:
+            try:
+                code = PREPARE_RUNNERS[name](settings, folder)
+            except (KeyboardInterrupt, AvisError):
+                raise
+            except Exception as exc:  # noqa: BLE001 - a step that raised is a failed step; the others go on
+                import traceback
+
+                traceback.print_exc()
+                rec["error"] = f"{type(exc).__name__}: {exc}"
+                code = 1
+            if code in (130, 143):  # the step's own signal handler caught it
+                if outcome is not None:
+                    outcome.signal = outcome.signal or {130: "SIGINT", 143: "SIGTERM"}[code]
+                raise KeyboardInterrupt
+        except KeyboardInterrupt:
+            rec.update(status="interrupted", exit_status=code, wall_s=time.perf_counter() - start, end=_now())
+            if outcome is not None:
+                outcome.stopped_in = name
+            write_json_atomic(out / "provenance.json", prov)
+            raise
+        except AvisError as exc:
+            rec["error"], code = str(exc), 2
+        ok = code == 0 and Path(rec["output"]).is_file()
+        if code == 0 and not ok:
+            rec["error"] = f"it wrote no {output}"
+        rec.update(status="ok" if ok else "failed", exit_status=code, wall_s=time.perf_counter() - start, end=_now())
+        write_json_atomic(out / "provenance.json", prov)
+        if not ok:
+            print(f"study {study.name}: [prepare] {name} failed (status {code}{'; ' + rec['error'] if 'error' in rec else ''}"
+                  f"); the runs that take its {output} are not started", file=sys.stderr)
+    return {name: records[name] for name in study.prepare}
+
+
+def _with_prepared(task: RunTask, records: Mapping[str, dict]) -> RunTask:
+    """The run with the output files of its finished ``[prepare]`` steps in place of ``"prepare:STEP"`` (same id)."""
+    given = {name: records[step]["output"] for name, step in _needs(task).items() if records[step]["status"] == "ok"}
+    return dataclasses.replace(task, config=dataclasses.replace(task.config, **given)) if given else task
+
+
+def _identify_step(settings: Mapping[str, Any], folder: Path) -> int:
+    """``avis identify`` with a ``[prepare] identify`` step's settings into ``folder``; its exit status."""
+    from .cli import main as cli_main
+
+    argv = ["identify", "--plant", settings["plant"], "--out", str(folder), "--seed", str(settings["seed"]),
+            "--period", repr(float(settings["period"])), "--periods", str(settings["periods"]),
+            "--jobs", str(settings["jobs"])]
+    return cli_main(argv + (["--force"] if settings["force"] else []))
+
+
+PREPARE_RUNNERS: dict[str, Callable[[Mapping[str, Any], Path], int]] = {"identify": _identify_step}
+"""``[prepare]`` step -> the function that runs it into a folder and returns an exit status (0 ok, 130 / 143
+stopped by a signal)."""
 
 
 def _bar(total: int, name: str, progress: bool | None):
