@@ -48,8 +48,8 @@ def test_every_scenario_gives_the_interface_loops_log_to_the_bit(tmp_path, scena
                               if scenario == "adaptive" else {}))
     (sb, lb), (si, li) = _both(tmp_path, cfg)
     assert sb["loop"]["kind"] == "compiled blocks" and si["loop"]["kind"] == "interface"
-    # the blocks ran nearly all (the extended form re-linearises in Python every 90 samples)
-    assert sb["loop"]["samples_through_the_interface"] < sb["samples"] / 50
+    # the blocks ran nearly all (the adaptive run: a checkpoint of each law every 0.1 s goes through Python)
+    assert sb["loop"]["samples_through_the_interface"] < sb["samples"] / 100
     _assert_same_log(lb, li)
     for key in COUNTERS:
         assert sb.get(key) == si.get(key), key

@@ -9,8 +9,9 @@ the log row of :func:`avis_mb.io.loop.fill_row`) on the same state buffers, so t
 the same log bit for bit.  What is not arithmetic stays in Python, where the interface loop does
 it, and the block hands the sample over:
 
-- before a sample (a clean stop): the next block of sensor noise, a re-linearisation of the
-  extended feedforward, an adaptation's checkpoint or switch-on, a full log buffer;
+- before a sample (a clean stop): the next block of sensor noise, an adaptation's checkpoint or
+  switch-on, a full log buffer, and the extended feedforward's re-linearisation (done in Python
+  before the block, :meth:`~controllers.avis_controller.AvisController.relinearize_ahead`);
 - inside a sample (a dirty stop): a measurement that is not finite, an adaptation guard that
   must judge an update (an implausible innovation, a parameter at its bound), a base voltage held
   beyond the amplifiers' limit.  The block's state is then put back as it was at its start, the
@@ -347,12 +348,11 @@ class BlockRunner:
         self._saved = [np.empty_like(a) for a in self._arrays]
 
     def _python_gate(self) -> bool:
-        """True when the next sample needs the interface loop whatever the block does (guard state, re-linearisation)."""
+        """True when the next sample needs the interface loop whatever the block does (the guard's state)."""
         for law in (self._stage_law, self._base_law):
             if law is not None and not law.guard_quiet:  # the guard runs at every update then
                 return True
-        c = self.controller
-        return c.base_ff_form == "extended" and c.base_ff.samples_to_relinearization == 0
+        return False
 
     def _load(self) -> None:
         """The Python state into the block's integer and float state."""
@@ -422,9 +422,9 @@ class BlockRunner:
         if limit == 0 or self._python_gate():
             self.handed_over += 1
             return 0
-        c = self.controller
-        if c.base_ff_form == "extended":  # up to the next re-linearisation
-            limit = min(limit, c.base_ff.samples_to_relinearization)
+        ahead = self.controller.relinearize_ahead()  # the extended form: up to the next re-linearisation
+        if ahead is not None:
+            limit = min(limit, ahead)
         self._load()
         self._I[I_SEG_FIRST] = first
         plant = (*self._plant_arrays[:4], noise, floor, *self._plant_arrays[4:])

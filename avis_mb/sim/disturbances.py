@@ -228,19 +228,19 @@ class FloorStream:
         self._seg = np.zeros((b, 3, 6))
         self._s = None
 
-    def _block(self, j: int) -> Array:
-        """Filter output of noise block j, shape (2 block, 3, 6): times (j - 1/2) block ... (j + 3/2) block."""
+    def _block(self, j: int) -> Array | None:
+        """Filter output of noise block j on the excited axes, shape (3, 2 block, n): times (j - 1/2) block ...
+        (j + 3/2) block; None before the first block (the filters at rest) or without excited axes."""
+        if j < 0 or not len(self._axes):
+            return None
         out = self._blocks.get(j)
         if out is None:
             b = self.block
-            out = np.zeros((2 * b, 3, 6))
-            if j >= 0 and len(self._axes):
-                noise = np.random.default_rng([self.seed, j]).standard_normal((b, 6))[:, self._axes]
-                spec_r = np.empty((b + 1, len(self._axes)), dtype=complex)
-                spec = scipy.fft.rfft(noise, 2 * b, axis=0)
-                for r in range(3):
-                    out[:, r, self._axes] = scipy.fft.irfft(np.multiply(spec, self._H_axes[r], out=spec_r),
-                                                            2 * b, axis=0)
+            noise = np.random.default_rng([self.seed, j]).standard_normal((b, 6))[:, self._axes]
+            spec = scipy.fft.rfft(noise, 2 * b, axis=0)
+            spec_r = np.empty_like(spec)
+            out = np.stack([scipy.fft.irfft(np.multiply(spec, self._H_axes[r], out=spec_r), 2 * b, axis=0)
+                            for r in range(3)])
             self._blocks[j] = out
         return out
 
@@ -249,12 +249,15 @@ class FloorStream:
         b, h = self.block, self.block // 2
         for j in [j for j in self._blocks if not s - 1 <= j <= s + 1]:
             del self._blocks[j]
-        prev, cur, nxt = self._block(s - 1), self._block(s), self._block(s + 1)
-        seg = self._seg
-        seg[:] = cur[h:h + b]
-        seg[:h] += prev[h + b:]
-        seg[h:] += nxt[:h]
         self._s = s
+        prev, cur, nxt = self._block(s - 1), self._block(s), self._block(s + 1)
+        if cur is None:  # nothing excited: the segment stays at rest
+            return
+        seg = cur[:, h:h + b].copy()
+        if prev is not None:
+            seg[:, :h] += prev[:, h + b:]
+        seg[:, h:] += nxt[:, :h]
+        self._seg[:, :, self._axes] = seg.transpose(1, 0, 2)
 
     def row(self, k: int) -> Array:
         """Pose, velocity and acceleration of sample k.
