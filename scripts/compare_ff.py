@@ -19,12 +19,13 @@ moves the base away from zero:
 The extended and nonlinear forms get the true base state (the best case for an
 estimator: a static tilt is invisible to weak-integrated accelerometers).
 
-    python scripts/compare_ff.py --out out/compare_ff [--quick] [--workers 2]
+    python scripts/compare_ff.py --out out/compare_ff [--quick] [--serial | --workers 2]
 
 runs the study ``scripts/studies/compare_ff.toml`` (its cases, or a few with ``--quick``, with this
 call's ``--duration`` and ``--settle``) through ``avis_mb.app.study`` into ``OUT/study`` (one run per
-case with all three forms: ``runs/<id>.json``, ``results.parquet``, ``provenance.json``), in this
-process or with ``--workers N`` on a Dask cluster of N processes, then writes from its table
+case with all three forms: ``runs/<id>.json``, ``results.parquet``, ``provenance.json``), in parallel on
+a Dask LocalCluster (the default: the cores, or ``--workers N``; ``--scheduler ADDRESS`` for a running
+one) or in this process one after the other (``--serial``), then writes from its table
 ``table.md``, ``results.csv`` and ``compare_ff.png`` (``avis_mb.app.ff_compare``) and prints the table
 and a one-line summary.
 

@@ -19,8 +19,9 @@ The runs are the study ``scripts/studies/adaptation_laws.toml`` (only its ``fekf
 ``--laws``) with this call's options written into it, run through ``avis_mb.app.study`` into
 ``OUT/study`` (``runs/<id>.json``, ``results.parquet``, ``provenance.json``) with each law's log in
 ``OUT/<law>`` (the FeKF run's ``run.h5`` and ``summary.json`` also as ``OUT/run.h5`` and
-``OUT/summary.json``, hard links where the file system has them), in this process one after the other
-(the default) or in parallel on a Dask cluster (``--workers N``, ``--scheduler ADDRESS``); the figures
+``OUT/summary.json``, hard links where the file system has them), in parallel on a Dask LocalCluster
+(the default: the cores, or ``--workers N``; ``--scheduler ADDRESS`` for a running one) or in this
+process one after the other (``--serial``); the figures
 and tables are then drawn from those logs (``avis_mb.app.reports.adaptation_report``).
 
 Options that cannot give meaningful figures are refused before any run (one line, exit status 2):

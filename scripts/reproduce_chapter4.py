@@ -16,8 +16,9 @@ switch-on + ``--settle``, or from ``--adapted-from`` (see ``avis_mb.app.analysis
 
 The runs are the study ``scripts/studies/chapter4.toml`` with this call's options written into it,
 run through ``avis_mb.app.study`` into ``OUT/study`` (``runs/<id>.json``, ``results.parquet``,
-``provenance.json``) with each run's log in ``OUT/<scenario>``: in this process one after the other
-(the default, ``--serial``) or in parallel on a Dask cluster (``--workers N``, ``--scheduler ADDRESS``);
+``provenance.json``) with each run's log in ``OUT/<scenario>``: in parallel on a Dask LocalCluster (the
+default: the cores, or ``--workers N``; ``--scheduler ADDRESS`` for a running one) or in this process
+one after the other (``--serial``);
 the tables and figures are then written from those logs (``avis_mb.app.reports.chapter4_report``).
 
 An ``--out`` that already holds files and an unknown scenario name are refused before any run
@@ -26,7 +27,7 @@ tables (exit status 1).  Ctrl-C or SIGTERM stops the study at the next sample: t
 its rows and summary (marked interrupted), the tables and figures hold the runs that completed
 and say which one was left out, and the exit status is 130 or 143.
 
-    python scripts/reproduce_chapter4.py --out out/chapter4 [--duration 20] [--scenarios passive,fb,fb+ff-linear] [--workers 2]
+    python scripts/reproduce_chapter4.py --out out/chapter4 [--duration 20] [--scenarios passive,fb,fb+ff-linear] [--serial | --workers 2]
 """
 
 from __future__ import annotations

@@ -171,7 +171,7 @@ def test_reproduce_chapter4_stops_at_a_signal_and_leaves_the_truncated_run_out_o
     out = tmp_path / "ch4"
     script = ROOT / "scripts" / "reproduce_chapter4.py"
     proc = subprocess.Popen([sys.executable, str(script), "--out", str(out), "--duration", "30", "--scenarios",
-                             "passive,fb,fb+ff-linear", "--quiet"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                             "passive,fb,fb+ff-linear", "--quiet", "--serial"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             text=True, cwd=ROOT, env={**os.environ, "MPLBACKEND": "Agg"})
     try:
         deadline = time.monotonic() + 180
@@ -188,6 +188,44 @@ def test_reproduce_chapter4_stops_at_a_signal_and_leaves_the_truncated_run_out_o
     assert "INTERRUPTED by SIGTERM during 'fb'" in table and "fb+ff-linear" in table.split("INTERRUPTED")[1]
     assert json.loads((out / "fb" / "summary.json").read_text())["interrupted"] is True
     assert not (out / "fb+ff-linear").exists()
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("sig, status", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
+def test_reproduce_chapter4_on_its_default_cluster_stops_at_a_signal_with_the_finished_runs_tabled(tmp_path, sig,
+                                                                                                    status):
+    """The default path (a Dask LocalCluster): Ctrl-C to the whole process group (SIGINT) or SIGTERM to the
+    script alone once a run has its row: the exit status says which, the table holds the finished runs and
+    says that the study was interrupted, results.parquet has their rows."""
+    out = tmp_path / "ch4"
+    script = ROOT / "scripts" / "reproduce_chapter4.py"
+    proc = subprocess.Popen([sys.executable, str(script), "--out", str(out), "--duration", "6", "--scenarios",
+                             "passive,fb,fb+ff-linear,fb+ff-extended,fb+ff-nonlinear,adaptive", "--workers", "2",
+                             "--quiet"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT,
+                            env={**os.environ, "MPLBACKEND": "Agg"}, start_new_session=True)
+    try:
+        deadline = time.monotonic() + 240
+        while not list((out / "study" / "runs").glob("*.json")) and time.monotonic() < deadline \
+                and proc.poll() is None:
+            time.sleep(0.2)
+        assert proc.poll() is None, proc.communicate()
+        if sig == signal.SIGINT:
+            os.killpg(proc.pid, sig)  # as a terminal's Ctrl-C: every process of the group
+        else:
+            proc.send_signal(sig)
+        stdout, stderr = proc.communicate(timeout=120)
+    finally:
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(proc.pid, signal.SIGKILL)
+    assert proc.returncode == status, (stdout, stderr)
+    import pandas as pd
+
+    table = pd.read_parquet(out / "study" / "results.parquet")
+    assert 1 <= len(table) < 6 and set(table.status) == {"ok"}
+    text = (out / "table_4_1.md").read_text()
+    assert f"INTERRUPTED by {signal.Signals(sig).name}" in text
+    assert all(f"| {name} |" in text for name in table.scenario)
+    assert "Traceback" not in stderr, stderr
 
 
 def test_reproduce_chapter4_refuses_an_unknown_scenario_and_a_used_folder(tmp_path, run_script):

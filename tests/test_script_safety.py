@@ -209,7 +209,8 @@ def _sigterm_in_compare_ff_run(monkeypatch, which: int) -> list[int]:
 def test_compare_ff_stopped_in_its_first_case_writes_no_table(tmp_path, run_script, monkeypatch):
     runs = _sigterm_in_compare_ff_run(monkeypatch, which=2)  # the first case's extended form
     out = tmp_path / "cff"
-    res = run_script("scripts/compare_ff.py", "--quick", "--duration", "0.1", "--settle", "0.02", "--out", out)
+    res = run_script("scripts/compare_ff.py", "--quick", "--duration", "0.1", "--settle", "0.02", "--out", out,
+                     "--serial")
     assert res.returncode == 143, (res.stdout, res.stderr)
     assert len(runs) == 2 and list(out.iterdir()) == []  # no later run, no table from a part of a case
     assert "INTERRUPTED by SIGTERM during 'tilt 1e-06 rad' (extended)" in res.stderr and _one_line(
@@ -221,7 +222,8 @@ def test_compare_ff_stopped_in_its_first_case_writes_no_table(tmp_path, run_scri
 def test_compare_ff_stops_at_sigterm_and_leaves_the_case_out_of_its_table(tmp_path, run_script, monkeypatch):
     runs = _sigterm_in_compare_ff_run(monkeypatch, which=5)  # the second case's extended form
     out = tmp_path / "cff"
-    res = run_script("scripts/compare_ff.py", "--quick", "--duration", "0.1", "--settle", "0.02", "--out", out)
+    res = run_script("scripts/compare_ff.py", "--quick", "--duration", "0.1", "--settle", "0.02", "--out", out,
+                     "--serial")
     assert res.returncode == 143, (res.stdout, res.stderr)
     assert len(runs) == 5  # no later run started
     table = (out / "table.md").read_text()
@@ -234,7 +236,7 @@ def test_reproduce_adaptation_stopped_in_its_first_run_writes_no_table(tmp_path,
     runs = _sigterm_in_run(monkeypatch, which=1)
     out = tmp_path / "adapt"
     res = run_script("scripts/reproduce_adaptation.py", "--out", out, "--duration", "0.5", "--start", "0.32",
-                     "--laws", "--quiet")
+                     "--laws", "--quiet", "--serial")
     assert res.returncode == 143, (res.stdout, res.stderr)
     assert runs == ["adaptive"] and not (out / "ferls").exists()
     assert "INTERRUPTED by SIGTERM during the 'fekf' run" in res.stderr and "(ferls, felms)" in res.stderr

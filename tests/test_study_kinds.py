@@ -117,7 +117,7 @@ def test_holm_adjusts_in_step_down_order_and_keeps_nan():
 def test_reproduce_chapter4_runs_its_study_and_keeps_its_layout(tmp_path, run_script):
     out = tmp_path / "ch4"
     res = run_script("scripts/reproduce_chapter4.py", "--out", out, "--duration", "0.4", "--scenarios", "passive",
-                     "--quiet")
+                     "--quiet", "--serial")
     assert res.returncode == 0, res.stderr
     assert (out / "passive" / "run.h5").exists() and (out / "passive" / "summary.json").exists()
     rows = (out / "table_4_1.csv").read_text().splitlines()
@@ -131,7 +131,7 @@ def test_reproduce_chapter4_runs_its_study_and_keeps_its_layout(tmp_path, run_sc
 @pytest.mark.slow
 def test_reproduce_adaptation_laws_on_the_cluster_equals_the_serial_path(tmp_path, run_script):
     args = ["--duration", "0.5", "--start", "0.32", "--laws", "--quiet"]
-    serial = run_script("scripts/reproduce_adaptation.py", "--out", tmp_path / "a", *args)
+    serial = run_script("scripts/reproduce_adaptation.py", "--out", tmp_path / "a", *args, "--serial")
     cluster = run_script("scripts/reproduce_adaptation.py", "--out", tmp_path / "b", *args, "--workers", "2")
     assert serial.returncode == 0 and cluster.returncode == 0, (serial.stderr, cluster.stderr)
     assert (tmp_path / "a" / "laws.md").read_text() == (tmp_path / "b" / "laws.md").read_text()
@@ -146,3 +146,107 @@ def test_the_generic_report_takes_a_compare_ff_study(tmp_path):
     report = st.write_report(tmp_path / "s").read_text()
     assert "## Distributions" in report and "not an avis simulate run" in report
     assert "p_holm" in (tmp_path / "s" / "sensitivity.csv").read_text().splitlines()[0]
+
+
+PREPARED = """
+[study]
+name = "prep"
+scenarios = ["passive", "adaptive"]
+plants = ["ideal"]
+duration = 0.05
+[prepare]
+identify = { plant = "ideal", period = 0.5 }
+[sampling]
+method = "cases"
+[[cases]]
+label = "identified"
+"config:p2_base" = "prepare:identify"
+"config:adapt_start_s" = 0.01
+[metrics]
+keep = ["stage_error_max"]
+"""
+
+
+@pytest.mark.parametrize("old, new, named", [
+    ('identify = { plant = "ideal", period = 0.5 }', 'fit = { plant = "ideal" }',
+     ["prep.toml", "[prepare] fit", "unknown step", "identify"]),
+    ('period = 0.5', 'period = 0.5, amplitude = 2', ["prep.toml", "[prepare] identify", "'amplitude'", "periods"]),
+    ('period = 0.5', 'periods = 2', ["prep.toml", "[prepare] identify", "periods", ">= 3"]),
+    ('plant = "ideal", ', 'plant = "real", ', ["prep.toml", "[prepare] identify", "plant", "'real'"]),
+    ('"prepare:identify"', '"prepare:fit"', ["prep.toml", "entry 1 'config:p2_base'", "no step 'fit'"]),
+    ('"config:p2_base" = "prepare:identify"', '"config:floor_level" = "prepare:identify"',
+     ["prep.toml", "'config:floor_level'", "p2_base.toml", "config:p2_base only"]),
+    ('"config:p2_base" = "prepare:identify"', '"config:stroke" = 1e-3',
+     ["prep.toml", "[prepare] identify", "no run takes its output", "config:p2_base"]),
+    ('label = "identified"', 'label = "identified"\nplants = ["experiment"]',
+     ["prep.toml", "entry 1", "plants", "ideal"]),
+])
+def test_a_misused_prepare_step_or_case_scope_is_refused_naming_file_and_key(old, new, named):
+    with pytest.raises(st.StudyError) as exc:
+        st.parse_study(PREPARED.replace(old, new), "prep.toml")
+    assert all(n in str(exc.value) for n in named), str(exc.value)
+
+
+def test_a_prepared_file_of_another_plant_than_the_run_is_refused():
+    text = PREPARED.replace('plants = ["ideal"]', 'plants = ["ideal", "experiment"]')
+    with pytest.raises(st.StudyError, match="makes of the ideal plant; this run is on the experiment plant"):
+        st.expand(st.parse_study(text, "prep.toml"))
+    scoped = text.replace('label = "identified"', 'label = "identified"\nplants = ["ideal"]')
+    tasks = st.expand(st.parse_study(scoped, "prep.toml"))  # the case on the identified plant only
+    assert [(t.config.scenario, t.config.plant, t.config.p2_base) for t in tasks] == [
+        ("passive", "ideal", None), ("adaptive", "ideal", "prepare:identify")]
+
+
+def test_a_prepare_step_runs_once_its_file_reaches_the_runs_and_a_resume_reuses_it(tmp_path, monkeypatch):
+    """A fake identification (writing an unreadable P2_hat): it fails first (no row for the run that needs it),
+    runs again in a new folder on the resume, is not redone on the next; the adaptive run gets its file."""
+    calls = []
+
+    def fake(settings, folder):
+        calls.append(Path(folder))
+        folder.mkdir(parents=True, exist_ok=True)
+        (folder / "log.txt").write_text("attempt")
+        if len(calls) == 1:
+            return 1  # a poor fit: no output
+        (folder / "p2_base.toml").write_text("not a P2_hat\n")
+        return 0
+
+    monkeypatch.setitem(st.PREPARE_RUNNERS, "identify", fake)
+    study = st.parse_study(PREPARED, "prep.toml")
+    out = tmp_path / "s"
+    first = st.run_study(study, out, serial=True)
+    assert first.status == 1 and first.unprepared == 1 and first.prepared["identify"]["status"] == "failed"
+    table = pd.read_parquet(out / "results.parquet")
+    assert list(table.scenario) == ["passive"] and list(table.status) == ["ok"]
+    second = st.run_study(study, out, serial=True)
+    assert calls == [out / "prepare" / "identify", out / "prepare" / "identify.2"]  # the first attempt kept
+    assert (out / "prepare" / "identify" / "log.txt").exists() and second.skipped == 1
+    table = pd.read_parquet(out / "results.parquet")
+    row = table[table.scenario == "adaptive"].iloc[0]
+    assert row.status == "failed" and str(out / "prepare" / "identify.2" / "p2_base.toml") in row.error
+    assert row["config:p2_base"] == "prepare:identify"  # the study's value; the run got the file
+    third = st.run_study(study, out, serial=True)
+    assert len(calls) == 2 and third.prepared["identify"]["reused"] and third.computed == 0
+    prov = json.loads((out / "provenance.json").read_text())
+    rec = prov["prepare"]["identify"]
+    assert rec["status"] == "ok" and rec["attempts"] == 2 and rec["settings"]["period"] == 0.5
+    assert rec["output"] == str((out / "prepare" / "identify.2" / "p2_base.toml").absolute())
+
+
+def test_a_signal_in_a_prepare_step_starts_no_run(tmp_path, monkeypatch):
+    monkeypatch.setitem(st.PREPARE_RUNNERS, "identify", lambda settings, folder: 143)  # its handler caught SIGTERM
+    outcome = st.run_study(st.parse_study(PREPARED, "prep.toml"), tmp_path / "s", serial=True)
+    assert outcome.status == 143 and outcome.stopped_in == "identify" and outcome.computed == 0
+    prov = json.loads((tmp_path / "s" / "provenance.json").read_text())
+    assert prov["prepare"]["identify"]["status"] == "interrupted" and prov["sessions"][-1]["stopped_in"] == "identify"
+
+
+def test_the_chapter5_study_runs_six_scenarios_on_the_experiment_plant_and_three_on_the_ideal_one():
+    study = st.read_study(STUDIES / "chapter5.toml")
+    tasks = st.expand(study)
+    assert [(t.config.plant, t.config.scenario) for t in tasks if t.config.plant == "ideal"] == [
+        ("ideal", "passive"), ("ideal", "fb"), ("ideal", "fb+ff-linear")]
+    exp = [t for t in tasks if t.config.plant == "experiment"]
+    assert len(exp) == 6 and all(t.config.floor_axes == ("z", "theta_x", "theta_y") for t in exp)
+    assert [t.config.scenario for t in exp if t.config.p2_base] == ["adaptive"]
+    assert study.prepare["identify"]["plant"] == "experiment"

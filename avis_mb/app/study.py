@@ -2227,8 +2227,9 @@ def _fmt(x: Any) -> str:
 
 
 def add_run_options(parser: argparse.ArgumentParser) -> None:
-    """The options by which a script that runs a study chooses where its runs go: ``--serial`` (the default),
-    ``--workers N`` (a LocalCluster of N processes), ``--scheduler ADDRESS`` (a running Dask scheduler).
+    """The options by which a script that runs a study chooses where its runs go: a Dask ``LocalCluster`` of
+    the cores (the default), ``--workers N`` (of N processes), ``--scheduler ADDRESS`` (a running Dask
+    scheduler), ``--serial`` (in this process, one after the other).
 
     Parameters
     ----------
@@ -2237,10 +2238,10 @@ def add_run_options(parser: argparse.ArgumentParser) -> None:
     """
     g = parser.add_argument_group("where the runs go (avis_mb.app.study)")
     g.add_argument("--serial", action="store_true",
-                   help="run the study's runs in this process one after the other (the default, unless "
-                        "--workers or --scheduler is given)")
+                   help="run the study's runs in this process one after the other (default: in parallel on a "
+                        "Dask LocalCluster of the cores)")
     g.add_argument("--workers", type=int, default=None, metavar="N",
-                   help="run them in parallel on a Dask LocalCluster of N processes, one thread each")
+                   help="the LocalCluster's processes, one thread each (default: the cores)")
     g.add_argument("--scheduler", default=None, metavar="ADDRESS",
                    help="run them on a running Dask scheduler (tcp://host:8786); the workers must see --out")
 
@@ -2267,9 +2268,9 @@ def run_options(args: argparse.Namespace, name: str) -> dict[str, Any]:
     """
     if args.workers is not None and args.workers < 1:
         raise StudyError(f"--workers must be >= 1, got {args.workers}")
-    parallel = args.workers is not None or args.scheduler is not None
-    if args.serial and parallel:
+    if args.serial and (args.workers is not None or args.scheduler is not None):
         raise StudyError("--serial runs in this process: leave out --workers and --scheduler, or --serial")
+    parallel = not args.serial
     return {"serial": not parallel, "workers": args.workers, "scheduler": args.scheduler}
 
 
