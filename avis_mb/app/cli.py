@@ -10,6 +10,7 @@
 ``avis plot``          draw the chapter-4 figures of saved run logs;
 ``avis compare``       overlay runs and tabulate the harmonics with their reductions;
 ``avis export-lti``    write the plant, controllers and closed loops as state spaces to a MATLAB .mat file;
+``avis export-controller``  write the configured controller as a C99 library, checked against Python sample for sample;
 ``avis study run``     run a study file's runs (scenarios x plants x seeds x drawn parameters) on Dask, resumably;
 ``avis study report``  report on a study: distributions, Spearman sensitivities, the worst runs and how to rerun them;
 ``avis check``         cross-check the equations of motion and print the derived (3.11);
@@ -921,12 +922,13 @@ def main(argv: list[str] | None = None) -> int:
                                               "two copies of the shipped URDF")
     p.set_defaults(func=_cmd_urdf)
 
-    from avis_mb.app import export, loops, plot_cli, study
+    from avis_mb.app import export, export_c, loops, plot_cli, study
 
     export.add_commands(sub)
     plot_cli.add_commands(sub)
     loops.add_commands(sub)
     study.add_commands(sub)
+    export_c.add_commands(sub)
 
     args = parser.parse_args(argv)
     np.set_printoptions(precision=4, linewidth=120)

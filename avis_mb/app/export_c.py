@@ -1,0 +1,456 @@
+"""``avis export-controller``: the configured controller as a self-contained C99 library.
+
+The generator builds the Python controller exactly as a run does
+(:func:`avis_mb.app.scenarios.build_controller` on the run configuration's
+:class:`~avis_mb.app.scenarios.SimulationConfig` and controller parameters), reads its numbers
+through its public views (:meth:`controllers.avis_controller.AvisController.block_view`, the
+feedforward's and the reference's public attributes) and writes them as ``static const double``
+tables into fixed C kernels (``avis_mb/app/c_templates``).  Those kernels mirror, statement for
+statement and in the same order of floating-point operations, the compiled (numba) kernels the
+Python controller runs per sample, so that the C library computes the same commands: the filter
+bank, skyhook, PID+ with the stage inversion feedforward, the predicted floor state psi, the linear
+base feedforward W psi, the nonlinear form's closed-form subtree dynamics by complex steps (numba's
+complex arithmetic written out), the extended form's re-linearisation of W_psi every
+``relinearize_every`` samples at the base estimate (the same complex-step Jacobian), the stage
+reference at t + lead and t - lag, and the bad-sample rule (a non-finite measurement holds the
+previous command).
+
+Why a template of our own and not a code generator: the C is a fixed set of kernels whose only
+variable parts are number tables and a handful of sizes and switches; what matters is that each
+kernel keeps the Python kernel's operation order, which a generator from symbolic expressions
+(SymPy's codegen, CasADi) would not (it reorders and simplifies), and a template engine (Jinja2)
+would add a dependency for nothing but ``@NAME@`` substitutions.
+
+Scenarios: ``passive``, ``fb``, ``fb+ff-linear``, ``fb+ff-nonlinear`` and ``fb+ff-extended`` on the
+ideal plant's axis controller.  Not yet: ``adaptive`` (the stage and base filtered-error Kalman
+with its guards) and the experiment plant's controller in the legs' frames
+(:class:`controllers.leg_frames.LegFrames`); both are refused with a message.
+
+================================ ==================================================================
+function                         does
+================================ ==================================================================
+:func:`generate`                 the library's files (name -> text) for a config and parameters
+:func:`export_controller`        reads a run configuration and writes the library into a new folder
+:func:`build_library`            compiles the library with the system C compiler (shared object)
+:class:`CController`             the compiled library through :mod:`ctypes`: ``step``, ``reset``,
+                                 ``parameters``
+:func:`add_commands`             the ``avis export-controller`` command
+================================ ==================================================================
+"""
+
+from __future__ import annotations
+
+import argparse
+import ctypes
+import hashlib
+import math
+import shlex
+import shutil
+import subprocess
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from avis_mb.model.errors import ConfigError
+from avis_mb.model.kernel import pack_parameters
+from avis_mb.model.layout import CONTROLLER_BANK, CONTROLLER_IN, CONTROLLER_OUT, FF_WORK, PARAMETERS, PSI
+from avis_mb.model.parameters import AvisParameters
+
+from .scenarios import SCENARIOS, SimulationConfig, build_controller
+
+__all__ = ["EXPORTED_SCENARIOS", "C_FLAGS", "generate", "export_controller", "build_library", "CController",
+           "add_commands"]
+
+EXPORTED_SCENARIOS = ("passive", "fb", "fb+ff-linear", "fb+ff-nonlinear", "fb+ff-extended")
+"""The scenarios whose controller the C library holds."""
+C_FLAGS = ("-O2", "-std=c99", "-ffp-contract=off", "-fPIC")
+"""Compiler flags of the build: optimised, but no fused multiply-add and no value-changing
+optimisation (never -ffast-math), so that the C keeps the Python kernels' rounding."""
+LIBRARY = "libavis_controller.so"
+_FILES = ("avis_controller.h", "avis_controller.c")
+_FORMS = {None: 0, "linear": 1, "extended": 2, "nonlinear": 3}
+_EPS = 1e-20  # the complex step of controllers._ff_kernel (EPS): checked against its Jacobian in the tests
+
+
+def _template(name: str) -> str:
+    return (resources.files("avis_mb.app") / "c_templates" / name).read_text(encoding="utf-8")
+
+
+def _number(x: float, what: str) -> str:
+    x = float(x)
+    if not math.isfinite(x):
+        raise ConfigError(f"export-controller: {what} is {x}; the C library needs finite numbers")
+    text = repr(x)
+    return text if ("." in text or "e" in text or "n" in text) else text + ".0"
+
+
+def _array(name: str, values: Any, what: str, ctype: str = "double") -> str:
+    flat = np.ravel(np.asarray(values))
+    if flat.size == 0:
+        flat = np.zeros(1)
+    if ctype == "int":
+        items = [str(int(v)) for v in flat]
+    else:
+        items = [_number(v, f"{what}[{i}]") for i, v in enumerate(flat)]
+    rows = [", ".join(items[i:i + 6]) for i in range(0, len(items), 6)]
+    body = ",\n    ".join(rows)
+    return f"static const {ctype} {name}[{flat.size}] = {{\n    {body}\n}};"
+
+
+def _initializer(values: Any, what: str) -> str:
+    return "{" + ", ".join(_number(v, f"{what}[{i}]") for i, v in enumerate(np.ravel(values))) + "}"
+
+
+def _check_config(config: SimulationConfig, source: str) -> None:
+    if config.scenario not in SCENARIOS:
+        raise ConfigError(f"{source}: [run] scenario = '{config.scenario}' is not a scenario; choose one of "
+                          f"{', '.join(SCENARIOS)}")
+    if config.scenario not in EXPORTED_SCENARIOS:
+        raise ConfigError(f"{source}: [run] scenario = '{config.scenario}': its controller (stage and base "
+                          f"adaptation) is not exported to C yet; exported: {', '.join(EXPORTED_SCENARIOS)}")
+    if config.plant != "ideal":
+        raise ConfigError(f"{source}: [run] plant = '{config.plant}': the C library is the controller in the "
+                          f"axes; the experiment plant's leg frames (controllers.leg_frames.LegFrames) are not "
+                          f"exported yet")
+
+
+def generate(config: SimulationConfig, controller_params: AvisParameters | None = None,
+             source: str = "<configuration>") -> dict[str, str]:
+    """The C library of the configured controller: file name -> text.
+
+    Parameters
+    ----------
+    config : SimulationConfig
+        The run's scenario, reference, tunings and floor prediction (what the controller reads).
+    controller_params : AvisParameters, optional
+        The controller's parameter set (default nominal, as :func:`avis_mb.app.scenarios.build_controller`).
+    source : str
+        Where the configuration came from, for messages and the files' header.
+
+    Returns
+    -------
+    dict
+        ``avis_controller.h``, ``avis_controller.c``, ``Makefile``, ``README.txt``.
+
+    Raises
+    ------
+    ConfigError
+        A scenario or plant the C library does not hold (``adaptive``, the experiment plant), or a
+        non-finite number in the controller.
+    """
+    _check_config(config, source)
+    ctrl = build_controller(config, controller_params)
+    view = ctrl.block_view()
+    P, T, X, wk, u, y = view["bank"]
+    form = ctrl.base_ff_form
+    lead_ff, lag_err = view["offsets_s"]
+    tables = [
+        f"#define AVIS_FORM_NONE 0\n#define AVIS_FORM_LINEAR 1\n#define AVIS_FORM_EXTENDED 2\n#define AVIS_FORM_NONLINEAR 3",
+        f"#define AVIS_FORM {_FORMS[form]}",
+        f"#define AVIS_MODE {int(view['mode'])}  /* 1 skyhook, 2 W psi, 4 stage feedforward, 8 nonlinear form */",
+        f"#define AVIS_LEAD {_number(view['lead_s'], 'lead_s')}  /* floor prediction [s] */",
+        f"#define AVIS_REF_LEAD {_number(lead_ff, 'reference lead')}  /* reference for the feedforward: t + this [s] */",
+        f"#define AVIS_REF_LAG {_number(lag_err, 'reference lag')}  /* reference for the error: t + this [s] */",
+        f"#define AVIS_EPS {_number(_EPS, 'EPS')}  /* complex step */",
+    ]
+    offsets = {"U_ERR": CONTROLLER_IN.offset("error"), "U_BASE": CONTROLLER_IN.offset("base_acc"),
+               "U_FLOOR": CONTROLLER_IN.offset("floor_acc")}
+    offsets.update({f"Y_{k}": CONTROLLER_BANK.offset(n) for k, n in
+                    (("PID", "pid"), ("VEL", "velocity"), ("FV", "floor_v"), ("FQ", "floor_q"), ("BV", "base_v"),
+                     ("BQ", "base_q"))})
+    offsets.update({f"O_{k}": CONTROLLER_OUT.offset(n) for k, n in
+                    (("V", "volts"), ("I", "stage_current"), ("PID", "pid_current"), ("PSI", "psi"),
+                     ("NL", "nonlinear_ff"))})
+    offsets.update({f"P_{k}": PSI.offset(n) for k, n in
+                    (("A", "a_f"), ("V", "v_f"), ("Q", "q_f"), ("R3", "r3"), ("R2", "r2"), ("R1", "r1"),
+                     ("R0", "r0"))})
+    offsets.update({f"FW_{n.upper()}": FF_WORK.offset(n) for n in ("q", "v", "a", "M", "h", "w")})
+    offsets.update({f"PAR_{n.upper()}": PARAMETERS.offset(n) for n in ("masses", "inertias", "offsets")})
+    tables += [f"#define AVIS_{k} {v}" for k, v in offsets.items()]
+    tables += [
+        _array("AVIS_BANK_P", P, "filter bank P"),
+        _array("AVIS_BANK_T", T, "filter bank T", ctype="int"),
+        _array("AVIS_BANK_X0", X, "filter bank X"),
+        _array("AVIS_W0", view["W"], "W"),
+        _array("AVIS_GAIN_V", view["gain_v"], "skyhook gains"),
+        _array("AVIS_THETA0", view["theta"], "stage theta"),
+        _array("AVIS_REF", ctrl.reference.kernel_params, "reference"),
+    ]
+    if form == "nonlinear":
+        P_ff, g_ff, _cw, _rw = view["nonlinear"]
+        tables += [_array("AVIS_FF_P", P_ff, "nonlinear feedforward P"),
+                   _array("AVIS_FF_G", g_ff, "nonlinear feedforward gains")]
+    elif form == "extended":
+        ff = ctrl.base_ff
+        vcm, theta = ff.params.vcm, ff.theta
+        tables += [_array("AVIS_FF_P", pack_parameters(ff.model, ff.params.io.fs_hz), "extended feedforward P"),
+                   _array("AVIS_EXT_JR0", ff.J[:, 18:21], "extended J"),
+                   f"#define AVIS_EXT_K {_initializer(theta[10:16], 'k_s')}",
+                   f"#define AVIS_EXT_D {_initializer(theta[16:22], 'd_s')}",
+                   f"#define AVIS_EXT_R {_number(vcm.resistance, 'vcm.resistance')}",
+                   f"#define AVIS_EXT_L {_number(vcm.inductance, 'vcm.inductance')}",
+                   f"#define AVIS_EXT_KF {_number(vcm.force_constant, 'vcm.force_constant')}",
+                   f"#define AVIS_EXT_EVERY {int(ff.relinearize_every)}L"]
+    text = "\n".join(tables)
+    digest = hashlib.sha256(text.encode()).hexdigest()
+    description = (f"Scenario {config.scenario} from {source}; digest of the numbers {digest[:16]}; "
+                   f"{ctrl.fs_hz:g} Hz.")
+    sizes = {"N_BANK_P": P.size, "N_BANK_BLOCKS": T.shape[0], "N_BANK_X": max(X.size, 1), "N_BANK_WK": max(wk.size, 1),
+             "N_BANK_U": u.size, "N_BANK_Y": y.size, "N_OUT": CONTROLLER_OUT.size, "N_PSI": PSI.size,
+             "FF_WORK": FF_WORK.size, "SCENARIO": config.scenario, "FS_HZ": _number(ctrl.fs_hz, "fs_hz"),
+             "DIGEST": digest, "DESCRIPTION": description}
+
+    def fill(t: str) -> str:
+        for key, value in sizes.items():
+            t = t.replace(f"@{key}@", str(value))
+        return t
+
+    header = fill(_template("avis_controller.h"))
+    body = fill(_template("avis_controller.c")).replace("/*@TABLES@*/", text)
+    flags = " ".join(C_FLAGS)
+    makefile = (f"# avis export-controller: {config.scenario} ({source})\n"
+                f"# Keep -ffp-contract=off and never add -ffast-math: the library then computes the Python\n"
+                f"# controller's commands to the last bit.\n"
+                f"CC ?= cc\nCFLAGS ?= -O2\nAVIS_CFLAGS = -std=c99 -ffp-contract=off -fPIC\n\n"
+                f"all: {LIBRARY} avis_controller.o\n\n"
+                f"{LIBRARY}: avis_controller.c avis_controller.h\n"
+                f"\t$(CC) $(CFLAGS) $(AVIS_CFLAGS) -shared -o $@ avis_controller.c -lm\n\n"
+                f"avis_controller.o: avis_controller.c avis_controller.h\n"
+                f"\t$(CC) $(CFLAGS) $(AVIS_CFLAGS) -c -o $@ avis_controller.c\n\n"
+                f"clean:\n\trm -f {LIBRARY} avis_controller.o\n\n.PHONY: all clean\n")
+    readme = f"""The AVIS controller of {source}, scenario {config.scenario}, as C99 (written by avis export-controller).
+
+Files
+  avis_controller.h   the API and the state struct (fixed-size arrays, no allocation)
+  avis_controller.c   the kernels and the generated numbers (digest {digest[:16]})
+  Makefile            `make` builds {LIBRARY} and avis_controller.o
+
+Build
+  cc {flags} -shared -o {LIBRARY} avis_controller.c -lm
+  (or compile avis_controller.c into your real-time model; keep -ffp-contract=off, no -ffast-math)
+
+Use, once per sample at {ctrl.fs_hz:g} Hz
+  avis_state s; avis_init(&s);
+  avis_measurement m;  /* floor_acc[6], base_acc[6] [m/s^2, rad/s^2], stage_position [m], time [s] */
+  avis_command c;      /* base_voltage[6] [V], stage_current [A] */
+  avis_step(&s, &m, &c);   /* returns 0 for a bad (NaN/Inf) sample: c is then the previous command */
+  avis_parameters(&s, theta, W);   /* stage feedforward theta (3) and base gains on psi W (6 x 22) */
+
+The measurement is the controller's view after the ADC delay, in the axes x y z theta_x theta_y
+theta_z; `time` is the sample's time, at which the stage reference (jerk square wave) is evaluated
+with the controller's known delays.  The per-sample path calls sin and cos only (nonlinear and
+extended forms).  Not in this library: the adaptive scenario's adaptation and the experiment
+plant's leg frames.
+"""
+    return {"avis_controller.h": header, "avis_controller.c": body, "Makefile": makefile, "README.txt": readme}
+
+
+def export_controller(config_path: str | Path, out_dir: str | Path) -> list[Path]:
+    """Write the C library of the controller a run configuration describes into a new folder.
+
+    Parameters
+    ----------
+    config_path : str or Path
+        A run configuration (TOML, :mod:`avis_mb.app.run_config`).
+    out_dir : str or Path
+        The folder: created if missing; refused if it holds anything.
+
+    Returns
+    -------
+    list of Path
+        The files written.
+
+    Raises
+    ------
+    ConfigError
+        A folder that is not empty or is a file, a configuration the library does not hold.
+    avis_mb.model.errors.AvisError
+        A configuration that cannot be read (naming file and key).
+    """
+    from .run_config import read_run_config
+
+    config_path, out = Path(config_path), Path(out_dir)
+    if out.exists() and (not out.is_dir() or any(out.iterdir())):
+        raise ConfigError(f"--out {out}: {'is a file' if not out.is_dir() else 'is not empty'}; "
+                          f"export-controller writes into a new or empty folder")
+    spec = read_run_config(config_path)
+    _plant, controller_params = spec.parameters()
+    files = generate(spec.config, controller_params, source=str(config_path))
+    out.mkdir(parents=True, exist_ok=True)
+    written = []
+    for name, text in files.items():
+        path = out / name
+        path.write_text(text, encoding="utf-8")
+        written.append(path)
+    return written
+
+
+def build_library(folder: str | Path, cc: str | None = None, extra_flags: tuple[str, ...] = ()) -> Path:
+    """Compile the library in ``folder`` with the system C compiler into a shared object.
+
+    Parameters
+    ----------
+    folder : str or Path
+        A folder written by :func:`export_controller` (or the files of :func:`generate`).
+    cc : str, optional
+        The compiler (default ``cc``, else ``gcc``).
+    extra_flags : tuple of str
+        More flags (e.g. ``("-Wall", "-Wextra", "-Werror")``).
+
+    Returns
+    -------
+    Path
+        ``folder/libavis_controller.so``.
+
+    Raises
+    ------
+    ConfigError
+        No C compiler found, or the compilation failed (its messages in the error).
+    """
+    folder = Path(folder)
+    cc = cc or shutil.which("cc") or shutil.which("gcc")
+    if not cc:
+        raise ConfigError("no C compiler: neither cc nor gcc is on PATH")
+    out = folder / LIBRARY
+    cmd = [cc, *C_FLAGS, *extra_flags, "-shared", "-o", str(out), str(folder / "avis_controller.c"), "-lm"]
+    done = subprocess.run(cmd, capture_output=True, text=True)
+    if done.returncode != 0:
+        raise ConfigError(f"{shlex.join(cmd)} failed:\n{done.stderr.strip()}")
+    return out
+
+
+class _Measurement(ctypes.Structure):
+    _fields_ = [("floor_acc", ctypes.c_double * 6), ("base_acc", ctypes.c_double * 6),
+                ("stage_position", ctypes.c_double), ("time", ctypes.c_double), ("sample", ctypes.c_long)]
+
+
+class _Command(ctypes.Structure):
+    _fields_ = [("base_voltage", ctypes.c_double * 6), ("stage_current", ctypes.c_double)]
+
+
+class CController:
+    """A compiled controller library (:func:`build_library`) through :mod:`ctypes`.
+
+    Parameters
+    ----------
+    library : str or Path
+        The shared object.
+
+    Attributes
+    ----------
+    scenario, digest : str
+        What the library says it holds (``avis_scenario()``, ``avis_digest()``).
+    """
+
+    def __init__(self, library: str | Path) -> None:
+        lib = ctypes.CDLL(str(library))
+        lib.avis_state_size.restype = ctypes.c_ulong
+        lib.avis_step.restype = ctypes.c_int
+        lib.avis_bad_samples.restype = ctypes.c_long
+        lib.avis_scenario.restype = ctypes.c_char_p
+        lib.avis_digest.restype = ctypes.c_char_p
+        self._lib = lib
+        self._state = ctypes.create_string_buffer(int(lib.avis_state_size()))
+        self._m, self._c = _Measurement(), _Command()
+        self._m_ref, self._c_ref = ctypes.byref(self._m), ctypes.byref(self._c)
+        self.scenario = lib.avis_scenario().decode()
+        self.digest = lib.avis_digest().decode()
+        lib.avis_init(self._state)
+
+    def reset(self) -> None:
+        """Back to the state before the first sample (``avis_reset``)."""
+        self._lib.avis_reset(self._state)
+
+    def step(self, floor_acc, base_acc, stage_position: float, time: float, sample: int = 0) -> tuple[np.ndarray, float, bool]:
+        """One sample (``avis_step``).
+
+        Parameters
+        ----------
+        floor_acc, base_acc : array_like, shape (6,)
+            Floor and base accelerometers [m/s^2, rad/s^2].
+        stage_position : float
+            Stage encoder [m].
+        time : float
+            The sample's time [s].
+        sample : int
+            Sample counter.
+
+        Returns
+        -------
+        (ndarray, float, bool)
+            Base voltages [V] (6, a new array), stage current [A], and whether the sample was good.
+        """
+        m = self._m
+        m.floor_acc[:] = [float(v) for v in floor_acc]
+        m.base_acc[:] = [float(v) for v in base_acc]
+        m.stage_position, m.time, m.sample = float(stage_position), float(time), int(sample)
+        ok = self._lib.avis_step(self._state, self._m_ref, self._c_ref)
+        return np.array(self._c.base_voltage[:]), float(self._c.stage_current), bool(ok)
+
+    def step_many(self, floor_acc: np.ndarray, base_acc: np.ndarray, stage_position: np.ndarray,
+                  time: np.ndarray) -> np.ndarray:
+        """Samples one after the other; the commands (N, 7): base voltages [V] and stage current [A].
+
+        Parameters
+        ----------
+        floor_acc, base_acc : ndarray, shape (N, 6)
+            Floor and base accelerometers [m/s^2, rad/s^2].
+        stage_position, time : ndarray, shape (N,)
+            Stage encoder [m] and the samples' times [s].
+
+        Returns
+        -------
+        ndarray, shape (N, 7)
+        """
+        out = np.empty((len(time), 7))
+        for k in range(len(time)):
+            v, i, _ok = self.step(floor_acc[k], base_acc[k], stage_position[k], time[k], k)
+            out[k, :6], out[k, 6] = v, i
+        return out
+
+    def parameters(self) -> tuple[np.ndarray, np.ndarray]:
+        """The parameters in use (``avis_parameters``).
+
+        Returns
+        -------
+        (ndarray, ndarray)
+            Stage feedforward theta (3,) and the base gains on psi W (6, 22).
+        """
+        theta, W = (ctypes.c_double * 3)(), (ctypes.c_double * 132)()
+        self._lib.avis_parameters(self._state, theta, W)
+        return np.array(theta[:]), np.array(W[:]).reshape(6, 22)
+
+    @property
+    def bad_samples(self) -> int:
+        """Bad samples so far (``avis_bad_samples``)."""
+        return int(self._lib.avis_bad_samples(self._state))
+
+
+def _cmd_export_controller(args: argparse.Namespace) -> int:
+    written = export_controller(args.config, args.out)
+    for path in written:
+        print(path)
+    if args.build:
+        print(build_library(args.out))
+    return 0
+
+
+def add_commands(sub: Any) -> None:
+    """Register ``avis export-controller --config FILE --out DIR [--build]``.
+
+    Parameters
+    ----------
+    sub : argparse._SubParsersAction
+        The subparsers of the ``avis`` parser; the command's handler is set as ``func``.
+    """
+    p = sub.add_parser("export-controller", help="write the configured controller as a C99 library (DIR: .c, .h, "
+                                                 "Makefile, README.txt)",
+                       description="Write the controller of a run configuration (scenario, tunings, parameters) as "
+                                   "a self-contained C99 library that computes the Python controller's commands "
+                                   f"sample for sample. Scenarios: {', '.join(EXPORTED_SCENARIOS)} (ideal plant).")
+    p.add_argument("--config", type=Path, required=True, metavar="FILE", help="the run configuration (TOML)")
+    p.add_argument("--out", type=Path, required=True, metavar="DIR", help="a new or empty folder")
+    p.add_argument("--build", action="store_true", help=f"also compile {LIBRARY} with the system C compiler")
+    p.set_defaults(func=_cmd_export_controller)
