@@ -5,12 +5,13 @@ Each test writes the library of a scenario's controller, compiles it with the sy
 run's measurements (:class:`avis_mb.io.replay_io.ReplayIO`) through it and through a fresh Python
 controller (:func:`avis_mb.app.scenarios.build_controller`).  The kernels keep the Python kernels'
 operation order, so the commands agree to the bit (the issue asks 1e-12 relative); the quick tests
-replay a 0.2 s log with bad samples planted, the slow ones 10 s of each scenario's own run.
+replay a 0.1 s log with bad samples planted, the slow ones 10 s of each scenario's own run.
 """
 
 from __future__ import annotations
 
 import shutil
+import subprocess
 
 import numpy as np
 import pytest
@@ -24,15 +25,15 @@ from avis_mb.model.errors import ConfigError
 pytestmark = pytest.mark.skipif(shutil.which("cc") is None and shutil.which("gcc") is None,
                                 reason="no C compiler")
 
-BAD = {40: ("floor_acc", 2, np.nan), 41: ("base_acc", 0, np.inf), 300: ("stage_position", None, np.nan),
-       301: ("floor_acc", 5, -np.inf)}
+BAD = {40: ("floor_acc", 2, np.nan), 41: ("base_acc", 0, np.inf), 600: ("stage_position", None, np.nan),
+       601: ("floor_acc", 5, -np.inf)}
 """Samples whose measurement is made non-finite: the command must hold in both."""
 
 
 @pytest.fixture(scope="module")
 def short_log(tmp_path_factory):
     out = tmp_path_factory.mktemp("replay")
-    simulate(SimulationConfig(scenario="fb+ff-nonlinear", duration=0.2), out, progress=False)
+    simulate(SimulationConfig(scenario="fb+ff-nonlinear", duration=0.1), out, progress=False, loop="io")
     return out / "run.h5"
 
 
@@ -70,6 +71,16 @@ def _replay(log, config: SimulationConfig, lib: CController, bad: dict | None = 
     return py, c, ctrl
 
 
+def _only_sin_and_cos(library) -> None:
+    """The library calls nothing outside itself but sin and cos (gcc may merge a pair into glibc's sincos)."""
+    nm = shutil.which("nm")
+    if nm is None:
+        return
+    listing = subprocess.run([nm, "-D", "--undefined-only", str(library)], capture_output=True, text=True, check=True)
+    called = {line.split()[-1].split("@")[0] for line in listing.stdout.splitlines() if line.split()[0] == "U"}
+    assert called <= {"sin", "cos", "sincos"}, called
+
+
 def _largest_relative(py: np.ndarray, c: np.ndarray) -> float:
     scale = np.maximum(np.abs(py), np.finfo(float).tiny)
     return float(np.max(np.abs(c - py) / scale))
@@ -87,18 +98,12 @@ def test_the_c_controller_computes_the_python_controllers_commands(scenario, sho
     for k in BAD:  # the bad samples held the previous command
         assert np.array_equal(c[k], c[k - 1])
     assert lib.bad_samples == ctrl.bad_samples == len(BAD)
+    _only_sin_and_cos(tmp_path / "lib" / "libavis_controller.so")
     theta, W = lib.parameters()  # the extended form's W_psi of the last re-linearisation included
     view = ctrl.block_view()
     assert np.array_equal(theta, view["theta"]) and np.array_equal(W, view["W"])
-
-
-def test_reset_starts_the_library_over(short_log, tmp_path):
-    config = SimulationConfig(scenario="fb+ff-extended")
-    lib = _library(config, tmp_path / "lib")
-    first = _replay(short_log, config, lib, n=200)[1]
-    lib.reset()
-    again = _replay(short_log, config, lib, n=200)[1]
-    assert np.array_equal(first, again)
+    lib.reset()  # starts over: the first samples again
+    assert np.array_equal(_replay(short_log, config, lib, bad=BAD, n=100)[1], c[:100])
 
 
 def test_a_planted_change_in_the_generated_numbers_is_detected(short_log, tmp_path):
