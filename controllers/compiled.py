@@ -7,6 +7,7 @@ blocks' own state buffers.
 
 from ._kernels import (base_error_step, controller_core_nl_step, controller_core_step, fekf_block_update,
                        filter_bank_step, subtract_prediction)
+from .leg_frames import transform_into
 
 __all__ = ["base_error_step", "controller_core_nl_step", "controller_core_step", "fekf_block_update",
-           "filter_bank_step", "subtract_prediction"]
+           "filter_bank_step", "subtract_prediction", "transform_into"]

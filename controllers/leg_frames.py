@@ -21,9 +21,10 @@ import numpy as np
 from numpy.typing import NDArray
 
 from avis_mb.io.interface import Command, Measurement
+from avis_mb.model.jit import kernel
 from avis_mb.model.legs import LegGeometry, actuator_transform, sensor_transform
 
-__all__ = ["LegFrames"]
+__all__ = ["LegFrames", "transform_into"]
 
 Array = NDArray[np.float64]
 
@@ -80,10 +81,54 @@ class LegFrames:
             ``base_voltage`` per leg [V] and the stage current [A] (a buffer reused every call).
         """
         m = self._meas
-        np.dot(self.floor_to_axes, meas.floor_acc, out=m.floor_acc)
-        np.dot(self.base_to_axes, meas.base_acc, out=m.base_acc)
+        transform_into(self.floor_to_axes, meas.floor_acc, m.floor_acc)
+        transform_into(self.base_to_axes, meas.base_acc, m.base_acc)
         m.stage_position, m.sample, m.time = meas.stage_position, meas.sample, meas.time
         cmd = self.inner.step(m, r)
-        np.dot(self.axes_to_legs, cmd.base_voltage, out=self.command.base_voltage)
+        transform_into(self.axes_to_legs, cmd.base_voltage, self.command.base_voltage)
         self.command.stage_current = cmd.stage_current
         return self.command
+
+    def block_view(self) -> tuple[Array, Array, Array, Array, Array, Array]:
+        """The transformations and buffers of :meth:`step`, for a compiled loop that runs it (then :meth:`block_done`).
+
+        Returns
+        -------
+        tuple
+            (floor readings -> axes, base readings -> axes, axis voltages -> leg voltages, the inner
+            controller's floor and base accelerations, the leg voltages).
+        """
+        return (self.floor_to_axes, self.base_to_axes, self.axes_to_legs, self._meas.floor_acc, self._meas.base_acc,
+                self.command.base_voltage)
+
+    def block_done(self, n: int) -> None:
+        """Take back ``n`` good samples a compiled loop ran (the inner controller's first, then the stage current).
+
+        Parameters
+        ----------
+        n : int
+            Samples.
+        """
+        self.inner.block_done(n)
+        if n > 0:
+            self.command.stage_current = self.inner.command.stage_current
+
+
+@kernel(fastmath=False)
+def transform_into(A, x, out):  # pragma: no cover - compiled
+    """out = A x for a 6 x 6 frame transformation, each row summed in order (the same bits in every loop).
+
+    Parameters
+    ----------
+    A : ndarray, shape (6, 6)
+        The transformation.
+    x : ndarray, shape (6,)
+        Readings or voltages.
+    out : ndarray, shape (6,)
+        Out: the transformed vector (not ``x``).
+    """
+    for i in range(A.shape[0]):
+        t = 0.0
+        for k in range(A.shape[1]):
+            t += A[i, k] * x[k]
+        out[i] = t

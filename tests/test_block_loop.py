@@ -2,7 +2,8 @@
 
 Both run the same scenario from the same seed; their logs must agree to the bit, channel by
 channel, over runs long enough to cross a block of sensor noise (4096 samples) and a log buffer
-(9000 rows), with the adaptations' checkpoints, switch-on and guard stops inside.
+(9000 rows), with the adaptations' checkpoints, switch-on and guard stops inside, on the ideal
+plant and on the experiment plant (per-leg sensors and voltages, the controller in LegFrames).
 """
 
 import os
@@ -57,6 +58,17 @@ def test_every_scenario_gives_the_interface_loops_log_to_the_bit(tmp_path, scena
         assert lb["stage_theta"][-1, 0] != lb["stage_theta"][0, 0]
 
 
+@pytest.mark.parametrize("scenario", ["fb+ff-extended", "adaptive"])
+def test_the_experiment_plant_in_the_legs_frames_gives_the_same_log(tmp_path, scenario):
+    cfg = SimulationConfig(scenario=scenario, duration=0.6, seed=6, plant="experiment",
+                           **(dict(adapt_start_s=0.2) if scenario == "adaptive" else {}))
+    (sb, lb), (si, li) = _both(tmp_path, cfg)
+    assert sb["loop"]["kind"] == "compiled blocks"
+    _assert_same_log(lb, li)
+    for key in COUNTERS:
+        assert sb.get(key) == si.get(key), key
+
+
 @pytest.mark.parametrize("ratio, what", [(0.05, "reruns"), (1e-3, "trips")])
 def test_guard_stops_are_rerun_and_handed_over_to_the_bit(tmp_path, ratio, what):
     # a low innovation ratio calls the guard: now and then inside a block (0.05: a dirty stop, whose block
@@ -82,8 +94,8 @@ def test_a_thinned_log_of_some_channels_is_the_same(tmp_path):
 
 
 def test_what_the_compiled_loop_cannot_run_is_named(tmp_path):
-    with pytest.raises(ScenarioError, match="ExperimentPlant"):
-        simulate(SimulationConfig(scenario="fb", duration=0.05, plant="experiment"), tmp_path / "e",
+    with pytest.raises(ScenarioError, match="resistance drift"):
+        simulate(SimulationConfig(scenario="fb", duration=0.05, resistance_drift=0.2), tmp_path / "e",
                  progress=False, loop="block")
     s = simulate(SimulationConfig(scenario="fb", duration=0.05, base_force_rms=0.1), tmp_path / "f",
                  progress=False)

@@ -34,11 +34,14 @@ from avis_mb.io.loop import fill_row
 from avis_mb.io.sim_io import NOISE_BLOCK, SimulatedIO
 from avis_mb.model.jit import kernel
 from avis_mb.model.layout import BASE_ERROR_BANK, CONTROLLER_IN, CONTROLLER_OUT
-from avis_mb.sim.kernel import S_FLOOR, actuate_sample, sense_sample
+from avis_mb.sim.experiment_kernel import actuate_sample as experiment_actuate_sample
+from avis_mb.sim.experiment_kernel import sense_sample as experiment_sense_sample
+from avis_mb.sim.kernel import actuate_sample, sense_sample
 from controllers.compiled import (base_error_step, controller_core_nl_step, controller_core_step, fekf_block_update,
-                                  filter_bank_step, subtract_prediction)
+                                  filter_bank_step, subtract_prediction, transform_into)
 from controllers.adaptation import FeKFBlock
 from controllers.avis_controller import AvisController
+from controllers.leg_frames import LegFrames
 from controllers.reference import JerkSquareWave, jerk_square_wave_at
 
 __all__ = ["closed_loop_block", "BlockRunner", "block_runner", "CLEAN", "DIRTY"]
@@ -54,8 +57,8 @@ buffer), and inside one (the block's state is no longer that of a sample boundar
  I_SEG_FIRST, I_S_K, I_S_EVERY, I_S_UPDATES, I_S_SKIPPED, I_B_K, I_B_EVERY, I_B_UPDATES, I_B_SKIPPED, I_B_OVER,
  I_B_NOVER, I_B_CODE, I_SIZE) = range(23)
 # flags
-F_NL, F_STAGE, F_STAGE_MOD, F_STAGE_FROZEN, F_BASE, F_BASE_ON, F_BASE_FROZEN, F_LOG, F_THETA, F_EFILT = (
-    1 << i for i in range(10))
+F_NL, F_STAGE, F_STAGE_MOD, F_STAGE_FROZEN, F_BASE, F_BASE_ON, F_BASE_FROZEN, F_LOG, F_THETA, F_EFILT, F_EXP, F_LEGS = (
+    1 << i for i in range(12))
 # float state F
 (X_FS, X_LEAD, X_OFF_FF, X_OFF_ERR, X_RES, X_ADAPT_FROM, X_REF_FS, X_T, X_DT, X_S_FORGET, X_S_STEP, X_S_RATIO,
  X_B_FORGET, X_B_STEP, X_B_RATIO, X_B_VLIM, X_B_ALPHA, X_SIZE) = range(18)
@@ -75,13 +78,17 @@ def closed_loop_block(n, k0, plant, ctrl, stage, base, buf, I, X):  # pragma: no
     n, k0 : int
         Samples to run at most, and the first.
     plant : tuple
-        (S, P, ADC ring, DAC ring, noise (NOISE_BLOCK, 12), floor rows (N, 3, 6), delayed ADC row (13),
-        truth (19)) of :class:`~avis_mb.io.sim_io.SimulatedIO` and its :class:`~avis_mb.sim.plant.Plant`.
+        (S, P, the experiment plant's packed accelerometer bank and its states (else empty), the floor
+        state (3, 6), ADC ring, DAC ring, noise (NOISE_BLOCK, 12), floor rows (N, 3, 6), delayed ADC
+        row (13), truth (19)) of :class:`~avis_mb.io.sim_io.SimulatedIO` and its plant
+        (:class:`~avis_mb.sim.plant.Plant`, or :class:`~avis_mb.sim.experiment.ExperimentPlant` with
+        flag ``F_EXP``).
     ctrl : tuple
         The controller core's filter bank (P, T, X, wk, u, y), W, skyhook gains, stage theta, out, rr
         (2, 4), the loop's reference row (4), the two references' parameters
-        (:attr:`~controllers.reference.JerkSquareWave.kernel_params`) and the nonlinear feedforward's
-        arguments (P, gains, complex and real work).
+        (:attr:`~controllers.reference.JerkSquareWave.kernel_params`), the nonlinear feedforward's
+        arguments (P, gains, complex and real work), and :class:`~controllers.leg_frames.LegFrames`'
+        transformations and buffers (flag ``F_LEGS``; else empty).
     stage : tuple
         The stage adaptation's feedback ring, theta ring, filter bank (6), the law's state buffer and
         W view, its filtered error (1) and P_d.
@@ -100,8 +107,9 @@ def closed_loop_block(n, k0, plant, ctrl, stage, base, buf, I, X):  # pragma: no
         Samples run to the end (also in ``I[I_DONE]``); ``I[I_STATUS]``: 0 (all ``n``), :data:`CLEAN`
         or :data:`DIRTY`.
     """
-    S, Pp, adc, dac, noise, floor, read, truth = plant
-    bP, bT, bX, bwk, bu, by, W, gain_v, theta, out, rr, r, ref_ff, ref_loop, P_ff, g_ff, cw, rw = ctrl
+    S, Pp, ebank, eX, fstate, adc, dac, noise, floor, read, truth = plant
+    (bP, bT, bX, bwk, bu, by, W, gain_v, theta, out, rr, r, ref_ff, ref_loop, P_ff, g_ff, cw, rw,
+     f2a, b2a, a2l, m_floor, m_base, leg_volts) = ctrl
     fb, th_used, sP, sT, sX, swk, su, sy, sS, sW, sef, spd = stage
     fP, fT, fX, fwk, fu, fy, ring, kdm, mode_axes, vmap, ms, fef, Wg, scale, phis, bS, bW, bpd = base
     flags, mode = I[I_FLAGS], I[I_MODE]
@@ -109,7 +117,10 @@ def closed_loop_block(n, k0, plant, ctrl, stage, base, buf, I, X):  # pragma: no
     no_rows = floor[:0]
     no_vec = read[:0]
     volts, psi = out[_O_V:_O_V + 6], out[_O_PSI:_E_PSI]
-    floor_acc, base_acc = read[0:6], read[6:12]
+    floor_read, base_read = read[0:6], read[6:12]  # what the interface hands out (and logs)
+    legs = flags & F_LEGS
+    floor_acc, base_acc = (m_floor, m_base) if legs else (floor_read, base_read)  # what the controller sees
+    applied = leg_volts if legs else volts
     phi_b = fy[_BY_REG:_BY_REG + 22]
     s_every, b_every = I[I_S_EVERY], I[I_B_EVERY]
     I[I_STATUS] = 0
@@ -135,9 +146,15 @@ def closed_loop_block(n, k0, plant, ctrl, stage, base, buf, I, X):  # pragma: no
             row = k - I[I_SEG_FIRST]
             for a in range(3):
                 for j in range(6):
-                    S[S_FLOOR + 6 * a + j] = floor[row, a, j]
-        sense_sample(S, Pp, no_rows, k, adc, noise[k % noise.shape[0]], res, truth, read)
+                    fstate[a, j] = floor[row, a, j]
+        if flags & F_EXP:
+            experiment_sense_sample(S, Pp, ebank, eX, no_rows, k, adc, noise[k % noise.shape[0]], res, truth, read)
+        else:
+            sense_sample(S, Pp, no_rows, k, adc, noise[k % noise.shape[0]], res, truth, read)
         encoder = read[12]
+        if legs:  # LegFrames.step: readings along the legs to the axes
+            transform_into(f2a, floor_read, m_floor)
+            transform_into(b2a, base_read, m_base)
         # the loop's reference.step()
         ref_t = I[I_REF_K] / X[X_REF_FS]
         r[0], r[1], r[2], r[3] = jerk_square_wave_at(ref_t, ref_loop[0], ref_loop[1], ref_loop[2], ref_loop[3],
@@ -216,12 +233,17 @@ def closed_loop_block(n, k0, plant, ctrl, stage, base, buf, I, X):  # pragma: no
                 for a in range(6):
                     for j in range(22):
                         Wg[a, j] = bW[a, j] * scale[j]
+        if legs:  # LegFrames.step: axis voltages to the legs
+            transform_into(a2l, volts, leg_volts)
         # the log row, then SimulatedIO.write
         if flags & F_LOG:
             fill = I[I_LOG_FILL]
-            fill_row(buf[fill], t, base_acc, floor_acc, encoder, r, volts, current, False,
+            fill_row(buf[fill], t, base_read, floor_read, encoder, r, applied, current, False,
                      theta if flags & F_THETA else no_vec, fef if flags & F_EFILT else no_vec, truth)
-        if actuate_sample(S, Pp, dac, k, volts, current):
+        if flags & F_EXP:
+            if experiment_actuate_sample(S, Pp, dac, k, applied, current):
+                I[I_CLIPPED] += 1
+        elif actuate_sample(S, Pp, dac, k, applied, current):
             I[I_CLIPPED] += 1
         X[X_T] += X[X_DT]
         done += 1
@@ -265,13 +287,15 @@ def block_runner(io, controller, reference, log=None, on_sample=None, before_sam
     why = io.block_support()
     if why:
         return why
-    if type(controller) is not AvisController:
-        return f"the controller is a {type(controller).__name__}"
-    if type(reference) is not JerkSquareWave or type(controller.reference) is not JerkSquareWave:
+    inner = controller.inner if type(controller) is LegFrames else controller
+    if type(inner) is not AvisController:
+        return f"the controller is a {type(inner).__name__}"
+    if type(reference) is not JerkSquareWave or type(inner.reference) is not JerkSquareWave:
         return "the reference is not a JerkSquareWave"
-    if controller.block_view()["form_adapted"]:
+    if inner.block_view()["form_adapted"]:
         return "the base feedforward's form is adapted"
-    for name, adaptation in (("stage", controller.stage_adaptation), ("base", controller.base_adaptation)):
+    for name in ("stage", "base"):
+        adaptation = getattr(inner, f"{name}_adaptation")
         if adaptation is not None and not _exact_law(adaptation.law):
             return f"the {name} adaptation's law is {type(adaptation.law).__name__}"
     return BlockRunner(io, controller, reference, log)
@@ -284,8 +308,9 @@ class BlockRunner:
     ----------
     io : SimulatedIO
         The simulated plant (:meth:`~avis_mb.io.sim_io.SimulatedIO.block_support` None).
-    controller : AvisController
-        Its controller, with any stage and linear base adaptation.
+    controller : AvisController or LegFrames
+        Its controller, with any stage and linear base adaptation (in the legs' frames on the
+        experiment plant).
     reference : JerkSquareWave
         The loop's reference (``reference.step()`` of the interface loop).
     log : RunLog, optional
@@ -298,23 +323,27 @@ class BlockRunner:
     counted: :attr:`blocks`, :attr:`reruns`; samples through the interface: :attr:`handed_over`.
     """
 
-    def __init__(self, io: SimulatedIO, controller: AvisController, reference: JerkSquareWave, log=None) -> None:
-        self.io, self.controller, self.reference, self.log = io, controller, reference, log
+    def __init__(self, io: SimulatedIO, controller: AvisController | LegFrames, reference: JerkSquareWave,
+                 log=None) -> None:
+        self.frames = controller if isinstance(controller, LegFrames) else None
+        c = controller.inner if self.frames is not None else controller
+        self.io, self.controller, self.reference, self.log = io, c, reference, log
         self.blocks = self.reruns = self.handed_over = 0
-        c = controller
         sa, ba = c.stage_adaptation, c.base_adaptation
         self._stage_law = sa.law if sa is not None else None
         self._base_law = ba.law if ba is not None else None
         empty1, empty2, empty3 = np.zeros(0), np.zeros((0, 0)), np.zeros((0, 0, 0))
         int1, int2 = np.zeros(0, dtype=np.int64), np.zeros((0, 0), dtype=np.int64)
-        S, P, adc, dac, read, truth, resolution = io.block_view()
-        self._plant_arrays = (S, P, adc, dac, read, truth)
+        self._experiment, S, P, ebank, eX, fstate, adc, dac, read, truth, resolution = io.block_view()
+        self._plant_arrays = (S, P, ebank, eX, fstate, adc, dac, read, truth)
         view = c.block_view()
         self._nl = view["nonlinear"] is not None
         P_ff, g_ff, cw, rw = view["nonlinear"] or (empty1, empty1, np.zeros(0, dtype=np.complex128), empty1)
         bank, theta = view["bank"], view["theta"]
+        legs = self.frames.block_view() if self.frames is not None else (empty2, empty2, empty2, empty1, empty1,
+                                                                                empty1)
         self._ctrl = (*bank, view["W"], view["gain_v"], theta, view["out"], view["rr"], reference.last,
-                      c.reference.kernel_params, reference.kernel_params, P_ff, g_ff, cw, rw)
+                      c.reference.kernel_params, reference.kernel_params, P_ff, g_ff, cw, rw, *legs)
         self._mode = view["mode"]
         X = self._X = np.zeros(X_SIZE)
         self._I = np.zeros(I_SIZE, dtype=np.int64)
@@ -322,7 +351,7 @@ class BlockRunner:
         X[X_OFF_FF], X[X_OFF_ERR] = view["offsets_s"]
         X[X_RES], X[X_ADAPT_FROM], X[X_DT] = resolution, c.adapt_from_s, 1.0 / io.plant.fs_hz
         # what the snapshot of a block copies: every array the block writes
-        arrays = [S, adc, dac, read, truth, *bank[2:], theta, view["out"], view["rr"]]
+        arrays = [S, eX, adc, dac, read, truth, *bank[2:], theta, view["out"], view["rr"], *legs[3:]]
         if self._nl:
             arrays += [cw, rw]
         if sa is not None:
@@ -358,7 +387,7 @@ class BlockRunner:
         """The Python state into the block's integer and float state."""
         c, I, X = self.controller, self._I, self._X
         sa, ba = c.stage_adaptation, c.base_adaptation
-        flags = F_NL if self._nl else 0
+        flags = (F_NL if self._nl else 0) | (F_EXP if self._experiment else 0) | (F_LEGS if self.frames else 0)
         I[I_MODE] = self._mode
         I[I_REF_K] = self.reference.sample
         I[I_CLIPPED] = 0
@@ -391,7 +420,7 @@ class BlockRunner:
         io.plant.t = float(X[X_T])
         io.plant.clipped_samples += int(I[I_CLIPPED])
         self.reference.advance(done)
-        c.block_done(done)
+        (self.frames or c).block_done(done)
         sa, ba = c.stage_adaptation, c.base_adaptation
         if sa is not None:
             sa.block_done(done)
@@ -427,7 +456,7 @@ class BlockRunner:
             limit = min(limit, ahead)
         self._load()
         self._I[I_SEG_FIRST] = first
-        plant = (*self._plant_arrays[:4], noise, floor, *self._plant_arrays[4:])
+        plant = (*self._plant_arrays[:7], noise, floor, *self._plant_arrays[7:])
         for a, s in zip(self._arrays, self._saved):
             s[...] = a
         saved_I, saved_X = self._I.copy(), self._X.copy()

@@ -8,6 +8,7 @@ from numpy.typing import NDArray
 from avis_mb.sim.disturbances import FloorMotion, FloorStream
 from avis_mb.io.interface import Command, Measurement, PlantIO
 from avis_mb.model.layout import TRUTH
+from avis_mb.sim.experiment import ExperimentPlant
 from avis_mb.sim.plant import Plant
 
 __all__ = ["SimulatedIO", "TRUTH_LAYOUT", "TRUTH_SIZE"]
@@ -131,15 +132,15 @@ class SimulatedIO(PlantIO):
     def block_support(self) -> str | None:
         """None when a compiled loop can run this plant's samples itself, else the reason it cannot.
 
-        It can for the compiled ideal plant with a floor at rest or streamed (:class:`FloorStream`),
-        without a base force or a resistance drift; :meth:`block_inputs` and :meth:`block_done`
-        then hand over and take back the state.
+        It can for the compiled ideal or experiment plant with a floor at rest or streamed
+        (:class:`FloorStream`), without a base force or a resistance drift; :meth:`block_view`,
+        :meth:`block_inputs` and :meth:`block_done` then hand over and take back the state.
 
         Returns
         -------
         str or None
         """
-        if type(self.plant) is not Plant or self.plant.backend != "compiled":
+        if type(self.plant) not in (Plant, ExperimentPlant) or self.plant.backend != "compiled":
             return f"the plant is a {type(self.plant).__name__} ({getattr(self.plant, 'backend', '?')} backend)"
         if self.floor is not None and self._stream is None:
             return "the floor is a recorded motion"
@@ -147,17 +148,22 @@ class SimulatedIO(PlantIO):
             return "a base force or a resistance drift is applied per sample"
         return None
 
-    def block_view(self) -> tuple[Array, Array, Array, Array, Array, Array, float]:
+    def block_view(self) -> tuple[bool, Array, Array, Array, Array, Array, Array, Array, Array, Array, float]:
         """The buffers a compiled loop senses and actuates through, as :meth:`read` and :meth:`write` do.
 
         Returns
         -------
         tuple
-            (plant state S, parameters P, ADC ring, DAC ring, the delayed ADC row handed out, the truth,
-            encoder resolution [m]).
+            (whether the plant is the experiment plant, its state S and parameters P, the accelerometers'
+            packed bank and states (experiment plant; else empty), the floor state (3, 6) the floor is
+            loaded into, ADC ring, DAC ring, the delayed ADC row handed out, the truth, encoder
+            resolution [m]).
         """
         S, P = self.plant.kernel_buffers
-        return S, P, self._adc, self._dac, self._read, self.truth, self._res
+        experiment = isinstance(self.plant, ExperimentPlant)
+        bank, X = self.plant.sensor_buffers if experiment else (np.zeros((0, 0)), np.zeros((0, 0)))
+        return (experiment, S, P, bank, X, self.plant.floor_state, self._adc, self._dac, self._read, self.truth,
+                self._res)
 
     def block_inputs(self, k: int) -> tuple[int, Array, Array, int]:
         """What a compiled loop from sample k reads: how far it may go, the noise and the floor.

@@ -789,6 +789,16 @@ class ExperimentPlant:
         else:
             fs[0], fs[1:] = floor_rows[n - 1, 0], 0.0
 
+    @property
+    def kernel_buffers(self) -> tuple[Array, Array]:
+        """(S, P): the compiled backend's state and parameter buffers (:mod:`avis_mb.sim.experiment_kernel`)."""
+        return self._S, self._P
+
+    @property
+    def sensor_buffers(self) -> tuple[Array, Array]:
+        """(packed bank, its states X): the accelerometers' dynamics as :func:`experiment_kernel.sense_sample` takes them."""
+        return self._bank_packed, self._bank.X
+
     def sense_into(self, floor_rows: Array, k: int, adc: Array, noise: Array, resolution: float, truth: Array,
                    out: Array) -> None:
         """Sample k of the sensors through an ADC ring.
