@@ -97,6 +97,13 @@ def test_what_the_compiled_loop_cannot_run_is_named(tmp_path):
     with pytest.raises(ScenarioError, match="resistance drift"):
         simulate(SimulationConfig(scenario="fb", duration=0.05, resistance_drift=0.2), tmp_path / "e",
                  progress=False, loop="block")
+    assert not (tmp_path / "e").exists()  # refused before anything is made
+    for cfg in (SimulationConfig(scenario="adaptive", duration=0.05, adapt_start_s=0.02, adapt_form="extended"),
+                SimulationConfig(scenario="adaptive", duration=0.05, adapt_start_s=0.02, adapt_law="felms")):  # the same reason both ways
+        from avis_mb.app.block_loop import config_support
+
+        s = simulate(cfg, tmp_path / cfg.adapt_form / cfg.adapt_law, progress=False)
+        assert s["loop"] == {"kind": "interface", "why": config_support(cfg)}
     s = simulate(SimulationConfig(scenario="fb", duration=0.05, base_force_rms=0.1), tmp_path / "f",
                  progress=False)
     assert s["loop"]["kind"] == "interface" and "base force" in s["loop"]["why"]

@@ -70,6 +70,7 @@ def test_bad_parameter_gives_one_clear_error(tmp_path):
     (["simulate", "--scenario", "adaptive", "--base-band", "5,6000"], "below the Nyquist frequency, 4500 Hz"),
     (["simulate", "--plant-param", "io.fs_hz=1000"], "the plant runs at 1000 Hz and the controller at 9000 Hz"),
     (["simulate", "--stroke=-1e-3"], "stroke must be a finite number > 0"),
+    (["simulate", "--loop", "block", "--resistance-drift", "0.2"], "the compiled loop cannot run this configuration"),
     (["urdf", "--out", "/nonexistent-avis-dir/x.urdf"], "--out /nonexistent-avis-dir/x.urdf: cannot write"),
     (["check", "--n", "0"], "--n: the number of random states must be >= 1"),
     (["check", "--tilt", "2"], "must lie in [0, suspension.tilt_limit"),

@@ -44,7 +44,7 @@ from controllers.avis_controller import AvisController
 from controllers.leg_frames import LegFrames
 from controllers.reference import JerkSquareWave, jerk_square_wave_at
 
-__all__ = ["closed_loop_block", "BlockRunner", "block_runner", "CLEAN", "DIRTY"]
+__all__ = ["closed_loop_block", "BlockRunner", "block_runner", "config_support", "CLEAN", "DIRTY"]
 
 Array = NDArray[np.float64]
 
@@ -261,6 +261,35 @@ def closed_loop_block(n, k0, plant, ctrl, stage, base, buf, I, X):  # pragma: no
                     I[I_STATUS] = 1
                     break
     return done
+
+
+def config_support(config, on_sample=None) -> str | None:
+    """Why the compiled loop cannot run ``simulate(config)``, from the configuration alone (None: it can).
+
+    The same reasons :func:`block_runner` finds on the built objects, known before anything is built
+    (so that ``loop="block"`` is refused before a run folder exists).
+
+    Parameters
+    ----------
+    config : SimulationConfig
+        The run.
+    on_sample : callable, optional
+        The run's per-sample hook.
+
+    Returns
+    -------
+    str or None
+    """
+    if on_sample is not None:
+        return "a per-sample hook is set"
+    if config.base_force_rms or config.resistance_drift:
+        return "a base force or a resistance drift is applied per sample"
+    if config.scenario == "adaptive":
+        if config.adapt_base and config.adapt_form != "linear":
+            return "the base feedforward's form is adapted"
+        if config.adapt_law == "felms":
+            return "the stage adaptation's law is FeLMS"
+    return None
 
 
 def _exact_law(law) -> bool:

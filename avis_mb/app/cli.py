@@ -123,7 +123,7 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     out = args.out if args.out is not None else _new_run_folder(config)
     with StopSignals() as stop:
         summary = simulate(config, out, plant_params, controller_params, progress=not args.quiet,
-                           overwrite=args.overwrite)
+                           overwrite=args.overwrite, loop=args.loop)
     return _report(summary, config, plant_params.io.fs_hz, out, stop, args.strict)
 
 
@@ -803,6 +803,10 @@ def main(argv: list[str] | None = None) -> int:
     p = sub.add_parser("simulate", help="run a closed-loop scenario, write run.h5 and summary.json")
     _scenario_arguments(p, "run")
     _plant_arguments(p)
+    p.add_argument("--loop", choices=("auto", "block", "io"), default="auto",
+                   help="auto (default): the compiled closed loop where it runs the configuration, else the "
+                        "read/step/write loop through the I/O interface; block: the compiled loop or an error "
+                        "saying why not; io: the interface loop (the same log, bit for bit, slower)")
     p.set_defaults(func=_cmd_simulate)
 
     p = sub.add_parser("control", help="run a scenario's controller against a target over UDP (avis plant-server "

@@ -572,6 +572,12 @@ def simulate(config: SimulationConfig, out_dir: str | Path, plant_params: AvisPa
     config.validate()
     if loop not in LOOPS:
         raise ScenarioError(f"loop must be one of {', '.join(LOOPS)}, got '{loop}'")
+    if loop == "block":
+        from avis_mb.app.block_loop import config_support
+
+        why = config_support(config, on_sample)
+        if why:
+            raise ScenarioError(f"loop 'block': the compiled loop cannot run this configuration ({why})")
     experiment = config.plant == "experiment"
     if experiment:  # the controller's knowledge comes from the file, never from the plant's values
         plant_params = plant_params or load_parameters(EXPERIMENT_PATH)
