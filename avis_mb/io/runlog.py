@@ -273,6 +273,7 @@ class RunLog:
         self.channels: tuple[str, ...] = names if "t" in names else _log_channels(("t", *names), str(self.path))
         """The channels written, in row order."""
         self.compression, filters = _compression(compression, str(self.path))
+        self._direct = not filters
         loop_fs = _rate_hz(metadata)
         self.fs_hz = loop_fs / self.every
         """Rate of the rows written [Hz]."""
@@ -307,8 +308,10 @@ class RunLog:
                 "n_samples": 0, "loop_samples": 0, "complete": False})
             for name in self.channels:
                 shape, unit, desc = CHANNELS[name]
+                # uncompressed: one HDF5 chunk per buffer of rows, written whole (write_direct_chunk)
                 ds = self._file.create_dataset(name, shape=(0, *shape), maxshape=(None, *shape), dtype="f8",
-                                               chunks=(min(chunk, 4096), *shape), **filters)
+                                               chunks=(chunk if self._direct else min(chunk, 4096), *shape),
+                                               **filters)
                 ds.attrs["unit"], ds.attrs["description"] = unit, desc
             self._file.flush()
         except (OSError, RuntimeError) as exc:
@@ -405,11 +408,18 @@ class RunLog:
             self._file.attrs["loop_samples"] = self.loop_samples
             return
         self._room_for(n)
+        # a full buffer at a chunk boundary goes to disk as one raw chunk, past HDF5's chunk cache (2 ms less
+        # per 9000 rows of every channel); a partial one (the last) through the usual selection
+        whole = self._direct and n == self.chunk and self.n_samples % self.chunk == 0
         try:
             for name in self.channels:
                 ds = self._file[name]
                 ds.resize(self.n_samples + n, axis=0)
-                ds[self.n_samples:] = self._buf[:n, COLUMNS[name]].reshape(n, *CHANNELS[name][0])
+                rows = self._buf[:n, COLUMNS[name]].reshape(n, *CHANNELS[name][0])
+                if whole:
+                    ds.id.write_direct_chunk((self.n_samples,) + (0,) * (rows.ndim - 1), np.ascontiguousarray(rows))
+                else:
+                    ds[self.n_samples:] = rows
             self._file.attrs["n_samples"] = self.n_samples + n
             self._file.attrs["loop_samples"] = self.loop_samples
             self._file.flush()
