@@ -33,6 +33,7 @@ from numpy.typing import NDArray
 
 from avis_mb.model.coordinates import AXES
 from avis_mb.model.errors import ConfigError
+from avis_mb.model.jit import kernel
 from avis_mb.model.kernel import pack_parameters
 from avis_mb.model.multibody import AvisModel
 from avis_mb.model.parameters import AvisParameters
@@ -649,6 +650,43 @@ class NonlinearFeedforward(_Guard):
         return phi
 
 
+@kernel(fastmath=False)
+def extended_gains_into(jr, theta, R, L, kf, J, w):  # pragma: no cover - compiled
+    """J and the gains on psi of the extended form at a linearisation: V = (R J d + L J dd) / k_f = W_psi psi.
+
+    Parameters
+    ----------
+    jr : ndarray, shape (6, 3)
+        d tau_b / d(r, r', r'') at the linearisation point.
+    theta : ndarray, shape (22,)
+        [pi_stage (10), k_s (6), d_s (6)]: the suspension's stiffness and damping enter J's floor columns.
+    R, L, kf : float
+        VCM resistance [Ohm], inductance [H], force constant [N/A].
+    J : ndarray, shape (6, 21)
+        Out: the Jacobian on d = [q_f, v_f, a_f, r, r', r''] (:data:`_QF`, :data:`_VF`, :data:`_AF`, :data:`_R` ...).
+    w : ndarray, shape (6, 22)
+        Out: W_psi, on psi (the floor's a, v, q, then the reference's third to zeroth derivative).
+    """
+    for i in range(6):
+        for j in range(21):
+            J[i, j] = 0.0
+        for j in range(3):
+            J[i, 18 + j] = jr[i, j]
+        J[i, i] = -theta[10 + i]
+        J[i, 6 + i] = -theta[16 + i]
+    for i in range(6):
+        for j in range(6):
+            w[i, j] = R * J[i, 12 + j] + L * J[i, 6 + j]
+            w[i, 6 + j] = R * J[i, 6 + j] + L * J[i, j]
+            w[i, 12 + j] = R * J[i, j]
+        w[i, 18] = L * J[i, 20]
+        w[i, 19] = R * J[i, 20] + L * J[i, 19]
+        w[i, 20] = R * J[i, 19] + L * J[i, 18]
+        w[i, 21] = R * J[i, 18]
+        for j in range(22):
+            w[i, j] /= kf
+
+
 class ExtendedFeedforward(_Guard):
     """(dF/dd)(q_b_hat, v_b_hat; 0) d: linear in d and in the parameters, re-linearised as the estimate moves.
 
@@ -801,23 +839,12 @@ class ExtendedFeedforward(_Guard):
 
     def _update_J(self) -> None:
         th = self.theta
-        self.J[:] = 0.0
         if np.array_equal(th[:10], self._pi0):  # J_r = sum_j pi_j G_j is the nominal Jacobian itself
-            self.J[:, _R:_RDD + 1] = self._jr
+            jr = self._jr
         else:
             self._ensure_G()
-            self.J[:, _R:_RDD + 1] = np.einsum("j,jkl->kl", th[:10], self.G)
-        self.J[:, _QF] = -np.diag(th[10:16])
-        self.J[:, _VF] = -np.diag(th[16:22])
-        J, R, L, w = self.J, self._R, self._L, self.W_psi  # V = (R J d + L J dd) / k_f on psi's signals
-        w[:, 0:6] = R * J[:, _AF] + L * J[:, _VF]
-        w[:, 6:12] = R * J[:, _VF] + L * J[:, _QF]
-        w[:, 12:18] = R * J[:, _QF]
-        w[:, 18] = L * J[:, _RDD]
-        w[:, 19] = R * J[:, _RDD] + L * J[:, _RD]
-        w[:, 20] = R * J[:, _RD] + L * J[:, _R]
-        w[:, 21] = R * J[:, _R]
-        w /= self._kf
+            jr = np.einsum("j,jkl->kl", th[:10], self.G)
+        extended_gains_into(jr, th, self._R, self._L, self._kf, self.J, self.W_psi)
 
     def force(self, d: Array) -> Array:
         """J d [N, N m] at the last linearisation.
