@@ -228,9 +228,10 @@ class FloorStream:
         self._seg = np.zeros((b, 3, 6))
         self._s = None
 
-    def _block(self, j: int) -> Array | None:
-        """Filter output of noise block j on the excited axes, shape (3, 2 block, n): times (j - 1/2) block ...
-        (j + 3/2) block; None before the first block (the filters at rest) or without excited axes."""
+    def _block(self, j: int) -> list[Array] | None:
+        """Filter output of noise block j on the excited axes, pose, velocity and acceleration, each (2 block, n):
+        times (j - 1/2) block ... (j + 3/2) block; None before the first block (the filters at rest) or without
+        excited axes."""
         if j < 0 or not len(self._axes):
             return None
         out = self._blocks.get(j)
@@ -239,8 +240,7 @@ class FloorStream:
             noise = np.random.default_rng([self.seed, j]).standard_normal((b, 6))[:, self._axes]
             spec = scipy.fft.rfft(noise, 2 * b, axis=0)
             spec_r = np.empty_like(spec)
-            out = np.stack([scipy.fft.irfft(np.multiply(spec, self._H_axes[r], out=spec_r), 2 * b, axis=0)
-                            for r in range(3)])
+            out = [scipy.fft.irfft(np.multiply(spec, self._H_axes[r], out=spec_r), 2 * b, axis=0) for r in range(3)]
             self._blocks[j] = out
         return out
 
@@ -253,11 +253,12 @@ class FloorStream:
         prev, cur, nxt = self._block(s - 1), self._block(s), self._block(s + 1)
         if cur is None:  # nothing excited: the segment stays at rest
             return
-        seg = cur[:, h:h + b].copy()
-        if prev is not None:
-            seg[:, :h] += prev[:, h + b:]
-        seg[:, h:] += nxt[:, :h]
-        self._seg[:, :, self._axes] = seg.transpose(1, 0, 2)
+        for r in range(3):
+            seg = cur[r][h:h + b].copy()
+            if prev is not None:
+                seg[:h] += prev[r][h + b:]
+            seg[h:] += nxt[r][:h]
+            self._seg[:, r, self._axes] = seg
 
     def row(self, k: int) -> Array:
         """Pose, velocity and acceleration of sample k.
