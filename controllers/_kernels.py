@@ -84,6 +84,10 @@ def fekf_block_update(S, phi, e, forgetting, Pd, step_max):  # pragma: no cover 
     phi^T K_i = phi^T P_i phi / s_i <= step_max, by raising that sample's s_i to phi^T P_i phi / step_max
     (an R of phi^T P_i phi (1 - step_max) / step_max, used in the covariance update too); 1: none.
 
+    A parameter whose variance P_i,aa is exactly zero is known exactly: P being positive
+    semi-definite, its row and column are zero, and the update skips them (the structural zeros of
+    a W adapted on its model's gains only cost nothing).
+
     Returns (max_i e_i^2 / s_i, number of parameters clipped); (NaN, 0) with nothing touched
     when phi or e is not finite, (ratio, -1) when W became non-finite, and (NaN, -2) with
     nothing touched when the sizes of phi and e do not fit the buffer.  Compiled with
@@ -125,6 +129,9 @@ def fekf_block_update(S, phi, e, forgetting, Pd, step_max):  # pragma: no cover 
     for i in range(m):
         acc = 0.0
         for a in range(p):
+            if P[i, a, a] == 0.0:  # a parameter known exactly: its row (and column) of P is zero
+                pphi[i, a] = 0.0
+                continue
             t = 0.0
             for b in range(p):
                 t += P[i, a, b] * phi[b]
@@ -145,6 +152,8 @@ def fekf_block_update(S, phi, e, forgetting, Pd, step_max):  # pragma: no cover 
             for a in range(p):  # its pull towards the mean and P <- A P A
                 W[i, a] = W_prior[i, a] + decay[i, a] * (W[i, a] - W_prior[i, a])
             for a in range(p):
+                if P[i, a, a] == 0.0:  # a zero row stays zero
+                    continue
                 ka = pphi[i, a] * inv
                 fa = inv_f * decay[i, a]
                 row = P[i, a]
@@ -152,6 +161,8 @@ def fekf_block_update(S, phi, e, forgetting, Pd, step_max):  # pragma: no cover 
                     row[b] = (row[b] - ka * pphi[i, b]) * (fa * decay[i, b])
         else:
             for a in range(p):
+                if P[i, a, a] == 0.0:
+                    continue
                 ka = pphi[i, a] * inv
                 row = P[i, a]
                 for b in range(p):

@@ -48,6 +48,33 @@ def test_block_diagonal_and_full_covariance_forms_agree(rng):
     assert np.max(np.abs(block.W - w_true)) / np.max(np.abs(w_true)) < 0.05  # and it learned something
 
 
+def test_parameters_of_zero_variance_are_skipped_as_the_full_form_leaves_them(rng):
+    # W adapted on its model's gains only: the structural zeros have P0 = 0 and Q = 0, so the block law skips
+    # their rows of P; the full-covariance form, which does not, must agree and leave them where they are
+    phi, w_true, noise = _record(rng, 2000)
+    scales = np.abs(phi).max(axis=0)
+    active = rng.uniform(size=(M, P_)) < 0.2
+    active[:, 0] = True  # every row adapts something
+    var = (1.0 / scales[None, :]) ** 2 * active
+    p0 = np.stack([np.diag(v) * 1e-2 for v in var])
+    q = np.stack([np.diag(v) * 1e-12 for v in var])
+    w0 = rng.normal(size=(M, P_)) / scales * ~active  # fixed gains, not zero, must not move
+    w_true = np.where(active, w_true, w0)  # ... and right: the adapted ones can then be learnt
+    block = FeKFBlock(w0, p0, R=noise**2, Q=q)
+    full = FeKF(w0.ravel(), sla.block_diag(*p0), R=np.eye(M) * noise**2, Q=sla.block_diag(*q))
+    e_rng = np.random.default_rng(3)
+    worst = 0.0
+    for k in range(len(phi)):
+        e = (w_true - block.W) @ phi[k] + noise * e_rng.standard_normal(M)
+        block.update(phi[k], e)
+        full.update(np.kron(np.eye(M), phi[k][None, :]), e)
+        worst = max(worst, np.max(np.abs(full.w - block.W.ravel())) / np.max(np.abs(w_true)))
+    assert worst < 1e-10
+    assert np.array_equal(block.W[~active], w0[~active])
+    assert np.all(block.P[~active] == 0.0) and np.all(np.diagonal(block.P, axis1=1, axis2=2)[active] > 0)
+    assert np.max(np.abs(block.W - w_true)[active]) < np.max(np.abs(w0 - w_true)[active])  # it learned
+
+
 def _textbook_rls(phi, w_true, noise_seq, p0, lam):
     """Recursive least squares per row, written out here (Ljung): g = P phi / (lambda + phi^T P phi),
     w <- w + g e, P <- (P - g phi^T P) / lambda, with the same errors e = (w_true - w) phi + noise."""
