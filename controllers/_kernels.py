@@ -245,25 +245,35 @@ def filter_bank_step(P, T, X, wk, u, y):  # pragma: no cover - compiled
 
     Block b (row of T: n, q, channels, offsets of A, B, C, D in P, of its states in X, of its input in u
     and its outputs in y): the same arithmetic as :func:`state_space_step`, states (n, c) and outputs
-    (q, c) row-major; ``wk`` is scratch of the largest n.
+    (q, c) row-major; ``wk`` is scratch of the largest n c.  Each output and state is summed in the
+    order d u + c_0 x_0 + c_1 x_1 + ..., the loops running over the channels innermost (contiguous
+    in X, y and wk, so that the compiler vectorises them).
     """
     for b in range(T.shape[0]):
         n, q, c = T[b, 0], T[b, 1], T[b, 2]
         oa, ob, oc, od, ox, iu, iy = T[b, 3], T[b, 4], T[b, 5], T[b, 6], T[b, 7], T[b, 8], T[b, 9]
-        for j in range(c):
-            uj = u[iu + j]
-            for r in range(q):
-                t = P[od + r] * uj
-                for k in range(n):
-                    t += P[oc + r * n + k] * X[ox + k * c + j]
-                y[iy + r * c + j] = t
-            for r in range(n):
-                t = P[ob + r] * uj
-                for k in range(n):
-                    t += P[oa + r * n + k] * X[ox + k * c + j]
-                wk[r] = t
-            for r in range(n):
-                X[ox + r * c + j] = wk[r]
+        for r in range(q):
+            out = y[iy + r * c:iy + (r + 1) * c]
+            d = P[od + r]
+            for j in range(c):
+                out[j] = d * u[iu + j]
+            for k in range(n):
+                ck = P[oc + r * n + k]
+                xk = X[ox + k * c:ox + (k + 1) * c]
+                for j in range(c):
+                    out[j] += ck * xk[j]
+        for r in range(n):
+            w = wk[r * c:(r + 1) * c]
+            br = P[ob + r]
+            for j in range(c):
+                w[j] = br * u[iu + j]
+            for k in range(n):
+                a = P[oa + r * n + k]
+                xk = X[ox + k * c:ox + (k + 1) * c]
+                for j in range(c):
+                    w[j] += a * xk[j]
+        for i in range(n * c):
+            X[ox + i] = wk[i]
 
 
 @kernel(fastmath=False, inline="always")  # inlined into the two cores: no compilation of its own

@@ -147,7 +147,7 @@ class FilterBank:
             n, c, o = int(row[0]), int(row[2]), int(row[7])
             self.X[o:o + n * c] = f.x.ravel()
             f.x = self.X[o:o + n * c].reshape(n, c)  # the block's state is now a view into the bank's
-        self.wk = np.zeros(max([int(r[0]) for r in self.T], default=1))
+        self.wk = np.zeros(max([int(r[0]) * int(r[2]) for r in self.T], default=1))  # states x channels
         self.u = np.zeros(n_inputs)
         self.y = np.zeros(iy)
         self.blocks = [f for f, _ in blocks]
