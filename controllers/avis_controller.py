@@ -191,7 +191,6 @@ class AvisController:
         delays = IoDelays.from_params(p)
         self._offsets = (delays.reference_lead_s, -delays.reference_lag_s)
         self._rr = np.zeros((2, 4))  # reference for the feedforward (row 0) and for the error (row 1)
-        self._ahead = False  # the extended form re-linearised for the next sample already
 
     def block_view(self) -> dict:
         """What a compiled loop needs to run :meth:`step` itself on this controller's buffers (then :meth:`block_done`).
@@ -217,35 +216,13 @@ class AvisController:
         Parameters
         ----------
         n : int
-            Samples (none of them bad; an extended form's re-linearisations are not among them).
+            Samples (none of them bad); the extended form counts its own
+            (:meth:`controllers.feedforward.ExtendedFeedforward.block_done`).
         """
         if n <= 0:
             return
         self.last_bad = False
         self.command.stage_current = self._out[_O_I]
-        if self.base_ff_form == "extended":
-            self.base_ff.count_samples(n)
-            self._ahead = False
-
-    def relinearize_ahead(self) -> int | None:
-        """For a compiled loop: the extended form's re-linearisation that :meth:`step` would do first in the next sample.
-
-        Re-linearises now at the last sample's base estimate if the next sample is due (as
-        :meth:`step` would; that step then only counts it).
-
-        Returns
-        -------
-        int or None
-            Samples from the next one that need no re-linearisation in Python (a compiled loop runs at
-            most these); None without an extended form.
-        """
-        if self.base_ff_form != "extended" or self._form_adaptation:
-            return None
-        ff = self.base_ff
-        if not self._ahead and ff.samples_to_relinearization == 0:
-            ff.linearize(self._est[1], self._est[0])
-            self._ahead = True
-        return ff.relinearize_every if self._ahead else ff.samples_to_relinearization
 
     @property
     def base_filtered_error(self) -> Array | None:
@@ -285,11 +262,7 @@ class AvisController:
         if self.base_ff_form == "extended":  # at the estimate of the previous sample
             if self._form_adaptation:  # adapted parameters enter at the re-linearisations
                 self.base_ff.theta[:] = self.base_adaptation.theta
-            if self._ahead:  # re-linearised already for this sample (relinearize_ahead)
-                self._ahead = False
-                self.base_ff.count_samples(1)
-            else:
-                self.base_ff.maybe_relinearize(self._est[1], self._est[0])
+            self.base_ff.maybe_relinearize(self._est[1], self._est[0])
         if not self._core(bank.P, bank.T, bank.X, bank.wk, bank.u, bank.y, meas.floor_acc, meas.base_acc,
                           meas.stage_position, rr, self._W, self._gain_v, self._theta, self._mode,
                           self.floor_lead_s, out, *self._nl_args):

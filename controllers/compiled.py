@@ -7,7 +7,9 @@ blocks' own state buffers.
 
 from ._kernels import (base_error_step, controller_core_nl_step, controller_core_step, fekf_block_update,
                        filter_bank_step, subtract_prediction)
+from ._ff_kernel import stage_jacobian
+from .feedforward import extended_gains_into
 from .leg_frames import transform_into
 
 __all__ = ["base_error_step", "controller_core_nl_step", "controller_core_step", "fekf_block_update",
-           "filter_bank_step", "subtract_prediction", "transform_into"]
+           "filter_bank_step", "subtract_prediction", "transform_into", "stage_jacobian", "extended_gains_into"]

@@ -783,20 +783,35 @@ class ExtendedFeedforward(_Guard):
         self._update_J()
         self.relinearizations += 1
 
-    @property
-    def samples_to_relinearization(self) -> int:
-        """Calls of :meth:`maybe_relinearize` before the one that re-linearises (0: the next call does)."""
-        return (-self._count) % self.relinearize_every
+    def block_view(self) -> tuple | None:
+        """What a compiled loop needs to re-linearise in place, as :meth:`maybe_relinearize` does, or None.
 
-    def count_samples(self, n: int) -> None:
-        """Count ``n`` calls of :meth:`maybe_relinearize` that would not re-linearise (a compiled loop's).
+        None when a re-linearisation needs Python: the Pinocchio backend, or stage parameters other
+        than the model's (their G_j come from Pinocchio).
+
+        Returns
+        -------
+        tuple or None
+            (parameter buffer, linearisation point q_b, v_b (6 each), stage Jacobian (6, 3), complex work,
+            theta (22), R [Ohm], L [H], k_f [N/A], J (6, 21), W_psi (6, 22), samples between
+            re-linearisations, calls counted so far): :func:`controllers._ff_kernel.stage_jacobian` then
+            :func:`extended_gains_into` at every ``relinearize_every``-th call.
+        """
+        if self.backend != "compiled" or not np.array_equal(self.theta[:10], self._pi0):
+            return None
+        return (self._P, self._at[0], self._at[1], self._jr, self._cw, self.theta, self._R, self._L, self._kf, self.J,
+                self.W_psi, self.relinearize_every, self._count)
+
+    def block_done(self, n: int, relinearizations: int) -> None:
+        """Count ``n`` calls of :meth:`maybe_relinearize` a compiled loop made, ``relinearizations`` of which re-linearised.
 
         Parameters
         ----------
-        n : int
-            Samples, at most :attr:`samples_to_relinearization`.
+        n, relinearizations : int
+            Samples and re-linearisations.
         """
         self._count += int(n)
+        self.relinearizations += int(relinearizations)
 
     def maybe_relinearize(self, q_b: Array, v_b: Array) -> None:
         """Count one sample; re-linearise at (q_b, v_b) every ``relinearize_every`` samples.

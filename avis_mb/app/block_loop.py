@@ -10,8 +10,8 @@ the same log bit for bit.  What is not arithmetic stays in Python, where the int
 it, and the block hands the sample over:
 
 - before a sample (a clean stop): the next block of sensor noise, an adaptation's checkpoint or
-  switch-on, a full log buffer, and the extended feedforward's re-linearisation (done in Python
-  before the block, :meth:`~controllers.avis_controller.AvisController.relinearize_ahead`);
+  switch-on, a full log buffer (the extended feedforward re-linearises inside the block, with its
+  compiled stage Jacobian and gains);
 - inside a sample (a dirty stop): a measurement that is not finite, an adaptation guard that
   must judge an update (an implausible innovation, a parameter at its bound), a base voltage held
   beyond the amplifiers' limit.  The block's state is then put back as it was at its start, the
@@ -33,12 +33,13 @@ from numpy.typing import NDArray
 from avis_mb.io.loop import fill_row
 from avis_mb.io.sim_io import NOISE_BLOCK, SimulatedIO
 from avis_mb.model.jit import kernel
-from avis_mb.model.layout import BASE_ERROR_BANK, CONTROLLER_IN, CONTROLLER_OUT
+from avis_mb.model.layout import BASE_ERROR_BANK, CONTROLLER_BANK, CONTROLLER_IN, CONTROLLER_OUT
 from avis_mb.sim.experiment_kernel import actuate_sample as experiment_actuate_sample
 from avis_mb.sim.experiment_kernel import sense_sample as experiment_sense_sample
 from avis_mb.sim.kernel import actuate_sample, sense_sample
-from controllers.compiled import (base_error_step, controller_core_nl_step, controller_core_step, fekf_block_update,
-                                  filter_bank_step, subtract_prediction, transform_into)
+from controllers.compiled import (base_error_step, controller_core_nl_step, controller_core_step,
+                                  extended_gains_into, fekf_block_update, filter_bank_step, stage_jacobian,
+                                  subtract_prediction, transform_into)
 from controllers.adaptation import FeKFBlock
 from controllers.avis_controller import AvisController
 from controllers.leg_frames import LegFrames
@@ -55,22 +56,23 @@ buffer), and inside one (the block's state is no longer that of a sample boundar
 # integer state I: counters the block advances and Python takes back, and flags
 (I_DONE, I_STATUS, I_FLAGS, I_MODE, I_REF_K, I_CLIPPED, I_LOG_FILL, I_LOG_SKIP, I_LOG_EVERY, I_LOG_CHUNK,
  I_SEG_FIRST, I_S_K, I_S_EVERY, I_S_UPDATES, I_S_SKIPPED, I_B_K, I_B_EVERY, I_B_UPDATES, I_B_SKIPPED, I_B_OVER,
- I_B_NOVER, I_B_CODE, I_SIZE) = range(23)
+ I_B_NOVER, I_B_CODE, I_E_EVERY, I_E_COUNT, I_E_RELIN, I_SIZE) = range(26)
 # flags
-F_NL, F_STAGE, F_STAGE_MOD, F_STAGE_FROZEN, F_BASE, F_BASE_ON, F_BASE_FROZEN, F_LOG, F_THETA, F_EFILT, F_EXP, F_LEGS = (
-    1 << i for i in range(12))
+(F_NL, F_STAGE, F_STAGE_MOD, F_STAGE_FROZEN, F_BASE, F_BASE_ON, F_BASE_FROZEN, F_LOG, F_THETA, F_EFILT, F_EXP, F_LEGS,
+ F_EXT) = (1 << i for i in range(13))
 # float state F
 (X_FS, X_LEAD, X_OFF_FF, X_OFF_ERR, X_RES, X_ADAPT_FROM, X_REF_FS, X_T, X_DT, X_S_FORGET, X_S_STEP, X_S_RATIO,
- X_B_FORGET, X_B_STEP, X_B_RATIO, X_B_VLIM, X_B_ALPHA, X_SIZE) = range(18)
+ X_B_FORGET, X_B_STEP, X_B_RATIO, X_B_VLIM, X_B_ALPHA, X_E_R, X_E_L, X_E_KF, X_SIZE) = range(21)
 
 _U_ERR = CONTROLLER_IN.offset("error")
+_Y_BV, _Y_BQ = CONTROLLER_BANK.offset("base_v"), CONTROLLER_BANK.offset("base_q")
 _O_V, _O_I, _O_PID, _O_PSI = (CONTROLLER_OUT.offset(n) for n in ("volts", "stage_current", "pid_current", "psi"))
 _E_PSI = CONTROLLER_OUT["psi"].stop
 _BY_REG = BASE_ERROR_BANK.size  # the filtered regressor follows the base error bank's outputs
 
 
 @kernel
-def closed_loop_block(n, k0, plant, ctrl, stage, base, buf, I, X):  # pragma: no cover - compiled
+def closed_loop_block(n, k0, plant, ctrl, ext, stage, base, buf, I, X):  # pragma: no cover - compiled
     """Up to ``n`` closed-loop samples from sample ``k0``: sense, control, log, actuate, as the interface loop.
 
     Parameters
@@ -89,6 +91,10 @@ def closed_loop_block(n, k0, plant, ctrl, stage, base, buf, I, X):  # pragma: no
         (:attr:`~controllers.reference.JerkSquareWave.kernel_params`), the nonlinear feedforward's
         arguments (P, gains, complex and real work), and :class:`~controllers.leg_frames.LegFrames`'
         transformations and buffers (flag ``F_LEGS``; else empty).
+    ext : tuple
+        The extended form's re-linearisation (flag ``F_EXT``): its parameter buffer, linearisation point
+        q_b, v_b, stage Jacobian, complex work, theta, J and W_psi (the W of ``ctrl``)
+        (:meth:`~controllers.feedforward.ExtendedFeedforward.block_view`).
     stage : tuple
         The stage adaptation's feedback ring, theta ring, filter bank (6), the law's state buffer and
         W view, its filtered error (1) and P_d.
@@ -112,6 +118,7 @@ def closed_loop_block(n, k0, plant, ctrl, stage, base, buf, I, X):  # pragma: no
      f2a, b2a, a2l, m_floor, m_base, leg_volts) = ctrl
     fb, th_used, sP, sT, sX, swk, su, sy, sS, sW, sef, spd = stage
     fP, fT, fX, fwk, fu, fy, ring, kdm, mode_axes, vmap, ms, fef, Wg, scale, phis, bS, bW, bpd = base
+    eP, at_q, at_v, jr, ecw, eth, eJ, eW = ext
     flags, mode = I[I_FLAGS], I[I_MODE]
     fs, lead, res, adapt_from = X[X_FS], X[X_LEAD], X[X_RES], X[X_ADAPT_FROM]
     no_rows = floor[:0]
@@ -167,6 +174,14 @@ def closed_loop_block(n, k0, plant, ctrl, stage, base, buf, I, X):  # pragma: no
         te = t + X[X_OFF_ERR]
         rr[1, 0], rr[1, 1], rr[1, 2], rr[1, 3] = jerk_square_wave_at(te, ref_ff[0], ref_ff[1], ref_ff[2], ref_ff[3],
                                                                      ref_ff[4])
+        if flags & F_EXT:  # ExtendedFeedforward.maybe_relinearize at the base estimate of the previous sample
+            if I[I_E_COUNT] % I[I_E_EVERY] == 0:
+                for j in range(6):
+                    at_q[j], at_v[j] = by[_Y_BQ + j], by[_Y_BV + j]
+                stage_jacobian(eP, at_q, at_v, jr, ecw)
+                extended_gains_into(jr, eth, X[X_E_R], X[X_E_L], X[X_E_KF], eJ, eW)
+                I[I_E_RELIN] += 1
+            I[I_E_COUNT] += 1
         if flags & F_NL:
             ok = controller_core_nl_step(bP, bT, bX, bwk, bu, by, floor_acc, base_acc, encoder, rr, W, gain_v, theta,
                                          mode, lead, out, P_ff, g_ff, cw, rw)
@@ -323,6 +338,8 @@ def block_runner(io, controller, reference, log=None, on_sample=None, before_sam
         return "the reference is not a JerkSquareWave"
     if inner.block_view()["form_adapted"]:
         return "the base feedforward's form is adapted"
+    if inner.base_ff_form == "extended" and inner.base_ff.block_view() is None:
+        return "the extended form re-linearises through Pinocchio (its backend or stage parameters)"
     for name in ("stage", "base"):
         adaptation = getattr(inner, f"{name}_adaptation")
         if adaptation is not None and not _exact_law(adaptation.law):
@@ -401,6 +418,15 @@ class BlockRunner:
             self._b_every = 0
             self._base = (empty1, int2, empty1, empty1, empty1, empty1, empty2, empty2, int1, empty2, empty1, empty1,
                           empty2, empty1, empty1, empty1, empty2, empty3)
+        ev = c.base_ff.block_view() if c.base_ff_form == "extended" else None
+        self._extended = ev is not None
+        if ev is not None:
+            eP, at_q, at_v, jr, ecw, eth, X[X_E_R], X[X_E_L], X[X_E_KF], eJ, eW, self._e_every, _ = ev
+            self._ext = (eP, at_q, at_v, jr, ecw, eth, eJ, eW)
+            arrays += [at_q, at_v, jr, ecw, eJ, eW]
+        else:
+            self._e_every = 1
+            self._ext = (empty1, empty1, empty1, empty2, np.zeros(0, dtype=np.complex128), empty1, empty2, empty2)
         self._buf = log.block_state()[0] if log is not None else np.zeros((1, 1))
         self._arrays = [a for a in arrays if a.size]
         self._saved = [np.empty_like(a) for a in self._arrays]
@@ -437,6 +463,9 @@ class BlockRunner:
                                                                       ba.law.updates, ba.law.skipped)
             I[I_B_OVER], I[I_B_NOVER] = over, n_over
             X[X_B_ALPHA] = ba.filter.mean_square_alpha
+        if self._extended:
+            flags |= F_EXT
+            I[I_E_EVERY], I[I_E_COUNT], I[I_E_RELIN] = self._e_every, c.base_ff.block_view()[-1], 0
         I[I_FLAGS] = flags
         X[X_T] = self.io.plant.t
 
@@ -450,6 +479,8 @@ class BlockRunner:
         io.plant.clipped_samples += int(I[I_CLIPPED])
         self.reference.advance(done)
         (self.frames or c).block_done(done)
+        if self._extended:
+            c.base_ff.block_done(done, int(I[I_E_RELIN]))
         sa, ba = c.stage_adaptation, c.base_adaptation
         if sa is not None:
             sa.block_done(done)
@@ -480,16 +511,14 @@ class BlockRunner:
         if limit == 0 or self._python_gate():
             self.handed_over += 1
             return 0
-        ahead = self.controller.relinearize_ahead()  # the extended form: up to the next re-linearisation
-        if ahead is not None:
-            limit = min(limit, ahead)
         self._load()
         self._I[I_SEG_FIRST] = first
         plant = (*self._plant_arrays[:7], noise, floor, *self._plant_arrays[7:])
         for a, s in zip(self._arrays, self._saved):
             s[...] = a
         saved_I, saved_X = self._I.copy(), self._X.copy()
-        done = closed_loop_block(limit, k, plant, self._ctrl, self._stage, self._base, self._buf, self._I, self._X)
+        done = closed_loop_block(limit, k, plant, self._ctrl, self._ext, self._stage, self._base, self._buf, self._I,
+                                 self._X)
         self.blocks += 1
         if self._I[I_STATUS] == DIRTY:
             for a, s in zip(self._arrays, self._saved):
@@ -497,8 +526,8 @@ class BlockRunner:
             self._I[...], self._X[...] = saved_I, saved_X
             if done:
                 self.reruns += 1
-                again = closed_loop_block(done, k, plant, self._ctrl, self._stage, self._base, self._buf, self._I,
-                                          self._X)
+                again = closed_loop_block(done, k, plant, self._ctrl, self._ext, self._stage, self._base, self._buf,
+                                          self._I, self._X)
                 if again != done or self._I[I_STATUS] != 0:
                     raise RuntimeError(f"compiled loop: the rerun of samples {k}-{k + done - 1} did not repeat "
                                        f"the first run ({again} samples, status {int(self._I[I_STATUS])})")
