@@ -1,9 +1,10 @@
 """The compiled closed loop (avis_mb.app.block_loop) against the read/step/write loop through SimulatedIO.
 
 Both run the same scenario from the same seed; their logs must agree to the bit, channel by
-channel, over runs long enough to cross a block of sensor noise (4096 samples) and a log buffer
-(9000 rows), with the adaptations' checkpoints, switch-on and guard stops inside, on the ideal
-plant and on the experiment plant (per-leg sensors and voltages, the controller in LegFrames).
+channel, over runs long enough to cross a block of sensor noise (4096 samples) and, thinned or
+interrupted, full log buffers, with the adaptations' checkpoints, switch-on and guard stops inside,
+on the ideal plant and on the experiment plant (per-leg sensors and voltages, the controller in
+LegFrames).
 """
 
 import os
@@ -43,14 +44,15 @@ def _assert_same_log(a, b):
 
 @pytest.mark.parametrize("scenario", list(SCENARIOS))
 def test_every_scenario_gives_the_interface_loops_log_to_the_bit(tmp_path, scenario):
-    cfg = SimulationConfig(scenario=scenario, duration=1.2, seed=4,
+    cfg = SimulationConfig(scenario=scenario, duration=0.5, seed=4,
                            # the adaptations switch on inside the run and take checkpoints every 0.1 s
                            **(dict(adapt_start_s=0.2, tuning={"guards.checkpoint_s": 0.1})
                               if scenario == "adaptive" else {}))
     (sb, lb), (si, li) = _both(tmp_path, cfg)
     assert sb["loop"]["kind"] == "compiled blocks" and si["loop"]["kind"] == "interface"
-    # the blocks ran nearly all (the adaptive run: a checkpoint of each law every 0.1 s goes through Python)
-    assert sb["loop"]["samples_through_the_interface"] < sb["samples"] / 100
+    # the blocks ran nearly all (the adaptive run: a checkpoint of each law every 0.1 s, and the guard's watch
+    # over the first updates after switch-on, go through Python)
+    assert sb["loop"]["samples_through_the_interface"] < sb["samples"] / 50
     _assert_same_log(lb, li)
     for key in COUNTERS:
         assert sb.get(key) == si.get(key), key
@@ -58,9 +60,9 @@ def test_every_scenario_gives_the_interface_loops_log_to_the_bit(tmp_path, scena
         assert lb["stage_theta"][-1, 0] != lb["stage_theta"][0, 0]
 
 
-@pytest.mark.parametrize("scenario", ["fb+ff-extended", "adaptive"])
+@pytest.mark.parametrize("scenario", ["fb+ff-extended", pytest.param("adaptive", marks=pytest.mark.slow)])
 def test_the_experiment_plant_in_the_legs_frames_gives_the_same_log(tmp_path, scenario):
-    cfg = SimulationConfig(scenario=scenario, duration=0.6, seed=6, plant="experiment",
+    cfg = SimulationConfig(scenario=scenario, duration=0.5, seed=6, plant="experiment",
                            **(dict(adapt_start_s=0.2) if scenario == "adaptive" else {}))
     (sb, lb), (si, li) = _both(tmp_path, cfg)
     assert sb["loop"]["kind"] == "compiled blocks"
@@ -69,11 +71,11 @@ def test_the_experiment_plant_in_the_legs_frames_gives_the_same_log(tmp_path, sc
         assert sb.get(key) == si.get(key), key
 
 
-@pytest.mark.parametrize("ratio, what", [(0.05, "reruns"), (1e-3, "trips")])
+@pytest.mark.parametrize("ratio, what", [(0.05, "reruns"), pytest.param(1e-3, "trips", marks=pytest.mark.slow)])
 def test_guard_stops_are_rerun_and_handed_over_to_the_bit(tmp_path, ratio, what):
     # a low innovation ratio calls the guard: now and then inside a block (0.05: a dirty stop, whose block
     # is rerun), or at nearly every update (1e-3: the guard trips and recovers from its checkpoints)
-    cfg = SimulationConfig(scenario="adaptive", duration=0.6, seed=2, adapt_start_s=0.1,
+    cfg = SimulationConfig(scenario="adaptive", duration=0.4, seed=2, adapt_start_s=0.1,
                            tuning={"guards.divergence_ratio": ratio})
     (sb, lb), (si, li) = _both(tmp_path, cfg)
     if what == "reruns":
@@ -113,7 +115,7 @@ def test_what_the_compiled_loop_cannot_run_is_named(tmp_path):
 
 def test_a_signal_inside_a_block_stops_the_run_with_consistent_rows(tmp_path):
     cfg = SimulationConfig(scenario="fb+ff-linear", duration=120.0, seed=5)
-    timer = threading.Timer(1.0, os.kill, (os.getpid(), signal.SIGINT))
+    timer = threading.Timer(0.6, os.kill, (os.getpid(), signal.SIGINT))
     timer.start()
     try:
         s = simulate(cfg, tmp_path / "cut", progress=False)

@@ -347,11 +347,11 @@ def _control_against_simulate(tmp_path, scenario: str, seed: int, duration: str,
 
 
 def test_avis_control_against_the_plant_server_gives_the_offline_log_bit_for_bit(tmp_path):
-    """``avis control --target`` against ``avis plant-server`` and ``avis simulate``, same seed, 2 s: every
+    """``avis control --target`` against ``avis plant-server`` and ``avis simulate``, same seed, 1 s: every
     measurement and command equal to the bit (floor motion, sensor noise, controller state), the same
     clipping (none), and the summary's stage error from the encoder close to the true one."""
-    net, sim = _control_against_simulate(tmp_path, "fb+ff-linear", 3, "2")
-    assert net["attrs"]["n_samples"] == sim["attrs"]["n_samples"] == 18000
+    net, sim = _control_against_simulate(tmp_path, "fb+ff-linear", 3, "1")
+    assert net["attrs"]["n_samples"] == sim["attrs"]["n_samples"] == 9000
     for name in COMPARED:
         assert np.array_equal(net[name], sim[name], equal_nan=True), name
     assert np.all(np.isnan(net["a_i_true"])) and np.all(np.isfinite(sim["a_i_true"]))

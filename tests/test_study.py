@@ -77,6 +77,8 @@ def _same(a: pd.DataFrame, b: pd.DataFrame) -> None:
 
 
 def test_a_study_on_the_cluster_equals_its_runs_one_by_one_in_process(six, tmp_path):
+    """The cluster's table equals the runs in process; then, on the same folder (the study runs once per
+    test process): its provenance, the refusal of a changed study file, the report."""
     study, out, outcome = six
     assert (outcome.total, outcome.computed, outcome.failed, outcome.status) == (6, 6, 0, 0)
     table = pd.read_parquet(out / "results.parquet")
@@ -86,6 +88,9 @@ def test_a_study_on_the_cluster_equals_its_runs_one_by_one_in_process(six, tmp_p
     _same(table, rows)  # every metric bit for bit
     assert np.isfinite(table.rms_a_i_x).all() and (table.rms_a_i_x > 0).all()
     assert table.groupby("seed").rms_a_i_x.nunique().eq(3).all()  # the mass does change the run
+    _provenance_records_the_study_and_the_environment(out)
+    _a_changed_study_file_is_refused_in_its_folder(study, out, tmp_path)
+    _the_report_writes_its_files_and_spearman_equals_scipy(study, out)
 
 
 @pytest.mark.slow
@@ -104,8 +109,7 @@ def test_run_ids_are_stable_and_name_the_resolved_settings():
     assert st.run_id(t.config, {"stage.mass": t.plant_set["stage.mass"] * 1.0001}, {}) != t.run_id
 
 
-def test_provenance_records_the_study_and_the_environment(six):
-    _, out, _ = six
+def _provenance_records_the_study_and_the_environment(out):
     prov = json.loads((out / "provenance.json").read_text())
     assert prov["study_text"] == SIX and prov["seeds"] == [0, 1]
     assert {"numpy", "scipy", "pin", "control", "dask", "distributed", "avis"} <= set(prov["versions"])
@@ -199,8 +203,7 @@ def test_a_bad_study_file_is_refused_naming_file_and_key(tmp_path, old, new, nam
     assert "\n" not in str(exc.value)
 
 
-def test_a_changed_study_file_is_refused_in_its_folder(six, tmp_path):
-    study, out, _ = six
+def _a_changed_study_file_is_refused_in_its_folder(study, out, tmp_path):
     before = sorted(p.name for p in (out / "runs").iterdir())
     changed = st.parse_study(SIX.replace("seeds = 2", "seeds = 3"), str(tmp_path / "changed.toml"))
     with pytest.raises(st.StudyError, match="another text"):
@@ -212,13 +215,12 @@ def test_a_changed_study_file_is_refused_in_its_folder(six, tmp_path):
         st.run_study(study, tmp_path / "other", serial=True)
 
 
-def test_the_report_writes_its_files_and_spearman_equals_scipy(six):
+def _the_report_writes_its_files_and_spearman_equals_scipy(study, out):
     from scipy.stats import spearmanr
 
     from avis_mb.app.run_config import read_run_config
     from avis_mb.app.scenarios import simulate
 
-    study, out, _ = six
     st.write_report(out, worst=2)
     for name in ("report.md", "sensitivity.csv", "sensitivity.png"):
         assert (out / name).stat().st_size > 0
