@@ -139,7 +139,8 @@ def test_the_command_writes_a_library_and_refuses_misuse(tmp_path, capsys):
     cfg.write_text('[run]\nscenario = "fb"\n')
     out = tmp_path / "lib"
     assert main(["export-controller", "--config", str(cfg), "--out", str(out)]) == 0
-    assert sorted(p.name for p in out.iterdir()) == ["Makefile", "README.txt", "avis_controller.c", "avis_controller.h"]
+    assert sorted(p.name for p in out.iterdir()) == ["Makefile", "README.txt", "avis_controller.c", "avis_controller.h",
+                                                   "avis_rt.c"]
     assert "avis_step" in (out / "README.txt").read_text()
     capsys.readouterr()
     assert main(["export-controller", "--config", str(cfg), "--out", str(out)]) == 2

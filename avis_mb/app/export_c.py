@@ -32,6 +32,9 @@ function                         does
 :func:`generate`                 the library's files (name -> text) for a config and parameters
 :func:`export_controller`        reads a run configuration and writes the library into a new folder
 :func:`build_library`            compiles the library with the system C compiler (shared object)
+:func:`build_rt`                 compiles ``avis-rt``, the library in a paced UDP loop (``avis_rt.c``)
+:func:`read_rt_log`              an ``avis-rt --log`` file as numpy arrays
+:func:`rt_log_to_runlog`         the same file in the run-log format (``avis rt-log convert``)
 :class:`CController`             the compiled library through :mod:`ctypes`: ``step``, ``reset``,
                                  ``parameters``
 :func:`add_commands`             the ``avis export-controller`` command
@@ -46,6 +49,7 @@ import hashlib
 import math
 import shlex
 import shutil
+import struct
 import subprocess
 from importlib import resources
 from pathlib import Path
@@ -60,8 +64,8 @@ from avis_mb.model.parameters import AvisParameters
 
 from .scenarios import SCENARIOS, SimulationConfig, build_controller
 
-__all__ = ["EXPORTED_SCENARIOS", "C_FLAGS", "generate", "export_controller", "build_library", "CController",
-           "add_commands"]
+__all__ = ["EXPORTED_SCENARIOS", "C_FLAGS", "RT_LOG_MAGIC", "RT_LOG_VERSION", "generate", "export_controller",
+           "build_library", "build_rt", "read_rt_log", "rt_log_to_runlog", "CController", "add_commands"]
 
 EXPORTED_SCENARIOS = ("passive", "fb", "fb+ff-linear", "fb+ff-nonlinear", "fb+ff-extended")
 """The scenarios whose controller the C library holds."""
@@ -69,6 +73,8 @@ C_FLAGS = ("-O2", "-std=c99", "-ffp-contract=off", "-fPIC")
 """Compiler flags of the build: optimised, but no fused multiply-add and no value-changing
 optimisation (never -ffast-math), so that the C keeps the Python kernels' rounding."""
 LIBRARY = "libavis_controller.so"
+RT_SOURCE = "avis_rt.c"
+RT_PROGRAM = "avis-rt"
 _FILES = ("avis_controller.h", "avis_controller.c")
 _FORMS = {None: 0, "linear": 1, "extended": 2, "nonlinear": 3}
 _EPS = 1e-20  # the complex step of controllers._ff_kernel (EPS): checked against its Jacobian in the tests
@@ -209,26 +215,36 @@ def generate(config: SimulationConfig, controller_params: AvisParameters | None 
 
     header = fill(_template("avis_controller.h"))
     body = fill(_template("avis_controller.c")).replace("/*@TABLES@*/", text)
+    rt = fill(_template(RT_SOURCE))
     flags = " ".join(C_FLAGS)
     makefile = (f"# avis export-controller: {config.scenario} ({source})\n"
                 f"# Keep -ffp-contract=off and never add -ffast-math: the library then computes the Python\n"
                 f"# controller's commands to the last bit.\n"
                 f"CC ?= cc\nCFLAGS ?= -O2\nAVIS_CFLAGS = -std=c99 -ffp-contract=off -fPIC\n\n"
-                f"all: {LIBRARY} avis_controller.o\n\n"
+                f"all: {LIBRARY} avis_controller.o {RT_PROGRAM}\n\n"
                 f"{LIBRARY}: avis_controller.c avis_controller.h\n"
                 f"\t$(CC) $(CFLAGS) $(AVIS_CFLAGS) -shared -o $@ avis_controller.c -lm\n\n"
                 f"avis_controller.o: avis_controller.c avis_controller.h\n"
                 f"\t$(CC) $(CFLAGS) $(AVIS_CFLAGS) -c -o $@ avis_controller.c\n\n"
-                f"clean:\n\trm -f {LIBRARY} avis_controller.o\n\n.PHONY: all clean\n")
+                f"{RT_PROGRAM}: {RT_SOURCE} avis_controller.c avis_controller.h\n"
+                f"\t$(CC) $(CFLAGS) $(AVIS_CFLAGS) -o $@ {RT_SOURCE} avis_controller.c -lm\n\n"
+                f"clean:\n\trm -f {LIBRARY} avis_controller.o {RT_PROGRAM}\n\n.PHONY: all clean\n")
     readme = f"""The AVIS controller of {source}, scenario {config.scenario}, as C99 (written by avis export-controller).
 
 Files
   avis_controller.h   the API and the state struct (fixed-size arrays, no allocation)
   avis_controller.c   the kernels and the generated numbers (digest {digest[:16]})
-  Makefile            `make` builds {LIBRARY} and avis_controller.o
+  {RT_SOURCE}           avis-rt: this controller against a target over the AVIS UDP protocol v1, paced
+  Makefile            `make` builds {LIBRARY}, avis_controller.o and {RT_PROGRAM}
 
 Build
   cc {flags} -shared -o {LIBRARY} avis_controller.c -lm
+  cc -O2 -std=c99 -ffp-contract=off -o {RT_PROGRAM} {RT_SOURCE} avis_controller.c -lm
+
+Run against a target (or `avis plant-server`), 5 s at {ctrl.fs_hz:g} Hz, logged
+  ./{RT_PROGRAM} --host 127.0.0.1 --port 7300 --seconds 5 --log rt.bin [--fifo 80 --cpu 1] [--spin]
+  avis rt-log convert rt.bin --out run.h5     (the run-log format of avis)
+  ./{RT_PROGRAM} --help; ./{RT_PROGRAM} --bench 100000 (the cost of avis_step, no network)
   (or compile avis_controller.c into your real-time model; keep -ffp-contract=off, no -ffast-math)
 
 Use, once per sample at {ctrl.fs_hz:g} Hz
@@ -244,7 +260,8 @@ with the controller's known delays.  The per-sample path calls sin and cos only 
 extended forms).  Not in this library: the adaptive scenario's adaptation and the experiment
 plant's leg frames.
 """
-    return {"avis_controller.h": header, "avis_controller.c": body, "Makefile": makefile, "README.txt": readme}
+    return {"avis_controller.h": header, "avis_controller.c": body, RT_SOURCE: rt, "Makefile": makefile,
+            "README.txt": readme}
 
 
 def export_controller(config_path: str | Path, out_dir: str | Path) -> list[Path]:
@@ -319,6 +336,148 @@ def build_library(folder: str | Path, cc: str | None = None, extra_flags: tuple[
     if done.returncode != 0:
         raise ConfigError(f"{shlex.join(cmd)} failed:\n{done.stderr.strip()}")
     return out
+
+
+def build_rt(folder: str | Path, cc: str | None = None, extra_flags: tuple[str, ...] = ()) -> Path:
+    """Compile ``avis-rt`` (``avis_rt.c`` with the library) in ``folder`` with the system C compiler.
+
+    Parameters
+    ----------
+    folder : str or Path
+        A folder written by :func:`export_controller`.
+    cc : str, optional
+        The compiler (default ``cc``, else ``gcc``).
+    extra_flags : tuple of str
+        More flags (e.g. ``("-Wall", "-Wextra", "-Werror")``).
+
+    Returns
+    -------
+    Path
+        ``folder/avis-rt``, an executable.
+
+    Raises
+    ------
+    ConfigError
+        No C compiler found, or the compilation failed (its messages in the error).
+    """
+    folder = Path(folder)
+    cc = cc or shutil.which("cc") or shutil.which("gcc")
+    if not cc:
+        raise ConfigError("no C compiler: neither cc nor gcc is on PATH")
+    out = folder / RT_PROGRAM
+    flags = tuple(f for f in C_FLAGS if f != "-fPIC")
+    cmd = [cc, *flags, *extra_flags, "-o", str(out), str(folder / RT_SOURCE), str(folder / "avis_controller.c"), "-lm"]
+    done = subprocess.run(cmd, capture_output=True, text=True)
+    if done.returncode != 0:
+        raise ConfigError(f"{shlex.join(cmd)} failed:\n{done.stderr.strip()}")
+    return out
+
+
+RT_LOG_MAGIC = b"AVISRTLG"
+"""The first 8 bytes of an ``avis-rt --log`` file."""
+RT_LOG_VERSION = 1
+"""The version of that file's layout this module reads."""
+_RT_HEAD = struct.Struct("<8sIIdQI")
+
+
+def read_rt_log(path: str | Path) -> dict[str, Any]:
+    """Read an ``avis-rt --log`` file into numpy arrays.
+
+    The file, little-endian: magic ``b"AVISRTLG"``, uint32 version (1), uint32 column count C,
+    float64 rate [Hz], uint64 row count N, uint32 length L of the column names, L bytes of names
+    (ASCII, comma separated, a vector channel as ``name.i``), then N rows of C float64.
+
+    Parameters
+    ----------
+    path : str or Path
+        The file.
+
+    Returns
+    -------
+    dict
+        ``fs_hz`` (the loop's rate [Hz]), ``n_samples`` (int), ``columns`` (the names) and one
+        array per channel: ``t`` [s], ``a_f_meas`` and ``a_i_meas`` (N, 6) [m/s^2, rad/s^2],
+        ``x_m_meas`` [m], ``u_base`` (N, 6) [V], ``u_stage`` [A], ``bad_sample`` (0/1),
+        ``start_late`` (start minus due time [s]) and ``round_trip`` (command sent to measurement
+        received [s], NaN for sample 0).
+
+    Raises
+    ------
+    ConfigError
+        A file that cannot be read, is not such a log (magic), has another version, or whose size
+        does not match its header.
+    """
+    path = Path(path)
+    try:
+        data = path.read_bytes()
+    except OSError as exc:
+        raise ConfigError(f"{path}: cannot read the avis-rt log ({exc.strerror})") from None
+    if len(data) < _RT_HEAD.size or data[:8] != RT_LOG_MAGIC:
+        raise ConfigError(f"{path}: not an avis-rt log (no {RT_LOG_MAGIC!r} at the start)")
+    _magic, version, ncols, rate, nrows, nlen = _RT_HEAD.unpack_from(data)
+    if version != RT_LOG_VERSION:
+        raise ConfigError(f"{path}: avis-rt log version {version}; this avis reads version {RT_LOG_VERSION}")
+    body = _RT_HEAD.size + nlen
+    if len(data) != body + 8 * ncols * nrows:
+        raise ConfigError(f"{path}: {len(data)} bytes, the header says {body + 8 * ncols * nrows} "
+                          f"({nrows} rows of {ncols} columns): truncated or not an avis-rt log")
+    names = data[_RT_HEAD.size:body].decode("ascii").split(",")
+    if len(names) != ncols:
+        raise ConfigError(f"{path}: {len(names)} column names for {ncols} columns")
+    rows = np.frombuffer(data, dtype="<f8", count=ncols * nrows, offset=body).reshape(nrows, ncols).astype(float)
+    out: dict[str, Any] = {"fs_hz": float(rate), "n_samples": int(nrows), "columns": names}
+    groups: dict[str, list[int]] = {}
+    for i, name in enumerate(names):
+        groups.setdefault(name.split(".")[0], []).append(i)
+    for name, cols in groups.items():
+        out[name] = rows[:, cols] if "." in names[cols[0]] else rows[:, cols[0]]
+    return out
+
+
+def rt_log_to_runlog(path: str | Path, out: str | Path, metadata: dict[str, Any] | None = None) -> Path:
+    """Convert an ``avis-rt --log`` file into the run-log format (:class:`avis_mb.io.runlog.RunLog`).
+
+    Written: ``t``, ``a_i_meas``, ``a_f_meas``, ``x_m_meas``, ``u_base``, ``u_stage`` and
+    ``bad_sample``; the channels avis-rt does not know (true signals, reference, theta) are NaN.
+    The file's attributes: ``fs_hz`` (the avis-rt rate), ``source = "avis-rt"``, ``avis_rt_log``
+    (the path) and ``metadata``.
+
+    Parameters
+    ----------
+    path : str or Path
+        The avis-rt log.
+    out : str or Path
+        The HDF5 run log to write (overwritten).
+    metadata : dict, optional
+        More file attributes (e.g. ``scenario``, ``seed``).
+
+    Returns
+    -------
+    Path
+        ``out``.
+
+    Raises
+    ------
+    ConfigError
+        An unreadable avis-rt log (see :func:`read_rt_log`).
+    """
+    from avis_mb.io.runlog import COLUMNS, RunLog
+
+    log = read_rt_log(path)
+    attrs = {"fs_hz": log["fs_hz"], "source": "avis-rt", "avis_rt_log": str(path), **(metadata or {})}
+    channels = ("t", "a_i_meas", "a_f_meas", "x_m_meas", "u_base", "u_stage", "bad_sample")
+    run = RunLog(Path(out), attrs)
+    try:
+        for k in range(log["n_samples"]):
+            row = run.row()
+            for name in channels:
+                row[COLUMNS[name]] = log[name][k]
+            run.commit()
+    except BaseException:
+        run.close(complete=False)
+        raise
+    run.close(complete=True, samples_run=log["n_samples"])
+    return Path(out)
 
 
 class _Measurement(ctypes.Structure):
@@ -434,11 +593,17 @@ def _cmd_export_controller(args: argparse.Namespace) -> int:
         print(path)
     if args.build:
         print(build_library(args.out))
+        print(build_rt(args.out))
+    return 0
+
+
+def _cmd_rt_log(args: argparse.Namespace) -> int:
+    print(rt_log_to_runlog(args.file, args.out))
     return 0
 
 
 def add_commands(sub: Any) -> None:
-    """Register ``avis export-controller --config FILE --out DIR [--build]``.
+    """Register ``avis export-controller --config FILE --out DIR [--build]`` and ``avis rt-log convert FILE --out RUN.h5``.
 
     Parameters
     ----------
@@ -452,5 +617,14 @@ def add_commands(sub: Any) -> None:
                                    f"sample for sample. Scenarios: {', '.join(EXPORTED_SCENARIOS)} (ideal plant).")
     p.add_argument("--config", type=Path, required=True, metavar="FILE", help="the run configuration (TOML)")
     p.add_argument("--out", type=Path, required=True, metavar="DIR", help="a new or empty folder")
-    p.add_argument("--build", action="store_true", help=f"also compile {LIBRARY} with the system C compiler")
+    p.add_argument("--build", action="store_true", help=f"also compile {LIBRARY} and {RT_PROGRAM} (the paced UDP "
+                                                          f"loop) with the system C compiler")
     p.set_defaults(func=_cmd_export_controller)
+    q = sub.add_parser("rt-log", help="convert an avis-rt log (binary) into a run log (HDF5)",
+                       description="avis-rt (written by export-controller) logs its run as a binary file; "
+                                   "`avis rt-log convert FILE --out run.h5` writes it in the run-log format.")
+    qsub = q.add_subparsers(dest="rt_log_command", required=True, metavar="convert")
+    c = qsub.add_parser("convert", help="write the log as a run log (HDF5)")
+    c.add_argument("file", type=Path, metavar="FILE", help="the avis-rt --log file")
+    c.add_argument("--out", type=Path, required=True, metavar="RUN.h5", help="the run log to write (overwritten)")
+    c.set_defaults(func=_cmd_rt_log)
