@@ -303,10 +303,14 @@ static void usage(FILE *f)
 {
     fprintf(f,
         "usage: avis-rt [--host H] [--port P] [--rate HZ | --no-pace] [--seconds S | --samples N] [--seed N]\n"
-        "               [--log FILE] [--fifo PRIORITY] [--cpu N] [--spin] [--timeout-ms MS] [--watchdog-ms MS]\n"
+        "               [--log FILE] [--fifo PRIORITY] [--cpu N] [--spin] [--spin-us US] [--timeout-ms MS]\n"
+        "               [--watchdog-ms MS]"
         "               [--start-timeout-s S] [--voltage-limit V] [--current-limit A] [--bind ADDR]\n"
         "       avis-rt --bench N\n"
         "The %s controller (generated for %g Hz) against a target speaking the AVIS UDP protocol v1.\n"
+        "--spin busy-polls the socket; --spin-us: spin on the clock for the last US before a sample is due,\n"
+        "sleeping (clock_nanosleep, absolute) until then (default 300, as avis_mb.io.paced.Pacer; with --fifo\n"
+        "use a few tens: a task spinning under SCHED_FIFO all the time is throttled by the kernel).\n"
         "Defaults: 127.0.0.1:7300, --rate %g, --seconds 1, --seed 0, --timeout-ms 2, --watchdog-ms 50,\n"
         "--start-timeout-s 30, --voltage-limit 10, --current-limit 2 (as avis_mb.io.net_io.NetworkIO).\n"
         "--bench N: time N avis_step calls on synthetic measurements, print JSON, no network.\n",
@@ -365,6 +369,7 @@ static int parse(rt_t *rt, int argc, char **argv)
         else if (!strcmp(o, "--fifo")) { rc = whole(o, a, 1, 99, &v); rt->fifo = (int)v; i++; }
         else if (!strcmp(o, "--cpu")) { rc = whole(o, a, 0, 4095, &v); rt->cpu = (int)v; i++; }
         else if (!strcmp(o, "--spin")) rt->spin = 1;
+        else if (!strcmp(o, "--spin-us")) { rc = number(o, a, 0.0, 1e6, &rt->spin_s); rt->spin_s *= 1e-6; i++; }
         else if (!strcmp(o, "--timeout-ms")) { rc = number(o, a, 0.001, 1e5, &rt->timeout_s); rt->timeout_s *= 1e-3; i++; }
         else if (!strcmp(o, "--watchdog-ms")) { rc = number(o, a, 0.001, 1e6, &rt->watchdog_s); rt->watchdog_s *= 1e-3; i++; }
         else if (!strcmp(o, "--start-timeout-s")) { rc = number(o, a, 0.001, 1e5, &rt->start_timeout_s); i++; }
