@@ -193,7 +193,7 @@ def main() -> int:
     parser.add_argument("--repeats", type=int, default=3, help="pairs of runs (default 3)")
     parser.add_argument("--scenario", default="fb+ff-linear", help="controller (default fb+ff-linear)")
     parser.add_argument("--spin", action="store_true",
-                        help="busy-poll on all sides (the server, NetworkIO and avis-rt; needs idle cores)")
+                        help="busy-poll on all sides (the server, NetworkIO and avis-rt; needs idle cores; default off)")
     parser.add_argument("--fifo", type=int, default=0, help="avis-rt --fifo PRIORITY (default none)")
     parser.add_argument("--cpu", type=int, default=-1, help="avis-rt --cpu N (default none)")
     parser.add_argument("--server-fifo", type=int, default=0,
