@@ -93,7 +93,9 @@ def test_avis_rt_computes_the_python_controllers_commands_against_the_plant_serv
                                 "--log", str(log))
     assert rc == 0, err
     assert summary["samples"] == 2700 and summary["status"] == 0 and summary["fault"] == ""
-    assert summary["received"] == 2700 and not any(summary["rejected"].values())
+    assert summary["received"] == 2700
+    rejected = summary["rejected"]  # on a loaded machine a retry may be answered twice: the second is stale
+    assert rejected.pop("sequence") == summary["late"] <= summary["retries"] and not any(rejected.values())
     # the zero command at the end steps the plant once more (as NetworkIO.deactivate)
     assert server.plant.counters["steps"] == 2701 and server.plant.counters["starts"] == 1
     rt = read_rt_log(log)
