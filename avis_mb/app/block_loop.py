@@ -58,8 +58,7 @@ buffer), and inside one (the block's state is no longer that of a sample boundar
  I_SEG_FIRST, I_S_K, I_S_EVERY, I_S_UPDATES, I_S_SKIPPED, I_B_K, I_B_EVERY, I_B_UPDATES, I_B_SKIPPED, I_B_OVER,
  I_B_NOVER, I_B_CODE, I_E_EVERY, I_E_COUNT, I_E_RELIN, I_SIZE) = range(26)
 # flags
-(F_NL, F_STAGE, F_STAGE_MOD, F_STAGE_FROZEN, F_BASE, F_BASE_ON, F_BASE_FROZEN, F_LOG, F_THETA, F_EFILT, F_EXP, F_LEGS,
- F_EXT) = (1 << i for i in range(13))
+F_STAGE_MOD, F_STAGE_FROZEN, F_BASE_ON, F_BASE_FROZEN, F_LOG, F_THETA = (1 << i for i in range(6))
 # float state F
 (X_FS, X_LEAD, X_OFF_FF, X_OFF_ERR, X_RES, X_ADAPT_FROM, X_REF_FS, X_T, X_DT, X_S_FORGET, X_S_STEP, X_S_RATIO,
  X_B_FORGET, X_B_STEP, X_B_RATIO, X_B_VLIM, X_B_ALPHA, X_E_R, X_E_L, X_E_KF, X_SIZE) = range(21)
@@ -72,33 +71,39 @@ _BY_REG = BASE_ERROR_BANK.size  # the filtered regressor follows the base error 
 
 
 @kernel
-def closed_loop_block(n, k0, plant, ctrl, ext, stage, base, buf, I, X):  # pragma: no cover - compiled
+def closed_loop_block(n, k0, plant, exp, ctrl, nl, legs, ext, stage, base, buf, I, X):  # pragma: no cover - compiled
     """Up to ``n`` closed-loop samples from sample ``k0``: sense, control, log, actuate, as the interface loop.
+
+    The optional parts are None when the run has none: numba then prunes their branches and
+    compiles neither them nor the kernels they call (the experiment plant's, the nonlinear or
+    extended feedforward's, the adaptations'), so that each configuration compiles what it runs.
 
     Parameters
     ----------
     n, k0 : int
         Samples to run at most, and the first.
     plant : tuple
-        (S, P, the experiment plant's packed accelerometer bank and its states (else empty), the floor
-        state (3, 6), ADC ring, DAC ring, noise (NOISE_BLOCK, 12), floor rows (N, 3, 6), delayed ADC
-        row (13), truth (19)) of :class:`~avis_mb.io.sim_io.SimulatedIO` and its plant
-        (:class:`~avis_mb.sim.plant.Plant`, or :class:`~avis_mb.sim.experiment.ExperimentPlant` with
-        flag ``F_EXP``).
+        (S, P, the floor state (3, 6), ADC ring, DAC ring, noise (NOISE_BLOCK, 12), floor rows (N, 3, 6),
+        delayed ADC row (13), truth (19)) of :class:`~avis_mb.io.sim_io.SimulatedIO` and its plant.
+    exp : tuple or None
+        The experiment plant's packed accelerometer bank and its states
+        (:class:`~avis_mb.sim.experiment.ExperimentPlant`); None: the ideal plant.
     ctrl : tuple
         The controller core's filter bank (P, T, X, wk, u, y), W, skyhook gains, stage theta, out, rr
-        (2, 4), the loop's reference row (4), the two references' parameters
-        (:attr:`~controllers.reference.JerkSquareWave.kernel_params`), the nonlinear feedforward's
-        arguments (P, gains, complex and real work), and :class:`~controllers.leg_frames.LegFrames`'
-        transformations and buffers (flag ``F_LEGS``; else empty).
-    ext : tuple
-        The extended form's re-linearisation (flag ``F_EXT``): its parameter buffer, linearisation point
-        q_b, v_b, stage Jacobian, complex work, theta, J and W_psi (the W of ``ctrl``)
+        (2, 4), the loop's reference row (4) and the two references' parameters
+        (:attr:`~controllers.reference.JerkSquareWave.kernel_params`).
+    nl : tuple or None
+        The nonlinear feedforward's arguments (P, gains, complex and real work).
+    legs : tuple or None
+        :class:`~controllers.leg_frames.LegFrames`' transformations and buffers.
+    ext : tuple or None
+        The extended form's re-linearisation: its parameter buffer, linearisation point q_b, v_b, stage
+        Jacobian, complex work, theta, J and W_psi (the W of ``ctrl``)
         (:meth:`~controllers.feedforward.ExtendedFeedforward.block_view`).
-    stage : tuple
+    stage : tuple or None
         The stage adaptation's feedback ring, theta ring, filter bank (6), the law's state buffer and
         W view, its filtered error (1) and P_d.
-    base : tuple
+    base : tuple or None
         The base adaptation's error filter bank (6), ring, [K D M], local-mode axes, voltage map, mean
         square, filtered error (6), gains W, column scales, scaled regressor (22), the law's state
         buffer, W view and P_d.
@@ -113,22 +118,19 @@ def closed_loop_block(n, k0, plant, ctrl, ext, stage, base, buf, I, X):  # pragm
         Samples run to the end (also in ``I[I_DONE]``); ``I[I_STATUS]``: 0 (all ``n``), :data:`CLEAN`
         or :data:`DIRTY`.
     """
-    S, Pp, ebank, eX, fstate, adc, dac, noise, floor, read, truth = plant
-    (bP, bT, bX, bwk, bu, by, W, gain_v, theta, out, rr, r, ref_ff, ref_loop, P_ff, g_ff, cw, rw,
-     f2a, b2a, a2l, m_floor, m_base, leg_volts) = ctrl
-    fb, th_used, sP, sT, sX, swk, su, sy, sS, sW, sef, spd = stage
-    fP, fT, fX, fwk, fu, fy, ring, kdm, mode_axes, vmap, ms, fef, Wg, scale, phis, bS, bW, bpd = base
-    eP, at_q, at_v, jr, ecw, eth, eJ, eW = ext
+    S, Pp, fstate, adc, dac, noise, floor, read, truth = plant
+    bP, bT, bX, bwk, bu, by, W, gain_v, theta, out, rr, r, ref_ff, ref_loop = ctrl
     flags, mode = I[I_FLAGS], I[I_MODE]
     fs, lead, res, adapt_from = X[X_FS], X[X_LEAD], X[X_RES], X[X_ADAPT_FROM]
     no_rows = floor[:0]
     no_vec = read[:0]
     volts, psi = out[_O_V:_O_V + 6], out[_O_PSI:_E_PSI]
     floor_read, base_read = read[0:6], read[6:12]  # what the interface hands out (and logs)
-    legs = flags & F_LEGS
-    floor_acc, base_acc = (m_floor, m_base) if legs else (floor_read, base_read)  # what the controller sees
-    applied = leg_volts if legs else volts
-    phi_b = fy[_BY_REG:_BY_REG + 22]
+    if legs is None:  # what the controller sees, and the voltages applied
+        floor_acc, base_acc, applied = floor_read, base_read, volts
+    else:
+        floor_acc, base_acc, applied = legs[3], legs[4], legs[5]
+    efilt = no_vec if base is None else base[11]
     s_every, b_every = I[I_S_EVERY], I[I_B_EVERY]
     I[I_STATUS] = 0
     I[I_DONE] = 0
@@ -138,10 +140,10 @@ def closed_loop_block(n, k0, plant, ctrl, ext, stage, base, buf, I, X):  # pragm
         t = k / fs
         adapt = t >= adapt_from
         # clean stops: this sample takes a step the interface loop makes in Python
-        if flags & F_STAGE and not flags & F_STAGE_FROZEN and s_every and (I[I_S_UPDATES] + 1) % s_every == 0:
+        if stage is not None and not flags & F_STAGE_FROZEN and s_every and (I[I_S_UPDATES] + 1) % s_every == 0:
             I[I_STATUS] = 1
             break
-        if flags & F_BASE:
+        if base is not None:
             if not flags & F_BASE_ON and adapt:
                 I[I_STATUS] = 1
                 break
@@ -154,14 +156,15 @@ def closed_loop_block(n, k0, plant, ctrl, ext, stage, base, buf, I, X):  # pragm
             for a in range(3):
                 for j in range(6):
                     fstate[a, j] = floor[row, a, j]
-        if flags & F_EXP:
-            experiment_sense_sample(S, Pp, ebank, eX, no_rows, k, adc, noise[k % noise.shape[0]], res, truth, read)
-        else:
+        if exp is None:
             sense_sample(S, Pp, no_rows, k, adc, noise[k % noise.shape[0]], res, truth, read)
+        else:
+            experiment_sense_sample(S, Pp, exp[0], exp[1], no_rows, k, adc, noise[k % noise.shape[0]], res, truth,
+                                    read)
         encoder = read[12]
-        if legs:  # LegFrames.step: readings along the legs to the axes
-            transform_into(f2a, floor_read, m_floor)
-            transform_into(b2a, base_read, m_base)
+        if legs is not None:  # LegFrames.step: readings along the legs to the axes
+            transform_into(legs[0], floor_read, floor_acc)
+            transform_into(legs[1], base_read, base_acc)
         # the loop's reference.step()
         ref_t = I[I_REF_K] / X[X_REF_FS]
         r[0], r[1], r[2], r[3] = jerk_square_wave_at(ref_t, ref_loop[0], ref_loop[1], ref_loop[2], ref_loop[3],
@@ -174,24 +177,26 @@ def closed_loop_block(n, k0, plant, ctrl, ext, stage, base, buf, I, X):  # pragm
         te = t + X[X_OFF_ERR]
         rr[1, 0], rr[1, 1], rr[1, 2], rr[1, 3] = jerk_square_wave_at(te, ref_ff[0], ref_ff[1], ref_ff[2], ref_ff[3],
                                                                      ref_ff[4])
-        if flags & F_EXT:  # ExtendedFeedforward.maybe_relinearize at the base estimate of the previous sample
+        if ext is not None:  # ExtendedFeedforward.maybe_relinearize at the base estimate of the previous sample
             if I[I_E_COUNT] % I[I_E_EVERY] == 0:
+                at_q, at_v = ext[1], ext[2]
                 for j in range(6):
                     at_q[j], at_v[j] = by[_Y_BQ + j], by[_Y_BV + j]
-                stage_jacobian(eP, at_q, at_v, jr, ecw)
-                extended_gains_into(jr, eth, X[X_E_R], X[X_E_L], X[X_E_KF], eJ, eW)
+                stage_jacobian(ext[0], at_q, at_v, ext[3], ext[4])
+                extended_gains_into(ext[3], ext[5], X[X_E_R], X[X_E_L], X[X_E_KF], ext[6], ext[7])
                 I[I_E_RELIN] += 1
             I[I_E_COUNT] += 1
-        if flags & F_NL:
-            ok = controller_core_nl_step(bP, bT, bX, bwk, bu, by, floor_acc, base_acc, encoder, rr, W, gain_v, theta,
-                                         mode, lead, out, P_ff, g_ff, cw, rw)
-        else:
+        if nl is None:
             ok = controller_core_step(bP, bT, bX, bwk, bu, by, floor_acc, base_acc, encoder, rr, W, gain_v, theta,
                                       mode, lead, out)
+        else:
+            ok = controller_core_nl_step(bP, bT, bX, bwk, bu, by, floor_acc, base_acc, encoder, rr, W, gain_v, theta,
+                                         mode, lead, out, nl[0], nl[1], nl[2], nl[3])
         if not ok:
             I[I_STATUS] = 2
             break
-        if flags & F_STAGE:  # StageAdaptation.step
+        if stage is not None:  # StageAdaptation.step
+            fb, th_used, sP, sT, sX, swk, su, sy, sS, sW, sef, spd = stage
             nfb = fb.shape[0]
             i_now = I[I_S_K] % nfb
             fb[i_now] = out[_O_PID]
@@ -221,7 +226,9 @@ def closed_loop_block(n, k0, plant, ctrl, ext, stage, base, buf, I, X):  # pragm
             theta[0], theta[1], theta[2] = w[0], w[1], w[2]
             out[_O_I] += w[0] * rr[0, 2] + w[1] * rr[0, 1] + w[2] * rr[0, 0]
         current = out[_O_I]
-        if flags & F_BASE:  # BaseAdaptation.step
+        if base is not None:  # BaseAdaptation.step
+            fP, fT, fX, fwk, fu, fy, ring, kdm, mode_axes, vmap, ms, fef, Wg, scale, phis, bS, bW, bpd = base
+            phi_b = fy[_BY_REG:_BY_REG + 22]
             code = base_error_step(fP, fT, fX, fwk, fu, fy, ring, I[I_B_K], base_acc, volts, psi, kdm, mode_axes,
                                    X[X_B_VLIM], vmap, ms, X[X_B_ALPHA], fef)
             I[I_B_CODE] = code
@@ -248,17 +255,17 @@ def closed_loop_block(n, k0, plant, ctrl, ext, stage, base, buf, I, X):  # pragm
                 for a in range(6):
                     for j in range(22):
                         Wg[a, j] = bW[a, j] * scale[j]
-        if legs:  # LegFrames.step: axis voltages to the legs
-            transform_into(a2l, volts, leg_volts)
+        if legs is not None:  # LegFrames.step: axis voltages to the legs
+            transform_into(legs[2], volts, applied)
         # the log row, then SimulatedIO.write
         if flags & F_LOG:
             fill = I[I_LOG_FILL]
             fill_row(buf[fill], t, base_read, floor_read, encoder, r, applied, current, False,
-                     theta if flags & F_THETA else no_vec, fef if flags & F_EFILT else no_vec, truth)
-        if flags & F_EXP:
-            if experiment_actuate_sample(S, Pp, dac, k, applied, current):
+                     theta if flags & F_THETA else no_vec, efilt, truth)
+        if exp is None:
+            if actuate_sample(S, Pp, dac, k, applied, current):
                 I[I_CLIPPED] += 1
-        elif actuate_sample(S, Pp, dac, k, applied, current):
+        elif experiment_actuate_sample(S, Pp, dac, k, applied, current):
             I[I_CLIPPED] += 1
         X[X_T] += X[X_DT]
         done += 1
@@ -378,18 +385,15 @@ class BlockRunner:
         sa, ba = c.stage_adaptation, c.base_adaptation
         self._stage_law = sa.law if sa is not None else None
         self._base_law = ba.law if ba is not None else None
-        empty1, empty2, empty3 = np.zeros(0), np.zeros((0, 0)), np.zeros((0, 0, 0))
-        int1, int2 = np.zeros(0, dtype=np.int64), np.zeros((0, 0), dtype=np.int64)
-        self._experiment, S, P, ebank, eX, fstate, adc, dac, read, truth, resolution = io.block_view()
-        self._plant_arrays = (S, P, ebank, eX, fstate, adc, dac, read, truth)
+        experiment, S, P, ebank, eX, fstate, adc, dac, read, truth, resolution = io.block_view()
+        self._plant_arrays = (S, P, fstate, adc, dac, read, truth)
+        self._exp = (ebank, eX) if experiment else None
         view = c.block_view()
-        self._nl = view["nonlinear"] is not None
-        P_ff, g_ff, cw, rw = view["nonlinear"] or (empty1, empty1, np.zeros(0, dtype=np.complex128), empty1)
+        self._nl = view["nonlinear"]
         bank, theta = view["bank"], view["theta"]
-        legs = self.frames.block_view() if self.frames is not None else (empty2, empty2, empty2, empty1, empty1,
-                                                                                empty1)
+        self._legs = self.frames.block_view() if self.frames is not None else None
         self._ctrl = (*bank, view["W"], view["gain_v"], theta, view["out"], view["rr"], reference.last,
-                      c.reference.kernel_params, reference.kernel_params, P_ff, g_ff, cw, rw, *legs)
+                      c.reference.kernel_params, reference.kernel_params)
         self._mode = view["mode"]
         X = self._X = np.zeros(X_SIZE)
         self._I = np.zeros(I_SIZE, dtype=np.int64)
@@ -397,36 +401,30 @@ class BlockRunner:
         X[X_OFF_FF], X[X_OFF_ERR] = view["offsets_s"]
         X[X_RES], X[X_ADAPT_FROM], X[X_DT] = resolution, c.adapt_from_s, 1.0 / io.plant.fs_hz
         # what the snapshot of a block copies: every array the block writes
-        arrays = [S, eX, adc, dac, read, truth, *bank[2:], theta, view["out"], view["rr"], *legs[3:]]
-        if self._nl:
-            arrays += [cw, rw]
+        arrays = [S, eX, adc, dac, read, truth, *bank[2:], theta, view["out"], view["rr"]]
+        if self._legs is not None:
+            arrays += list(self._legs[3:])
+        if self._nl is not None:
+            arrays += list(self._nl[2:])
+        self._stage = self._base = self._ext = None
+        self._s_every = self._b_every = 0
         if sa is not None:
             fb, th_used, *sbank, sef = sa.block_view()
             lS, lW, lpd, X[X_S_FORGET], X[X_S_STEP], X[X_S_RATIO], self._s_every = sa.law.block_view()
             self._stage = (fb, th_used, *sbank, lS, lW, sef, lpd)
             arrays += [fb, th_used, *sbank[2:], lS, sef]
-        else:
-            self._s_every = 0
-            self._stage = (empty1, empty2, empty1, int2, empty1, empty1, empty1, empty1, empty1, empty2, empty1, empty3)
         if ba is not None:
             fview, Wg, scale, phis, _, _, _ = ba.block_view()
             lS, lW, lpd, X[X_B_FORGET], X[X_B_STEP], X[X_B_RATIO], self._b_every = ba.law.block_view()
             X[X_B_VLIM] = ba.filter.v_limit
             self._base = (*fview, Wg, scale, phis, lS, lW, lpd)
             arrays += [*fview[2:7], fview[10], fview[11], Wg, phis, lS]
-        else:
-            self._b_every = 0
-            self._base = (empty1, int2, empty1, empty1, empty1, empty1, empty2, empty2, int1, empty2, empty1, empty1,
-                          empty2, empty1, empty1, empty1, empty2, empty3)
         ev = c.base_ff.block_view() if c.base_ff_form == "extended" else None
-        self._extended = ev is not None
+        self._e_every = 1
         if ev is not None:
             eP, at_q, at_v, jr, ecw, eth, X[X_E_R], X[X_E_L], X[X_E_KF], eJ, eW, self._e_every, _ = ev
             self._ext = (eP, at_q, at_v, jr, ecw, eth, eJ, eW)
             arrays += [at_q, at_v, jr, ecw, eJ, eW]
-        else:
-            self._e_every = 1
-            self._ext = (empty1, empty1, empty1, empty2, np.zeros(0, dtype=np.complex128), empty1, empty2, empty2)
         self._buf = log.block_state()[0] if log is not None else np.zeros((1, 1))
         self._arrays = [a for a in arrays if a.size]
         self._saved = [np.empty_like(a) for a in self._arrays]
@@ -442,7 +440,7 @@ class BlockRunner:
         """The Python state into the block's integer and float state."""
         c, I, X = self.controller, self._I, self._X
         sa, ba = c.stage_adaptation, c.base_adaptation
-        flags = (F_NL if self._nl else 0) | (F_EXP if self._experiment else 0) | (F_LEGS if self.frames else 0)
+        flags = 0
         I[I_MODE] = self._mode
         I[I_REF_K] = self.reference.sample
         I[I_CLIPPED] = 0
@@ -453,18 +451,17 @@ class BlockRunner:
         if c.stage_theta is not None:
             flags |= F_THETA
         if sa is not None:
-            flags |= F_STAGE | (F_STAGE_MOD if sa.modified else 0) | (F_STAGE_FROZEN if sa.law.frozen else 0)
+            flags |= (F_STAGE_MOD if sa.modified else 0) | (F_STAGE_FROZEN if sa.law.frozen else 0)
             I[I_S_K], I[I_S_EVERY], I[I_S_UPDATES], I[I_S_SKIPPED] = sa.samples, self._s_every, sa.law.updates, \
                 sa.law.skipped
         if ba is not None:
             _, _, _, _, on, over, n_over = ba.block_view()
-            flags |= F_BASE | F_EFILT | (F_BASE_ON if on else 0) | (F_BASE_FROZEN if ba.law.frozen else 0)
+            flags |= (F_BASE_ON if on else 0) | (F_BASE_FROZEN if ba.law.frozen else 0)
             I[I_B_K], I[I_B_EVERY], I[I_B_UPDATES], I[I_B_SKIPPED] = (ba.filter.samples, self._b_every,
                                                                       ba.law.updates, ba.law.skipped)
             I[I_B_OVER], I[I_B_NOVER] = over, n_over
             X[X_B_ALPHA] = ba.filter.mean_square_alpha
-        if self._extended:
-            flags |= F_EXT
+        if self._ext is not None:
             I[I_E_EVERY], I[I_E_COUNT], I[I_E_RELIN] = self._e_every, c.base_ff.block_view()[-1], 0
         I[I_FLAGS] = flags
         X[X_T] = self.io.plant.t
@@ -479,7 +476,7 @@ class BlockRunner:
         io.plant.clipped_samples += int(I[I_CLIPPED])
         self.reference.advance(done)
         (self.frames or c).block_done(done)
-        if self._extended:
+        if self._ext is not None:
             c.base_ff.block_done(done, int(I[I_E_RELIN]))
         sa, ba = c.stage_adaptation, c.base_adaptation
         if sa is not None:
@@ -513,12 +510,12 @@ class BlockRunner:
             return 0
         self._load()
         self._I[I_SEG_FIRST] = first
-        plant = (*self._plant_arrays[:7], noise, floor, *self._plant_arrays[7:])
+        plant = (*self._plant_arrays[:5], noise, floor, *self._plant_arrays[5:])
         for a, s in zip(self._arrays, self._saved):
             s[...] = a
         saved_I, saved_X = self._I.copy(), self._X.copy()
-        done = closed_loop_block(limit, k, plant, self._ctrl, self._ext, self._stage, self._base, self._buf, self._I,
-                                 self._X)
+        done = closed_loop_block(limit, k, plant, self._exp, self._ctrl, self._nl, self._legs, self._ext, self._stage,
+                                 self._base, self._buf, self._I, self._X)
         self.blocks += 1
         if self._I[I_STATUS] == DIRTY:
             for a, s in zip(self._arrays, self._saved):
@@ -526,8 +523,8 @@ class BlockRunner:
             self._I[...], self._X[...] = saved_I, saved_X
             if done:
                 self.reruns += 1
-                again = closed_loop_block(done, k, plant, self._ctrl, self._ext, self._stage, self._base, self._buf,
-                                          self._I, self._X)
+                again = closed_loop_block(done, k, plant, self._exp, self._ctrl, self._nl, self._legs, self._ext,
+                                          self._stage, self._base, self._buf, self._I, self._X)
                 if again != done or self._I[I_STATUS] != 0:
                     raise RuntimeError(f"compiled loop: the rerun of samples {k}-{k + done - 1} did not repeat "
                                        f"the first run ({again} samples, status {int(self._I[I_STATUS])})")
