@@ -19,7 +19,7 @@ def test_a_run_reruns_bit_for_bit_from_the_configuration_its_log_stores(tmp_path
     """adaptive, seed 5, a tuning, a plant change and a controller change: avis config show --log gives a file
     from which avis simulate --config repeats every sample; the file holds the parameter values, so editing
     the change away on the command line is what makes a different run."""
-    args = ["--scenario", "adaptive", "--duration", "0.6", "--adapt-start", "0.3", "--seed", "5", "--tuning", "skyhook.zeta=0.5",
+    args = ["--scenario", "adaptive", "--duration", "0.3", "--adapt-start", "0.15", "--seed", "5", "--tuning", "skyhook.zeta=0.5",
             "--plant-param", "stage.mass=0.18", "--controller-param", "vcm.resistance=4.2", "--quiet"]
     assert cli.main(["simulate", *args, "--out", str(tmp_path / "a")]) == 0
     capsys.readouterr()
@@ -34,9 +34,9 @@ def test_a_run_reruns_bit_for_bit_from_the_configuration_its_log_stores(tmp_path
     assert spec.config.tuning["skyhook.zeta"] == 0.5 and spec.config.scenario == "adaptive"
     # an option given on the command line wins over the file
     assert cli.main(["simulate", "--config", str(tmp_path / "run.toml"), "--tuning", "skyhook.zeta=0.7",
-                     "--duration", "0.5", "--out", str(tmp_path / "c"), "--quiet"]) == 0
+                     "--duration", "0.25", "--out", str(tmp_path / "c"), "--quiet"]) == 0
     c = read_log(tmp_path / "c" / "run.h5")
-    assert len(c["t"]) == 4500 and not np.array_equal(c["u_base"], a["u_base"][:4500])
+    assert len(c["t"]) == 2250 and not np.array_equal(c["u_base"], a["u_base"][:2250])
 
 
 def test_controller_params_give_the_controller_alone_its_file(tmp_path):

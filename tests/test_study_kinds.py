@@ -114,6 +114,7 @@ def test_holm_adjusts_in_step_down_order_and_keeps_nan():
     np.testing.assert_allclose(st.holm(p), [0.04, np.nan, 0.09, 0.09, 0.5])
 
 
+@pytest.mark.slow  # the study path's quick end-to-end test is the compare_ff study's
 def test_reproduce_chapter4_runs_its_study_and_keeps_its_layout(tmp_path, run_script):
     out = tmp_path / "ch4"
     res = run_script("scripts/reproduce_chapter4.py", "--out", out, "--duration", "0.4", "--scenarios", "passive",
