@@ -1,17 +1,20 @@
 """Real-time factor of the closed loop per scenario on both plants, the controller's and the plants' per-sample costs.
 
 Real-time factor = simulated seconds per wall second of the whole loop (plant
-with RK4, sensors, controller, logging) on one core at 9 kHz, on the ideal
-plant and on the experiment plant (compiled backend); the controller alone is
-timed on recorded-like measurements (median per sample).  Then each plant
-alone: per-sample cost of ``step`` (median) and of a sample behind
-``SimulatedIO`` (sensors, noise, ADC and DAC rings; mean), the experiment plant
-on both backends, and the accuracy of 1, 2 and 4 RK4 steps per sample against
-32 over 0.2 s of white-noise voltages.  Targets: the closed loop at least 5x
-faster than real time on the ideal plant and at least 1x on the experiment
-plant, the controller under 20 us.
+with RK4, sensors with noise, floor stream, controller, log rows written to
+disk) on one core at 9 kHz.  On the ideal plant both loops run side by side:
+the compiled closed loop (``simulate(loop="block")``, :mod:`avis_mb.app.block_loop`:
+a block of samples in one compiled call) and the read/step/write loop through
+``SimulatedIO`` (``loop="io"``, the path a hardware target takes); their cost
+per sample is printed against one ``pin.aba`` call of the model from Python,
+timed in the same run (goal: under 1 for passive ... fb+ff-extended, under 2
+for adaptive); the experiment plant on both loops too.  The controller alone is timed on recorded-like measurements
+(median per sample).  Then each plant alone: per-sample cost of ``step``
+(median) and of a sample behind ``SimulatedIO`` (sensors, noise, ADC and DAC
+rings; mean), the experiment plant on both backends, and the accuracy of 1, 2
+and 4 RK4 steps per sample against 32 over 0.2 s of white-noise voltages.
 
-    python scripts/bench_sim.py [--duration 2] [--no-closed-loop]
+    python scripts/bench_sim.py [--duration 10] [--no-closed-loop]
 """
 
 from __future__ import annotations
@@ -31,7 +34,9 @@ from avis_mb.app.timing import median_us
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--duration", type=float, default=2.0, help="simulated seconds per scenario (default 2)")
+    parser.add_argument("--duration", type=float, default=10.0,
+                        help="simulated seconds per scenario and loop (default 10: a run's fixed costs, the floor "
+                             "stream's first block and the log file, then weigh little)")
     parser.add_argument("--calls", type=int, default=5000,
                         help="timed calls of the controller and of each plant's step; the median is reported "
                              "(default 5000)")
@@ -50,31 +55,48 @@ def _closed_loop(args: argparse.Namespace) -> None:
                        stage_position=1e-4, sample=1000, time=1000 / nominal_fs_hz())
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
-        for name in SCENARIOS:
+        def best(name: str, plant: str, loop: str) -> float:
             start = dict(adapt_start_s=min(1.0, args.duration / 2)) if name == "adaptive" else {}  # within the run
-            rtf = {plant: max(simulate(SimulationConfig(scenario=name, duration=args.duration, plant=plant, **start),
-                                       Path(tmp) / f"{name}-{plant}-{i}", progress=False)["real_time_factor"]
-                              for i in range(args.repeat)) for plant in ("ideal", "experiment")}
+            cfg = SimulationConfig(scenario=name, duration=args.duration, plant=plant, **start)
+            rtf = 0.0
+            for i in range(args.repeat):
+                out = Path(tmp) / f"{name}-{plant}-{loop}-{i}"
+                summary = simulate(cfg, out, progress=False, loop=loop)
+                if loop == "block" and summary["loop"]["kind"] != "compiled blocks":
+                    raise RuntimeError(f"{name}: the compiled loop did not run ({summary['loop']})")
+                rtf = max(rtf, summary["real_time_factor"])
+                (out / "run.h5").unlink()
+            return rtf
+
+        for name in SCENARIOS:
             ctrl = build_controller(SimulationConfig(scenario=name))  # as the scenario builds it
             r = np.array(ctrl.reference.at(meas.time))
-            rows.append((name, rtf["ideal"], rtf["experiment"], median_us(lambda: ctrl.step(meas, r), args.calls)))
+            rows.append((name, best(name, "ideal", "block"), best(name, "ideal", "io"), best(name, "experiment", "block"),
+                         best(name, "experiment", "io"), median_us(lambda: ctrl.step(meas, r), args.calls)))
     aba = _aba_us(args.calls)  # one bare Pinocchio forward-dynamics call from Python, timed in the same run
-    print(f"Closed loop at 9 kHz, {args.duration:g} s per scenario (best of {args.repeat}), one core; one pin.aba "
-          f"call of the model from Python: {aba:.2f} us (median of {args.calls})\n")
-    print("| scenario | real-time factor, ideal plant | closed loop [us/sample], ideal | ratio to pin.aba | "
-          "real-time factor, experiment plant | controller alone [us/sample] |")
-    print("| --- | --- | --- | --- | --- | --- |")
     fs = nominal_fs_hz()
-    for name, rtf_i, rtf_e, us in rows:
-        per_sample = 1e6 / (rtf_i * fs)
-        print(f"| {name} | {rtf_i:.2f} | {per_sample:.1f} | {per_sample / aba:.2f} | {rtf_e:.2f} | {us:.1f} |")
+    print(f"Closed loop at 9 kHz, {args.duration:g} s per scenario and loop (best of {args.repeat}), one core, the "
+          f"log written; one pin.aba call of the model from Python: {aba:.2f} us (median of {args.calls})\n")
+    print("| scenario | compiled loop, ideal [us/sample] | ratio to pin.aba | real-time factor | interface loop, ideal "
+          "[us/sample] | ratio to pin.aba | real-time factor | speed-up | experiment plant, compiled / interface "
+          "[real-time factor] | controller alone [us/sample] |")
+    print("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |")
+    ratios = {}
+    for name, rtf_b, rtf_i, rtf_e, rtf_ei, us in rows:
+        per_b, per_i = 1e6 / (rtf_b * fs), 1e6 / (rtf_i * fs)
+        ratios[name] = per_b / aba
+        print(f"| {name} | {per_b:.2f} | {per_b / aba:.2f} | {rtf_b:.1f} | {per_i:.1f} | {per_i / aba:.2f} | "
+              f"{rtf_i:.2f} | {rtf_b / rtf_i:.1f}x | {rtf_e:.2f} / {rtf_ei:.2f} | {us:.1f} |")
     core = [r for r in rows if r[0] != "adaptive"]  # the targets are the closed-loop scenarios
-    worst_i, worst_e = min(r[1] for r in core), min(r[2] for r in rows)
-    print(f"\ntargets (passive ... fb+ff-extended): closed loop >= 5x real time on the ideal plant "
-          f"({'met' if worst_i >= 5 else 'NOT met'}: slowest {worst_i:.2f}x); every scenario >= 1x on the experiment "
-          f"plant ({'met' if worst_e >= 1 else 'NOT met'}: slowest {worst_e:.2f}x); controller < 20 us "
-          f"({'met' if max(r[3] for r in core) < 20 else 'NOT met'}); 9 kHz budget 111 us.  adaptive adds the stage "
-          "and base adaptation (132 + 3 parameters) every sample.\n")
+    worst_core = max(v for k, v in ratios.items() if k != "adaptive")
+    worst_e = min(r[4] for r in rows)  # the interface loop: what a hardware-like run gets
+    print(f"\ngoals: the compiled loop of passive ... fb+ff-extended under one pin.aba call per sample "
+          f"({'met' if worst_core < 1 else 'NOT met'}: worst {worst_core:.2f}), adaptive under two "
+          f"({'met' if ratios['adaptive'] < 2 else 'NOT met'}: {ratios['adaptive']:.2f}); every scenario >= 1x real "
+          f"time on the experiment plant through the interface ({'met' if worst_e >= 1 else 'NOT met'}: slowest "
+          f"{worst_e:.2f}x); controller < 20 us ({'met' if max(r[5] for r in core) < 20 else 'NOT met'}); 9 kHz budget "
+          "111 us.  adaptive adds the "
+          "stage and base adaptation (3 + 132 parameters) every sample.\n")
 
 
 def _aba_us(calls: int) -> float:
