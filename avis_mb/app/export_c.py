@@ -327,15 +327,25 @@ def build_library(folder: str | Path, cc: str | None = None, extra_flags: tuple[
         No C compiler found, or the compilation failed (its messages in the error).
     """
     folder = Path(folder)
+    out = folder / LIBRARY
+    _compile([_compiler(cc), *C_FLAGS, *extra_flags, "-shared", "-o", str(out), str(folder / "avis_controller.c"),
+              "-lm"])
+    return out
+
+
+def _compiler(cc: str | None) -> str:
+    """The C compiler: ``cc`` if given, else ``cc`` or ``gcc`` on PATH."""
     cc = cc or shutil.which("cc") or shutil.which("gcc")
     if not cc:
         raise ConfigError("no C compiler: neither cc nor gcc is on PATH")
-    out = folder / LIBRARY
-    cmd = [cc, *C_FLAGS, *extra_flags, "-shared", "-o", str(out), str(folder / "avis_controller.c"), "-lm"]
+    return cc
+
+
+def _compile(cmd: list[str]) -> None:
+    """Run a compiler command; its messages in a ConfigError when it fails."""
     done = subprocess.run(cmd, capture_output=True, text=True)
     if done.returncode != 0:
         raise ConfigError(f"{shlex.join(cmd)} failed:\n{done.stderr.strip()}")
-    return out
 
 
 def build_rt(folder: str | Path, cc: str | None = None, extra_flags: tuple[str, ...] = ()) -> Path:
@@ -361,15 +371,10 @@ def build_rt(folder: str | Path, cc: str | None = None, extra_flags: tuple[str, 
         No C compiler found, or the compilation failed (its messages in the error).
     """
     folder = Path(folder)
-    cc = cc or shutil.which("cc") or shutil.which("gcc")
-    if not cc:
-        raise ConfigError("no C compiler: neither cc nor gcc is on PATH")
     out = folder / RT_PROGRAM
     flags = tuple(f for f in C_FLAGS if f != "-fPIC")
-    cmd = [cc, *flags, *extra_flags, "-o", str(out), str(folder / RT_SOURCE), str(folder / "avis_controller.c"), "-lm"]
-    done = subprocess.run(cmd, capture_output=True, text=True)
-    if done.returncode != 0:
-        raise ConfigError(f"{shlex.join(cmd)} failed:\n{done.stderr.strip()}")
+    _compile([_compiler(cc), *flags, *extra_flags, "-o", str(out), str(folder / RT_SOURCE),
+              str(folder / "avis_controller.c"), "-lm"])
     return out
 
 
