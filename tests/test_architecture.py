@@ -124,21 +124,27 @@ def test_the_checker_sees_the_layers_it_guards():
     assert "avis_mb.derivation.check" in local  # imported inside a function there
 
 
-@pytest.mark.parametrize("victim, line", [
-    ("avis_mb/model/kernel.py", "    from avis_mb.app import scenarios  # planted\n"),
-    ("avis_mb/sim/plant.py", "    from controllers.skyhook import Skyhook  # planted\n"),
-    pytest.param("controllers/skyhook.py", "    from avis_mb.sim.plant import Plant  # planted\n", marks=pytest.mark.slow),
-    pytest.param("identification/fit.py", "    from controllers import _kernels  # planted\n", marks=pytest.mark.slow),
-    ("avis_mb/viewer/view.py", "    from ..io.sim_io import SimulatedIO  # planted\n"),
-])
-def test_a_planted_upward_import_fails(tmp_path, victim, line):
-    """A copy of the source with one upward import inside a function is caught, naming file and line."""
+PLANTED = {
+    "avis_mb/model/kernel.py": "    from avis_mb.app import scenarios  # planted\n",
+    "avis_mb/sim/plant.py": "    from controllers.skyhook import Skyhook  # planted\n",
+    "controllers/skyhook.py": "    from avis_mb.sim.plant import Plant  # planted\n",
+    "identification/fit.py": "    from controllers import _kernels  # planted\n",
+    "avis_mb/viewer/view.py": "    from ..io.sim_io import SimulatedIO  # planted\n",
+}
+
+
+def test_a_planted_upward_import_fails(tmp_path):
+    """A copy of the source with one upward import inside a function in each of five files: each is caught,
+    naming its file and line, and nothing else is."""
     for pkg in (*PACKAGES, "scripts"):
         shutil.copytree(ROOT / pkg, tmp_path / pkg, ignore=shutil.ignore_patterns("__pycache__"))
-    path = tmp_path / victim
-    path.write_text(path.read_text() + "\n\ndef _planted() -> None:\n" + line)
+    for victim, line in PLANTED.items():
+        path = tmp_path / victim
+        path.write_text(path.read_text() + "\n\ndef _planted() -> None:\n" + line)
     found = violations(tmp_path)
-    assert len(found) >= 1 and all(victim in f for f in found), found
+    for victim in PLANTED:
+        assert any(f.startswith(victim) for f in found), (victim, found)
+    assert all(any(f.startswith(v) for v in PLANTED) for f in found), found
 
 
 def private_reaches(root: Path) -> list[str]:

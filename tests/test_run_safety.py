@@ -248,6 +248,7 @@ def _port_free(port: int) -> bool:
     return True
 
 
+@pytest.mark.slow  # the viewer's own tests start and stop its server; avis simulate's SIGTERM test stays quick
 def test_sigterm_on_avis_view_stops_its_server_child_and_frees_the_port(tmp_path):
     from avis_mb.viewer.server import free_port
 
