@@ -42,7 +42,8 @@ def _assert_same_log(a, b):
         assert a["attrs"].get(key) == b["attrs"].get(key), key
 
 
-@pytest.mark.parametrize("scenario", list(SCENARIOS))
+@pytest.mark.parametrize("scenario", [pytest.param(s, marks=pytest.mark.slow) if s in ("passive", "fb") else s
+                                      for s in SCENARIOS])  # passive and fb take fb+ff-linear's code path
 def test_every_scenario_gives_the_interface_loops_log_to_the_bit(tmp_path, scenario):
     cfg = SimulationConfig(scenario=scenario, duration=0.5, seed=4,
                            # the adaptations switch on inside the run and take checkpoints every 0.1 s
