@@ -150,10 +150,36 @@ class JerkSquareWave(_Sampled):
         """
         return jerk_square_wave_at(t, self.t_start, self.period, self.jerk, self.r_max, self.ramp_s)
 
+    def evaluate(self, t: Array | float) -> Array:
+        """The reference and its first three derivatives at times ``t``, in one compiled call.
+
+        Parameters
+        ----------
+        t : ndarray or float
+            Times [s].
+
+        Returns
+        -------
+        ndarray, shape (4, len(t))
+            The position and its first three derivatives [m, m/s, m/s^2, m/s^3] per time, the same
+            bits as :meth:`at`.
+        """
+        t = np.atleast_1d(np.asarray(t, dtype=float))
+        out = np.empty((4, t.size))
+        _jerk_square_wave_many(t, self.t_start, self.period, self.jerk, self.r_max, self.ramp_s, out)
+        return out
+
     @property
     def kernel_params(self) -> Array:
         """[t_start, period, jerk, r_max, ramp_s] of :func:`jerk_square_wave_at` [s, s, m/s^3, m, s]."""
         return np.array([self.t_start, self.period, self.jerk, self.r_max, self.ramp_s])
+
+
+@kernel
+def _jerk_square_wave_many(t, t_start, period, jerk, r_max, ramp_s, out):  # pragma: no cover - compiled
+    """:func:`jerk_square_wave_at` at every time of ``t`` into the columns of ``out`` (4, len(t))."""
+    for i in range(t.shape[0]):
+        out[0, i], out[1, i], out[2, i], out[3, i] = jerk_square_wave_at(t[i], t_start, period, jerk, r_max, ramp_s)
 
 
 @kernel

@@ -25,7 +25,7 @@ def _both(tmp_path, cfg, **kw):
     """The run on both loops: (summary, log) each, the compiled one first."""
     out = []
     for loop in ("block", "io"):
-        summary = simulate(cfg, tmp_path / loop, progress=False, loop=loop, **kw)
+        summary = simulate(cfg, tmp_path / loop, progress=False, loop=loop, figures=False, **kw)
         log = read_log(tmp_path / loop / "run.h5")
         out.append((summary, log))
     return out

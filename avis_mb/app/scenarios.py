@@ -526,7 +526,7 @@ def write_json_atomic(path: Path, data: dict[str, Any]) -> None:
 def simulate(config: SimulationConfig, out_dir: str | Path, plant_params: AvisParameters | None = None,
              controller_params: AvisParameters | None = None, progress: bool = True,
              on_sample: Callable[[int, Measurement], None] | None = None, overwrite: bool = False,
-             loop: str = "auto") -> dict[str, Any]:
+             loop: str = "auto", figures: bool = True) -> dict[str, Any]:
     """Run one scenario; write ``run.h5`` and ``summary.json`` (and, adapting W, ``identifiability.png``) into ``out_dir``.
 
     Parameters
@@ -549,6 +549,9 @@ def simulate(config: SimulationConfig, out_dir: str | Path, plant_params: AvisPa
         configuration, else the read/step/write loop through :class:`~avis_mb.io.sim_io.SimulatedIO`;
         "block": the compiled loop or a :class:`ScenarioError` that says why not; "io": the
         interface loop.  Both give the same log, bit for bit; the summary's ``"loop"`` says which ran.
+    figures : bool
+        Draw ``identifiability.png`` of an adapted W (about 1 s); False: the summary's figures only (a
+        study's runs, which keep their metrics).
 
     Returns
     -------
@@ -605,7 +608,7 @@ def simulate(config: SimulationConfig, out_dir: str | Path, plant_params: AvisPa
     io = SimulatedIO(plant, floor, seed=config.seed + 1, noise=config.noise,
                      base_force=_base_force(config, n, fs), resistance_drift=drift)
     return _run(config, out_dir, io, n, reference, controller_params, progress, on_sample, plant, plant_params,
-                loop=loop)
+                loop=loop, figures=figures)
 
 
 LOOPS = ("auto", "block", "io")
@@ -721,7 +724,7 @@ def _reference(config: SimulationConfig, fs: float, params: AvisParameters):
 
 def _run(config: SimulationConfig, out_dir: Path, io, n: int, reference, controller_params: AvisParameters,
          progress: bool, on_sample, plant, plant_params: AvisParameters | None, target: str | None = None,
-         loop: str = "io") -> dict:
+         loop: str = "io", figures: bool = True) -> dict:
     """The scenario's controller against ``io`` for ``n`` samples: log, summary (see :func:`simulate`)."""
     experiment = config.plant == "experiment"
     fs = controller_params.io.fs_hz
@@ -839,15 +842,16 @@ def _run(config: SimulationConfig, out_dir: Path, io, n: int, reference, control
                                                 for i in range(6) for j in range(len(names)) if ratio[i, j] == ratio[i, j]}
             weak = {k: v for k, v in summary["base_gain_sigma_ratio"].items() if v > WEAKLY_EXCITED}
             summary["base_weakly_excited_gains"] = weak
-            from avis_mb.app.analysis import plot_identifiability
+            if figures:
+                from avis_mb.app.analysis import plot_identifiability
 
-            with np.errstate(invalid="ignore", divide="ignore"):
-                w_rel = np.where(nz, w / np.where(nz, w_true, 1.0), np.nan)
-            fig = plot_identifiability(ratio, w_rel, out_dir / "identifiability.png", names, WEAKLY_EXCITED,
-                                       f"{config.scenario}, seed {config.seed}, at t = {result.samples / fs:g} s "
-                                       f"(W from {config.adapt_fraction:g} of nominal, adapted from "
-                                       f"{config.adapt_start_s:g} s)")
-            summary["identifiability_figure"] = str(fig)
+                with np.errstate(invalid="ignore", divide="ignore"):
+                    w_rel = np.where(nz, w / np.where(nz, w_true, 1.0), np.nan)
+                fig = plot_identifiability(ratio, w_rel, out_dir / "identifiability.png", names, WEAKLY_EXCITED,
+                                           f"{config.scenario}, seed {config.seed}, at t = {result.samples / fs:g} s "
+                                           f"(W from {config.adapt_fraction:g} of nominal, adapted from "
+                                           f"{config.adapt_start_s:g} s)")
+                summary["identifiability_figure"] = str(fig)
     if skyhook:
         freq, zeta = closed_loop_damping(AvisModel(plant_params), controller.skyhook_gains)
         summary["skyhook_modes"] = [{"f_hz": float(f), "damping": float(z)} for f, z in zip(freq, zeta)]

@@ -1261,7 +1261,8 @@ def run_task(task: RunTask, log_dir: str | None = None) -> dict[str, Any]:
         with tempfile.TemporaryDirectory(prefix="avis-study-") as tmp:
             out = Path(log_dir) if log_dir is not None else Path(tmp) / "run"
             summary = simulate(c, out, plant_params, controller_params, progress=False,
-                               overwrite=log_dir is not None)
+                               overwrite=log_dir is not None,
+                               figures=log_dir is not None)  # a run kept whole keeps its figure too
             if summary.get("interrupted"):
                 raise KeyboardInterrupt  # stopped by a signal in this process: not a finished run
             row.update(_metrics_of(summary, out / "run.h5", c, task.metrics))

@@ -60,6 +60,7 @@ both kinds alike.  :func:`iter_log` reads a long log in blocks of rows, in const
 
 from __future__ import annotations
 
+import functools
 import json
 import shutil
 import subprocess
@@ -107,6 +108,9 @@ class StorageError(LogError):
 def git_revision(path: Path | None = None) -> str:
     """The git revision of the source tree (with '+dirty' for local changes), or 'unknown'.
 
+    Asked of git once per process and folder: the code a process runs is what it imported, whatever
+    happens to the files later.
+
     Parameters
     ----------
     path : Path, optional
@@ -121,6 +125,12 @@ def git_revision(path: Path | None = None) -> str:
     str
         ``'<sha>'``, ``'<sha>+dirty'`` or ``'unknown...'``.
     """
+    return _git_revision(None if path is None else Path(path).resolve())
+
+
+@functools.lru_cache(maxsize=8)
+def _git_revision(path: Path | None) -> str:
+    """:func:`git_revision`, asked of git."""
     here = Path(__file__).resolve()
     cwd = here.parent if path is None else path
     try:

@@ -22,6 +22,7 @@ through the spectrum's filters.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -174,6 +175,31 @@ def floor_motion(spectrum: FloorSpectrum, n: int, fs_hz: float, seed: int) -> Fl
                        a=np.fft.irfft(spec_a, n, axis=0), fs_hz=fs_hz)
 
 
+@functools.lru_cache(maxsize=16)
+def _stream_filters(spectrum: FloorSpectrum, fs_hz: float, b: int) -> tuple[Array, Array]:
+    """The excited axes and their FIR filters' spectra (3, b + 1, n) of a stream: pose, velocity, acceleration.
+
+    A pure function of the spectrum, rate and block, cached: every run of a study designs them once per
+    process.  The arrays are read-only.
+    """
+    f = np.fft.rfftfreq(b, 1.0 / fs_hz)
+    w2 = (2 * np.pi * f) ** 2
+    h_q = np.sqrt(spectrum.acceleration_psd(f) * fs_hz / 2)  # |H_a|, then / w^2
+    h_q[1:] /= w2[1:, None]
+    h_q[0] = h_q[1] if len(f) > 1 else 0.0  # the low-frequency plateau (S_a ~ f^4 below f_low)
+    taps = np.roll(np.fft.irfft(h_q, b, axis=0), b // 2, axis=0) * np.hanning(b + 1)[:b, None]
+    jw = 2j * np.pi * np.fft.rfftfreq(2 * b, 1.0 / fs_hz)
+    H_q = np.fft.rfft(taps, 2 * b, axis=0)
+    H_v = jw[:, None] * H_q
+    H_v[-1] = 0.0  # the Nyquist bin of a real signal cannot carry a derivative's phase
+    H = np.stack([H_q, H_v, jw[:, None] * H_v])  # (3, b + 1, 6): pose, velocity, acceleration
+    axes = np.flatnonzero(np.any(h_q > 0, axis=0))
+    H_axes = np.ascontiguousarray(H[:, :, axes])
+    axes.flags.writeable = False
+    H_axes.flags.writeable = False
+    return axes, H_axes
+
+
 class FloorStream:
     """Floor motion of unbounded length with the spectrum's PSD, generated block by block.
 
@@ -211,19 +237,7 @@ class FloorStream:
             raise ConfigError(f"floor stream: block must be an even number of samples >= 2, got {block}")
         self.spectrum, self.fs_hz, self.seed, self.block = spectrum, float(fs_hz), int(seed), int(block)
         b = self.block
-        f = np.fft.rfftfreq(b, 1.0 / fs_hz)
-        w2 = (2 * np.pi * f) ** 2
-        h_q = np.sqrt(spectrum.acceleration_psd(f) * fs_hz / 2)  # |H_a|, then / w^2
-        h_q[1:] /= w2[1:, None]
-        h_q[0] = h_q[1] if len(f) > 1 else 0.0  # the low-frequency plateau (S_a ~ f^4 below f_low)
-        taps = np.roll(np.fft.irfft(h_q, b, axis=0), b // 2, axis=0) * np.hanning(b + 1)[:b, None]
-        jw = 2j * np.pi * np.fft.rfftfreq(2 * b, 1.0 / fs_hz)
-        H_q = np.fft.rfft(taps, 2 * b, axis=0)
-        H_v = jw[:, None] * H_q
-        H_v[-1] = 0.0  # the Nyquist bin of a real signal cannot carry a derivative's phase
-        self._H = np.stack([H_q, H_v, jw[:, None] * H_v])  # (3, b + 1, 6): pose, velocity, acceleration
-        self._axes = np.flatnonzero(np.any(h_q > 0, axis=0))
-        self._H_axes = np.ascontiguousarray(self._H[:, :, self._axes])  # the excited axes' filters
+        self._axes, self._H_axes = _stream_filters(spectrum, self.fs_hz, b)
         self._blocks: dict[int, Array] = {}
         self._seg = np.zeros((b, 3, 6))
         self._s = None
