@@ -40,7 +40,8 @@ def test_the_condition_holds_where_the_regressor_has_power_and_fails_at_the_para
 def _run(tmp_path, name, monkeypatch=None, step_max=None, duration=6.0, **change):
     if step_max is not None:
         change["tuning"] = {"base_adaptation.step_max": step_max}
-    return simulate(dataclasses.replace(CFG, duration=duration, **change), tmp_path / name, progress=False)
+    return simulate(dataclasses.replace(CFG, duration=duration, **change), tmp_path / name, progress=False,
+                    figures=False)
 
 
 def test_all_132_gains_adapt_without_a_guard_event(tmp_path):

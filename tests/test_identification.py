@@ -124,7 +124,8 @@ def test_identified_files_load_into_the_adaptive_controller(stage_id, base_id, t
 
     assert main(["simulate", "--scenario", "adaptive", "--duration", "2.5", "--params", str(par), "--p2-base", str(p2),
                  "--out", str(tmp_path / "id"), "--quiet"]) == 0
-    nominal = simulate(SimulationConfig(scenario="adaptive", duration=2.5), tmp_path / "nom", progress=False)
+    nominal = simulate(SimulationConfig(scenario="adaptive", duration=2.5), tmp_path / "nom", progress=False,
+                       figures=False)
     ident = read_log(tmp_path / "id" / "run.h5")
     nom = read_log(tmp_path / "nom" / "run.h5")
     last = slice(-int(FS), None)

@@ -23,7 +23,7 @@ def runs(tmp_path_factory):
     root = tmp_path_factory.mktemp("plots")
     simulate(SimulationConfig(scenario="passive", duration=1.0, seed=0), root / "passive", progress=False)
     simulate(SimulationConfig(scenario="adaptive", duration=1.0, seed=0, adapt_start_s=0.4), root / "adaptive",
-             progress=False)
+             progress=False, figures=False)
     return root
 
 
