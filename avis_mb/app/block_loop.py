@@ -31,7 +31,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from avis_mb.io.loop import fill_row
-from avis_mb.io.sim_io import NOISE_BLOCK, SimulatedIO
+from avis_mb.io.sim_io import SimulatedIO
 from avis_mb.model.jit import kernel
 from avis_mb.model.layout import BASE_ERROR_BANK, CONTROLLER_BANK, CONTROLLER_IN, CONTROLLER_OUT
 from avis_mb.sim.experiment_kernel import actuate_sample as experiment_actuate_sample
@@ -83,7 +83,7 @@ def closed_loop_block(n, k0, plant, exp, ctrl, nl, legs, ext, stage, base, buf, 
     n, k0 : int
         Samples to run at most, and the first.
     plant : tuple
-        (S, P, the floor state (3, 6), ADC ring, DAC ring, noise (NOISE_BLOCK, 12), floor rows (N, 3, 6),
+        (S, P, the floor state (3, 6), ADC ring, DAC ring, noise (``NOISE_BLOCK``, 12), floor rows (N, 3, 6),
         delayed ADC row (13), truth (19)) of :class:`~avis_mb.io.sim_io.SimulatedIO` and its plant.
     exp : tuple or None
         The experiment plant's packed accelerometer bank and its states
