@@ -80,7 +80,8 @@ def test_cross_correlation_matches_a_time_domain_estimate():
     assert ms[0] == pytest.approx(np.mean(phi0[m] ** 2), rel=0.03)
 
 
-@pytest.mark.parametrize("seed", [3, pytest.param(11, marks=pytest.mark.slow)])
+@pytest.mark.slow  # closed-loop runs; the condition's own tests stay quick
+@pytest.mark.parametrize("seed", [3, 11])
 @pytest.mark.parametrize("variant, stable", [(dict(flip_axes=(0,)), False),
                                              pytest.param(dict(gain=0.8), True, marks=pytest.mark.slow)])
 def test_prediction_and_simulation_agree(tmp_path, variant, stable, seed):

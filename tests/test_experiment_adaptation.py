@@ -44,6 +44,7 @@ def _run(tmp_path, name, monkeypatch=None, step_max=None, duration=6.0, **change
                     figures=False)
 
 
+@pytest.mark.slow  # 9 s of the experiment plant; its condition and voltage-limit tests stay quick
 def test_all_132_gains_adapt_without_a_guard_event(tmp_path):
     """Defaults on the experiment plant: every gain of W adapts (the structural zeros too), the switch-on
     passes without a guard event, and from 3.5 s on the base's rotations are well below the fixed nominal

@@ -30,6 +30,7 @@ def harmonics(tmp_path_factory):
     return res
 
 
+@pytest.mark.slow  # 6 runs of 2.5 s; the experiment plant in the compiled loop stays quick (tests/test_block_loop.py)
 def test_feedforward_helps_on_the_experiment_plant_but_far_less_than_on_the_ideal_one(harmonics):
     for h in (1, 3):
         ideal = harmonics["ideal", "passive"][h] / harmonics["ideal", "fb+ff-linear"][h]

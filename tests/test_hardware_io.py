@@ -346,6 +346,7 @@ def _control_against_simulate(tmp_path, scenario: str, seed: int, duration: str,
     return read_log(tmp_path / "control" / "run.h5"), read_log(tmp_path / "simulate" / "run.h5")
 
 
+@pytest.mark.slow  # a plant-server process; avis-rt against a plant server stays quick (tests/test_avis_rt.py)
 def test_avis_control_against_the_plant_server_gives_the_offline_log_bit_for_bit(tmp_path):
     """``avis control --target`` against ``avis plant-server`` and ``avis simulate``, same seed, 1 s: every
     measurement and command equal to the bit (floor motion, sensor noise, controller state), the same

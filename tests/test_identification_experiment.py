@@ -91,6 +91,7 @@ def _plant_modes(params):
     return {coord: abs(w[np.argmax(V[coord])]) / (2 * np.pi) for coord in (8, *range(10, 16))}
 
 
+@pytest.mark.slow  # an identification of the experiment plant; the ideal plant's stays quick
 def test_leg_frame_frfs_show_the_coil_and_plate_modes_at_the_plants_frequencies(exp_params, legs):
     """Each leg's own FRF (its voltage to its base accelerometer) peaks at its coil's mode, and the
     vertical legs' at the plate's, within 2 % of the eigenfrequencies of the plant linearised from its

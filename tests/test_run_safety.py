@@ -98,8 +98,8 @@ def _n_rows(path: Path) -> int:
         return 0
 
 
-@pytest.mark.parametrize("sig, status", [(signal.SIGTERM, 143),
-                                         pytest.param(signal.SIGINT, 130, marks=pytest.mark.slow)])
+@pytest.mark.slow  # a subprocess; a signal inside a compiled block stays quick (tests/test_block_loop.py)
+@pytest.mark.parametrize("sig, status", [(signal.SIGTERM, 143), (signal.SIGINT, 130)])
 def test_a_signal_stops_the_run_keeps_every_row_and_writes_the_summary(tmp_path, sig, status):
     out = tmp_path / "run"
     proc = subprocess.Popen([sys.executable, "-m", "avis_mb.app.cli", "simulate", "--duration", "60", "--quiet",

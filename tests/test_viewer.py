@@ -199,7 +199,8 @@ def test_view_cli_serves_prints_the_url_and_stops(tmp_path):
         socket.create_connection(("127.0.0.1", port), timeout=2)  # shut down with the command
 
 
-@pytest.mark.parametrize("plant", ["ideal", pytest.param("experiment", marks=pytest.mark.slow)])
+@pytest.mark.slow  # the browser test and the loopback test stay quick
+@pytest.mark.parametrize("plant", ["ideal", "experiment"])
 def test_view_cli_live_runs_a_scenario_at_real_time_and_logs_it(tmp_path, capsys, plant):
     from avis_mb.app.cli import main
     from avis_mb.viewer.server import free_port
