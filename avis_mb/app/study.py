@@ -461,11 +461,15 @@ def read_study(path: str | Path) -> Study:
         the file and the key.
     """
     path = Path(path)
+    return parse_study(_study_text(path), str(path))
+
+
+def _study_text(path: Path) -> str:
+    """The text of a study file; one StudyError naming it when it cannot be read."""
     try:
-        text = path.read_text()
+        return path.read_text()
     except OSError as exc:
         raise StudyError(f"{path}: cannot read the study file ({exc.strerror or exc})") from None
-    return parse_study(text, str(path))
 
 
 def parse_study(text: str, source: str = "<study>") -> Study:
@@ -942,10 +946,9 @@ def study_tree(path: str | Path) -> dict:
         The file cannot be read or is not TOML.
     """
     path = Path(path)
+    text = _study_text(path)
     try:
-        return tomllib.loads(path.read_text())
-    except OSError as exc:
-        raise StudyError(f"{path}: cannot read the study file ({exc.strerror or exc})") from None
+        return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise StudyError(f"{path}: not valid TOML: {exc}") from None
 
