@@ -67,7 +67,7 @@ def fekf_block_layout(m: int, p: int) -> dict[str, tuple[int, tuple[int, ...]]]:
     return out
 
 
-@kernel(fastmath={"nsz", "arcp", "contract", "reassoc"}, error_model="numpy")
+@kernel(fastmath=False, error_model="numpy")
 def fekf_block_update(S, phi, e, forgetting, Pd, step_max):  # pragma: no cover - compiled
     """Block-diagonal filtered-error Kalman update (3.47)-(3.53), in place on the state buffer S.
 
@@ -90,8 +90,12 @@ def fekf_block_update(S, phi, e, forgetting, Pd, step_max):  # pragma: no cover 
 
     Returns (max_i e_i^2 / s_i, number of parameters clipped); (NaN, 0) with nothing touched
     when phi or e is not finite, (ratio, -1) when W became non-finite, and (NaN, -2) with
-    nothing touched when the sizes of phi and e do not fit the buffer.  Compiled with
-    reassociation allowed (vectorised sums) but NaN/Inf semantics kept, so the checks hold.
+    nothing touched when the sizes of phi and e do not fit the buffer.  Compiled without
+    value-changing optimisations: every sum runs in the order written, so the law gives the same
+    bits on every machine and in the exported C (:mod:`avis_mb.app.export_c`).  Reassociated
+    (vectorised) sums were 0.2 us faster per update on the ideal plant's 24 adapted gains and 0.8 us
+    on the experiment plant's 132, but their rounding, amplified by the covariance update right after
+    switch-on, moved the gains by 5e-7 relative within 0.3 s.
     """
     m, p = e.size, phi.size
     mp, o = m * p, m * p * p
