@@ -3,9 +3,11 @@
 Each test writes the library of a scenario's controller, compiles it with the system C compiler
 (``cc -O2 -std=c99 -ffp-contract=off -shared -fPIC``), loads it with ctypes and replays a logged
 run's measurements (:class:`avis_mb.io.replay_io.ReplayIO`) through it and through a fresh Python
-controller (:func:`avis_mb.app.scenarios.build_controller`).  The kernels keep the Python kernels'
-operation order, so the commands agree to the bit (the issue asks 1e-12 relative); the quick tests
-replay a 0.1 s log with bad samples planted, the slow ones 10 s of each scenario's own run.
+controller (:func:`avis_mb.app.scenarios.run_controller`).  The kernels keep the Python kernels'
+operation order, so the commands agree to the bit (the issue asks 1e-12 relative), the adaptive
+scenario's adapted parameters and guard events included; the quick tests replay a 0.1 s log with bad
+samples planted (the adaptive scenario adapting from 0.02 s, with checkpoints every 0.02 s), the slow
+ones 10 s of each scenario's own run.
 """
 
 from __future__ import annotations
@@ -18,7 +20,7 @@ import pytest
 
 from avis_mb.app.cli import main
 from avis_mb.app.export_c import EXPORTED_SCENARIOS, CController, build_library, export_controller, generate
-from avis_mb.app.scenarios import SimulationConfig, build_controller, simulate
+from avis_mb.app.scenarios import SimulationConfig, run_controller, simulate
 from avis_mb.io.replay_io import ReplayIO
 from avis_mb.model.errors import ConfigError
 
@@ -28,6 +30,13 @@ pytestmark = pytest.mark.skipif(shutil.which("cc") is None and shutil.which("gcc
 BAD = {40: ("floor_acc", 2, np.nan), 41: ("base_acc", 0, np.inf), 600: ("stage_position", None, np.nan),
        601: ("floor_acc", 5, -np.inf)}
 """Samples whose measurement is made non-finite: the command must hold in both."""
+QUICK_ADAPTATION = dict(adapt_start_s=0.02, base_q_resistance=1e-4, tuning={"guards.checkpoint_s": 0.02})
+"""The adaptive scenario on the 0.1 s logs: adapting from sample 180, a checkpoint every 180 updates, and
+a drift of the resistance columns (the default has none, and its drift anchor then changes nothing)."""
+
+
+def _config(scenario: str, **options) -> SimulationConfig:
+    return SimulationConfig(scenario=scenario, **{**(QUICK_ADAPTATION if scenario == "adaptive" else {}), **options})
 
 
 @pytest.fixture(scope="module")
@@ -48,7 +57,7 @@ def _library(config: SimulationConfig, folder, text_edit=None) -> CController:
 
 def _replay(log, config: SimulationConfig, lib: CController, bad: dict | None = None, n: int | None = None):
     """Step a fresh Python controller and the library on the log's measurements: (python, c) commands (N, 7)."""
-    ctrl = build_controller(config)
+    ctrl = run_controller(config)
     io = ReplayIO(log)
     io.activate()
     n = io.n if n is None else min(n, io.n)
@@ -72,13 +81,14 @@ def _replay(log, config: SimulationConfig, lib: CController, bad: dict | None = 
 
 
 def _only_sin_and_cos(library) -> None:
-    """The library calls nothing outside itself but sin and cos (gcc may merge a pair into glibc's sincos)."""
+    """The library calls nothing outside itself but sin, cos and sqrt (gcc may merge a pair into glibc's sincos),
+    and memcpy/memset for the checkpoints' copies."""
     nm = shutil.which("nm")
     if nm is None:
         return
     listing = subprocess.run([nm, "-D", "--undefined-only", str(library)], capture_output=True, text=True, check=True)
     called = {line.split()[-1].split("@")[0] for line in listing.stdout.splitlines() if line.split()[0] == "U"}
-    assert called <= {"sin", "cos", "sincos"}, called
+    assert called <= {"sin", "cos", "sincos", "sqrt", "memcpy", "memset"}, called
 
 
 def _largest_relative(py: np.ndarray, c: np.ndarray) -> float:
@@ -86,9 +96,27 @@ def _largest_relative(py: np.ndarray, c: np.ndarray) -> float:
     return float(np.max(np.abs(c - py) / scale))
 
 
+def _same_adaptation(lib: CController, ctrl, fs_hz: float = 9000.0) -> None:
+    """The library's adaptations agree with the Python controller's: counters and guard events."""
+    for which in ("stage", "base"):
+        a = getattr(ctrl, f"{which}_adaptation")
+        status = lib.adaptation(which)
+        if a is None:
+            assert status is None
+            continue
+        assert (status["updates"], status["skipped"], status["recoveries"], status["frozen"]) == (
+            a.law.updates, a.law.skipped, a.law.recoveries, a.law.frozen)
+        events = lib.guard_events(which, fs_hz)
+        assert [e["t_s"] for e in events] == [e["t_s"] for e in a.events]
+        for c_event, py_event in zip(events, a.events):
+            assert {"divergence": "normalised innovation", "bounds": "left their bounds", "non-finite": "non-finite",
+                    "voltage": "limit for"}[c_event["cause"]] in py_event["cause"]
+            assert py_event["action"].startswith(c_event["action"].split()[0])
+
+
 @pytest.mark.parametrize("scenario", EXPORTED_SCENARIOS)
 def test_the_c_controller_computes_the_python_controllers_commands(scenario, short_log, tmp_path):
-    config = SimulationConfig(scenario=scenario)
+    config = _config(scenario)
     lib = _library(config, tmp_path / "lib")
     assert lib.scenario == scenario
     py, c, ctrl = _replay(short_log, config, lib, bad=BAD)
@@ -99,11 +127,44 @@ def test_the_c_controller_computes_the_python_controllers_commands(scenario, sho
         assert np.array_equal(c[k], c[k - 1])
     assert lib.bad_samples == ctrl.bad_samples == len(BAD)
     _only_sin_and_cos(tmp_path / "lib" / "libavis_controller.so")
-    theta, W = lib.parameters()  # the extended form's W_psi of the last re-linearisation included
+    theta, W = lib.parameters()  # the extended form's W_psi of the last re-linearisation, the adapted ones
     view = ctrl.block_view()
     assert np.array_equal(theta, view["theta"]) and np.array_equal(W, view["W"])
+    _same_adaptation(lib, ctrl)
     lib.reset()  # starts over: the first samples again
+    if scenario == "adaptive":  # it adapted: both laws updated and moved their parameters from the exported ones
+        assert ctrl.stage_adaptation.law.updates > 500 and ctrl.base_adaptation.law.updates > 500
+        assert ctrl.base_adaptation.drift_anchored > 0
+        theta0, W0 = lib.parameters()
+        assert not np.array_equal(theta0, theta) and not np.array_equal(W0, W)
     assert np.array_equal(_replay(short_log, config, lib, bad=BAD, n=100)[1], c[:100])
+
+
+def test_the_c_adaptation_guard_recovers_and_holds_as_the_python_one(short_log, tmp_path):
+    """An implausibly small divergence ratio trips both guards: recoveries from checkpoints, then a hold."""
+    config = _config("adaptive", tuning={"guards.checkpoint_s": 0.02, "guards.divergence_ratio": 1e-6})
+    lib = _library(config, tmp_path / "lib")
+    py, c, ctrl = _replay(short_log, config, lib, bad=BAD)
+    assert np.array_equal(c, py), f"largest relative difference {_largest_relative(py, c):.3g}"
+    for which in ("stage", "base"):
+        status = lib.adaptation(which)
+        assert status["recoveries"] >= 1 and status["frozen"] and status["cause"] == "divergence", status
+    _same_adaptation(lib, ctrl)
+    assert np.array_equal(lib.parameters()[1], ctrl.base_adaptation.W)
+
+
+def test_the_experiment_plants_controller_in_the_legs_frames(tmp_path):
+    """The experiment plant's controller (LegFrames, the identified-path voltage map) from its own log."""
+    simulate(SimulationConfig(scenario="fb", duration=0.1, plant="experiment"), tmp_path / "run", progress=False)
+    for scenario in ("fb+ff-extended", "adaptive"):
+        config = _config(scenario, plant="experiment")
+        lib = _library(config, tmp_path / scenario)
+        py, c, ctrl = _replay(tmp_path / "run" / "run.h5", config, lib, bad=BAD)
+        assert np.array_equal(c, py), f"{scenario}: largest relative difference {_largest_relative(py, c):.3g}"
+        assert lib.bad_samples == ctrl.bad_samples == len(BAD)
+        _same_adaptation(lib, ctrl)
+        # the voltages are the legs': not the axis voltages of the inner controller
+        assert not np.allclose(c[-1, :6], ctrl.inner.command.base_voltage)
 
 
 def test_a_planted_change_in_the_generated_numbers_is_detected(short_log, tmp_path):
@@ -145,31 +206,35 @@ def test_the_command_writes_a_library_and_refuses_misuse(tmp_path, capsys):
     capsys.readouterr()
     assert main(["export-controller", "--config", str(cfg), "--out", str(out)]) == 2
     assert "is not empty" in capsys.readouterr().err
-    bad = tmp_path / "adaptive.toml"
-    bad.write_text('[run]\nscenario = "adaptive"\n')
+    bad = tmp_path / "felms.toml"
+    bad.write_text('[run]\nscenario = "adaptive"\n[adaptation]\nlaw = "felms"\n')
     assert main(["export-controller", "--config", str(bad), "--out", str(tmp_path / "a")]) == 2
     err = capsys.readouterr().err
-    assert str(bad) in err and "[run] scenario = 'adaptive'" in err
+    assert str(bad) in err and "law = 'felms'" in err
     typo = tmp_path / "typo.toml"
     typo.write_text('[run]\nscenari = "fb"\n')
     assert main(["export-controller", "--config", str(typo), "--out", str(tmp_path / "b")]) == 2
     assert "scenari" in capsys.readouterr().err
-    experiment = tmp_path / "experiment.toml"
-    experiment.write_text('[run]\nscenario = "fb"\nplant = "experiment"\n')
-    with pytest.raises(ConfigError, match="plant = 'experiment'"):
-        export_controller(experiment, tmp_path / "c")
+    form = tmp_path / "form.toml"
+    form.write_text('[run]\nscenario = "adaptive"\n[adaptation]\nform = "extended"\n')
+    with pytest.raises(ConfigError, match="form = 'extended'"):
+        export_controller(form, tmp_path / "c")
     assert not (tmp_path / "a").exists() and not (tmp_path / "b").exists() and not (tmp_path / "c").exists()
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("scenario", EXPORTED_SCENARIOS)
-def test_ten_seconds_of_each_scenario_replay_to_the_bit(scenario, tmp_path):
-    config = SimulationConfig(scenario=scenario, duration=10.0)
+@pytest.mark.parametrize("plant", ["ideal", "experiment"])
+def test_ten_seconds_of_each_scenario_replay_to_the_bit(scenario, plant, tmp_path):
+    if plant == "experiment" and scenario not in ("fb+ff-extended", "adaptive"):
+        pytest.skip("the experiment plant: its extended-form and adaptive controllers")
+    config = SimulationConfig(scenario=scenario, duration=10.0, plant=plant)
     simulate(config, tmp_path / "run", progress=False)
     lib = _library(config, tmp_path / "lib")
-    py, c, _ = _replay(tmp_path / "run" / "run.h5", config, lib)
+    py, c, ctrl = _replay(tmp_path / "run" / "run.h5", config, lib)
     assert len(c) == 90000
     np.testing.assert_allclose(c, py, rtol=1e-12, atol=0.0)
     assert np.array_equal(c, py), f"{scenario}: largest relative difference {_largest_relative(py, c):.3g}"
+    _same_adaptation(lib, ctrl)
     logged = ReplayIO(tmp_path / "run" / "run.h5").log  # and the run's own commands
     np.testing.assert_array_equal(c[:, :6], logged["u_base"])

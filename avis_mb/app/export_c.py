@@ -21,10 +21,14 @@ kernel keeps the Python kernel's operation order, which a generator from symboli
 (SymPy's codegen, CasADi) would not (it reorders and simplifies), and a template engine (Jinja2)
 would add a dependency for nothing but ``@NAME@`` substitutions.
 
-Scenarios: ``passive``, ``fb``, ``fb+ff-linear``, ``fb+ff-nonlinear`` and ``fb+ff-extended`` on the
-ideal plant's axis controller.  Not yet: ``adaptive`` (the stage and base filtered-error Kalman
-with its guards) and the experiment plant's controller in the legs' frames
-(:class:`controllers.leg_frames.LegFrames`); both are refused with a message.
+Scenarios: all of them on both plants.  ``adaptive`` holds the stage and the linear base
+adaptation (block filtered-error Kalman, or RLS: :class:`controllers.adaptation.FeKFBlock`) with
+their guards (the divergence share, the bounds, checkpoints every ``guards.checkpoint_s``,
+recovery and hold, the base's voltage-limit trip) and the base's switch-on (prior limit, drift
+anchor); the Python law runs without reassociated sums, so these too agree to the bit.  On the
+experiment plant the library takes the readings along the legs and returns leg voltages
+(:class:`controllers.leg_frames.LegFrames`' nominal transformations), as the plant server expects.
+Refused, with a message: FeLMS and the adaptation of the extended or nonlinear form's parameters.
 
 ================================ ==================================================================
 function                         does
@@ -59,16 +63,21 @@ import numpy as np
 
 from avis_mb.model.errors import ConfigError
 from avis_mb.model.kernel import pack_parameters
-from avis_mb.model.layout import CONTROLLER_BANK, CONTROLLER_IN, CONTROLLER_OUT, FF_WORK, PARAMETERS, PSI
+from avis_mb.model.layout import (BASE_ERROR_BANK, BASE_ERROR_IN, CONTROLLER_BANK, CONTROLLER_IN, CONTROLLER_OUT, FF_WORK,
+                                  PARAMETERS, PSI, fekf_block)
 from avis_mb.model.parameters import AvisParameters
 
-from .scenarios import SCENARIOS, SimulationConfig, build_controller
+from controllers.leg_frames import LegFrames
+
+from .scenarios import SCENARIOS, SimulationConfig, run_controller
 
 __all__ = ["EXPORTED_SCENARIOS", "C_FLAGS", "RT_LOG_MAGIC", "RT_LOG_VERSION", "generate", "export_controller",
            "build_library", "build_rt", "read_rt_log", "rt_log_to_runlog", "CController", "add_commands"]
 
-EXPORTED_SCENARIOS = ("passive", "fb", "fb+ff-linear", "fb+ff-nonlinear", "fb+ff-extended")
-"""The scenarios whose controller the C library holds."""
+EXPORTED_SCENARIOS = ("passive", "fb", "fb+ff-linear", "fb+ff-nonlinear", "fb+ff-extended", "adaptive")
+"""The scenarios whose controller the C library holds (all of them; ``adaptive`` with the linear base gains)."""
+EXPORTED_LAWS = ("fekf", "ferls")
+"""The adaptation laws of the C library: the block Kalman form and RLS (its Q = 0 case)."""
 C_FLAGS = ("-O2", "-std=c99", "-ffp-contract=off", "-fPIC")
 """Compiler flags of the build: optimised, but no fused multiply-add and no value-changing
 optimisation (never -ffast-math), so that the C keeps the Python kernels' rounding."""
@@ -84,22 +93,24 @@ def _template(name: str) -> str:
     return (resources.files("avis_mb.app") / "c_templates" / name).read_text(encoding="utf-8")
 
 
-def _number(x: float, what: str) -> str:
+def _number(x: float, what: str, infinite: bool = False) -> str:
     x = float(x)
+    if infinite and math.isinf(x):  # a missing bound: INFINITY is a constant expression of math.h
+        return "INFINITY" if x > 0 else "-INFINITY"
     if not math.isfinite(x):
         raise ConfigError(f"export-controller: {what} is {x}; the C library needs finite numbers")
     text = repr(x)
     return text if ("." in text or "e" in text or "n" in text) else text + ".0"
 
 
-def _array(name: str, values: Any, what: str, ctype: str = "double") -> str:
+def _array(name: str, values: Any, what: str, ctype: str = "double", infinite: bool = False) -> str:
     flat = np.ravel(np.asarray(values))
     if flat.size == 0:
         flat = np.zeros(1)
     if ctype == "int":
         items = [str(int(v)) for v in flat]
     else:
-        items = [_number(v, f"{what}[{i}]") for i, v in enumerate(flat)]
+        items = [_number(v, f"{what}[{i}]", infinite) for i, v in enumerate(flat)]
     rows = [", ".join(items[i:i + 6]) for i in range(0, len(items), 6)]
     body = ",\n    ".join(rows)
     return f"static const {ctype} {name}[{flat.size}] = {{\n    {body}\n}};"
@@ -113,13 +124,92 @@ def _check_config(config: SimulationConfig, source: str) -> None:
     if config.scenario not in SCENARIOS:
         raise ConfigError(f"{source}: [run] scenario = '{config.scenario}' is not a scenario; choose one of "
                           f"{', '.join(SCENARIOS)}")
-    if config.scenario not in EXPORTED_SCENARIOS:
-        raise ConfigError(f"{source}: [run] scenario = '{config.scenario}': its controller (stage and base "
-                          f"adaptation) is not exported to C yet; exported: {', '.join(EXPORTED_SCENARIOS)}")
-    if config.plant != "ideal":
-        raise ConfigError(f"{source}: [run] plant = '{config.plant}': the C library is the controller in the "
-                          f"axes; the experiment plant's leg frames (controllers.leg_frames.LegFrames) are not "
-                          f"exported yet")
+    if config.scenario == "adaptive" and config.adapt_base and config.adapt_form != "linear":
+        raise ConfigError(f"{source}: [adaptation] form = '{config.adapt_form}': the C library adapts the linear "
+                          f"base gains W only, not the {config.adapt_form} form's parameters")
+    if config.scenario == "adaptive" and config.adapt_law not in EXPORTED_LAWS:
+        raise ConfigError(f"{source}: [adaptation] law = '{config.adapt_law}': the C library holds the Kalman "
+                          f"laws {', '.join(EXPORTED_LAWS)} (block form), not '{config.adapt_law}'")
+
+
+def _law_tables(prefix: str, law: Any) -> tuple[list[str], dict[str, int]]:
+    """The C tables of a block Kalman law (:class:`controllers.adaptation.FeKFBlock`, FeRLS) and its guard."""
+    S, W, pd, forget, step_max, ratio, every = law.block_view()
+    m, p = W.shape
+    layout = fekf_block(m, p)
+    g = law.guards
+    t = g.tuning
+    at = {k: layout.offset(k) for k in ("W", "W_before", "lo", "hi", "Q", "decay", "W_prior", "pphi", "R", "s")}
+    tables = [_array(f"AVIS_{prefix}_LAW0", S, f"{prefix} law state", infinite=True)]
+    if pd.size:
+        tables.append(_array(f"AVIS_{prefix}_PD", pd, f"{prefix} anti-windup P_d"))
+    fields = [m, p, *at.values(), _number(forget, "forgetting"), _number(step_max, "step_max"),
+              f"AVIS_{prefix}_PD" if pd.size else "0", _number(ratio, "divergence_ratio"),
+              _number(t.trip_share, "trip_share"), _number(t.reset_share, "reset_share"),
+              _number(t.recover_p_shrink, "recover_p_shrink"), int(g.divergence_samples), int(g.bound_updates),
+              int(bool(g.freeze_outside_bounds)), int(bool(g.recover)), int(t.max_recoveries), f"{int(every)}L"]
+    tables.append(f"#define AVIS_{prefix}_LAW_CONST {{{', '.join(str(f) for f in fields)}}}")
+    return tables, {"LAW_SIZE": S.size, "MP": m * p, "MPP": m * p * p}
+
+
+def _adaptation_tables(ctrl: Any) -> tuple[list[str], dict[str, Any]]:
+    """The stage and base adaptations' tables and sizes (placeholders of 1 for what the controller has not)."""
+    sa, ba = ctrl.stage_adaptation, ctrl.base_adaptation
+    sizes: dict[str, Any] = {f"{w}_{k}": 1 for w in "SB" for k in ("LAW_SIZE", "MP", "MPP", "RING", "BANK_X",
+                                                                    "BANK_WK")}
+    sizes.update(B_BANK_U=1, B_BANK_Y=1, STAGE_ADAPT=int(sa is not None), BASE_ADAPT=int(ba is not None))
+    tables = [f"#define AVIS_ADAPT_FROM {_number(ctrl.adapt_from_s, 'adapt_from_s')}  /* adaptation from t >= this [s] */"]
+    for which, adaptation in (("stage", sa), ("base", ba)):
+        if adaptation is not None and not hasattr(adaptation.law, "block_view"):
+            raise ConfigError(f"export-controller: the {which} adaptation's law {type(adaptation.law).__name__} "
+                              f"is not a block Kalman law; the C library holds {', '.join(EXPORTED_LAWS)}")
+    if sa is not None:
+        fb, th_used, P, T, X, wk, _u, _y, _ef = sa.block_view()
+        law, law_sizes = _law_tables("S", sa.law)
+        tables += law + [
+            _array("AVIS_S_BANK_P", P, "stage adaptation bank P"),
+            _array("AVIS_S_BANK_T", T, "stage adaptation bank T", ctype="int"),
+            _array("AVIS_S_BANK_X0", X, "stage adaptation bank X"),
+            _array("AVIS_S_TH0", th_used, "stage theta ring"),
+            f"#define AVIS_S_BANK_BLOCKS {T.shape[0]}",
+            f"#define AVIS_S_MODIFIED {int(sa.modified)}  /* 1: the modified error (current theta), 0: the plain (3.46) */"]
+        sizes.update({f"S_{k}": v for k, v in law_sizes.items()})
+        sizes.update(S_RING=fb.size, S_BANK_X=max(X.size, 1), S_BANK_WK=max(wk.size, 1))
+    if ba is not None:
+        fview, _W, scale, _phis, _on, _over, n_over = ba.block_view()
+        P, T, X, wk, u, y, ring, kdm, mode_axes, vmap, _ms, _ef = fview
+        law, law_sizes = _law_tables("B", ba.law)
+        rel = ba.drift_stationary_rel
+        anchor = math.isfinite(rel) and getattr(ba.law, "P_d", None) is None
+        tables += law + [
+            _array("AVIS_B_BANK_P", P, "base error bank P"),
+            _array("AVIS_B_BANK_T", T, "base error bank T", ctype="int"),
+            _array("AVIS_B_BANK_X0", X, "base error bank X"),
+            _array("AVIS_B_KDM", kdm, "[K D M]"),
+            _array("AVIS_B_MODE_AXES", mode_axes, "local-mode axes", ctype="int"),
+            _array("AVIS_B_VMAP", vmap, "voltage map"),
+            _array("AVIS_B_SCALE", scale, "column scales"),
+            f"#define AVIS_B_BANK_BLOCKS {T.shape[0]}",
+            f"#define AVIS_B_N_MODES {mode_axes.size}",
+            f"#define AVIS_N_KDM {kdm.shape[1]}",
+            f"#define AVIS_B_VLIMIT {_number(ba.filter.v_limit, 'v_limit')}  /* the amplifiers' limit [V] */",
+            f"#define AVIS_B_N_OVER {int(n_over)}L  /* samples over the limit that trip the law */",
+            f"#define AVIS_B_ALPHA0 {_number(ba.filter.mean_square_alpha, 'mean_square_alpha')}",
+            f"#define AVIS_B_P0_VOLTAGE {_number(ba.p0_voltage, 'p0_voltage')}  /* switch-on limit [V] */",
+            f"#define AVIS_B_ANCHOR {int(anchor)}",
+            f"#define AVIS_B_DRIFT_REL {_number(rel if anchor else 0.0, 'drift_stationary_rel')}",
+            f"#define AVIS_BU_ACC {BASE_ERROR_IN.offset('base_acc')}",
+            f"#define AVIS_BU_V {BASE_ERROR_IN.offset('voltage')}",
+            f"#define AVIS_BY_KDM {BASE_ERROR_BANK.offset('kdm')}",
+            f"#define AVIS_BY_NV {BASE_ERROR_BANK.offset('filtered_voltage')}",
+            f"#define AVIS_BY_REG {BASE_ERROR_BANK.size}"]
+        sizes.update({f"B_{k}": v for k, v in law_sizes.items()})
+        sizes.update(B_RING=ring.shape[0], B_BANK_X=max(X.size, 1), B_BANK_WK=max(wk.size, 1), B_BANK_U=u.size,
+                     B_BANK_Y=y.size)
+        if ring.shape[1] != 6 + PSI.size:
+            raise ConfigError(f"export-controller: the base adaptation's regressor has {ring.shape[1] - 6} entries, "
+                              f"the C library {PSI.size}")
+    return tables, sizes
 
 
 def generate(config: SimulationConfig, controller_params: AvisParameters | None = None,
@@ -147,7 +237,9 @@ def generate(config: SimulationConfig, controller_params: AvisParameters | None 
         non-finite number in the controller.
     """
     _check_config(config, source)
-    ctrl = build_controller(config, controller_params)
+    outer = run_controller(config, controller_params)
+    frames = outer if isinstance(outer, LegFrames) else None
+    ctrl = outer.inner if frames is not None else outer
     view = ctrl.block_view()
     P, T, X, wk, u, y = view["bank"]
     form = ctrl.base_ff_form
@@ -199,6 +291,13 @@ def generate(config: SimulationConfig, controller_params: AvisParameters | None 
                    f"#define AVIS_EXT_L {_number(vcm.inductance, 'vcm.inductance')}",
                    f"#define AVIS_EXT_KF {_number(vcm.force_constant, 'vcm.force_constant')}",
                    f"#define AVIS_EXT_EVERY {int(ff.relinearize_every)}L"]
+    adapt_tables, adapt_sizes = _adaptation_tables(ctrl)
+    tables += adapt_tables
+    if frames is not None:
+        floor_to_axes, base_to_axes, axes_to_legs = frames.block_view()[:3]
+        tables += [_array("AVIS_FLOOR_TO_AXES", floor_to_axes, "floor readings to axes"),
+                   _array("AVIS_BASE_TO_AXES", base_to_axes, "base readings to axes"),
+                   _array("AVIS_AXES_TO_LEGS", axes_to_legs, "axis voltages to legs")]
     text = "\n".join(tables)
     digest = hashlib.sha256(text.encode()).hexdigest()
     description = (f"Scenario {config.scenario} from {source}; digest of the numbers {digest[:16]}; "
@@ -206,7 +305,7 @@ def generate(config: SimulationConfig, controller_params: AvisParameters | None 
     sizes = {"N_BANK_P": P.size, "N_BANK_BLOCKS": T.shape[0], "N_BANK_X": max(X.size, 1), "N_BANK_WK": max(wk.size, 1),
              "N_BANK_U": u.size, "N_BANK_Y": y.size, "N_OUT": CONTROLLER_OUT.size, "N_PSI": PSI.size,
              "FF_WORK": FF_WORK.size, "SCENARIO": config.scenario, "FS_HZ": _number(ctrl.fs_hz, "fs_hz"),
-             "DIGEST": digest, "DESCRIPTION": description}
+             "DIGEST": digest, "DESCRIPTION": description, "LEGS": int(frames is not None), **adapt_sizes}
 
     def fill(t: str) -> str:
         for key, value in sizes.items():
@@ -229,6 +328,12 @@ def generate(config: SimulationConfig, controller_params: AvisParameters | None 
                 f"{RT_PROGRAM}: {RT_SOURCE} avis_controller.c avis_controller.h\n"
                 f"\t$(CC) $(CFLAGS) $(AVIS_CFLAGS) -o $@ {RT_SOURCE} avis_controller.c -lm\n\n"
                 f"clean:\n\trm -f {LIBRARY} avis_controller.o {RT_PROGRAM}\n\n.PHONY: all clean\n")
+    frame = ("along the legs (the floor's and base's sensors, leg voltages out: the library turns them into "
+             "the base's axes and back with the nominal leg geometry)" if frames is not None else
+             "in the axes x y z theta_x theta_y theta_z")
+    adapt = ("; the adaptations update from time >= "
+             f"{ctrl.adapt_from_s:g} s (avis_adaptation, avis_guard_event report them)"
+             if ctrl.stage_adaptation is not None or ctrl.base_adaptation is not None else "")
     readme = f"""The AVIS controller of {source}, scenario {config.scenario}, as C99 (written by avis export-controller).
 
 Files
@@ -254,11 +359,10 @@ Use, once per sample at {ctrl.fs_hz:g} Hz
   avis_step(&s, &m, &c);   /* returns 0 for a bad (NaN/Inf) sample: c is then the previous command */
   avis_parameters(&s, theta, W);   /* stage feedforward theta (3) and base gains on psi W (6 x 22) */
 
-The measurement is the controller's view after the ADC delay, in the axes x y z theta_x theta_y
-theta_z; `time` is the sample's time, at which the stage reference (jerk square wave) is evaluated
-with the controller's known delays.  The per-sample path calls sin and cos only (nonlinear and
-extended forms).  Not in this library: the adaptive scenario's adaptation and the experiment
-plant's leg frames.
+The measurement is the controller's view after the ADC delay, {frame}; `time` is the sample's
+time, at which the stage reference (jerk square wave) is evaluated with the controller's known
+delays{adapt}.  The per-sample path calls sin and cos (nonlinear and extended forms) and sqrt
+(the base adaptation's switch-on) of libm, and memcpy for the adaptations' checkpoints.
 """
     return {"avis_controller.h": header, "avis_controller.c": body, RT_SOURCE: rt, "Makefile": makefile,
             "README.txt": readme}
@@ -494,6 +598,23 @@ class _Command(ctypes.Structure):
     _fields_ = [("base_voltage", ctypes.c_double * 6), ("stage_current", ctypes.c_double)]
 
 
+class _Event(ctypes.Structure):
+    _fields_ = [("sample", ctypes.c_long), ("update", ctypes.c_long), ("cause", ctypes.c_int),
+                ("count", ctypes.c_int), ("action", ctypes.c_int), ("checkpoint", ctypes.c_long)]
+
+
+class _Status(ctypes.Structure):
+    _fields_ = [("updates", ctypes.c_long), ("skipped", ctypes.c_long), ("recoveries", ctypes.c_long),
+                ("events", ctypes.c_long), ("frozen", ctypes.c_int), ("cause", ctypes.c_int)]
+
+
+CAUSES = {1: "divergence", 2: "bounds", 3: "non-finite", 4: "voltage"}
+"""The guard's causes (``AVIS_CAUSE_*`` of the header)."""
+ACTIONS = {1: "recovered", 2: "held at the checkpoint", 3: "held before the alarm"}
+"""What the guard did (``AVIS_ACTION_*``)."""
+_WHICH = {"stage": 0, "base": 1}
+
+
 class CController:
     """A compiled controller library (:func:`build_library`) through :mod:`ctypes`.
 
@@ -585,6 +706,50 @@ class CController:
         theta, W = (ctypes.c_double * 3)(), (ctypes.c_double * 132)()
         self._lib.avis_parameters(self._state, theta, W)
         return np.array(theta[:]), np.array(W[:]).reshape(6, 22)
+
+    def adaptation(self, which: str) -> dict[str, Any] | None:
+        """An adaptation's counters (``avis_adaptation``), or None if the library has none.
+
+        Parameters
+        ----------
+        which : str
+            "stage" or "base".
+
+        Returns
+        -------
+        dict or None
+            ``updates``, ``skipped``, ``recoveries``, ``events`` (count), ``frozen`` and the ``cause``
+            of a freeze (:data:`CAUSES`, "" while adapting).
+        """
+        st = _Status()
+        if not self._lib.avis_adaptation(self._state, _WHICH[which], ctypes.byref(st)):
+            return None
+        return {"updates": st.updates, "skipped": st.skipped, "recoveries": st.recoveries, "events": st.events,
+                "frozen": bool(st.frozen), "cause": CAUSES.get(st.cause, "")}
+
+    def guard_events(self, which: str, fs_hz: float) -> list[dict[str, Any]]:
+        """The guard events the library keeps (the last ``AVIS_N_EVENTS``), oldest first.
+
+        Parameters
+        ----------
+        which : str
+            "stage" or "base".
+        fs_hz : float
+            The sample rate, for the events' times.
+
+        Returns
+        -------
+        list of dict
+            ``t_s`` (the adaptation's samples / fs [s]), ``update``, ``cause``, ``count``, ``action``
+            and the restored ``checkpoint``'s update (-1: none).
+        """
+        status = self.adaptation(which)
+        out, ev = [], _Event()
+        for i in range(status["events"] if status else 0):
+            if self._lib.avis_guard_event(self._state, _WHICH[which], i, ctypes.byref(ev)):
+                out.append({"t_s": ev.sample / fs_hz, "update": ev.update, "cause": CAUSES.get(ev.cause, "?"),
+                            "count": ev.count, "action": ACTIONS.get(ev.action, "?"), "checkpoint": ev.checkpoint})
+        return out
 
     @property
     def bad_samples(self) -> int:

@@ -43,7 +43,7 @@ from avis_mb.io.runlog import CHANNELS, COMPRESSIONS, RunLog, StorageError, git_
 from avis_mb.io.sim_io import SimulatedIO
 from controllers.tuning import BASE_ADAPTATION, LAW, NOISE_SHAPING, STAGE_ADAPTATION, Tunings
 
-__all__ = ["SCENARIOS", "SimulationConfig", "build_controller", "simulate", "summarize", "ScenarioError",
+__all__ = ["SCENARIOS", "SimulationConfig", "build_controller", "run_controller", "simulate", "summarize", "ScenarioError",
            "prepare_run_folder", "write_json_atomic", "RUN_FILES"]
 
 PLANTS = ("ideal", "experiment")
@@ -711,6 +711,31 @@ def _check_run(config: SimulationConfig, fs: float, out_dir: str | Path) -> int:
     return n
 
 
+def run_controller(config: SimulationConfig, controller_params: AvisParameters | None = None):
+    """The controller a run of ``config`` steps: :func:`build_controller`, on the experiment plant in the legs' frames.
+
+    Parameters
+    ----------
+    config : SimulationConfig
+        The run.
+    controller_params : AvisParameters, optional
+        The controller's parameter set (default: the experiment file's on the experiment plant, else nominal).
+
+    Returns
+    -------
+    AvisController or controllers.leg_frames.LegFrames
+        On the experiment plant the controller in :class:`~controllers.leg_frames.LegFrames` with the
+        parameter set's nominal leg geometry.
+    """
+    if config.plant != "experiment":
+        return build_controller(config, controller_params)
+    from avis_mb.model.legs import leg_geometry
+    from controllers.leg_frames import LegFrames
+
+    controller_params = controller_params or load_parameters(EXPERIMENT_PATH)
+    return LegFrames(build_controller(config, controller_params), leg_geometry(controller_params))
+
+
 def _reference(config: SimulationConfig, fs: float, params: AvisParameters):
     """The stage reference, its stroke faded in over two periods from rest at r = 0 (a start without
     steps), checked against the stage's stroke and current limit in ``params``."""
@@ -731,12 +756,7 @@ def _run(config: SimulationConfig, out_dir: Path, io, n: int, reference, control
     skyhook, form = SCENARIOS[config.scenario]
     from controllers.skyhook import closed_loop_damping
 
-    controller = build_controller(config, controller_params)
-    if experiment:
-        from avis_mb.model.legs import leg_geometry
-        from controllers.leg_frames import LegFrames
-
-        controller = LegFrames(controller, leg_geometry(controller_params))
+    controller = run_controller(config, controller_params)
     adaptation = controller.stage_adaptation
     meta = {
         "scenario": config.scenario, "seed": config.seed, "fs_hz": fs, "config": _jsonable(asdict(config)),

@@ -12,8 +12,12 @@
  *                                cos z = cosh(iz), sin z = -i sinh(iz) as numba's cmath)
  *   controllers/reference.py     jerk_square_wave_at (x mod T by exact subtraction of T 2^k)
  *   controllers/feedforward.py   ExtendedFeedforward.maybe_relinearize / linearize / _update_J (nominal theta)
+ *   controllers/_kernels.py      fekf_block_update, base_error_step, subtract_prediction
+ *   controllers/adaptation.py    FeKFBlock.update and the guard of _Law (trip, checkpoints, recovery)
+ *   controllers/stage_adaptation.py, base_adaptation.py   StageAdaptation.step, BaseAdaptation.step, _switch_on
+ *   controllers/leg_frames.py    LegFrames.step (transform_into)
  * Build without value-changing optimisations (no -ffast-math; -ffp-contract=off) to keep that equality.
- * libm per sample: sin, cos only (the nonlinear and extended forms).
+ * libm per sample: sin, cos (the nonlinear and extended forms), sqrt (the base adaptation's switch-on).
  */
 #include "avis_controller.h"
 
@@ -430,6 +434,453 @@ static void extended_linearize(avis_state *s, const double *q_b, const double *v
 }
 #endif
 
+#if AVIS_STAGE_ADAPT || AVIS_BASE_ADAPT
+/* ---------------------------------------------------------------- the block Kalman law and its guard */
+/* Constants of one law: controllers.adaptation.FeKFBlock (or FeRLS) and its Safeguards. */
+typedef struct {
+    int m, p;
+    int o_w, o_wb, o_lo, o_hi, o_q, o_dec, o_wp, o_pphi, o_r, o_s;  /* offsets in the state buffer */
+    double forgetting, step_max;
+    const double *Pd;           /* the anti-windup target (m, p, p), or NULL */
+    double divergence_ratio, trip_share, reset_share, recover_p_shrink;
+    int divergence_samples, bound_updates, freeze_outside_bounds, recover, max_recoveries;
+    long every;                 /* checkpoint interval [updates]; 0: none */
+} law_const;
+
+/* One law's mutable arrays, in the state. */
+typedef struct {
+    double *S, *w_good, *ck[2];  /* state buffer, parameters before an alarm, checkpoints (w then P) */
+    avis_guard *g;
+} law_ref;
+
+/* controllers._kernels.fekf_block_update: returns the worst e_i^2 / s_i (NaN: input not finite, nothing
+   touched) and the number clipped in *clipped (-1: W not finite).  The Python kernel is compiled with
+   reassociation (vectorised sums), so the two agree to rounding, not to the bit. */
+static double fekf_block_update(const law_const *c, double *S, const double *phi, const double *e, int *clipped)
+{
+    const int m = c->m, p = c->p;
+    double *P = S, *W = S + c->o_w, *W_before = S + c->o_wb, *lo = S + c->o_lo, *hi = S + c->o_hi;
+    double *Q = S + c->o_q, *decay = S + c->o_dec, *W_prior = S + c->o_wp, *pphi = S + c->o_pphi;
+    double *R = S + c->o_r, *s = S + c->o_s;
+    double total = 0.0, worst = 0.0, inv_f = 1.0 / c->forgetting;
+    int i, a, b, n_clip = 0;
+    for (a = 0; a < p; a++)
+        total += phi[a];
+    for (i = 0; i < m; i++)
+        total += e[i];
+    *clipped = 0;
+    if (!isfinite(total))
+        return NAN;
+    for (i = 0; i < m * p; i++)
+        W_before[i] = W[i];
+    for (i = 0; i < m; i++) {
+        double *Pi = P + i * p * p, *ph = pphi + i * p, *Wi = W + i * p;
+        double acc = 0.0, inv, r;
+        int drift = 0;
+        for (a = 0; a < p; a++) {
+            double t = 0.0;
+            if (Pi[a * p + a] == 0.0) {  /* a parameter known exactly: its row and column of P are zero */
+                ph[a] = 0.0;
+                continue;
+            }
+            for (b = 0; b < p; b++)
+                t += Pi[a * p + b] * phi[b];
+            ph[a] = t;
+            acc += t * phi[a];
+        }
+        s[i] = acc + R[i];
+        if (acc > c->step_max * s[i])  /* the step cap */
+            s[i] = acc / c->step_max;
+        inv = 1.0 / s[i];
+        for (a = 0; a < p; a++)
+            Wi[a] += ph[a] * inv * e[i];
+        for (a = 0; a < p; a++)
+            if (decay[i * p + a] != 1.0)
+                drift = 1;
+        if (drift) {
+            const double *di = decay + i * p, *wp = W_prior + i * p;
+            for (a = 0; a < p; a++)
+                Wi[a] = wp[a] + di[a] * (Wi[a] - wp[a]);
+            for (a = 0; a < p; a++) {
+                double ka, fa, *row = Pi + a * p;
+                if (Pi[a * p + a] == 0.0)
+                    continue;
+                ka = ph[a] * inv;
+                fa = inv_f * di[a];
+                for (b = 0; b < p; b++)
+                    row[b] = (row[b] - ka * ph[b]) * (fa * di[b]);
+            }
+        } else {
+            for (a = 0; a < p; a++) {
+                double ka, *row = Pi + a * p;
+                if (Pi[a * p + a] == 0.0)
+                    continue;
+                ka = ph[a] * inv;
+                for (b = 0; b < p; b++)
+                    row[b] = (row[b] - ka * ph[b]) * inv_f;
+            }
+        }
+        if (c->Pd) {  /* Stenlund-Gustafsson: P_d phi into pphi, then the rank-one term */
+            const double *Pdi = c->Pd + i * p * p;
+            double sd = R[i];
+            for (a = 0; a < p; a++) {
+                double t = 0.0;
+                for (b = 0; b < p; b++)
+                    t += Pdi[a * p + b] * phi[b];
+                ph[a] = t;
+                sd += t * phi[a];
+            }
+            for (a = 0; a < p; a++) {
+                double ka = ph[a] / sd;
+                for (b = 0; b < p; b++)
+                    Pi[a * p + b] += ka * ph[b];
+            }
+        } else {
+            for (a = 0; a < p; a++)
+                Pi[a * p + a] += Q[i * p + a];
+        }
+        r = e[i] * e[i] * inv;
+        if (r > worst)
+            worst = r;
+    }
+    total = 0.0;
+    for (i = 0; i < m * p; i++) {
+        if (W[i] < lo[i]) {
+            W[i] = lo[i];
+            n_clip++;
+        } else if (W[i] > hi[i]) {
+            W[i] = hi[i];
+            n_clip++;
+        }
+        total += W[i];
+    }
+    *clipped = isfinite(total) ? n_clip : -1;
+    return worst;
+}
+
+static void guard_event(avis_guard *g, long sample, int cause, int count, int action, long at)
+{
+    avis_event *ev = &g->events[g->n_events % AVIS_N_EVENTS];
+    ev->sample = sample;
+    ev->update = g->updates;
+    ev->cause = cause;
+    ev->count = count;
+    ev->action = action;
+    ev->checkpoint = at;
+    g->n_events++;
+}
+
+/* _Law.checkpoint: the parameters and covariance now, as the only checkpoint */
+static void law_checkpoint(const law_const *c, law_ref *l)
+{
+    const int mp = c->m * c->p;
+    memcpy(l->ck[0], l->S + c->o_w, sizeof(double) * mp);
+    memcpy(l->ck[0] + mp, l->S, sizeof(double) * mp * c->p);
+    l->g->ck_at[0] = l->g->updates;
+    l->g->n_ck = 1;
+}
+
+/* _Law.trip: recover from the older checkpoint and resume, or hold */
+static void law_trip(const law_const *c, law_ref *l, long sample, int cause, int count)
+{
+    avis_guard *g = l->g;
+    const int mp = c->m * c->p, mpp = mp * c->p;
+    double *W = l->S + c->o_w;
+    int i;
+    if (g->frozen)
+        return;
+    if (c->every && g->n_ck && c->recover && g->recoveries < c->max_recoveries) {
+        long at = g->ck_at[0];
+        memcpy(W, l->ck[0], sizeof(double) * mp);
+        for (i = 0; i < mpp; i++)
+            l->S[i] = l->ck[0][mp + i] * c->recover_p_shrink;
+        memcpy(l->ck[0] + mp, l->S, sizeof(double) * mpp);
+        g->n_ck = 1;
+        g->alarm = 0.0;
+        g->strikes = 0;
+        g->recoveries++;
+        guard_event(g, sample, cause, count, AVIS_ACTION_RECOVERED, at);
+        return;
+    }
+    if (c->every && g->n_ck) {
+        memcpy(W, l->ck[0], sizeof(double) * mp);
+        g->frozen = 1;
+        g->cause = cause;
+        guard_event(g, sample, cause, count, AVIS_ACTION_HELD_CHECKPOINT, g->ck_at[0]);
+        return;
+    }
+    g->frozen = 1;  /* _Law.freeze(revert=True) */
+    g->cause = cause;
+    memcpy(W, g->strikes ? l->w_good : l->S + c->o_wb, sizeof(double) * mp);
+    guard_event(g, sample, cause, count, AVIS_ACTION_HELD, -1);
+}
+
+/* _Law._bound_alarm */
+static int law_bound_alarm(const law_const *c, avis_guard *g, int outside)
+{
+    int n = c->bound_updates > 1 ? c->bound_updates : 1;
+    g->at_bound += ((outside ? 1.0 : 0.0) - g->at_bound) / n;
+    if (g->at_bound < 1e-3)
+        g->at_bound = 0.0;
+    if (outside && c->freeze_outside_bounds && (c->bound_updates <= 1 || g->at_bound > c->trip_share)) {
+        g->at_bound = 0.0;
+        return 1;
+    }
+    return 0;
+}
+
+/* _Law._guard */
+static void law_guard(const law_const *c, law_ref *l, long sample, double ratio, int clipped)
+{
+    avis_guard *g = l->g;
+    int above = ratio > c->divergence_ratio;
+    g->alarm += ((above ? 1.0 : 0.0) - g->alarm) / c->divergence_samples;
+    if (above && !g->strikes) {
+        memcpy(l->w_good, l->S + c->o_wb, sizeof(double) * c->m * c->p);
+        g->strikes = 1;
+    }
+    if (g->alarm > c->trip_share)
+        law_trip(c, l, sample, AVIS_CAUSE_DIVERGENCE, 0);
+    else if (g->alarm < c->reset_share && !above) {
+        g->alarm = 0.0;
+        g->strikes = 0;
+    }
+    if (law_bound_alarm(c, g, clipped > 0))
+        law_trip(c, l, sample, AVIS_CAUSE_BOUNDS, clipped);
+    else if (clipped < 0)
+        law_trip(c, l, sample, AVIS_CAUSE_NONFINITE, 0);
+}
+
+/* FeKFBlock.update: one sample of the law with its guard and checkpoints (nothing when frozen) */
+static void law_update(const law_const *c, law_ref *l, long sample, const double *phi, const double *e)
+{
+    avis_guard *g = l->g;
+    int clipped;
+    double worst;
+    if (g->frozen)
+        return;
+    worst = fekf_block_update(c, l->S, phi, e, &clipped);
+    if (worst != worst) {  /* not finite: skipped */
+        g->skipped++;
+        return;
+    }
+    g->updates++;
+    if (worst > c->divergence_ratio || clipped || g->strikes || g->at_bound)
+        law_guard(c, l, sample, worst, clipped);
+    if (c->every && g->updates % c->every == 0 && !g->strikes && g->alarm < c->reset_share) {
+        /* _Law._maybe_checkpoint: the newest checkpoint, after the last one */
+        const int mp = c->m * c->p, mpp = mp * c->p;
+        if (g->n_ck == 2) {
+            memcpy(l->ck[0], l->ck[1], sizeof(double) * (mp + mpp));
+            g->ck_at[0] = g->ck_at[1];
+        }
+        g->n_ck = g->n_ck == 0 ? 1 : 2;
+        memcpy(l->ck[g->n_ck - 1], l->S + c->o_w, sizeof(double) * mp);
+        memcpy(l->ck[g->n_ck - 1] + mp, l->S, sizeof(double) * mpp);
+        g->ck_at[g->n_ck - 1] = g->updates;
+    }
+}
+
+static void guard_reset(avis_guard *g)
+{
+    memset(g, 0, sizeof *g);
+}
+#endif
+
+#if AVIS_STAGE_ADAPT
+/* ---------------------------------------------------------------- stage adaptation */
+static const law_const STAGE_LAW = AVIS_S_LAW_CONST;
+
+static law_ref stage_law(avis_state *st)
+{
+    law_ref l;
+    l.S = st->s_law;
+    l.w_good = st->s_good;
+    l.ck[0] = st->s_ck[0];
+    l.ck[1] = st->s_ck[1];
+    l.g = &st->s_guard;
+    return l;
+}
+
+/* controllers.stage_adaptation.StageAdaptation.step: returns theta (the law's parameters) */
+static const double *stage_step(avis_state *st, double error, double feedback_current, const double *r_meas, int adapt)
+{
+    const int n = AVIS_S_RING;
+    long i_now = st->s_k % n, i_then;
+    double *u = st->s_u, *y = st->s_y, *w = st->s_law + STAGE_LAW.o_w, ef;
+    law_ref l;
+    st->s_fb[i_now] = feedback_current;
+    st->s_k++;
+    i_then = st->s_k % n;
+    u[0] = error;
+    u[1] = st->s_fb[i_then];
+    u[2] = r_meas[2];
+    u[3] = r_meas[1];
+    u[4] = r_meas[0];
+    if (AVIS_S_MODIFIED)
+        u[1] += st->s_th[i_then][0] * u[2] + st->s_th[i_then][1] * u[3] + st->s_th[i_then][2] * u[4];
+    filter_bank_step(AVIS_S_BANK_P, AVIS_S_BANK_T, AVIS_S_BANK_BLOCKS, st->s_X, st->s_wk, u, y);
+    ef = y[0] + y[1];
+    if (AVIS_S_MODIFIED)
+        ef -= y[2] * w[0] + y[3] * w[1] + y[4] * w[2];
+    if (adapt && isfinite(ef)) {
+        st->s_ef[0] = ef;
+        l = stage_law(st);
+        law_update(&STAGE_LAW, &l, st->s_k, y + 2, st->s_ef);
+    }
+    st->s_th[i_now][0] = w[0];
+    st->s_th[i_now][1] = w[1];
+    st->s_th[i_now][2] = w[2];
+    return w;
+}
+#endif
+
+#if AVIS_BASE_ADAPT
+/* ---------------------------------------------------------------- base adaptation */
+static const law_const BASE_LAW = AVIS_B_LAW_CONST;
+
+static law_ref base_law(avis_state *st)
+{
+    law_ref l;
+    l.S = st->b_law;
+    l.w_good = st->b_good;
+    l.ck[0] = st->b_ck[0];
+    l.ck[1] = st->b_ck[1];
+    l.g = &st->b_guard;
+    return l;
+}
+
+/* controllers._kernels.base_error_step: 0 (after stepping) when e_f is not finite, 2 when a voltage is over
+   the limit, else 1 */
+static int base_error_step(avis_state *st, const double *base_acc, const double *v_base, const double *regressor)
+{
+    int i, j, over = 0;
+    const int n = AVIS_B_RING, nr = AVIS_N_PSI;
+    double *row = st->b_ring[st->b_k % n], *old, *u = st->b_u, *y = st->b_y, *ef = st->b_ef, total = 0.0;
+    if (st->b_alpha > 0.0)
+        for (i = 0; i < nr; i++) {
+            double r2 = regressor[i] * regressor[i];
+            if (r2 == r2 && r2 != INFINITY)
+                st->b_ms[i] += st->b_alpha * (r2 - st->b_ms[i]);
+        }
+    for (i = 0; i < 6; i++) {
+        double amp = 0.0;
+        row[i] = v_base[i];
+        for (j = 0; j < 6; j++)
+            amp += AVIS_B_VMAP[i * 6 + j] * v_base[j];
+        if (amp > AVIS_B_VLIMIT || amp < -AVIS_B_VLIMIT)
+            over = 1;
+    }
+    for (i = 0; i < nr; i++)
+        row[6 + i] = regressor[i];
+    old = st->b_ring[(st->b_k + 1) % n];
+    for (i = 0; i < 6; i++)
+        u[AVIS_BU_ACC + i] = base_acc[i];
+    for (i = 0; i < 6 + nr; i++)
+        u[AVIS_BU_V + i] = old[i];
+    filter_bank_step(AVIS_B_BANK_P, AVIS_B_BANK_T, AVIS_B_BANK_BLOCKS, st->b_X, st->b_wk, u, y);
+    for (i = 0; i < 6; i++) {
+        double t = y[AVIS_BY_NV + i];
+        for (j = 0; j < AVIS_N_KDM; j++)
+            t -= AVIS_B_KDM[i * AVIS_N_KDM + j] * y[AVIS_BY_KDM + j];
+        ef[i] = t;
+    }
+    for (i = 0; i < AVIS_B_N_MODES; i++)
+        ef[AVIS_B_MODE_AXES[i]] -= y[AVIS_BY_REG + nr + i];
+    for (i = 0; i < 6; i++)
+        total += ef[i];
+    if (!isfinite(total))
+        return 0;
+    return over ? 2 : 1;
+}
+
+/* BaseAdaptation._switch_on: the prior limited to p0_voltage, the drift anchored to it, a checkpoint */
+static void base_switch_on(avis_state *st, law_ref *l)
+{
+    const int p = AVIS_N_PSI;
+    double *P = st->b_law, *Q = st->b_law + BASE_LAW.o_q, *decay = st->b_law + BASE_LAW.o_dec;
+    double *W_prior = st->b_law + BASE_LAW.o_wp, *W = st->b_law + BASE_LAW.o_w;
+    double lim_all[AVIS_N_PSI];
+    int i, a, b;
+    st->b_on = 1;
+    st->b_alpha = 0.0;
+    if (AVIS_B_P0_VOLTAGE > 0) {  /* FeKFBlock.limit_variance((p0_voltage / rms / scale)^2) */
+        for (a = 0; a < p; a++) {
+            double rms = sqrt(st->b_ms[a]);
+            double sigma_max = rms > 0 ? AVIS_B_P0_VOLTAGE / rms : INFINITY;
+            double x = sigma_max / AVIS_B_SCALE[a];
+            lim_all[a] = x * x;
+        }
+        for (i = 0; i < 6; i++) {
+            double *Pi = P + i * p * p, d[AVIS_N_PSI];
+            for (a = 0; a < p; a++) {
+                double diag = Pi[a * p + a], lim = lim_all[a];
+                d[a] = (diag > lim && diag > 0) ? sqrt(lim / (diag > 0 ? diag : 1.0)) : 1.0;
+            }
+            for (a = 0; a < p; a++)
+                for (b = 0; b < p; b++)
+                    Pi[a * p + b] *= d[a];
+            for (a = 0; a < p; a++)
+                for (b = 0; b < p; b++)
+                    Pi[a * p + b] *= d[b];
+        }
+    }
+    if (AVIS_B_ANCHOR) {  /* FeKFBlock.set_drift_prior(drift_stationary_rel * diag(P)) */
+        for (i = 0; i < 6; i++)
+            for (a = 0; a < p; a++) {
+                double var = AVIS_B_DRIFT_REL * P[i * p * p + a * p + a];
+                int ok = isfinite(var) && var > 0;
+                double x = 1.0 - Q[i * p + a] / (ok ? var : 1.0);
+                x = x < 0.0 ? 0.0 : (x > 1.0 ? 1.0 : x);
+                decay[i * p + a] = ok ? sqrt(x) : 1.0;
+                W_prior[i * p + a] = W[i * p + a];
+            }
+    }
+    law_checkpoint(&BASE_LAW, l);
+}
+
+/* controllers.base_adaptation.BaseAdaptation.step, the gains W (the controller's) updated in place */
+static void base_step(avis_state *st, const double *base_acc, const double *v_base, const double *psi, int adapt)
+{
+    const int p = AVIS_N_PSI;
+    const double *phi = st->b_y + AVIS_BY_REG;
+    double *w = st->b_law + BASE_LAW.o_w;
+    int code, i, j;
+    law_ref l;
+    code = base_error_step(st, base_acc, v_base, psi);
+    st->b_code = code;
+    st->b_k++;
+    for (i = 0; i < 6; i++) {  /* controllers._kernels.subtract_prediction */
+        double t = 0.0;
+        for (j = 0; j < p; j++)
+            t += st->W[i][j] * phi[j];
+        st->b_ef[i] -= t;
+    }
+    l = base_law(st);
+    if (!st->b_on) {
+        if (!adapt)
+            return;
+        base_switch_on(st, &l);
+    }
+    if (adapt && code > 0 && !st->b_guard.frozen) {
+        for (j = 0; j < p; j++)
+            st->b_phis[j] = phi[j] * AVIS_B_SCALE[j];
+        law_update(&BASE_LAW, &l, st->b_k, st->b_phis, st->b_ef);
+        if (code == 2) {
+            if (++st->b_over >= AVIS_B_N_OVER) {  /* the amplifier clips: the filtered error is wrong from here */
+                st->b_over = 0;
+                law_trip(&BASE_LAW, &l, st->b_k, AVIS_CAUSE_VOLTAGE, AVIS_B_N_OVER);
+            }
+        } else {
+            st->b_over = 0;
+        }
+        for (i = 0; i < 6; i++)
+            for (j = 0; j < p; j++)
+                st->W[i][j] = w[i * p + j] * AVIS_B_SCALE[j];
+    }
+}
+#endif
+
 /* ---------------------------------------------------------------- the core */
 /* controllers._kernels.controller_linear_part: 0 (nothing touched) when a measurement or the reference is not finite */
 static int controller_linear_part(avis_state *st, const double *floor_acc, const double *base_acc, double encoder)
@@ -516,13 +967,61 @@ void avis_reset(avis_state *s)
         for (j = 0; j < 3; j++)
             s->jr[i][j] = AVIS_EXT_JR0[i * 3 + j];
 #endif
+#if AVIS_STAGE_ADAPT
+    {
+        law_ref l;
+        memcpy(s->s_law, AVIS_S_LAW0, sizeof s->s_law);
+        memcpy(s->s_good, AVIS_S_LAW0 + STAGE_LAW.o_w, sizeof s->s_good);
+        memcpy(s->s_X, AVIS_S_BANK_X0, sizeof s->s_X);
+        memcpy(s->s_th, AVIS_S_TH0, sizeof s->s_th);
+        guard_reset(&s->s_guard);
+        l = stage_law(s);
+        if (STAGE_LAW.every)  /* FeKFBlock: a checkpoint of the initial parameters */
+            law_checkpoint(&STAGE_LAW, &l);
+    }
+#endif
+#if AVIS_BASE_ADAPT
+    {
+        law_ref l;
+        memcpy(s->b_law, AVIS_B_LAW0, sizeof s->b_law);
+        memcpy(s->b_good, AVIS_B_LAW0 + BASE_LAW.o_w, sizeof s->b_good);
+        memcpy(s->b_X, AVIS_B_BANK_X0, sizeof s->b_X);
+        s->b_alpha = AVIS_B_ALPHA0;
+        guard_reset(&s->b_guard);
+        l = base_law(s);
+        if (BASE_LAW.every)
+            law_checkpoint(&BASE_LAW, &l);
+    }
+#endif
 }
 
 void avis_init(avis_state *s) { avis_reset(s); }
 
+#if AVIS_LEGS
+/* controllers.leg_frames.transform_into: out = A x, each row summed in order */
+static void transform_into(const double *A, const double *x, double *out)
+{
+    int i, k;
+    for (i = 0; i < 6; i++) {
+        double t = 0.0;
+        for (k = 0; k < 6; k++)
+            t += A[i * 6 + k] * x[k];
+        out[i] = t;
+    }
+}
+#endif
+
 int avis_step(avis_state *s, const avis_measurement *m, avis_command *c)
 {
     int i, ok;
+    const double *floor_acc = m->floor_acc, *base_acc = m->base_acc;
+    (void)i;
+#if AVIS_LEGS  /* LegFrames: the readings along the legs to the base's axes */
+    transform_into(AVIS_FLOOR_TO_AXES, m->floor_acc, s->floor_axes);
+    transform_into(AVIS_BASE_TO_AXES, m->base_acc, s->base_axes);
+    floor_acc = s->floor_axes;
+    base_acc = s->base_axes;
+#endif
     jerk_square_wave_at(m->time + AVIS_REF_LEAD, AVIS_REF[0], AVIS_REF[1], AVIS_REF[2], AVIS_REF[3], AVIS_REF[4],
                         s->rr[0]);
     jerk_square_wave_at(m->time + AVIS_REF_LAG, AVIS_REF[0], AVIS_REF[1], AVIS_REF[2], AVIS_REF[3], AVIS_REF[4],
@@ -532,15 +1031,38 @@ int avis_step(avis_state *s, const avis_measurement *m, avis_command *c)
         extended_linearize(s, s->y + AVIS_Y_BQ, s->y + AVIS_Y_BV);
     s->relin_count++;
 #endif
-    ok = controller_core(s, m->floor_acc, m->base_acc, m->stage_position);
+    ok = controller_core(s, floor_acc, base_acc, m->stage_position);
     if (!ok) {
         s->bad_samples++;
         s->last_bad = 1;
+        /* AvisController.step: the adaptations' filters run on, without an update */
+#if AVIS_STAGE_ADAPT
+        stage_step(s, s->u[AVIS_U_ERR], s->out[AVIS_O_PID], s->rr[1], 0);
+#endif
+#if AVIS_BASE_ADAPT
+        base_step(s, s->u + AVIS_U_BASE, s->out + AVIS_O_V, s->out + AVIS_O_PSI, 0);
+#endif
     } else {
         s->last_bad = 0;
+#if AVIS_STAGE_ADAPT
+        {
+            const double *th = stage_step(s, s->u[AVIS_U_ERR], s->out[AVIS_O_PID], s->rr[1],
+                                          m->time >= AVIS_ADAPT_FROM);
+            for (i = 0; i < 3; i++)
+                s->theta[i] = th[i];
+            s->out[AVIS_O_I] += th[0] * s->rr[0][2] + th[1] * s->rr[0][1] + th[2] * s->rr[0][0];
+        }
+#endif
+#if AVIS_BASE_ADAPT
+        base_step(s, base_acc, s->out + AVIS_O_V, s->out + AVIS_O_PSI, m->time >= AVIS_ADAPT_FROM);
+#endif
     }
+#if AVIS_LEGS  /* LegFrames: the axis voltages to the legs */
+    transform_into(AVIS_AXES_TO_LEGS, s->out + AVIS_O_V, c->base_voltage);
+#else
     for (i = 0; i < 6; i++)
         c->base_voltage[i] = s->out[AVIS_O_V + i];
+#endif
     c->stage_current = s->out[AVIS_O_I];
     return ok;
 }
@@ -561,12 +1083,62 @@ void avis_set_parameters(avis_state *s, const double *theta, const double *W)
 {
     int i, j;
     if (theta)
-        for (i = 0; i < 3; i++)
+        for (i = 0; i < 3; i++) {
             s->theta[i] = theta[i];
+#if AVIS_STAGE_ADAPT
+            s->s_law[STAGE_LAW.o_w + i] = theta[i];  /* the law adapts on from there */
+#endif
+        }
     if (W)
         for (i = 0; i < 6; i++)
-            for (j = 0; j < 22; j++)
+            for (j = 0; j < 22; j++) {
                 s->W[i][j] = W[i * 22 + j];
+#if AVIS_BASE_ADAPT
+                s->b_law[BASE_LAW.o_w + i * 22 + j] = W[i * 22 + j] / AVIS_B_SCALE[j];
+#endif
+            }
+}
+
+/* the guard of an adaptation, or NULL */
+static const avis_guard *guard_of(const avis_state *s, int which)
+{
+    const avis_guard *g = 0;
+#if AVIS_STAGE_ADAPT
+    if (which == AVIS_STAGE)
+        g = &s->s_guard;
+#endif
+#if AVIS_BASE_ADAPT
+    if (which == AVIS_BASE)
+        g = &s->b_guard;
+#endif
+    (void)s;
+    (void)which;
+    return g;
+}
+
+int avis_adaptation(const avis_state *s, int which, avis_adaptation_status *status)
+{
+    const avis_guard *g = guard_of(s, which);
+    if (!g)
+        return 0;
+    if (status) {
+        status->updates = g->updates;
+        status->skipped = g->skipped;
+        status->recoveries = g->recoveries;
+        status->events = g->n_events;
+        status->frozen = g->frozen;
+        status->cause = g->cause;
+    }
+    return 1;
+}
+
+int avis_guard_event(const avis_state *s, int which, long i, avis_event *event)
+{
+    const avis_guard *g = guard_of(s, which);
+    if (!g || i < 0 || i >= g->n_events || i < g->n_events - AVIS_N_EVENTS)
+        return 0;
+    *event = g->events[i % AVIS_N_EVENTS];
+    return 1;
 }
 
 long avis_bad_samples(const avis_state *s) { return s->bad_samples; }

@@ -29,8 +29,40 @@ extern "C" {
 #define AVIS_N_OUT @N_OUT@           /* core outputs: volts (6), stage current, PID+ current, psi (22), nonlinear ff (6) */
 #define AVIS_N_PSI @N_PSI@
 #define AVIS_FF_WORK @FF_WORK@       /* complex work of the nonlinear/extended form */
+#define AVIS_LEGS @LEGS@             /* 1: measurements and voltages along the legs (experiment plant, LegFrames) */
+#define AVIS_STAGE_ADAPT @STAGE_ADAPT@      /* 1: the stage feedforward is adapted (filtered-error Kalman) */
+#define AVIS_BASE_ADAPT @BASE_ADAPT@       /* 1: the base gains W are adapted (block filtered-error Kalman) */
+#define AVIS_S_LAW_SIZE @S_LAW_SIZE@    /* the stage law's state (P, W, W_before, bounds, Q, drift, work, R) */
+#define AVIS_S_MP @S_MP@             /* its parameters m p, and m p p */
+#define AVIS_S_MPP @S_MPP@
+#define AVIS_S_RING @S_RING@          /* feedback delay + 1 */
+#define AVIS_S_BANK_X @S_BANK_X@
+#define AVIS_S_BANK_WK @S_BANK_WK@
+#define AVIS_B_LAW_SIZE @B_LAW_SIZE@    /* the base law's state */
+#define AVIS_B_MP @B_MP@
+#define AVIS_B_MPP @B_MPP@
+#define AVIS_B_RING @B_RING@          /* base secondary-path delay + 1 */
+#define AVIS_B_BANK_X @B_BANK_X@
+#define AVIS_B_BANK_WK @B_BANK_WK@
+#define AVIS_B_BANK_U @B_BANK_U@
+#define AVIS_B_BANK_Y @B_BANK_Y@
+#define AVIS_N_EVENTS 16            /* guard events kept per adaptation (the last ones) */
 
-/* One sample of sensor data, as the controller sees it (after the ADC delay). */
+/* which adaptation (avis_adaptation, avis_guard_event) */
+#define AVIS_STAGE 0
+#define AVIS_BASE 1
+/* why the guard acted (controllers.adaptation: _Law._guard, BaseAdaptation.step) */
+#define AVIS_CAUSE_DIVERGENCE 1     /* e^2/S above the divergence ratio in most of the last samples */
+#define AVIS_CAUSE_BOUNDS 2         /* parameters left their bounds (count) in most of the last updates */
+#define AVIS_CAUSE_NONFINITE 3      /* the parameters became non-finite */
+#define AVIS_CAUSE_VOLTAGE 4        /* a base voltage command beyond the VCM limit for count samples */
+/* what it did (_Law.trip) */
+#define AVIS_ACTION_RECOVERED 1     /* the older checkpoint restored, its covariance shrunk, adapting on */
+#define AVIS_ACTION_HELD_CHECKPOINT 2  /* the older checkpoint restored and kept (frozen) */
+#define AVIS_ACTION_HELD 3          /* the parameters before the alarm restored and kept (frozen) */
+
+/* One sample of sensor data, as the controller sees it (after the ADC delay): in the base's axes, or
+   with AVIS_LEGS the sensors along the legs (as the experiment plant's server sends them). */
 typedef struct {
     double floor_acc[6];    /* floor accelerometers [m/s^2, rad/s^2] */
     double base_acc[6];     /* base accelerometers [m/s^2, rad/s^2] */
@@ -39,13 +71,42 @@ typedef struct {
     long sample;            /* sample counter (informational) */
 } avis_measurement;
 
-/* One sample of actuator commands (before the DAC delay). */
+/* One sample of actuator commands (before the DAC delay): per axis, or with AVIS_LEGS per leg. */
 typedef struct {
     double base_voltage[6]; /* base VCM voltages per axis [V] */
     double stage_current;   /* stage VCM current [A] */
 } avis_command;
 
 typedef struct { double re, im; } avis_complex;
+
+/* One act of an adaptation's guard. */
+typedef struct {
+    long sample;       /* the adaptation's samples so far (time since the start = sample / AVIS_FS_HZ) */
+    long update;       /* its updates so far */
+    int cause;         /* AVIS_CAUSE_* */
+    int count;         /* parameters out of bounds, or samples over the voltage limit */
+    int action;        /* AVIS_ACTION_* */
+    long checkpoint;   /* the update of the checkpoint restored (-1: none) */
+} avis_event;
+
+/* The guard's state of one adaptation (controllers.adaptation._Law). */
+typedef struct {
+    long updates, skipped, recoveries, n_events;
+    int frozen, cause, strikes, n_ck;
+    double alarm, at_bound;
+    long ck_at[2];
+    avis_event events[AVIS_N_EVENTS];
+} avis_guard;
+
+/* What avis_adaptation reports. */
+typedef struct {
+    long updates;      /* parameter updates */
+    long skipped;      /* samples skipped (a non-finite filtered error or regressor) */
+    long recoveries;   /* trips recovered from a checkpoint */
+    long events;       /* guard events so far (avis_guard_event returns the last AVIS_N_EVENTS) */
+    int frozen;        /* 1: the law holds its parameters */
+    int cause;         /* why it froze (AVIS_CAUSE_*) */
+} avis_adaptation_status;
 
 /* The whole controller state: fixed-size arrays, no pointers. */
 typedef struct {
@@ -62,6 +123,34 @@ typedef struct {
     avis_complex cw[AVIS_FF_WORK]; /* complex work (q, v, a, M, h, w) */
     double jr[6][3];             /* extended form: stage columns of the Jacobian at the last linearisation */
     double at_q[6], at_v[6];     /* extended form: the last linearisation point (base estimate) */
+#if AVIS_LEGS
+    double floor_axes[6], base_axes[6];  /* the readings in the base's axes */
+#endif
+#if AVIS_STAGE_ADAPT
+    double s_law[AVIS_S_LAW_SIZE];       /* the stage law's state buffer (controllers._kernels.fekf_block_update) */
+    double s_good[AVIS_S_MP];            /* parameters before an alarm */
+    double s_ck[2][AVIS_S_MP + AVIS_S_MPP];  /* checkpoints (w, P), older first */
+    avis_guard s_guard;
+    double s_fb[AVIS_S_RING];            /* PID+ current of the last delay + 1 samples */
+    double s_th[AVIS_S_RING][3];         /* theta in use then */
+    double s_X[AVIS_S_BANK_X], s_wk[AVIS_S_BANK_WK], s_u[5], s_y[5];  /* N P2^-1, N, N on psi */
+    double s_ef[1];                      /* filtered error [A] */
+    long s_k;                            /* samples */
+#endif
+#if AVIS_BASE_ADAPT
+    double b_law[AVIS_B_LAW_SIZE];       /* the base law's state buffer (scaled units: W / scale) */
+    double b_good[AVIS_B_MP];
+    double b_ck[2][AVIS_B_MP + AVIS_B_MPP];
+    avis_guard b_guard;
+    double b_X[AVIS_B_BANK_X], b_wk[AVIS_B_BANK_WK], b_u[AVIS_B_BANK_U], b_y[AVIS_B_BANK_Y];
+    double b_ring[AVIS_B_RING][6 + AVIS_N_PSI];  /* [V, psi] of the last delay + 1 samples */
+    double b_ms[AVIS_N_PSI];             /* running mean square of psi until switch-on */
+    double b_ef[6];                      /* filtered error (innovation) [V] */
+    double b_phis[AVIS_N_PSI];           /* scaled filtered regressor */
+    double b_alpha;                      /* the mean square's step (0 from switch-on) */
+    long b_k, b_over;                    /* samples; samples in a row over the voltage limit */
+    int b_on, b_code;                    /* switched on; the last sample's filter code */
+#endif
     long relin_count;            /* extended form: samples counted towards the next re-linearisation */
     long relinearizations;       /* extended form: re-linearisations so far */
     long bad_samples;            /* samples with a non-finite measurement or reference (command held) */
@@ -70,7 +159,8 @@ typedef struct {
 
 /* Fill a state for the first sample (same as avis_reset). */
 void avis_init(avis_state *s);
-/* Back to the state before the first sample: filters at rest, gains and parameters as exported. */
+/* Back to the state before the first sample: filters at rest, gains and parameters as exported, the
+   adaptations' covariances and guards at their start. */
 void avis_reset(avis_state *s);
 /* One controller sample.  Returns 1, or 0 for a bad sample (a NaN/Inf measurement): then the
    previous command is returned unchanged and bad_samples counts it. */
@@ -79,8 +169,13 @@ int avis_step(avis_state *s, const avis_measurement *m, avis_command *c);
    either pointer may be NULL. */
 void avis_parameters(const avis_state *s, double *theta, double *W);
 /* Replace them (e.g. adapted offline); either pointer may be NULL.  The extended form overwrites W at
-   its next re-linearisation. */
+   its next re-linearisation; an adaptation adapts on from them. */
 void avis_set_parameters(avis_state *s, const double *theta, const double *W);
+/* The state of an adaptation (which: AVIS_STAGE, AVIS_BASE); returns 0 if the library has none. */
+int avis_adaptation(const avis_state *s, int which, avis_adaptation_status *status);
+/* Guard event i (0 ... events - 1) of an adaptation; returns 0 if it has no such event (or it is older
+   than the last AVIS_N_EVENTS). */
+int avis_guard_event(const avis_state *s, int which, long i, avis_event *event);
 /* Bad samples so far. */
 long avis_bad_samples(const avis_state *s);
 /* sizeof(avis_state), for callers that allocate it as bytes (e.g. Python's ctypes). */
