@@ -20,13 +20,13 @@ import pytest
 
 from avis_mb.app.cli import main
 from avis_mb.app.export_c import build_rt, generate, read_rt_log, rt_log_to_runlog
-from avis_mb.app.scenarios import SimulationConfig, build_controller
+from avis_mb.app.scenarios import EXPERIMENT_PATH, SimulationConfig, build_controller, run_controller
 from avis_mb.io import protocol as proto
 from avis_mb.io.interface import Measurement
 from avis_mb.io.plant_server import PlantServer
 from avis_mb.io.runlog import read_log
 from avis_mb.model.errors import ConfigError
-from avis_mb.model.parameters import nominal_parameters
+from avis_mb.model.parameters import load_parameters, nominal_parameters
 
 pytestmark = pytest.mark.skipif(shutil.which("cc") is None and shutil.which("gcc") is None,
                                 reason="no C compiler")
@@ -45,9 +45,10 @@ def avis_rt(tmp_path_factory):
 class _Server(threading.Thread):
     """The plant server in a thread; after ``silent_after`` steps it only records what it receives."""
 
-    def __init__(self, silent_after: int | None = None) -> None:
+    def __init__(self, silent_after: int | None = None, plant: str = "ideal") -> None:
         super().__init__(daemon=True)
-        self.plant = PlantServer(nominal_parameters())
+        params = load_parameters(EXPERIMENT_PATH) if plant == "experiment" else nominal_parameters()
+        self.plant = PlantServer(params, plant=plant)
         self.plant.warm_up()
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.bind(("127.0.0.1", 0))
@@ -93,7 +94,7 @@ def test_avis_rt_computes_the_python_controllers_commands_against_the_plant_serv
                                 "--log", str(log))
     assert rc == 0, err
     assert summary["samples"] == 2700 and summary["status"] == 0 and summary["fault"] == ""
-    assert summary["received"] == 2700
+    assert summary["received"] == 2700 and summary["adaptation"] == {"stage": None, "base": None}
     rejected = summary["rejected"]  # on a loaded machine a retry may be answered twice: the second is stale
     assert rejected.pop("sequence") == summary["late"] <= summary["retries"] and not any(rejected.values())
     # the zero command at the end steps the plant once more (as NetworkIO.deactivate)
@@ -117,6 +118,38 @@ def test_avis_rt_computes_the_python_controllers_commands_against_the_plant_serv
     np.testing.assert_array_equal(run["u_base"], rt["u_base"])
     np.testing.assert_array_equal(run["a_f_meas"], rt["a_f_meas"])
     assert np.all(np.isnan(run["a_i_true"]))
+
+
+def test_avis_rt_adapts_on_the_experiment_plant_as_the_python_controller(tmp_path):
+    """The adaptive controller in the legs' frames against the experiment plant's server, for 0.3 s."""
+    config = SimulationConfig(scenario="adaptive", plant="experiment", adapt_start_s=0.05,
+                              tuning={"guards.checkpoint_s": 0.05})
+    folder = tmp_path / "rt"
+    folder.mkdir()
+    for name, text in generate(config).items():
+        (folder / name).write_text(text)
+    program = build_rt(folder)
+    log = tmp_path / "rt.bin"
+    with _Server(plant="experiment") as server:
+        rc, summary, err = _run(program, "--port", str(server.port), "--no-pace", "--samples", "2700", "--log",
+                                str(log))
+    assert rc == 0 and summary["status"] == 0, err
+    rt = read_rt_log(log)
+    ctrl, m, r = run_controller(config), Measurement(), np.zeros(4)
+    py = np.empty((2700, 7))
+    for k in range(2700):
+        m.floor_acc[:], m.base_acc[:] = rt["a_f_meas"][k], rt["a_i_meas"][k]
+        m.stage_position, m.time, m.sample = float(rt["x_m_meas"][k]), float(rt["t"][k]), k
+        cmd = ctrl.step(m, r)
+        py[k, :6], py[k, 6] = cmd.base_voltage, cmd.stage_current
+    c = np.column_stack([rt["u_base"], rt["u_stage"]])
+    assert np.any(c != 0.0) and np.array_equal(c, py)
+    for which in ("stage", "base"):
+        law = getattr(ctrl, f"{which}_adaptation").law
+        assert summary["adaptation"][which] == {"updates": law.updates, "skipped": law.skipped,
+                                                "recoveries": law.recoveries, "events": len(law.events),
+                                                "frozen": law.frozen}
+        assert law.updates == 2700 - 450
 
 
 def test_the_watchdog_trips_when_the_target_falls_silent(avis_rt, tmp_path):

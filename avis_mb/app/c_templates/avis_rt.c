@@ -619,6 +619,16 @@ int main(int argc, char **argv)
            AVIS_SCENARIO, done, n, rate_hz, rt.pace ? "true" : "false", j50, j99, jmax, rt.overruns, rt.sent,
            rt.received, rt.retries, rt.late, rt.clipped, avis_bad_samples(&state));
     for (i = 0; i < R_N; i++) printf("%s\"%s\": %ld", i ? ", " : "", REASONS[i], rt.rejected[i]);
+    printf("}, \"adaptation\": {");
+    for (i = 0; i < 2; i++) {  /* each adaptation's counters (none: null) */
+        avis_adaptation_status a;
+        printf("%s\"%s\": ", i ? ", " : "", i == AVIS_STAGE ? "stage" : "base");
+        if (avis_adaptation(&state, i, &a))
+            printf("{\"updates\": %ld, \"skipped\": %ld, \"recoveries\": %ld, \"events\": %ld, \"frozen\": %s}",
+                   a.updates, a.skipped, a.recoveries, a.events, a.frozen ? "true" : "false");
+        else
+            printf("null");
+    }
     printf("}, \"fault\": \"%s\", \"status\": %d}\n", rt.fault, status);
     close(rt.sock);
     free(rows);
