@@ -121,6 +121,24 @@ def test_a_streamed_sample_does_not_depend_on_the_run_length_or_the_order_asked(
     assert np.all(only_z.a[:, [0, 1, 3, 4, 5]] == 0) and np.all(only_z.a[:, 2] == ref.a[:2000, 2])
 
 
+def test_a_prefetched_segment_is_the_same_rows_and_costs_no_filtering_when_reached():
+    spectrum = FloorSpectrum(level="VC-D")
+    ref = FloorStream(spectrum, 9000.0, seed=4, block=4096).motion(12000)
+    stream = FloorStream(spectrum, 9000.0, seed=4, block=4096)
+    stream.prefetch()  # nothing before the first row
+    for k in range(12000):
+        if k % 4096 == 100:  # the next segment computed ahead ...
+            stream.prefetch()
+            stream._compute = _no_filtering  # ... so that reaching it filters nothing
+        if k % 4096 == 0 and k:
+            del stream._compute
+        np.testing.assert_array_equal(stream.row(k), np.stack([ref.q[k], ref.v[k], ref.a[k]]))
+
+
+def _no_filtering(j):
+    raise AssertionError(f"block {j} filtered on the sample path")
+
+
 def test_streamed_pose_velocity_and_acceleration_are_consistent_across_blocks():
     """Central differences of the pose give the velocity, of the velocity the acceleration, at 9 kHz over
     22 s (more than five blocks and their seams): to 0.1 % and 1 % of their RMS (the difference

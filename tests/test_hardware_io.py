@@ -77,6 +77,25 @@ def _in_process(n: int, seed: int, path: Path) -> dict:
     return read_log(path)
 
 
+def test_noise_and_floor_drawn_ahead_give_the_same_measurements():
+    """SimulatedIO.prefetch (the plant server's second thread) changes no value: 9000 samples, two noise blocks."""
+    reads = []
+    for ahead in (False, True):
+        io = SimulatedIO(Plant(AvisModel(nominal_parameters()), FS), FloorStream(FloorSpectrum(), FS, seed=2,
+                                                                                 block=4096), seed=3)
+        io.activate()
+        rows, cmd = np.empty((9000, 13)), Command()
+        for k in range(9000):
+            m = io.read()
+            rows[k, :6], rows[k, 6:12], rows[k, 12] = m.floor_acc, m.base_acc, m.stage_position
+            io.write(cmd)
+            if ahead and k % 1000 == 500:
+                io.prefetch()
+                assert io._ahead and io._stream._ahead is not None
+        reads.append(rows)
+    assert np.any(reads[0] != 0.0) and np.array_equal(reads[0], reads[1])
+
+
 @pytest.mark.slow
 def test_closed_loop_over_udp_equals_the_in_process_run(tmp_path):
     """5000 samples lock-step with NetworkIO and run_loop by hand: the protocol carries float64, so the logs

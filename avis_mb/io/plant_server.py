@@ -13,10 +13,13 @@ SIGINT it prints its counters as JSON and exits.
 
 from __future__ import annotations
 
+import gc
 import json
+import os
 import signal
 import socket
 import sys
+import threading
 import time
 from collections import Counter
 
@@ -101,6 +104,16 @@ class PlantServer:
         self.io.write(self._cmd)
         self.io.read()
         self.io, self.expected, self.last_reply, self._seed = None, -1, b"", None
+
+    def prefetch(self) -> None:
+        """The served plant's next noise block and floor segment, computed ahead (:meth:`SimulatedIO.prefetch`).
+
+        :func:`serve` calls it from a second thread every 50 ms, so that no sample's answer waits for
+        them; the served values are the same.
+        """
+        io = self.io
+        if io is not None:
+            io.prefetch()
 
     def build_plant(self):
         """A new plant at the parameters' sample rate, one integration step per sample.
@@ -192,6 +205,17 @@ class PlantServer:
         return [self.counters[k] for k in self.STAT_KEYS]
 
 
+def _prefetch_loop(server: PlantServer, halt: threading.Event) -> None:
+    """Every 50 ms until ``halt``: :meth:`PlantServer.prefetch`, at the lowest priority (nice 19, where
+    allowed), so that it takes the cores' idle time and preempts neither the server nor its client."""
+    try:
+        os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), 19)
+    except (OSError, AttributeError):
+        pass
+    while not halt.wait(0.05):
+        server.prefetch()
+
+
 def serve(params: AvisParameters, host: str = "127.0.0.1", port: int = 7300, floor_level: str = "VC-D",
           drop: float = 0.0, ready=None, spin: bool = False,
           plant: str = "ideal") -> dict:
@@ -241,6 +265,14 @@ def serve(params: AvisParameters, host: str = "127.0.0.1", port: int = 7300, flo
     signal.signal(signal.SIGINT, lambda signum, _: stop.append(signum))
     if ready is not None:
         ready(sock.getsockname())
+    # the noise and the floor computed ahead in a second thread; a short GIL switch interval so that it
+    # never holds up an answer for long (numpy's generator and scipy.fft release the GIL while they work)
+    switch = sys.getswitchinterval()
+    sys.setswitchinterval(5e-5)
+    gc.freeze()  # what warm-up built is never collected: shorter collections while serving
+    halt = threading.Event()
+    ahead = threading.Thread(target=_prefetch_loop, args=(server, halt), name="plant-server prefetch", daemon=True)
+    ahead.start()
     while not stop:
         try:
             data, src = sock.recvfrom(4096)
@@ -251,6 +283,9 @@ def serve(params: AvisParameters, host: str = "127.0.0.1", port: int = 7300, flo
         reply = server.handle(data)
         if reply is not None:
             sock.sendto(reply, src)
+    halt.set()
+    ahead.join(timeout=1.0)
+    sys.setswitchinterval(switch)
     sock.close()
     return {**server.counters, "signal": stop[0]}
 

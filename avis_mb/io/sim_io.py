@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import threading
+
 import numpy as np
 from numpy.typing import NDArray
 
@@ -66,6 +68,10 @@ class SimulatedIO(PlantIO):
         self._sigma = io.accelerometer_noise_density * np.sqrt(self.fs_hz / 2) if noise else 0.0
         self._res = io.encoder_resolution if noise else 0.0
         self._noise = np.zeros((NOISE_BLOCK, 12))
+        self._spare = np.zeros((NOISE_BLOCK, 12))  # the next block, when prefetch() drew it
+        self._ahead = False
+        self._drawn = 0  # blocks of noise drawn
+        self._lock = threading.Lock()
         # ring buffers: ADC rows [floor 6, base 6, encoder], DAC rows [voltages 6, current]
         self._adc = np.zeros((io.adc_delay_samples + 1, 13))
         self._dac = np.zeros((io.dac_delay_samples + 1, 7))
@@ -119,8 +125,7 @@ class SimulatedIO(PlantIO):
         k, plant = self.k, self.plant
         j = k % NOISE_BLOCK
         if self._sigma and j == 0:
-            self._rng.standard_normal(out=self._noise)
-            self._noise *= self._sigma
+            self._next_noise()
         if self._stream is not None:  # the kernel then leaves the floor state as loaded here
             self.plant.floor_state[:] = self._stream.row(k)
         plant.sense_into(self._floor_rows, k, self._adc, self._noise[j], self._res, self.truth, self._read)
@@ -128,6 +133,34 @@ class SimulatedIO(PlantIO):
         out = self._out
         out.stage_position, out.sample, out.time = float(self._read[12]), k, k / self.fs_hz
         return out
+
+    def _next_noise(self) -> None:
+        """The next block of sensor noise: the one :meth:`prefetch` drew, or drawn now."""
+        with self._lock:
+            if self._ahead:
+                self._noise, self._spare = self._spare, self._noise
+                self._ahead = False
+            else:
+                self._rng.standard_normal(out=self._noise)
+                self._noise *= self._sigma
+            self._drawn += 1
+
+    def prefetch(self) -> None:
+        """Draw the next block of sensor noise and compute the floor stream's next segment now.
+
+        For a server that must answer every sample in time: called from a second thread, it takes the
+        0.5 ms draw of a noise block and the floor's 17 ms of FFTs (:meth:`FloorStream.prefetch`) off
+        the samples that need them.  The same values in the same order as without it (the draws of
+        the generator keep their order under a lock).
+        """
+        if self._sigma:
+            with self._lock:
+                if not self._ahead and self._drawn > 0:
+                    self._rng.standard_normal(out=self._spare)
+                    self._spare *= self._sigma
+                    self._ahead = True
+        if self._stream is not None:
+            self._stream.prefetch()
 
     def block_support(self) -> str | None:
         """None when a compiled loop can run this plant's samples itself, else the reason it cannot.

@@ -241,38 +241,69 @@ class FloorStream:
         self._blocks: dict[int, Array] = {}
         self._seg = np.zeros((b, 3, 6))
         self._s = None
+        self._ahead: tuple[int, Array] | None = None  # (segment, rows) computed by prefetch()
 
-    def _block(self, j: int) -> list[Array] | None:
+    def _compute(self, j: int) -> list[Array] | None:
         """Filter output of noise block j on the excited axes, pose, velocity and acceleration, each (2 block, n):
         times (j - 1/2) block ... (j + 3/2) block; None before the first block (the filters at rest) or without
-        excited axes."""
+        excited axes.  A pure function of (seed, j)."""
         if j < 0 or not len(self._axes):
             return None
+        b = self.block
+        noise = np.random.default_rng([self.seed, j]).standard_normal((b, 6))[:, self._axes]
+        spec = scipy.fft.rfft(noise, 2 * b, axis=0)
+        spec_r = np.empty_like(spec)
+        return [scipy.fft.irfft(np.multiply(spec, self._H_axes[r], out=spec_r), 2 * b, axis=0) for r in range(3)]
+
+    def _block(self, j: int) -> list[Array] | None:
+        """:meth:`_compute`, kept while its segments are in use."""
         out = self._blocks.get(j)
         if out is None:
-            b = self.block
-            noise = np.random.default_rng([self.seed, j]).standard_normal((b, 6))[:, self._axes]
-            spec = scipy.fft.rfft(noise, 2 * b, axis=0)
-            spec_r = np.empty_like(spec)
-            out = [scipy.fft.irfft(np.multiply(spec, self._H_axes[r], out=spec_r), 2 * b, axis=0) for r in range(3)]
-            self._blocks[j] = out
+            out = self._blocks[j] = self._compute(j)
         return out
 
-    def _load(self, s: int) -> None:
-        """Segment s (samples s block ... (s + 1) block - 1) from blocks s - 1, s and s + 1."""
+    def _fill(self, seg: Array, s: int, block) -> None:
+        """Segment s (samples s block ... (s + 1) block - 1) into ``seg`` from blocks s - 1, s and s + 1."""
         b, h = self.block, self.block // 2
-        for j in [j for j in self._blocks if not s - 1 <= j <= s + 1]:
-            del self._blocks[j]
-        self._s = s
-        prev, cur, nxt = self._block(s - 1), self._block(s), self._block(s + 1)
+        prev, cur, nxt = block(s - 1), block(s), block(s + 1)
         if cur is None:  # nothing excited: the segment stays at rest
             return
         for r in range(3):
-            seg = cur[r][h:h + b].copy()
+            part = cur[r][h:h + b].copy()
             if prev is not None:
-                seg[:h] += prev[r][h + b:]
-            seg[h:] += nxt[r][:h]
-            self._seg[:, r, self._axes] = seg
+                part[:h] += prev[r][h + b:]
+            part[h:] += nxt[r][:h]
+            seg[:, r, self._axes] = part
+
+    def _load(self, s: int) -> None:
+        """Make segment s current: the one :meth:`prefetch` computed, or computed now."""
+        ahead = self._ahead
+        if ahead is not None and ahead[0] == s:
+            self._s, self._seg, self._ahead = s, ahead[1], None
+            return
+        for j in [j for j in self._blocks if not s - 1 <= j <= s + 1]:
+            del self._blocks[j]
+        self._s = s
+        self._fill(self._seg, s, self._block)
+
+    def prefetch(self) -> None:
+        """Compute the segment after the current one now, so that reaching it only swaps it in.
+
+        For a caller that must answer every sample in time (:mod:`avis_mb.io.plant_server`): it calls
+        this from a second thread (numpy's generator and scipy.fft release the GIL), and :meth:`row`
+        then never spends the three filter blocks' FFTs (17 ms at the default block) on a sample.  The
+        rows are the same bits as without it.  Nothing to do before the first :meth:`row` or when the
+        next segment is ready.
+        """
+        s = self._s
+        if s is None or not len(self._axes):
+            return
+        ahead = self._ahead
+        if ahead is not None and ahead[0] == s + 1:
+            return
+        seg = np.zeros_like(self._seg)
+        self._fill(seg, s + 1, self._compute)
+        self._ahead = (s + 1, seg)
 
     def row(self, k: int) -> Array:
         """Pose, velocity and acceleration of sample k.
