@@ -12,8 +12,10 @@ ones 10 s of each scenario's own run.
 
 from __future__ import annotations
 
+import json
 import shutil
 import subprocess
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -167,6 +169,35 @@ def test_the_experiment_plants_controller_in_the_legs_frames(tmp_path):
         assert not np.allclose(c[-1, :6], ctrl.inner.command.base_voltage)
 
 
+def test_the_s_function_block_steps_the_library(short_log, tmp_path):
+    """avis_sfun.c, compiled against a stand-in of Simulink's simstruc.h (tests/c_mock), declares the
+    block's ports, sample time and state, and its outputs are the library's, bit for bit."""
+    config = _config("adaptive")
+    folder = tmp_path / "lib"
+    lib = _library(config, folder)
+    mock = Path(__file__).parent / "c_mock"
+    program = tmp_path / "sfun"
+    cc = shutil.which("cc") or shutil.which("gcc")
+    subprocess.run([cc, "-O2", "-std=c99", "-ffp-contract=off", "-Wall", "-Wextra", "-Werror", f"-I{mock}",
+                    f"-I{folder}", "-o", str(program), str(mock / "sfun_driver.c"), str(folder / "avis_controller.c"),
+                    "-lm"], check=True, capture_output=True, text=True)
+    io = ReplayIO(short_log)
+    log = io.log
+    n = len(log["t"])
+    inputs = np.column_stack([log["t"], log["a_f_meas"], log["a_i_meas"], log["x_m_meas"]])
+    inputs[600, 3] = np.nan  # a bad sample: the block says so and holds its outputs
+    inputs.tofile(tmp_path / "in.bin")
+    done = subprocess.run([str(program), str(tmp_path / "in.bin"), str(tmp_path / "out.bin")], check=True,
+                          capture_output=True, text=True)
+    declared = json.loads(done.stdout)
+    assert declared["inputs"] == [6, 6, 1] and declared["outputs"] == [6, 1, 1] and declared["feedthrough"] == [1] * 3
+    assert declared["sample_time"] == 1.0 / 9000.0 and declared["dwork_bytes"] == declared["state_size"]
+    out = np.fromfile(tmp_path / "out.bin").reshape(n, 8)
+    c = lib.step_many(inputs[:, 1:7], inputs[:, 7:13], inputs[:, 13], inputs[:, 0])
+    assert np.array_equal(out[:, :7], c) and np.any(c != 0.0)
+    assert np.array_equal(out[:, 7] == 0.0, np.arange(n) == 600)
+
+
 def test_a_planted_change_in_the_generated_numbers_is_detected(short_log, tmp_path):
     config = SimulationConfig(scenario="fb+ff-linear")
     tables = generate(config)["avis_controller.c"]
@@ -201,7 +232,7 @@ def test_the_command_writes_a_library_and_refuses_misuse(tmp_path, capsys):
     out = tmp_path / "lib"
     assert main(["export-controller", "--config", str(cfg), "--out", str(out)]) == 0
     assert sorted(p.name for p in out.iterdir()) == ["Makefile", "README.txt", "avis_controller.c", "avis_controller.h",
-                                                   "avis_rt.c"]
+                                                   "avis_rt.c", "avis_sfun.c"]
     assert "avis_step" in (out / "README.txt").read_text()
     capsys.readouterr()
     assert main(["export-controller", "--config", str(cfg), "--out", str(out)]) == 2

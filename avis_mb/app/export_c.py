@@ -83,6 +83,7 @@ C_FLAGS = ("-O2", "-std=c99", "-ffp-contract=off", "-fPIC")
 optimisation (never -ffast-math), so that the C keeps the Python kernels' rounding."""
 LIBRARY = "libavis_controller.so"
 RT_SOURCE = "avis_rt.c"
+SFUN_SOURCE = "avis_sfun.c"
 RT_PROGRAM = "avis-rt"
 _FILES = ("avis_controller.h", "avis_controller.c")
 _FORMS = {None: 0, "linear": 1, "extended": 2, "nonlinear": 3}
@@ -315,6 +316,7 @@ def generate(config: SimulationConfig, controller_params: AvisParameters | None 
     header = fill(_template("avis_controller.h"))
     body = fill(_template("avis_controller.c")).replace("/*@TABLES@*/", text)
     rt = fill(_template(RT_SOURCE))
+    sfun = fill(_template(SFUN_SOURCE))
     flags = " ".join(C_FLAGS)
     makefile = (f"# avis export-controller: {config.scenario} ({source})\n"
                 f"# Keep -ffp-contract=off and never add -ffast-math: the library then computes the Python\n"
@@ -340,6 +342,7 @@ Files
   avis_controller.h   the API and the state struct (fixed-size arrays, no allocation)
   avis_controller.c   the kernels and the generated numbers (digest {digest[:16]})
   {RT_SOURCE}           avis-rt: this controller against a target over the AVIS UDP protocol v1, paced
+  {SFUN_SOURCE}         the controller as a Simulink S-function block (dSPACE, Speedgoat through Simulink Coder)
   Makefile            `make` builds {LIBRARY}, avis_controller.o and {RT_PROGRAM}
 
 Build
@@ -352,20 +355,27 @@ Run against a target (or `avis plant-server`), 5 s at {ctrl.fs_hz:g} Hz, logged
   ./{RT_PROGRAM} --help; ./{RT_PROGRAM} --bench 100000 (the cost of avis_step, no network)
   (or compile avis_controller.c into your real-time model; keep -ffp-contract=off, no -ffast-math)
 
+Simulink (dSPACE MicroLabBox/SCALEXIO, Speedgoat)
+  mex CFLAGS='$CFLAGS -std=c99 -ffp-contract=off' {SFUN_SOURCE} avis_controller.c
+  an S-Function block "avis_sfun" at 1/{ctrl.fs_hz:g} s: inputs floor_acc [6], base_acc [6], stage_position;
+  outputs base_voltage [6], stage_current, good; add avis_controller.c to the block's sources for the
+  target build (Simulink Coder); see the comment at the top of {SFUN_SOURCE}
+
 Use, once per sample at {ctrl.fs_hz:g} Hz
   avis_state s; avis_init(&s);
   avis_measurement m;  /* floor_acc[6], base_acc[6] [m/s^2, rad/s^2], stage_position [m], time [s] */
   avis_command c;      /* base_voltage[6] [V], stage_current [A] */
   avis_step(&s, &m, &c);   /* returns 0 for a bad (NaN/Inf) sample: c is then the previous command */
   avis_parameters(&s, theta, W);   /* stage feedforward theta (3) and base gains on psi W (6 x 22) */
+  avis_adaptation(&s, AVIS_BASE, &status);   /* updates, recoveries, frozen ... of an adaptation */
 
 The measurement is the controller's view after the ADC delay, {frame}; `time` is the sample's
 time, at which the stage reference (jerk square wave) is evaluated with the controller's known
 delays{adapt}.  The per-sample path calls sin and cos (nonlinear and extended forms) and sqrt
 (the base adaptation's switch-on) of libm, and memcpy for the adaptations' checkpoints.
 """
-    return {"avis_controller.h": header, "avis_controller.c": body, RT_SOURCE: rt, "Makefile": makefile,
-            "README.txt": readme}
+    return {"avis_controller.h": header, "avis_controller.c": body, RT_SOURCE: rt, SFUN_SOURCE: sfun,
+            "Makefile": makefile, "README.txt": readme}
 
 
 def export_controller(config_path: str | Path, out_dir: str | Path) -> list[Path]:
