@@ -11,7 +11,11 @@ the controller's cost per sample: ``avis-rt --bench`` (avis_step in a tight C
 loop) against ``AvisController.step`` (median of blocks of 1000 samples, on the
 measurements avis-rt logged).
 
-    python scripts/bench_rt.py [--seconds 5] [--repeats 3] [--scenario fb+ff-linear] [--spin] [--fifo 50]
+``--plant experiment`` serves the experiment-like plant and runs its controller in the legs'
+frames (both runners); ``--scenario adaptive`` adapts from ``adapt_start_s`` (1 s), and the Python
+controller's cost is timed on the log's last samples, where it adapts.
+
+    python scripts/bench_rt.py [--seconds 5] [--repeats 3] [--scenario fb+ff-linear] [--plant ideal] [--spin] [--fifo 50]
 """
 
 from __future__ import annotations
@@ -30,7 +34,7 @@ from pathlib import Path
 import numpy as np
 
 from avis_mb.app.export_c import build_rt, generate, read_rt_log
-from avis_mb.app.scenarios import SimulationConfig, build_controller
+from avis_mb.app.scenarios import SimulationConfig, run_controller
 from avis_mb.io.interface import Measurement
 from avis_mb.io.net_io import NetworkIO, WatchdogTrip
 from avis_mb.io.paced import run_paced
@@ -51,15 +55,15 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
-def python_run(port: int, scenario: str, fs: float, n: int, seed: int, spin: bool) -> dict:
+def python_run(port: int, config: SimulationConfig, fs: float, n: int, seed: int, spin: bool) -> dict:
     """The Python paced runner against the server: rate [Hz], jitter [us], overruns, retries.
 
     Parameters
     ----------
     port : int
         The plant server's UDP port.
-    scenario : str
-        The controller's scenario.
+    config : SimulationConfig
+        The controller's scenario and plant.
     fs : float
         Sample rate [Hz].
     n : int
@@ -75,7 +79,7 @@ def python_run(port: int, scenario: str, fs: float, n: int, seed: int, spin: boo
         ``rate_hz``, ``jitter_us`` (p50, p99, max), ``overruns``, ``retries``, ``samples``, ``fault``.
     """
     io = NetworkIO(port=port, fs_hz=fs, seed=seed, spin=spin)
-    ctrl = build_controller(SimulationConfig(scenario=scenario))
+    ctrl = run_controller(config)
     t0 = time.perf_counter()
     try:
         res = run_paced(io, ctrl, JerkSquareWave(2e-3, ramp_s=0.32), n)
@@ -130,13 +134,13 @@ def c_run(program: Path, port: int, fs: float, n: int, seed: int, spin: bool, fi
     return summary
 
 
-def python_step_cost_us(scenario: str, log: dict, blocks: int = 20, per: int = 1000) -> float:
-    """Median cost of ``AvisController.step`` per sample [us], over blocks of logged measurements.
+def python_step_cost_us(config: SimulationConfig, log: dict, blocks: int = 20, per: int = 1000) -> float:
+    """Median cost of the Python controller's ``step`` per sample [us], over blocks of the log's last measurements.
 
     Parameters
     ----------
-    scenario : str
-        The controller's scenario.
+    config : SimulationConfig
+        The controller's scenario and plant.
     log : dict
         An avis-rt log (:func:`read_rt_log`): its measurements are stepped.
     blocks, per : int
@@ -147,13 +151,18 @@ def python_step_cost_us(scenario: str, log: dict, blocks: int = 20, per: int = 1
     float
         Median over the blocks of the time per sample [us].
     """
-    ctrl, m, r = build_controller(SimulationConfig(scenario=scenario)), Measurement(), np.zeros(4)
+    ctrl, m, r = run_controller(config), Measurement(), np.zeros(4)
     n = log["n_samples"]
+    first = max(n - blocks * per, 0)  # the last samples (an adaptive controller adapts there)
+    for k in range(first):  # the controller's state at the first timed sample
+        m.floor_acc[:], m.base_acc[:] = log["a_f_meas"][k], log["a_i_meas"][k]
+        m.stage_position, m.time, m.sample = float(log["x_m_meas"][k]), float(log["t"][k]), k
+        ctrl.step(m, r)
     cost = []
     for b in range(blocks):
         t0 = time.perf_counter()
         for j in range(per):
-            k = (b * per + j) % n
+            k = first + (b * per + j) % (n - first)
             m.floor_acc[:], m.base_acc[:] = log["a_f_meas"][k], log["a_i_meas"][k]
             m.stage_position, m.time, m.sample = float(log["x_m_meas"][k]), float(log["t"][k]), k
             ctrl.step(m, r)
@@ -161,27 +170,36 @@ def python_step_cost_us(scenario: str, log: dict, blocks: int = 20, per: int = 1
     return 1e6 * float(np.median(cost))
 
 
-def server_priority(priority: int):
-    """A ``preexec_fn`` that puts the child under SCHED_FIFO at ``priority`` (None for 0), with a warning if refused.
+def server_setup(priority: int, cpu: int):
+    """A ``preexec_fn`` that puts the plant server under SCHED_FIFO at ``priority`` and on CPU ``cpu``
+    (None when neither is asked for), with a warning for what is refused.
 
     Parameters
     ----------
     priority : int
         SCHED_FIFO priority, 1-99; 0 for none.
+    cpu : int
+        The CPU to pin it to; -1 for none.
 
     Returns
     -------
     callable or None
         The function, run in the child before it executes.
     """
-    if not priority:
+    if not priority and cpu < 0:
         return None
 
     def apply() -> None:
-        try:
-            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
-        except OSError as exc:
-            os.write(2, f"bench_rt: plant server not under SCHED_FIFO ({exc.strerror})\n".encode())
+        if cpu >= 0:
+            try:
+                os.sched_setaffinity(0, {cpu})
+            except OSError as exc:
+                os.write(2, f"bench_rt: plant server not pinned to CPU {cpu} ({exc.strerror})\n".encode())
+        if priority:
+            try:
+                os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+            except OSError as exc:
+                os.write(2, f"bench_rt: plant server not under SCHED_FIFO ({exc.strerror})\n".encode())
 
     return apply
 
@@ -192,6 +210,8 @@ def main() -> int:
     parser.add_argument("--fs", type=float, default=nominal_fs_hz(), help="sample rate [Hz] (default io.fs_hz)")
     parser.add_argument("--repeats", type=int, default=3, help="pairs of runs (default 3)")
     parser.add_argument("--scenario", default="fb+ff-linear", help="controller (default fb+ff-linear)")
+    parser.add_argument("--plant", default="ideal", choices=("ideal", "experiment"),
+                        help="the served plant; experiment: the controller in the legs' frames (default ideal)")
     parser.add_argument("--spin", action="store_true",
                         help="busy-poll on all sides (the server, NetworkIO and avis-rt; needs idle cores; default off)")
     parser.add_argument("--fifo", type=int, default=0, help="avis-rt --fifo PRIORITY (default none)")
@@ -199,19 +219,23 @@ def main() -> int:
     parser.add_argument("--server-fifo", type=int, default=0,
                         help="run the plant server under SCHED_FIFO at this priority (both runners then meet a "
                              "server that the machine's other work does not preempt; default none)")
+    parser.add_argument("--server-cpu", type=int, default=-1,
+                        help="pin the plant server to this CPU (with --cpu on another: the two never share a core; "
+                             "default none)")
     parser.add_argument("--spin-us", type=float, default=300.0,
                         help="avis-rt --spin-us: clock spin before each sample [us] (default 300, as the Pacer)")
     args = parser.parse_args()
     n = int(round(args.seconds * args.fs))
+    config = SimulationConfig(scenario=args.scenario, plant=args.plant)
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
-        for name, text in generate(SimulationConfig(scenario=args.scenario)).items():
+        for name, text in generate(config).items():
             (tmp / name).write_text(text)
         program = build_rt(tmp)
         port = free_port()
         server = subprocess.Popen([sys.executable, "-m", "avis_mb.app.cli", "plant-server", "--port", str(port),
-                                   *(["--spin"] if args.spin else [])], stdout=subprocess.PIPE, text=True,
-                                  preexec_fn=server_priority(args.server_fifo))
+                                   "--plant", args.plant, *(["--spin"] if args.spin else [])], stdout=subprocess.PIPE, text=True,
+                                  preexec_fn=server_setup(args.server_fifo, args.server_cpu))
         server.stdout.readline()
         runs: dict[str, list[dict]] = {"Python paced runner (NetworkIO)": [], "avis-rt (C)": []}
         try:
@@ -219,7 +243,7 @@ def main() -> int:
                 print(f"pair {rep + 1} of {args.repeats}: {n} samples at {args.fs:g} Hz each, load "
                       f"{os.getloadavg()[0]:.2f}", file=sys.stderr, flush=True)
                 runs["Python paced runner (NetworkIO)"].append(
-                    python_run(port, args.scenario, args.fs, n, rep, args.spin))
+                    python_run(port, config, args.fs, n, rep, args.spin))
                 runs["avis-rt (C)"].append(
                     c_run(program, port, args.fs, n, rep, args.spin, args.fifo, args.cpu, tmp / "rt.bin",
                           args.spin_us))
@@ -229,12 +253,13 @@ def main() -> int:
         finally:
             server.send_signal(signal.SIGTERM)
             server.communicate(timeout=20)
-    py_cost = python_step_cost_us(args.scenario, log)
+    py_cost = python_step_cost_us(config, log)
     notes = {r.get("stderr", "") for r in runs["avis-rt (C)"]} - {""}
-    print(f"\n{args.scenario}, {args.seconds:g} s ({n} samples) at {args.fs:g} Hz against avis plant-server on "
+    print(f"\n{args.scenario} ({args.plant} plant), {args.seconds:g} s ({n} samples) at {args.fs:g} Hz against avis plant-server on "
           f"127.0.0.1{' (all busy-polling)' if args.spin else ''}; avis-rt --spin-us {args.spin_us:g}"
           f"{f' --fifo {args.fifo}' if args.fifo else ''}{f' --cpu {args.cpu}' if args.cpu >= 0 else ''}"
-          f"{f'; plant server SCHED_FIFO {args.server_fifo}' if args.server_fifo else ''}; "
+          f"{f'; plant server SCHED_FIFO {args.server_fifo}' if args.server_fifo else ''}"
+          f"{f'; plant server on CPU {args.server_cpu}' if args.server_cpu >= 0 else ''}; "
           f"{args.repeats} runs each, alternating; load "
           f"average {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores\n")
     print("| runner | achieved rate (best; spread) | start jitter p50 / p99 / max [us] (best run) | "
@@ -254,7 +279,7 @@ def main() -> int:
     print(f"\n| controller cost per sample | {args.scenario} |")
     print("| --- | --- |")
     print(f"| C avis_step (avis-rt --bench, tight loop, median of blocks) | {c_cost:.3f} us |")
-    print(f"| Python AvisController.step (median of blocks of 1000) | {py_cost:.2f} us |")
+    print(f"| Python controller step (median of blocks of 1000, the log's last 20000 samples) | {py_cost:.2f} us |")
     print(f"| ratio | {py_cost / c_cost:.1f} x |")
     for note in sorted(notes):
         print(f"\navis-rt said: {note}")

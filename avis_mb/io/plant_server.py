@@ -108,7 +108,7 @@ class PlantServer:
     def prefetch(self) -> None:
         """The served plant's next noise block and floor segment, computed ahead (:meth:`SimulatedIO.prefetch`).
 
-        :func:`serve` calls it from a second thread every 50 ms, so that no sample's answer waits for
+        :func:`serve` (not spinning) calls it from a second thread every 50 ms, so that no answer waits for
         them; the served values are the same.
         """
         io = self.io
@@ -265,14 +265,17 @@ def serve(params: AvisParameters, host: str = "127.0.0.1", port: int = 7300, flo
     signal.signal(signal.SIGINT, lambda signum, _: stop.append(signum))
     if ready is not None:
         ready(sock.getsockname())
-    # the noise and the floor computed ahead in a second thread; a short GIL switch interval so that it
-    # never holds up an answer for long (numpy's generator and scipy.fft release the GIL while they work)
+    # the noise and the floor computed ahead in a second thread, with a short GIL switch interval so that it
+    # never holds up an answer for long (numpy's generator and scipy.fft release the GIL while they work);
+    # not when spinning: a third busy thread on two cores then stalls a spinner for a time slice (4 ms)
+    # more often than the draws it saves (14-17 answers over 1 ms in 45000 without it, 24-28 with it)
     switch = sys.getswitchinterval()
     sys.setswitchinterval(5e-5)
     gc.freeze()  # what warm-up built is never collected: shorter collections while serving
     halt = threading.Event()
     ahead = threading.Thread(target=_prefetch_loop, args=(server, halt), name="plant-server prefetch", daemon=True)
-    ahead.start()
+    if not spin:
+        ahead.start()
     while not stop:
         try:
             data, src = sock.recvfrom(4096)
@@ -284,7 +287,8 @@ def serve(params: AvisParameters, host: str = "127.0.0.1", port: int = 7300, flo
         if reply is not None:
             sock.sendto(reply, src)
     halt.set()
-    ahead.join(timeout=1.0)
+    if ahead.is_alive():
+        ahead.join(timeout=1.0)
     sys.setswitchinterval(switch)
     sock.close()
     return {**server.counters, "signal": stop[0]}
