@@ -253,12 +253,14 @@ def test_the_command_writes_a_library_and_refuses_misuse(tmp_path, capsys):
     assert not (tmp_path / "a").exists() and not (tmp_path / "b").exists() and not (tmp_path / "c").exists()
 
 
+TEN_SECONDS = [(scenario, "ideal") for scenario in EXPORTED_SCENARIOS] + [("fb+ff-extended", "experiment"),
+                                                                           ("adaptive", "experiment")]
+"""The 10 s replays: every scenario on the ideal plant, the extended form and the adaptation on the experiment plant."""
+
+
 @pytest.mark.slow
-@pytest.mark.parametrize("scenario", EXPORTED_SCENARIOS)
-@pytest.mark.parametrize("plant", ["ideal", "experiment"])
+@pytest.mark.parametrize(("scenario", "plant"), TEN_SECONDS)
 def test_ten_seconds_of_each_scenario_replay_to_the_bit(scenario, plant, tmp_path):
-    if plant == "experiment" and scenario not in ("fb+ff-extended", "adaptive"):
-        pytest.skip("the experiment plant: its extended-form and adaptive controllers")
     config = SimulationConfig(scenario=scenario, duration=10.0, plant=plant)
     simulate(config, tmp_path / "run", progress=False)
     lib = _library(config, tmp_path / "lib")
