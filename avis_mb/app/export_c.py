@@ -1,7 +1,7 @@
 """``avis export-controller``: the configured controller as a self-contained C99 library.
 
 The generator builds the Python controller exactly as a run does
-(:func:`avis_mb.app.scenarios.build_controller` on the run configuration's
+(:func:`avis_mb.app.scenarios.run_controller` on the run configuration's
 :class:`~avis_mb.app.scenarios.SimulationConfig` and controller parameters), reads its numbers
 through its public views (:meth:`controllers.avis_controller.AvisController.block_view`, the
 feedforward's and the reference's public attributes) and writes them as ``static const double``
@@ -13,7 +13,8 @@ base feedforward W psi, the nonlinear form's closed-form subtree dynamics by com
 complex arithmetic written out), the extended form's re-linearisation of W_psi every
 ``relinearize_every`` samples at the base estimate (the same complex-step Jacobian), the stage
 reference at t + lead and t - lag, and the bad-sample rule (a non-finite measurement holds the
-previous command).
+previous command), the adaptations, and the leg frames; ``avis_sfun.c`` wraps the library as a
+Simulink S-function block.
 
 Why a template of our own and not a code generator: the C is a fixed set of kernels whose only
 variable parts are number tables and a handful of sizes and switches; what matters is that each
@@ -40,7 +41,7 @@ function                         does
 :func:`read_rt_log`              an ``avis-rt --log`` file as numpy arrays
 :func:`rt_log_to_runlog`         the same file in the run-log format (``avis rt-log convert``)
 :class:`CController`             the compiled library through :mod:`ctypes`: ``step``, ``reset``,
-                                 ``parameters``
+                                 ``parameters``, ``adaptation``, ``guard_events``
 :func:`add_commands`             the ``avis export-controller`` command
 ================================ ==================================================================
 """
