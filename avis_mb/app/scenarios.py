@@ -43,8 +43,8 @@ from avis_mb.io.runlog import CHANNELS, COMPRESSIONS, RunLog, StorageError, git_
 from avis_mb.io.sim_io import SimulatedIO
 from controllers.tuning import BASE_ADAPTATION, LAW, NOISE_SHAPING, STAGE_ADAPTATION, Tunings
 
-__all__ = ["SCENARIOS", "SimulationConfig", "build_controller", "run_controller", "simulate", "summarize", "ScenarioError",
-           "prepare_run_folder", "write_json_atomic", "RUN_FILES"]
+__all__ = ["SCENARIOS", "SimulationConfig", "build_controller", "run_controller", "simulate", "summarize",
+           "ScenarioError", "prepare_run_folder", "write_json_atomic", "RUN_FILES"]
 
 PLANTS = ("ideal", "experiment")
 """The simulated plants: the controller's own model, or the experiment-like plant of thesis chapter 5."""
