@@ -116,6 +116,9 @@ def test_what_the_compiled_loop_cannot_run_is_named(tmp_path):
 
 def test_a_signal_inside_a_block_stops_the_run_with_consistent_rows(tmp_path):
     cfg = SimulationConfig(scenario="fb+ff-linear", duration=120.0, seed=5)
+    # compiled first: on a fresh cache (a clean checkout) the kernels take seconds, and a signal during the
+    # first sample's compilation stops the run with no sample done
+    simulate(SimulationConfig(scenario="fb+ff-linear", duration=0.05, seed=5), tmp_path / "warm", progress=False)
     timer = threading.Timer(0.6, os.kill, (os.getpid(), signal.SIGINT))
     timer.start()
     try:
