@@ -11,6 +11,10 @@ the controller's cost per sample: ``avis-rt --bench`` (avis_step in a tight C
 loop) against ``AvisController.step`` (median of blocks of 1000 samples, on the
 measurements avis-rt logged).
 
+``--echo`` then runs both again against ``scripts/rt_echo_target.c`` (compiled here), a target that
+answers at once with zero measurements: what the runner and the machine reach without the plant
+server's Python on the other side of the socket.
+
 ``--plant experiment`` serves the experiment-like plant and runs its controller in the legs'
 frames (both runners); ``--scenario adaptive`` adapts from ``adapt_start_s`` (1 s), and the Python
 controller's cost is timed on the log's last samples, where it adapts.
@@ -23,6 +27,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import shutil
 import signal
 import socket
 import subprocess
@@ -204,6 +209,73 @@ def server_setup(priority: int, cpu: int):
     return apply
 
 
+def print_runs(runs: dict[str, list[dict]], fs: float) -> None:
+    """The markdown table of each runner's best run and the spread over its runs.
+
+    Parameters
+    ----------
+    runs : dict of str to list of dict
+        Per runner, the summaries of its runs (:func:`python_run`, :func:`c_run`).
+    fs : float
+        The asked rate [Hz].
+    """
+    print("| runner | achieved rate (best; spread) | start jitter p50 / p99 / max [us] (best run) | "
+          "max jitter spread [us] | overruns (best; spread) | retries | faults |")
+    print("| --- | --- | --- | --- | --- | --- | --- |")
+    for name, rs in runs.items():
+        best = max(rs, key=lambda r: r["rate_hz"])
+        j = best["jitter_us"]
+        rates = [r["rate_hz"] for r in rs]
+        jmax = [r["jitter_us"]["max"] for r in rs]
+        over = [r["overruns"] for r in rs]
+        faults = sum(1 for r in rs if r["fault"])
+        print(f"| {name} | {best['rate_hz']:.1f} Hz ({100 * best['rate_hz'] / fs:.2f} %); "
+              f"{min(rates):.1f}-{max(rates):.1f} | {j['p50']:.1f} / {j['p99']:.1f} / {j['max']:.1f} | "
+              f"{min(jmax):.0f}-{max(jmax):.0f} | {best['overruns']} of {best['samples']}; {min(over)}-{max(over)} | "
+              f"{best['retries']} | {faults} |")
+
+
+def echo_pairs(args: argparse.Namespace, config: SimulationConfig, n: int, tmp: Path,
+               program: Path) -> dict[str, list[dict]]:
+    """Both runners against rt_echo_target.c (compiled into ``tmp``), ``args.repeats`` pairs.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        The options (rate, spin, priorities and CPUs as for the plant server).
+    config : SimulationConfig
+        The controller.
+    n : int
+        Samples per run.
+    tmp : Path
+        Where to compile the target and write avis-rt's log.
+    program : Path
+        The avis-rt executable.
+
+    Returns
+    -------
+    dict of str to list of dict
+        Per runner, the summaries of its runs.
+    """
+    echo = tmp / "rt-echo"
+    subprocess.run([shutil.which("cc") or "gcc", "-O2", "-std=c99", "-o", str(echo),
+                    str(Path(__file__).with_name("rt_echo_target.c"))], check=True)
+    port = free_port()
+    target = subprocess.Popen([str(echo), str(port), "1" if args.spin else "0"], stdout=subprocess.PIPE, text=True,
+                              preexec_fn=server_setup(args.server_fifo, args.server_cpu))
+    target.stdout.readline()
+    runs: dict[str, list[dict]] = {"Python paced runner (NetworkIO)": [], "avis-rt (C)": []}
+    try:
+        for rep in range(args.repeats):
+            runs["Python paced runner (NetworkIO)"].append(python_run(port, config, args.fs, n, rep, args.spin))
+            runs["avis-rt (C)"].append(c_run(program, port, args.fs, n, rep, args.spin, args.fifo, args.cpu,
+                                             tmp / "echo.bin", args.spin_us))
+    finally:
+        target.send_signal(signal.SIGTERM)
+        target.communicate(timeout=20)
+    return runs
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--seconds", type=float, default=5.0, help="length of each run [s] (default 5)")
@@ -222,6 +294,8 @@ def main() -> int:
     parser.add_argument("--server-cpu", type=int, default=-1,
                         help="pin the plant server to this CPU (with --cpu on another: the two never share a core; "
                              "default none)")
+    parser.add_argument("--echo", action="store_true",
+                        help="also run both against rt_echo_target.c, a target that answers at once (default off)")
     parser.add_argument("--spin-us", type=float, default=300.0,
                         help="avis-rt --spin-us: clock spin before each sample [us] (default 300, as the Pacer)")
     args = parser.parse_args()
@@ -253,6 +327,8 @@ def main() -> int:
         finally:
             server.send_signal(signal.SIGTERM)
             server.communicate(timeout=20)
+        if args.echo:  # after the server stopped: a spinning server would take a core from them
+            echo_runs = echo_pairs(args, config, n, tmp, program)
     py_cost = python_step_cost_us(config, log)
     notes = {r.get("stderr", "") for r in runs["avis-rt (C)"]} - {""}
     print(f"\n{args.scenario} ({args.plant} plant), {args.seconds:g} s ({n} samples) at {args.fs:g} Hz against avis plant-server on "
@@ -262,20 +338,11 @@ def main() -> int:
           f"{f'; plant server on CPU {args.server_cpu}' if args.server_cpu >= 0 else ''}; "
           f"{args.repeats} runs each, alternating; load "
           f"average {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores\n")
-    print("| runner | achieved rate (best; spread) | start jitter p50 / p99 / max [us] (best run) | "
-          "max jitter spread [us] | overruns (best; spread) | retries | faults |")
-    print("| --- | --- | --- | --- | --- | --- | --- |")
-    for name, rs in runs.items():
-        best = max(rs, key=lambda r: r["rate_hz"])
-        j = best["jitter_us"]
-        rates = [r["rate_hz"] for r in rs]
-        jmax = [r["jitter_us"]["max"] for r in rs]
-        over = [r["overruns"] for r in rs]
-        faults = sum(1 for r in rs if r["fault"])
-        print(f"| {name} | {best['rate_hz']:.1f} Hz ({100 * best['rate_hz'] / args.fs:.2f} %); "
-              f"{min(rates):.1f}-{max(rates):.1f} | {j['p50']:.1f} / {j['p99']:.1f} / {j['max']:.1f} | "
-              f"{min(jmax):.0f}-{max(jmax):.0f} | {best['overruns']} of {best['samples']}; {min(over)}-{max(over)} | "
-              f"{best['retries']} | {faults} |")
+    print_runs(runs, args.fs)
+    if args.echo:
+        print(f"\nThe same against rt_echo_target.c, a target that answers at once "
+              f"(the runners and the machine alone):\n")
+        print_runs(echo_runs, args.fs)
     print(f"\n| controller cost per sample | {args.scenario} |")
     print("| --- | --- |")
     print(f"| C avis_step (avis-rt --bench, tight loop, median of blocks) | {c_cost:.3f} us |")
