@@ -14,6 +14,7 @@ import shutil
 import socket
 import subprocess
 import threading
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -150,6 +151,30 @@ def test_avis_rt_adapts_on_the_experiment_plant_as_the_python_controller(tmp_pat
                                                 "recoveries": law.recoveries, "events": len(law.events),
                                                 "frozen": law.frozen}
         assert law.updates == 2700 - 450
+
+
+def test_the_echo_target_of_bench_rt_keeps_the_lock_step_rules(avis_rt, tmp_path):
+    """scripts/rt_echo_target.c (bench_rt --echo) answers each command with the next sample's measurement."""
+    program = tmp_path / "rt-echo"
+    source = Path(__file__).parents[1] / "scripts" / "rt_echo_target.c"
+    subprocess.run([shutil.which("cc") or shutil.which("gcc"), "-O2", "-std=c99", "-Wall", "-Wextra", "-Werror", "-o",
+                    str(program), str(source)], check=True, capture_output=True, text=True)
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    target = subprocess.Popen([str(program), str(port)], stdout=subprocess.PIPE, text=True)
+    try:
+        assert target.stdout.readline().startswith("rt-echo on udp://127.0.0.1:")
+        rc, summary, err = _run(avis_rt, "--port", str(port), "--no-pace", "--samples", "900", "--log",
+                                str(tmp_path / "rt.bin"))
+    finally:
+        target.terminate()
+        out, _ = target.communicate(timeout=10)
+    assert rc == 0 and summary["received"] == 900 and not any(summary["rejected"].values()), err
+    assert json.loads(out.strip().splitlines()[-1])["steps"] == 901  # and the zero command at the end
+    rt = read_rt_log(tmp_path / "rt.bin")
+    np.testing.assert_array_equal(rt["t"], np.arange(900) / 9000.0)
+    assert np.all(rt["a_f_meas"] == 0.0)
 
 
 def test_the_watchdog_trips_when_the_target_falls_silent(avis_rt, tmp_path):
