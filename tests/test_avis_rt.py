@@ -88,6 +88,19 @@ def _run(program, *args: str, timeout: float = 20.0) -> tuple[int, dict | None, 
     return done.returncode, json.loads(lines[-1]) if lines else None, done.stderr
 
 
+def _python_replays_the_commands(rt: dict, ctrl) -> None:
+    """A fresh Python controller on avis-rt's logged measurements gives avis-rt's logged commands, to the bit."""
+    m, r, n = Measurement(), np.zeros(4), rt["n_samples"]
+    py = np.empty((n, 7))
+    for k in range(n):
+        m.floor_acc[:], m.base_acc[:] = rt["a_f_meas"][k], rt["a_i_meas"][k]
+        m.stage_position, m.time, m.sample = float(rt["x_m_meas"][k]), float(rt["t"][k]), k
+        cmd = ctrl.step(m, r)
+        py[k, :6], py[k, 6] = cmd.base_voltage, cmd.stage_current
+    c = np.column_stack([rt["u_base"], rt["u_stage"]])
+    assert np.any(c != 0.0) and np.array_equal(c, py)
+
+
 def test_avis_rt_computes_the_python_controllers_commands_against_the_plant_server(avis_rt, tmp_path):
     log = tmp_path / "rt.bin"
     with _Server() as server:
@@ -102,15 +115,7 @@ def test_avis_rt_computes_the_python_controllers_commands_against_the_plant_serv
     assert server.plant.counters["steps"] == 2701 and server.plant.counters["starts"] == 1
     rt = read_rt_log(log)
     assert rt["n_samples"] == 2700 and rt["fs_hz"] == 9000.0
-    ctrl, m, r = build_controller(SimulationConfig(scenario=SCENARIO)), Measurement(), np.zeros(4)
-    py = np.empty((2700, 7))
-    for k in range(2700):
-        m.floor_acc[:], m.base_acc[:] = rt["a_f_meas"][k], rt["a_i_meas"][k]
-        m.stage_position, m.time, m.sample = float(rt["x_m_meas"][k]), float(rt["t"][k]), k
-        cmd = ctrl.step(m, r)
-        py[k, :6], py[k, 6] = cmd.base_voltage, cmd.stage_current
-    c = np.column_stack([rt["u_base"], rt["u_stage"]])
-    assert np.any(c != 0.0) and np.array_equal(c, py)
+    _python_replays_the_commands(rt, build_controller(SimulationConfig(scenario=SCENARIO)))
     np.testing.assert_array_equal(rt["t"], np.arange(2700) / 9000.0)  # the server's sample times
     out = tmp_path / "run.h5"
     assert main(["rt-log", "convert", str(log), "--out", str(out)]) == 0
@@ -136,15 +141,8 @@ def test_avis_rt_adapts_on_the_experiment_plant_as_the_python_controller(tmp_pat
                                 str(log))
     assert rc == 0 and summary["status"] == 0, err
     rt = read_rt_log(log)
-    ctrl, m, r = run_controller(config), Measurement(), np.zeros(4)
-    py = np.empty((2700, 7))
-    for k in range(2700):
-        m.floor_acc[:], m.base_acc[:] = rt["a_f_meas"][k], rt["a_i_meas"][k]
-        m.stage_position, m.time, m.sample = float(rt["x_m_meas"][k]), float(rt["t"][k]), k
-        cmd = ctrl.step(m, r)
-        py[k, :6], py[k, 6] = cmd.base_voltage, cmd.stage_current
-    c = np.column_stack([rt["u_base"], rt["u_stage"]])
-    assert np.any(c != 0.0) and np.array_equal(c, py)
+    ctrl = run_controller(config)
+    _python_replays_the_commands(rt, ctrl)
     for which in ("stage", "base"):
         law = getattr(ctrl, f"{which}_adaptation").law
         assert summary["adaptation"][which] == {"updates": law.updates, "skipped": law.skipped,
