@@ -116,16 +116,30 @@ def test_what_the_compiled_loop_cannot_run_is_named(tmp_path):
 
 def test_a_signal_inside_a_block_stops_the_run_with_consistent_rows(tmp_path):
     cfg = SimulationConfig(scenario="fb+ff-linear", duration=120.0, seed=5)
-    # compiled first: on a fresh cache (a clean checkout) the kernels take seconds, and a signal during the
-    # first sample's compilation stops the run with no sample done
+    # compiled first: on a fresh cache (a clean checkout) the kernels take seconds
     simulate(SimulationConfig(scenario="fb+ff-linear", duration=0.05, seed=5), tmp_path / "warm", progress=False)
-    timer = threading.Timer(0.6, os.kill, (os.getpid(), signal.SIGINT))
+    started = tmp_path / "cut" / "run.h5"
+
+    over = threading.Event()
+
+    def interrupt() -> None:  # 0.5 s after the run's log exists (its set-up done, on a machine of any speed)
+        while not started.exists() and not over.wait(0.01):
+            pass
+        if not over.wait(0.5):
+            os.kill(os.getpid(), signal.SIGINT)
+
+    # Ctrl-C's own handler, whatever this process inherited: started in the background by a
+    # non-interactive shell (as `./.ci/run &`), a process begins with SIGINT ignored
+    before = signal.signal(signal.SIGINT, signal.default_int_handler)
+    timer = threading.Thread(target=interrupt, daemon=True)
     timer.start()
     try:
         s = simulate(cfg, tmp_path / "cut", progress=False)
     finally:
-        timer.cancel()
-    assert s["interrupted"] and 0 < s["samples"] < 120 * 9000
+        over.set()
+        timer.join(timeout=5)
+        signal.signal(signal.SIGINT, before)
+    assert s["interrupted"] and 0 < s["samples"] < 120 * 9000, (s["interrupted"], s["samples"], s["loop"])
     log = read_log(tmp_path / "cut" / "run.h5")
     n = s["samples"]
     assert log["attrs"]["samples_run"] == n and log["t"].shape[0] == n
