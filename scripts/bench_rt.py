@@ -139,7 +139,7 @@ def c_run(program: Path, port: int, fs: float, n: int, seed: int, spin: bool, fi
     return summary
 
 
-def python_step_cost_us(config: SimulationConfig, log: dict, blocks: int = 20, per: int = 1000) -> float:
+def python_step_cost_us(config: SimulationConfig, log: dict, blocks: int = 20, per: int = 1000) -> tuple[float, int]:
     """Median cost of the Python controller's ``step`` per sample [us], over blocks of the log's last measurements.
 
     Parameters
@@ -155,6 +155,8 @@ def python_step_cost_us(config: SimulationConfig, log: dict, blocks: int = 20, p
     -------
     float
         Median over the blocks of the time per sample [us].
+    int
+        The log's samples they were timed on (the last ``blocks * per``, or all of a shorter log).
     """
     ctrl, m, r = run_controller(config), Measurement(), np.zeros(4)
     n = log["n_samples"]
@@ -172,7 +174,7 @@ def python_step_cost_us(config: SimulationConfig, log: dict, blocks: int = 20, p
             m.stage_position, m.time, m.sample = float(log["x_m_meas"][k]), float(log["t"][k]), k
             ctrl.step(m, r)
         cost.append((time.perf_counter() - t0) / per)
-    return 1e6 * float(np.median(cost))
+    return 1e6 * float(np.median(cost)), n - first
 
 
 def server_setup(priority: int, cpu: int):
@@ -261,7 +263,8 @@ def echo_pairs(args: argparse.Namespace, config: SimulationConfig, n: int, tmp: 
     subprocess.run([shutil.which("cc") or "gcc", "-O2", "-std=c99", "-o", str(echo),
                     str(Path(__file__).with_name("rt_echo_target.c"))], check=True)
     port = free_port()
-    target = subprocess.Popen([str(echo), str(port), "1" if args.spin else "0"], stdout=subprocess.PIPE, text=True,
+    target = subprocess.Popen([str(echo), str(port), "1" if args.spin else "0", repr(args.fs)], stdout=subprocess.PIPE,
+                              text=True,
                               preexec_fn=server_setup(args.server_fifo, args.server_cpu))
     target.stdout.readline()
     runs: dict[str, list[dict]] = {"Python paced runner (NetworkIO)": [], "avis-rt (C)": []}
@@ -329,7 +332,7 @@ def main() -> int:
             server.communicate(timeout=20)
         if args.echo:  # after the server stopped: a spinning server would take a core from them
             echo_runs = echo_pairs(args, config, n, tmp, program)
-    py_cost = python_step_cost_us(config, log)
+    py_cost, timed_on = python_step_cost_us(config, log)
     notes = {r.get("stderr", "") for r in runs["avis-rt (C)"]} - {""}
     print(f"\n{args.scenario} ({args.plant} plant), {args.seconds:g} s ({n} samples) at {args.fs:g} Hz against avis plant-server on "
           f"127.0.0.1{' (all busy-polling)' if args.spin else ''}; avis-rt --spin-us {args.spin_us:g}"
@@ -346,7 +349,7 @@ def main() -> int:
     print(f"\n| controller cost per sample | {args.scenario} |")
     print("| --- | --- |")
     print(f"| C avis_step (avis-rt --bench, tight loop, median of blocks) | {c_cost:.3f} us |")
-    print(f"| Python controller step (median of blocks of 1000, the log's last 20000 samples) | {py_cost:.2f} us |")
+    print(f"| Python controller step (median of blocks of 1000, the log's last {timed_on} samples) | {py_cost:.2f} us |")
     print(f"| ratio | {py_cost / c_cost:.1f} x |")
     for note in sorted(notes):
         print(f"\navis-rt said: {note}")

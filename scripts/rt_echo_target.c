@@ -6,9 +6,10 @@
  * k / 9000 s.  Against it a runner's rate, jitter and overruns are those of the runner and the machine
  * alone, without the plant server's Python on the other side of the socket.
  *
- *   cc -O2 -std=c99 -o rt-echo rt_echo_target.c && ./rt-echo PORT [spin]
+ *   cc -O2 -std=c99 -o rt-echo rt_echo_target.c && ./rt-echo PORT [SPIN [FS]]
  *
- * spin (1): poll the socket without blocking.  Stops on SIGTERM or SIGINT.
+ * SPIN 1: poll the socket without blocking.  A datagram of another protocol version, of a payload length
+ * that does not fit its type, or with a wrong checksum gets no answer.  Stops on SIGTERM or SIGINT.
  */
 #define _POSIX_C_SOURCE 200809L
 #include <arpa/inet.h>
@@ -59,11 +60,17 @@ int main(int argc, char **argv)
     unsigned char in[2048], out[HEADER + 8 * 14 + 4];
     long expected = -1, steps = 0;
     int sock, spin, i, j;
+    double fs;
     if (argc < 2) {
-        fprintf(stderr, "usage: %s PORT [spin]\n", argv[0]);
+        fprintf(stderr, "usage: %s PORT [SPIN [FS]]\n", argv[0]);
         return 2;
     }
     spin = argc > 2 && atoi(argv[2]);
+    fs = argc > 3 ? atof(argv[3]) : 9000.0;
+    if (!(fs > 0)) {
+        fprintf(stderr, "rt-echo: FS %s is not a rate > 0 [Hz]\n", argv[3]);
+        return 2;
+    }
     for (i = 0; i < 256; i++) {
         uint32_t c = (uint32_t)i;
         for (j = 0; j < 8; j++)
@@ -96,10 +103,12 @@ int main(int argc, char **argv)
         unsigned kind;
         long seq;
         double t;
-        if (n < HEADER + 4 || memcmp(in, "AVIS", 4) != 0 ||
-            get(in + n - 4, 4) != crc32_of(in, (size_t)n - 4))
+        if (n < HEADER + 4 || memcmp(in, "AVIS", 4) != 0 || get(in + 4, 2) != 1 ||
+            (long)get(in + 20, 2) != n - HEADER - 4 || get(in + n - 4, 4) != crc32_of(in, (size_t)n - 4))
             continue;
         kind = (unsigned)get(in + 6, 2);
+        if ((kind == COMMAND && n != HEADER + 8 * 7 + 4) || (kind == START && n != HEADER + 8 + 4))
+            continue;
         seq = (long)get(in + 8, 4);
         if (kind == START)
             expected = 0;
@@ -108,7 +117,7 @@ int main(int argc, char **argv)
             steps++;
         } else if (!(kind == COMMAND && seq == expected - 1))
             continue;  /* not the expected sample nor a repeat: no answer */
-        t = (double)expected / 9000.0;
+        t = (double)expected / fs;
         put(out + 8, (uint64_t)expected & 0xFFFFFFFFu, 4);
         memcpy(out + HEADER + 8 * 13, &t, 8);  /* little-endian hosts (x86, ARM) */
         put(out + HEADER + 8 * 14, crc32_of(out, HEADER + 8 * 14), 4);

@@ -155,6 +155,21 @@ def test_the_c_adaptation_guard_recovers_and_holds_as_the_python_one(short_log, 
     assert np.array_equal(lib.parameters()[1], ctrl.base_adaptation.W)
 
 
+def test_parameters_set_in_the_library_are_what_its_adaptations_go_on_from(short_log, tmp_path):
+    """avis_set_parameters before the first sample: both laws trip (a divergence ratio of 1e-6) and hold their
+    checkpoint of update 0, which is the set parameters, not the exported ones."""
+    config = _config("adaptive", tuning={"guards.checkpoint_s": 0.02, "guards.divergence_ratio": 1e-6})
+    lib = _library(config, tmp_path / "lib")
+    theta0, W0 = lib.parameters()
+    lib.set_parameters(1.5 * theta0, 1.5 * W0)
+    log = ReplayIO(short_log).log
+    lib.step_many(log["a_f_meas"], log["a_i_meas"], log["x_m_meas"], log["t"])
+    assert all(lib.adaptation(which)["frozen"] for which in ("stage", "base"))
+    theta, W = lib.parameters()
+    assert np.array_equal(theta, 1.5 * theta0)
+    np.testing.assert_allclose(W, 1.5 * W0, rtol=1e-15, atol=0.0)  # W / scale * scale, as the law holds it
+
+
 def test_the_experiment_plants_controller_in_the_legs_frames(tmp_path):
     """The experiment plant's controller (LegFrames, the identified-path voltage map) from its own log."""
     simulate(SimulationConfig(scenario="fb", duration=0.1, plant="experiment"), tmp_path / "run", progress=False)
@@ -191,7 +206,8 @@ def test_the_s_function_block_steps_the_library(short_log, tmp_path):
                           capture_output=True, text=True)
     declared = json.loads(done.stdout)
     assert declared["inputs"] == [6, 6, 1] and declared["outputs"] == [6, 1, 1] and declared["feedthrough"] == [1] * 3
-    assert declared["sample_time"] == 1.0 / 9000.0 and declared["dwork_bytes"] == declared["state_size"]
+    assert declared["sample_time"] == 1.0 / 9000.0 and declared["dwork_double"]
+    assert 0 <= 8 * declared["dwork_width"] - declared["state_size"] < 8  # the state, in whole doubles
     out = np.fromfile(tmp_path / "out.bin").reshape(n, 8)
     c = lib.step_many(inputs[:, 1:7], inputs[:, 7:13], inputs[:, 13], inputs[:, 0])
     assert np.array_equal(out[:, :7], c) and np.any(c != 0.0)

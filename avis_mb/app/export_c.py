@@ -130,8 +130,11 @@ def _check_config(config: SimulationConfig, source: str) -> None:
         raise ConfigError(f"{source}: [adaptation] form = '{config.adapt_form}': the C library adapts the linear "
                           f"base gains W only, not the {config.adapt_form} form's parameters")
     if config.scenario == "adaptive" and config.adapt_law not in EXPORTED_LAWS:
-        raise ConfigError(f"{source}: [adaptation] law = '{config.adapt_law}': the C library holds the Kalman "
-                          f"laws {', '.join(EXPORTED_LAWS)} (block form), not '{config.adapt_law}'")
+        from controllers.adaptation import LAWS
+
+        what = "is not exported to C" if config.adapt_law in LAWS else f"is not a law ({', '.join(LAWS)})"
+        raise ConfigError(f"{source}: [adaptation] law = '{config.adapt_law}' {what}; the C library holds the "
+                          f"block Kalman laws {', '.join(EXPORTED_LAWS)}")
 
 
 def _law_tables(prefix: str, law: Any) -> tuple[list[str], dict[str, int]]:
@@ -230,13 +233,14 @@ def generate(config: SimulationConfig, controller_params: AvisParameters | None 
     Returns
     -------
     dict
-        ``avis_controller.h``, ``avis_controller.c``, ``Makefile``, ``README.txt``.
+        ``avis_controller.h``, ``avis_controller.c``, ``avis_rt.c``, ``avis_sfun.c``, ``Makefile``,
+        ``README.txt``.
 
     Raises
     ------
     ConfigError
-        A scenario or plant the C library does not hold (``adaptive``, the experiment plant), or a
-        non-finite number in the controller.
+        A configuration the C library does not hold (the FeLMS law, form adaptation), or a non-finite
+        number in the controller.
     """
     _check_config(config, source)
     outer = run_controller(config, controller_params)
@@ -647,6 +651,8 @@ class CController:
         lib.avis_bad_samples.restype = ctypes.c_long
         lib.avis_scenario.restype = ctypes.c_char_p
         lib.avis_digest.restype = ctypes.c_char_p
+        lib.avis_guard_event.argtypes = (ctypes.c_void_p, ctypes.c_int, ctypes.c_long, ctypes.c_void_p)
+        lib.avis_adaptation.argtypes = (ctypes.c_void_p, ctypes.c_int, ctypes.c_void_p)
         self._lib = lib
         self._state = ctypes.create_string_buffer(int(lib.avis_state_size()))
         self._m, self._c = _Measurement(), _Command()
@@ -717,6 +723,20 @@ class CController:
         theta, W = (ctypes.c_double * 3)(), (ctypes.c_double * 132)()
         self._lib.avis_parameters(self._state, theta, W)
         return np.array(theta[:]), np.array(W[:]).reshape(6, 22)
+
+    def set_parameters(self, theta: np.ndarray | None = None, W: np.ndarray | None = None) -> None:
+        """Replace the parameters in use (``avis_set_parameters``; an adaptation goes on from them).
+
+        Parameters
+        ----------
+        theta : ndarray, shape (3,), optional
+            Stage feedforward [A s^2/m, A s/m, A/m].
+        W : ndarray, shape (6, 22), optional
+            Base gains on psi [V per unit].
+        """
+        t = None if theta is None else (ctypes.c_double * 3)(*np.asarray(theta, dtype=float).ravel())
+        w = None if W is None else (ctypes.c_double * 132)(*np.asarray(W, dtype=float).ravel())
+        self._lib.avis_set_parameters(self._state, t, w)
 
     def adaptation(self, which: str) -> dict[str, Any] | None:
         """An adaptation's counters (``avis_adaptation``), or None if the library has none.

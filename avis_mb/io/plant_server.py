@@ -206,12 +206,20 @@ class PlantServer:
 
 
 def _prefetch_loop(server: PlantServer, halt: threading.Event) -> None:
-    """Every 50 ms until ``halt``: :meth:`PlantServer.prefetch`, at the lowest priority (nice 19, where
-    allowed), so that it takes the cores' idle time and preempts neither the server nor its client."""
-    try:
-        os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), 19)
-    except (OSError, AttributeError):
-        pass
+    """Every 50 ms until ``halt``: :meth:`PlantServer.prefetch`, as an ordinary thread at nice 19, so that it
+    takes the cores' idle time and preempts neither the server nor its client.
+
+    A thread inherits its process's policy: under ``SCHED_FIFO`` (``bench_rt.py --server-fifo``) its FFTs
+    would run at real-time priority and hold up the server's answers, so it goes back to ``SCHED_OTHER``.
+    Not ``SCHED_IDLE``: starved while it holds the GIL, it would stall the server's thread waiting for it.
+    """
+    tid = threading.get_native_id()
+    for lower in (lambda: os.sched_setscheduler(tid, os.SCHED_OTHER, os.sched_param(0)),
+                  lambda: os.setpriority(os.PRIO_PROCESS, tid, 19)):
+        try:
+            lower()
+        except (OSError, AttributeError):
+            pass
     while not halt.wait(0.05):
         server.prefetch()
 
@@ -274,23 +282,26 @@ def serve(params: AvisParameters, host: str = "127.0.0.1", port: int = 7300, flo
     gc.freeze()  # what warm-up built is never collected: shorter collections while serving
     halt = threading.Event()
     ahead = threading.Thread(target=_prefetch_loop, args=(server, halt), name="plant-server prefetch", daemon=True)
-    if not spin:
-        ahead.start()
-    while not stop:
-        try:
-            data, src = sock.recvfrom(4096)
-        except (socket.timeout, BlockingIOError):
-            continue
-        except OSError:
-            continue
-        reply = server.handle(data)
-        if reply is not None:
-            sock.sendto(reply, src)
-    halt.set()
-    if ahead.is_alive():
-        ahead.join(timeout=1.0)
-    sys.setswitchinterval(switch)
-    sock.close()
+    try:
+        if not spin:
+            ahead.start()
+        while not stop:
+            try:
+                data, src = sock.recvfrom(4096)
+            except (socket.timeout, BlockingIOError):
+                continue
+            except OSError:
+                continue
+            reply = server.handle(data)
+            if reply is not None:
+                sock.sendto(reply, src)
+    finally:
+        halt.set()
+        if ahead.is_alive():
+            ahead.join(timeout=1.0)
+        sys.setswitchinterval(switch)
+        gc.unfreeze()
+        sock.close()
     return {**server.counters, "signal": stop[0]}
 
 

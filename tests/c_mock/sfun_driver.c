@@ -15,7 +15,7 @@ int main(int argc, char **argv)
         return 2;
     mdlInitializeSizes(&S);
     mdlInitializeSampleTimes(&S);
-    S.dwork = malloc((size_t)S.dwork_width);
+    S.dwork = malloc((size_t)S.dwork_width * (S.dwork_type == SS_DOUBLE ? sizeof(double) : 1));
     for (i = 0; i < 3; i++) {
         S.in[i] = u[i];
         S.out[i] = y[i];
@@ -35,9 +35,9 @@ int main(int argc, char **argv)
     }
     mdlTerminate(&S);
     printf("{\"inputs\": [%d, %d, %d], \"outputs\": [%d, %d, %d], \"feedthrough\": [%d, %d, %d], "
-           "\"sample_time\": %.17g, \"dwork_bytes\": %d, \"dwork_type\": %d, \"state_size\": %lu}\n",
+           "\"sample_time\": %.17g, \"dwork_width\": %d, \"dwork_double\": %d, \"state_size\": %lu}\n",
            S.in_width[0], S.in_width[1], S.in_width[2], S.out_width[0], S.out_width[1], S.out_width[2],
-           S.feedthrough[0], S.feedthrough[1], S.feedthrough[2], S.sample_time, S.dwork_width, S.dwork_type,
+           S.feedthrough[0], S.feedthrough[1], S.feedthrough[2], S.sample_time, S.dwork_width, S.dwork_type == SS_DOUBLE,
            avis_state_size());
     fclose(fi);
     fclose(fo);

@@ -5,7 +5,7 @@
 #define AVIS_MOCK_SIMSTRUC_H
 typedef double real_T;
 typedef int int_T;
-#define SS_UINT8 3
+#define SS_DOUBLE 0
 #define SS_OPTION_EXCEPTION_FREE_CODE 1
 typedef struct SimStruct {
     int n_params, n_in, n_out, n_st, n_dwork, dwork_width, dwork_type, options;

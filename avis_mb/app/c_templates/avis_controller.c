@@ -454,8 +454,8 @@ typedef struct {
 } law_ref;
 
 /* controllers._kernels.fekf_block_update: returns the worst e_i^2 / s_i (NaN: input not finite, nothing
-   touched) and the number clipped in *clipped (-1: W not finite).  The Python kernel is compiled with
-   reassociation (vectorised sums), so the two agree to rounding, not to the bit. */
+   touched) and the number clipped in *clipped (-1: W not finite).  Every sum in the order of the Python
+   kernel (compiled without reassociation), so the two agree to the bit. */
 static double fekf_block_update(const law_const *c, double *S, const double *phi, const double *e, int *clipped)
 {
     const int m = c->m, p = c->p;
@@ -684,6 +684,21 @@ static void law_update(const law_const *c, law_ref *l, long sample, const double
 static void guard_reset(avis_guard *g)
 {
     memset(g, 0, sizeof *g);
+}
+
+/* After the caller replaced the law's W (avis_set_parameters): the law goes on from it.  It becomes the
+   only checkpoint, the parameters before an alarm and the drift's mean; an alarm under way is dropped
+   (a held law keeps holding, now the new parameters). */
+static void law_restart(const law_const *c, law_ref *l)
+{
+    const int mp = c->m * c->p;
+    memcpy(l->w_good, l->S + c->o_w, sizeof(double) * mp);
+    memcpy(l->S + c->o_wb, l->S + c->o_w, sizeof(double) * mp);
+    memcpy(l->S + c->o_wp, l->S + c->o_w, sizeof(double) * mp);
+    l->g->alarm = 0.0;
+    l->g->strikes = 0;
+    l->g->at_bound = 0.0;
+    law_checkpoint(c, l);
 }
 #endif
 
@@ -1082,21 +1097,32 @@ void avis_parameters(const avis_state *s, double *theta, double *W)
 void avis_set_parameters(avis_state *s, const double *theta, const double *W)
 {
     int i, j;
-    if (theta)
-        for (i = 0; i < 3; i++) {
+    if (theta) {
+        for (i = 0; i < 3; i++)
             s->theta[i] = theta[i];
 #if AVIS_STAGE_ADAPT
-            s->s_law[STAGE_LAW.o_w + i] = theta[i];  /* the law adapts on from there */
-#endif
+        {
+            law_ref l = stage_law(s);
+            for (i = 0; i < 3; i++)
+                s->s_law[STAGE_LAW.o_w + i] = theta[i];
+            law_restart(&STAGE_LAW, &l);
         }
-    if (W)
+#endif
+    }
+    if (W) {
         for (i = 0; i < 6; i++)
-            for (j = 0; j < 22; j++) {
+            for (j = 0; j < 22; j++)
                 s->W[i][j] = W[i * 22 + j];
 #if AVIS_BASE_ADAPT
-                s->b_law[BASE_LAW.o_w + i * 22 + j] = W[i * 22 + j] / AVIS_B_SCALE[j];
+        {
+            law_ref l = base_law(s);
+            for (i = 0; i < 6; i++)
+                for (j = 0; j < 22; j++)
+                    s->b_law[BASE_LAW.o_w + i * 22 + j] = W[i * 22 + j] / AVIS_B_SCALE[j];
+            law_restart(&BASE_LAW, &l);
+        }
 #endif
-            }
+    }
 }
 
 /* the guard of an adaptation, or NULL */

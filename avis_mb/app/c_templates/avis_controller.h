@@ -169,7 +169,8 @@ int avis_step(avis_state *s, const avis_measurement *m, avis_command *c);
    either pointer may be NULL. */
 void avis_parameters(const avis_state *s, double *theta, double *W);
 /* Replace them (e.g. adapted offline); either pointer may be NULL.  The extended form overwrites W at
-   its next re-linearisation; an adaptation adapts on from them. */
+   its next re-linearisation.  An adaptation goes on from them: they become its only checkpoint (what a
+   recovery restores) and its drift's mean, and an alarm under way is dropped; a held law holds them. */
 void avis_set_parameters(avis_state *s, const double *theta, const double *W);
 /* The state of an adaptation (which: AVIS_STAGE, AVIS_BASE); returns 0 if the library has none. */
 int avis_adaptation(const avis_state *s, int which, avis_adaptation_status *status);

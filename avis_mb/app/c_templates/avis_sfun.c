@@ -19,7 +19,7 @@
  *   output 3 good            1, or 0 for a sample with a non-finite input (the commands then held)
  * The stage reference is evaluated at the block's time (ssGetT): start the model at t = 0 with the
  * stage at its reference start.  The state (avis_state, no pointers) is the block's one DWork vector
- * of bytes; the model's initialisation calls avis_init.  The whole sample, state update included,
+ * of doubles (for its alignment); the model's initialisation calls avis_init.  The whole sample, state update included,
  * runs in mdlOutputs, as a discrete controller with direct feedthrough must.
  */
 #define S_FUNCTION_NAME avis_sfun
@@ -52,8 +52,9 @@ static void mdlInitializeSizes(SimStruct *S)
     ssSetOutputPortWidth(S, 2, 1);
     ssSetNumSampleTimes(S, 1);
     ssSetNumDWork(S, 1);
-    ssSetDWorkWidth(S, 0, (int_T)sizeof(avis_state));
-    ssSetDWorkDataType(S, 0, SS_UINT8);
+    /* doubles, not bytes: Simulink Coder aligns a DWork to its element type, and avis_state holds doubles */
+    ssSetDWorkWidth(S, 0, (int_T)((sizeof(avis_state) + sizeof(real_T) - 1) / sizeof(real_T)));
+    ssSetDWorkDataType(S, 0, SS_DOUBLE);
     ssSetOptions(S, SS_OPTION_EXCEPTION_FREE_CODE);
 }
 
