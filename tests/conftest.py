@@ -1,6 +1,13 @@
 """Shared fixtures: the default model and its parameter set."""
 
-import numpy as np
+import sys
+
+# Keep the compiled test modules (pytest's assertion rewriting, 4-5 s per worker) and the package's
+# bytecode between runs even where the environment sets PYTHONDONTWRITEBYTECODE: the caches sit in the
+# git-ignored __pycache__ folders and are rebuilt whenever a source changes.
+sys.dont_write_bytecode = False
+
+import numpy as np  # noqa: E402
 import pytest
 
 from avis_mb import AvisModel, nominal_parameters

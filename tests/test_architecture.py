@@ -19,6 +19,7 @@ No module imports another package's private module (``controllers._kernels``) or
 from __future__ import annotations
 
 import ast
+import functools
 import shutil
 from pathlib import Path
 
@@ -63,6 +64,12 @@ def _is_module(name: str, root: Path) -> bool:
     return base.with_suffix(".py").is_file() or (base / "__init__.py").is_file()
 
 
+@functools.lru_cache(maxsize=None)
+def _nodes(text: str, kinds: tuple[type, ...]) -> tuple[ast.AST, ...]:
+    """The nodes of these kinds in a source text, parsed once per text (the planted copies share the rest)."""
+    return tuple(node for node in ast.walk(ast.parse(text)) if isinstance(node, kinds))
+
+
 def imports_of(path: Path, root: Path) -> list[tuple[int, str, str | None]]:
     """(line, imported module, imported name or None) of every import in a file, ours only.
 
@@ -72,7 +79,7 @@ def imports_of(path: Path, root: Path) -> list[tuple[int, str, str | None]]:
     module = module_name(path, root)
     package = module if path.name == "__init__.py" else module.rpartition(".")[0]
     out = []
-    for node in ast.walk(ast.parse(path.read_text(), str(path))):
+    for node in _nodes(path.read_text(), (ast.Import, ast.ImportFrom)):
         if isinstance(node, ast.Import):
             out += [(node.lineno, a.name, None) for a in node.names]
         elif isinstance(node, ast.ImportFrom):
@@ -154,7 +161,7 @@ def private_reaches(root: Path) -> list[str]:
         for path in (root / pkg).rglob("*.py"):
             if "__pycache__" in path.parts:
                 continue
-            for node in ast.walk(ast.parse(path.read_text(), str(path))):
+            for node in _nodes(path.read_text(), (ast.Attribute,)):
                 if (isinstance(node, ast.Attribute) and node.attr.startswith("_") and not node.attr.startswith("__")
                         and not (isinstance(node.value, ast.Name) and node.value.id in ("self", "cls"))):
                     found.append(f"{path.relative_to(root)}:{node.lineno}: {ast.unparse(node)}")

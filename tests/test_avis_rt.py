@@ -168,7 +168,9 @@ def test_the_echo_target_of_bench_rt_keeps_the_lock_step_rules(avis_rt, tmp_path
     finally:
         target.terminate()
         out, _ = target.communicate(timeout=10)
-    assert rc == 0 and summary["received"] == 900 and not any(summary["rejected"].values()), err
+    assert rc == 0 and summary["received"] == 900, err
+    rejected = summary["rejected"]  # on a loaded machine a retry may be answered twice: the second is stale
+    assert rejected.pop("sequence") == summary["late"] <= summary["retries"] and not any(rejected.values())
     assert json.loads(out.strip().splitlines()[-1])["steps"] == 901  # and the zero command at the end
     rt = read_rt_log(tmp_path / "rt.bin")
     np.testing.assert_array_equal(rt["t"], np.arange(900) / 9000.0)

@@ -156,7 +156,8 @@ def _form_adapted(tmp_path, form):
     """Half a second of adaptation from 10 %: the stage mass and the six suspension stiffnesses reach the truth;
     the summary gives each parameter with its one-sigma uncertainty and marks those the excitation does not
     reach: the stage's rotational inertias (the stage only translates), not its mass or the stiffnesses."""
-    summary = simulate(SimulationConfig(scenario="adaptive", duration=1.5, adapt_form=form), tmp_path, progress=False)
+    summary = simulate(SimulationConfig(scenario="adaptive", duration=1.5, adapt_form=form), tmp_path, progress=False,
+                       figures=False)
     ratio = summary["base_theta_over_true"]
     assert not summary["base_adaptation_frozen"]
     weak = set(summary["base_weakly_excited_parameters"])
@@ -209,7 +210,7 @@ def test_the_step_cap_keeps_the_switch_on_of_seed_29_within_half_the_actuator_li
     for name, tuning in (("neither", {"base_adaptation.p0_voltage_rel": 0.0, "base_adaptation.step_max": 1.0}),
                          ("default", {})):
         cfg = SimulationConfig(scenario="adaptive", duration=1.15, seed=29, tuning=tuning)
-        summary = simulate(cfg, tmp_path / name, progress=False)
+        summary = simulate(cfg, tmp_path / name, progress=False, figures=False)
         log = read_log(tmp_path / name / "run.h5")
         limit = log["attrs"]["parameters"]["vcm"]["voltage_limit"]
         after = log["t"] >= cfg.adapt_start_s

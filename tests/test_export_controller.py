@@ -116,7 +116,20 @@ def _same_adaptation(lib: CController, ctrl, fs_hz: float = 9000.0) -> None:
             assert py_event["action"].startswith(c_event["action"].split()[0])
 
 
-@pytest.mark.parametrize("scenario", EXPORTED_SCENARIOS)
+QUICK = ("fb+ff-linear", "fb+ff-nonlinear", "fb+ff-extended", "adaptive")
+"""The quick replays: each code path of the library (passive and fb are subsets; they replay 10 s in the slow set)."""
+
+
+@pytest.fixture(scope="module")
+def guarded(tmp_path_factory):
+    """An adaptive library whose guards trip (divergence ratio 1e-6): its configuration and folder, compiled once."""
+    config = _config("adaptive", tuning={"guards.checkpoint_s": 0.02, "guards.divergence_ratio": 1e-6})
+    folder = tmp_path_factory.mktemp("guarded")
+    _library(config, folder)
+    return config, folder
+
+
+@pytest.mark.parametrize("scenario", QUICK)
 def test_the_c_controller_computes_the_python_controllers_commands(scenario, short_log, tmp_path):
     config = _config(scenario)
     lib = _library(config, tmp_path / "lib")
@@ -142,10 +155,10 @@ def test_the_c_controller_computes_the_python_controllers_commands(scenario, sho
     assert np.array_equal(_replay(short_log, config, lib, bad=BAD, n=100)[1], c[:100])
 
 
-def test_the_c_adaptation_guard_recovers_and_holds_as_the_python_one(short_log, tmp_path):
+def test_the_c_adaptation_guard_recovers_and_holds_as_the_python_one(short_log, guarded):
     """An implausibly small divergence ratio trips both guards: recoveries from checkpoints, then a hold."""
-    config = _config("adaptive", tuning={"guards.checkpoint_s": 0.02, "guards.divergence_ratio": 1e-6})
-    lib = _library(config, tmp_path / "lib")
+    config, folder = guarded
+    lib = CController(folder / "libavis_controller.so")
     py, c, ctrl = _replay(short_log, config, lib, bad=BAD)
     assert np.array_equal(c, py), f"largest relative difference {_largest_relative(py, c):.3g}"
     for which in ("stage", "base"):
@@ -155,11 +168,10 @@ def test_the_c_adaptation_guard_recovers_and_holds_as_the_python_one(short_log, 
     assert np.array_equal(lib.parameters()[1], ctrl.base_adaptation.W)
 
 
-def test_parameters_set_in_the_library_are_what_its_adaptations_go_on_from(short_log, tmp_path):
+def test_parameters_set_in_the_library_are_what_its_adaptations_go_on_from(short_log, guarded):
     """avis_set_parameters before the first sample: both laws trip (a divergence ratio of 1e-6) and hold their
     checkpoint of update 0, which is the set parameters, not the exported ones."""
-    config = _config("adaptive", tuning={"guards.checkpoint_s": 0.02, "guards.divergence_ratio": 1e-6})
-    lib = _library(config, tmp_path / "lib")
+    lib = CController(guarded[1] / "libavis_controller.so")
     theta0, W0 = lib.parameters()
     lib.set_parameters(1.5 * theta0, 1.5 * W0)
     log = ReplayIO(short_log).log
@@ -173,7 +185,7 @@ def test_parameters_set_in_the_library_are_what_its_adaptations_go_on_from(short
 def test_the_experiment_plants_controller_in_the_legs_frames(tmp_path):
     """The experiment plant's controller (LegFrames, the identified-path voltage map) from its own log."""
     simulate(SimulationConfig(scenario="fb", duration=0.1, plant="experiment"), tmp_path / "run", progress=False)
-    for scenario in ("fb+ff-extended", "adaptive"):
+    for scenario in ("adaptive",):  # fb+ff-extended on the experiment plant: the slow 10 s replay
         config = _config(scenario, plant="experiment")
         lib = _library(config, tmp_path / scenario)
         py, c, ctrl = _replay(tmp_path / "run" / "run.h5", config, lib, bad=BAD)
@@ -184,12 +196,11 @@ def test_the_experiment_plants_controller_in_the_legs_frames(tmp_path):
         assert not np.allclose(c[-1, :6], ctrl.inner.command.base_voltage)
 
 
-def test_the_s_function_block_steps_the_library(short_log, tmp_path):
+def test_the_s_function_block_steps_the_library(short_log, guarded, tmp_path):
     """avis_sfun.c, compiled against a stand-in of Simulink's simstruc.h (tests/c_mock), declares the
     block's ports, sample time and state, and its outputs are the library's, bit for bit."""
-    config = _config("adaptive")
-    folder = tmp_path / "lib"
-    lib = _library(config, folder)
+    folder = guarded[1]
+    lib = CController(folder / "libavis_controller.so")
     mock = Path(__file__).parent / "c_mock"
     program = tmp_path / "sfun"
     cc = shutil.which("cc") or shutil.which("gcc")

@@ -78,14 +78,15 @@ def _in_process(n: int, seed: int, path: Path) -> dict:
 
 
 def test_noise_and_floor_drawn_ahead_give_the_same_measurements():
-    """SimulatedIO.prefetch (the plant server's second thread) changes no value: 9000 samples, two noise blocks."""
+    """SimulatedIO.prefetch (the plant server's second thread) changes no value: 5000 samples, across a noise
+    block and a floor segment."""
     reads = []
     for ahead in (False, True):
         io = SimulatedIO(Plant(AvisModel(nominal_parameters()), FS), FloorStream(FloorSpectrum(), FS, seed=2,
                                                                                  block=4096), seed=3)
         io.activate()
-        rows, cmd = np.empty((9000, 13)), Command()
-        for k in range(9000):
+        rows, cmd = np.empty((5000, 13)), Command()
+        for k in range(5000):
             m = io.read()
             rows[k, :6], rows[k, 6:12], rows[k, 12] = m.floor_acc, m.base_acc, m.stage_position
             io.write(cmd)

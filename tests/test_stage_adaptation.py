@@ -65,7 +65,7 @@ def _switch_on(tmp_path, stage_error):
     """Seed 11 to 0.25 s after switch-on: the stage error before and after it."""
     config = SimulationConfig(scenario="adaptive", duration=1.25, seed=11, adapt_start_s=1.0,
                               extra={"stage_error": stage_error})
-    simulate(config, tmp_path, progress=False)
+    simulate(config, tmp_path, progress=False, figures=False)
     log = read_log(tmp_path / "run.h5")
     t, e = log["t"], np.abs(log["stage_error"])
     theta = log["stage_theta"] / StageFeedforward(nominal_parameters()).theta
