@@ -18,8 +18,9 @@ ROOT = Path(__file__).resolve().parent.parent
 def test_every_scenario_runs_and_logs_every_sample(tmp_path, scenario):
     cfg = SimulationConfig(scenario=scenario, duration=0.2, seed=3,
                            **(dict(adapt_start_s=0.1) if scenario == "adaptive" else {}))  # within the run
-    # the adaptive run's identifiability figure (1.6 s to draw) is checked in tests/test_base_adaptation.py
-    summary = simulate(cfg, tmp_path, progress=False, figures=scenario != "adaptive")
+    summary = simulate(cfg, tmp_path, progress=False)
+    if scenario == "adaptive":  # its figure of the adapted W (the other quick adaptive runs draw none)
+        assert (tmp_path / "identifiability.png").read_bytes()[:4] == b"\x89PNG"
     log = read_log(tmp_path / "run.h5")
     n = int(round(0.2 * 9000))
     assert summary["samples"] == n and log["attrs"]["n_samples"] == n and log["attrs"]["complete"]

@@ -20,12 +20,14 @@ def test_a_run_reruns_bit_for_bit_from_the_configuration_its_log_stores(tmp_path
     from which avis simulate --config repeats every sample; the file holds the parameter values, so editing
     the change away on the command line is what makes a different run."""
     args = ["--scenario", "adaptive", "--duration", "0.3", "--adapt-start", "0.15", "--seed", "5", "--tuning", "skyhook.zeta=0.5",
-            "--plant-param", "stage.mass=0.18", "--controller-param", "vcm.resistance=4.2", "--quiet"]
+            "--plant-param", "stage.mass=0.18", "--controller-param", "vcm.resistance=4.2", "--quiet", "--no-figures"]
     assert cli.main(["simulate", *args, "--out", str(tmp_path / "a")]) == 0
     capsys.readouterr()
     assert cli.main(["config", "show", "--log", str(tmp_path / "a" / "run.h5")]) == 0
     (tmp_path / "run.toml").write_text(capsys.readouterr().out)
-    assert cli.main(["simulate", "--config", str(tmp_path / "run.toml"), "--out", str(tmp_path / "b"), "--quiet"]) == 0
+    assert cli.main(["simulate", "--config", str(tmp_path / "run.toml"), "--out", str(tmp_path / "b"), "--quiet",
+                     "--no-figures"]) == 0
+    assert not (tmp_path / "a" / "identifiability.png").exists()  # --no-figures
     a, b = read_log(tmp_path / "a" / "run.h5"), read_log(tmp_path / "b" / "run.h5")
     assert _same_log(a, b)
     assert b["attrs"]["parameters"]["stage"]["mass"] == 0.18 and b["attrs"]["controller_parameters"]["vcm"]["resistance"] == 4.2
@@ -34,7 +36,7 @@ def test_a_run_reruns_bit_for_bit_from_the_configuration_its_log_stores(tmp_path
     assert spec.config.tuning["skyhook.zeta"] == 0.5 and spec.config.scenario == "adaptive"
     # an option given on the command line wins over the file
     assert cli.main(["simulate", "--config", str(tmp_path / "run.toml"), "--tuning", "skyhook.zeta=0.7",
-                     "--duration", "0.25", "--out", str(tmp_path / "c"), "--quiet"]) == 0
+                     "--duration", "0.25", "--out", str(tmp_path / "c"), "--quiet", "--no-figures"]) == 0
     c = read_log(tmp_path / "c" / "run.h5")
     assert len(c["t"]) == 2250 and not np.array_equal(c["u_base"], a["u_base"][:2250])
 

@@ -123,7 +123,7 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     out = args.out if args.out is not None else _new_run_folder(config)
     with StopSignals() as stop:
         summary = simulate(config, out, plant_params, controller_params, progress=not args.quiet,
-                           overwrite=args.overwrite, loop=args.loop)
+                           overwrite=args.overwrite, loop=args.loop, figures=not args.no_figures)
     return _report(summary, config, plant_params.io.fs_hz, out, stop, args.strict)
 
 
@@ -807,6 +807,9 @@ def main(argv: list[str] | None = None) -> int:
                    help="auto (default): the compiled closed loop where it runs the configuration, else the "
                         "read/step/write loop through the I/O interface; block: the compiled loop or an error "
                         "saying why not; io: the interface loop (the same log, bit for bit, slower)")
+    p.add_argument("--no-figures", action="store_true",
+                   help="no identifiability.png of an adapted W (1-2 s to draw; for batches of runs); the summary "
+                        "is the same")
     p.set_defaults(func=_cmd_simulate)
 
     p = sub.add_parser("control", help="run a scenario's controller against a target over UDP (avis plant-server "
