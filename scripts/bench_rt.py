@@ -267,15 +267,44 @@ def echo_pairs(args: argparse.Namespace, config: SimulationConfig, n: int, tmp: 
                               text=True,
                               preexec_fn=server_setup(args.server_fifo, args.server_cpu))
     target.stdout.readline()
-    runs: dict[str, list[dict]] = {"Python paced runner (NetworkIO)": [], "avis-rt (C)": []}
     try:
-        for rep in range(args.repeats):
-            runs["Python paced runner (NetworkIO)"].append(python_run(port, config, args.fs, n, rep, args.spin))
-            runs["avis-rt (C)"].append(c_run(program, port, args.fs, n, rep, args.spin, args.fifo, args.cpu,
-                                             tmp / "echo.bin", args.spin_us))
+        return pairs(args, config, n, port, program, tmp / "echo.bin")
     finally:
         target.send_signal(signal.SIGTERM)
         target.communicate(timeout=20)
+
+
+def pairs(args: argparse.Namespace, config: SimulationConfig, n: int, port: int, program: Path,
+          log: Path) -> dict[str, list[dict]]:
+    """``args.repeats`` alternating runs of the Python paced runner and avis-rt against the target on ``port``.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        The options (rate, spin, priority, CPU, clock spin).
+    config : SimulationConfig
+        The controller.
+    n : int
+        Samples per run.
+    port : int
+        The target's UDP port.
+    program : Path
+        The avis-rt executable.
+    log : Path
+        avis-rt's ``--log`` file (the last run's stays).
+
+    Returns
+    -------
+    dict of str to list of dict
+        Per runner, the summaries of its runs.
+    """
+    runs: dict[str, list[dict]] = {"Python paced runner (NetworkIO)": [], "avis-rt (C)": []}
+    for rep in range(args.repeats):
+        print(f"pair {rep + 1} of {args.repeats}: {n} samples at {args.fs:g} Hz each, load "
+              f"{os.getloadavg()[0]:.2f}", file=sys.stderr, flush=True)
+        runs["Python paced runner (NetworkIO)"].append(python_run(port, config, args.fs, n, rep, args.spin))
+        runs["avis-rt (C)"].append(c_run(program, port, args.fs, n, rep, args.spin, args.fifo, args.cpu, log,
+                                         args.spin_us))
     return runs
 
 
@@ -314,16 +343,8 @@ def main() -> int:
                                    "--plant", args.plant, *(["--spin"] if args.spin else [])], stdout=subprocess.PIPE, text=True,
                                   preexec_fn=server_setup(args.server_fifo, args.server_cpu))
         server.stdout.readline()
-        runs: dict[str, list[dict]] = {"Python paced runner (NetworkIO)": [], "avis-rt (C)": []}
         try:
-            for rep in range(args.repeats):
-                print(f"pair {rep + 1} of {args.repeats}: {n} samples at {args.fs:g} Hz each, load "
-                      f"{os.getloadavg()[0]:.2f}", file=sys.stderr, flush=True)
-                runs["Python paced runner (NetworkIO)"].append(
-                    python_run(port, config, args.fs, n, rep, args.spin))
-                runs["avis-rt (C)"].append(
-                    c_run(program, port, args.fs, n, rep, args.spin, args.fifo, args.cpu, tmp / "rt.bin",
-                          args.spin_us))
+            runs = pairs(args, config, n, port, program, tmp / "rt.bin")
             log = read_rt_log(tmp / "rt.bin")
             bench = subprocess.run([str(program), "--bench", "200000"], capture_output=True, text=True, check=True)
             c_cost = json.loads(bench.stdout)["step_us_median"]

@@ -517,7 +517,7 @@ def _cmd_view(args: argparse.Namespace) -> int:
             elif args.live is not None:
                 from avis_mb.io.loop import run_loop
                 from avis_mb.io.runlog import RunLog
-                from avis_mb.app.scenarios import SimulationConfig, build_controller
+                from avis_mb.app.scenarios import SimulationConfig, run_controller
                 from avis_mb.sim.plant import Plant
                 from avis_mb.io.sim_io import SimulatedIO
                 from avis_mb.sim.disturbances import FloorSpectrum, FloorStream
@@ -525,21 +525,18 @@ def _cmd_view(args: argparse.Namespace) -> int:
                 params = model.params
                 fs = params.io.fs_hz
                 n = int(args.duration * fs)
-                config = SimulationConfig(scenario=args.live, duration=args.duration)
+                config = SimulationConfig(scenario=args.live, duration=args.duration,
+                                          plant="experiment" if experiment else "ideal")
                 config.validate()
                 if experiment:  # the controller runs in the legs' frames on the file's nominal geometry
-                    from avis_mb.model.legs import leg_geometry
                     from avis_mb.sim.experiment import ExperimentPlant
-                    from controllers.leg_frames import LegFrames
 
                     plant = ExperimentPlant(params, fs)
                 else:
                     plant = Plant(AvisModel(params), fs)
                 plant.static_equilibrium()
                 io = SimulatedIO(plant, FloorStream(FloorSpectrum(), fs, seed=0))
-                controller = build_controller(config, params)
-                if experiment:
-                    controller = LegFrames(controller, leg_geometry(params))
+                controller = run_controller(config, params)
                 viewer.magnification = args.magnification or 1e4
                 viewer.set_label(f"live: {args.live}" + (" (experiment plant)" if experiment else ""))
                 live = LiveView(viewer, io)

@@ -453,6 +453,17 @@ typedef struct {
     avis_guard *g;
 } law_ref;
 
+static law_ref law_of(double *S, double *w_good, double *ck0, double *ck1, avis_guard *g)
+{
+    law_ref l;
+    l.S = S;
+    l.w_good = w_good;
+    l.ck[0] = ck0;
+    l.ck[1] = ck1;
+    l.g = g;
+    return l;
+}
+
 /* controllers._kernels.fekf_block_update: returns the worst e_i^2 / s_i (NaN: input not finite, nothing
    touched) and the number clipped in *clipped (-1: W not finite).  Every sum in the order of the Python
    kernel (compiled without reassociation), so the two agree to the bit. */
@@ -706,16 +717,7 @@ static void law_restart(const law_const *c, law_ref *l)
 /* ---------------------------------------------------------------- stage adaptation */
 static const law_const STAGE_LAW = AVIS_S_LAW_CONST;
 
-static law_ref stage_law(avis_state *st)
-{
-    law_ref l;
-    l.S = st->s_law;
-    l.w_good = st->s_good;
-    l.ck[0] = st->s_ck[0];
-    l.ck[1] = st->s_ck[1];
-    l.g = &st->s_guard;
-    return l;
-}
+#define stage_law(st) law_of((st)->s_law, (st)->s_good, (st)->s_ck[0], (st)->s_ck[1], &(st)->s_guard)
 
 /* controllers.stage_adaptation.StageAdaptation.step: returns theta (the law's parameters) */
 static const double *stage_step(avis_state *st, double error, double feedback_current, const double *r_meas, int adapt)
@@ -754,16 +756,7 @@ static const double *stage_step(avis_state *st, double error, double feedback_cu
 /* ---------------------------------------------------------------- base adaptation */
 static const law_const BASE_LAW = AVIS_B_LAW_CONST;
 
-static law_ref base_law(avis_state *st)
-{
-    law_ref l;
-    l.S = st->b_law;
-    l.w_good = st->b_good;
-    l.ck[0] = st->b_ck[0];
-    l.ck[1] = st->b_ck[1];
-    l.g = &st->b_guard;
-    return l;
-}
+#define base_law(st) law_of((st)->b_law, (st)->b_good, (st)->b_ck[0], (st)->b_ck[1], &(st)->b_guard)
 
 /* controllers._kernels.base_error_step: 0 (after stepping) when e_f is not finite, 2 when a voltage is over
    the limit, else 1 */
